@@ -1,0 +1,1 @@
+"""MAVLink <-> typed records, shared by the daemon and sim_bridge. Opens no sockets."""

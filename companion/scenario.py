@@ -1,0 +1,352 @@
+"""Scenarios and encounter sets: TOML/JSON Lines in, validated typed records out.
+
+Theory of operation
+-------------------
+A scenario is one ownship with its route, the intruders on constant-velocity
+tracks, the zone and resolver settings. The same schema is read from a TOML
+file (one scenario) and from a JSON Lines file (one scenario object per line
+plus an ``"id"``). Each section is checked against a field table: unknown keys,
+missing keys, wrong types and impossible values raise :class:`ScenarioError`,
+whose message is one line naming the file, the key, the value and the reason.
+Units are in the key names; degrees appear here only because configs use them,
+and are turned into radians by the consumers that need them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+from companion.core.vehicle import CopterModel, PlaneModel, VehicleModel
+
+RESOLVER_MODES = ("cone", "paper", "none")
+DEFAULT_RESOLVER = "cone"
+VEHICLES = ("plane", "copter")
+#: The example origin of the schema; encounter sets may leave the origin out.
+DEFAULT_ORIGIN = (52.0705, 4.3007, 0.0)
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used; ``str()`` is the one line to show the user."""
+
+    def __init__(self, source: str, key: str, reason: str):
+        self.source, self.key, self.reason = source, key, reason
+        super().__init__(f"{source}: {key}: {reason}")
+
+
+@dataclass(frozen=True)
+class Origin:
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  # AMSL
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    north_m: float
+    east_m: float
+    alt_m: float
+
+
+@dataclass(frozen=True)
+class Ownship:
+    vehicle: str
+    north_m: float
+    east_m: float
+    alt_m: float
+    speed_m_s: float
+    max_turn_rate_deg_s: float
+    max_accel_m_s2: float
+    max_climb_rate_m_s: float
+    waypoints: tuple[Waypoint, ...]
+    icao: str | None = None
+
+    def model(self) -> VehicleModel:
+        if self.vehicle == "copter":
+            return CopterModel(self.speed_m_s, self.max_accel_m_s2, self.max_climb_rate_m_s)
+        return PlaneModel(self.speed_m_s, math.radians(self.max_turn_rate_deg_s), self.max_climb_rate_m_s)
+
+
+@dataclass(frozen=True)
+class Intruder:
+    icao: str
+    north_m: float
+    east_m: float
+    alt_m: float
+    velocity_north_m_s: float
+    velocity_east_m_s: float
+    velocity_up_m_s: float
+    callsign: str | None = None
+
+    def position_at(self, t_s: float) -> tuple[float, float, float]:
+        return (self.north_m + self.velocity_north_m_s * t_s,
+                self.east_m + self.velocity_east_m_s * t_s,
+                self.alt_m + self.velocity_up_m_s * t_s)
+
+
+@dataclass(frozen=True)
+class ZoneSettings:
+    r1_m: float = 120.0
+    r2_m: float = 60.0
+    margin_m: float = 20.0
+
+
+@dataclass(frozen=True)
+class ResolverSettings:
+    mode: str = DEFAULT_RESOLVER
+    detection_range_m: float = 2000.0
+    lookahead_s: float = 60.0
+    vertical_separation_m: float = 100.0
+    unsafe_check: bool = True  # paper mode only: sec. 4.2
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    dt_s: float = 0.5
+    time_limit_s: float | None = None  # None: derived from the route length
+
+
+@dataclass(frozen=True)
+class Scenario:
+    id: str
+    origin: Origin
+    ownship: Ownship
+    intruders: tuple[Intruder, ...]
+    zone: ZoneSettings = field(default_factory=ZoneSettings)
+    resolver: ResolverSettings = field(default_factory=ResolverSettings)
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
+
+    @property
+    def category(self) -> str:
+        return self.id.split("-", 1)[0]
+
+    def route_length_m(self) -> float:
+        points = [(self.ownship.north_m, self.ownship.east_m)] + [(w.north_m, w.east_m) for w in self.ownship.waypoints]
+        return sum(math.dist(p, q) for p, q in zip(points, points[1:]))
+
+    def time_limit_s(self) -> float:
+        if self.simulation.time_limit_s is not None:
+            return self.simulation.time_limit_s
+        return 2.0 * self.route_length_m() / self.ownship.speed_m_s + 120.0
+
+
+# --- field tables ---------------------------------------------------------------------
+
+REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class Field:
+    kind: str  # "number", "string", "bool", "table", "array"
+    default: Any = REQUIRED
+    check: Callable[[Any], str | None] | None = None  # returns the reason it is wrong, or None
+
+
+def positive(v):
+    return None if v > 0 else "must be > 0"
+
+
+def non_negative(v):
+    return None if v >= 0 else "must be >= 0"
+
+
+def one_of(options):
+    return lambda v: None if v in options else f"must be one of {', '.join(map(repr, options))}"
+
+
+def time_step(v):
+    return None if 0 < v <= 1.0 else "must be > 0 and <= 1 s"
+
+
+def latitude(v):
+    return None if -90 <= v <= 90 else "must be within [-90, 90]"
+
+
+def longitude(v):
+    return None if -180 <= v <= 180 else "must be within [-180, 180]"
+
+
+def icao_address(v):
+    if not re.fullmatch(r"[0-9A-Fa-f]{1,6}", v):
+        return "must be 1 to 6 hex digits"
+    return None if int(v, 16) != 0 else "must not be 0"
+
+
+ORIGIN_FIELDS = {
+    "lat_deg": Field("number", check=latitude),
+    "lon_deg": Field("number", check=longitude),
+    "alt_m": Field("number", 0.0),
+}
+WAYPOINT_FIELDS = {
+    "north_m": Field("number"),
+    "east_m": Field("number"),
+    "alt_m": Field("number"),
+}
+OWNSHIP_FIELDS = {
+    "vehicle": Field("string", "plane", one_of(VEHICLES)),
+    "north_m": Field("number", 0.0),
+    "east_m": Field("number", 0.0),
+    "alt_m": Field("number"),
+    "speed_m_s": Field("number", check=positive),
+    "max_turn_rate_deg_s": Field("number", 15.0, positive),
+    "max_accel_m_s2": Field("number", 3.0, positive),
+    "max_climb_rate_m_s": Field("number", 5.0, positive),
+    "icao": Field("string", None, icao_address),
+    "waypoints": Field("array"),
+}
+INTRUDER_FIELDS = {
+    "icao": Field("string", check=icao_address),
+    "callsign": Field("string", None, lambda v: None if len(v) <= 8 else "must be at most 8 characters"),
+    "north_m": Field("number"),
+    "east_m": Field("number"),
+    "alt_m": Field("number"),
+    "velocity_north_m_s": Field("number"),
+    "velocity_east_m_s": Field("number"),
+    "velocity_up_m_s": Field("number", 0.0),
+}
+ZONE_FIELDS = {
+    "r1_m": Field("number", 120.0, positive),
+    "r2_m": Field("number", 60.0, positive),
+    "margin_m": Field("number", 20.0, non_negative),
+}
+RESOLVER_FIELDS = {
+    "mode": Field("string", DEFAULT_RESOLVER, one_of(RESOLVER_MODES)),
+    "detection_range_m": Field("number", 2000.0, positive),
+    "lookahead_s": Field("number", 60.0, positive),
+    "vertical_separation_m": Field("number", 100.0, non_negative),
+    "unsafe_check": Field("bool", True),
+}
+SIMULATION_FIELDS = {
+    "dt_s": Field("number", 0.5, time_step),
+    "time_limit_s": Field("number", None, positive),
+}
+TOP_FIELDS = {
+    "id": Field("string", None),
+    "origin": Field("table", None),
+    "ownship": Field("table"),
+    "intruders": Field("array", ()),
+    "zone": Field("table", None),
+    "resolver": Field("table", None),
+    "simulation": Field("table", None),
+}
+
+
+def _type_ok(kind: str, value: Any) -> bool:
+    if kind == "number":
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    return isinstance(value, {"string": str, "bool": bool, "table": dict, "array": (list, tuple)}[kind])
+
+
+def _read_section(data: Any, spec: dict[str, Field], source: str, where: str) -> dict[str, Any]:
+    """Check one table against its field table; returns the values with defaults filled in."""
+    if not isinstance(data, dict):
+        raise ScenarioError(source, where or "<top>", f"must be a table, got {data!r}")
+    prefix = f"{where}." if where else ""
+    unknown = sorted(set(data) - set(spec))
+    if unknown:
+        raise ScenarioError(source, prefix + unknown[0], f"unknown key (known: {', '.join(spec)})")
+    values = {}
+    for key, fld in spec.items():
+        if key not in data:
+            if fld.default is REQUIRED:
+                raise ScenarioError(source, prefix + key, "missing")
+            values[key] = fld.default
+            continue
+        value = data[key]
+        if not _type_ok(fld.kind, value):
+            wanted = "a finite number" if fld.kind == "number" else f"a {fld.kind}"
+            raise ScenarioError(source, prefix + key, f"must be {wanted}, got {value!r}")
+        reason = fld.check(value) if fld.check else None
+        if reason:
+            raise ScenarioError(source, prefix + key, f"{reason}, got {value!r}")
+        values[key] = float(value) if fld.kind == "number" else value
+    return values
+
+
+def scenario_from_dict(data: Any, source: str, default_id: str = "scenario") -> Scenario:
+    """Validate one scenario object (a parsed TOML document or JSON line)."""
+    top = _read_section(data, TOP_FIELDS, source, "")
+    origin = Origin(*DEFAULT_ORIGIN)
+    if top["origin"] is not None:
+        origin = Origin(**_read_section(top["origin"], ORIGIN_FIELDS, source, "origin"))
+
+    own = _read_section(top["ownship"], OWNSHIP_FIELDS, source, "ownship")
+    if not own["waypoints"]:
+        raise ScenarioError(source, "ownship.waypoints", "must hold at least one waypoint")
+    own["waypoints"] = tuple(
+        Waypoint(**_read_section(w, WAYPOINT_FIELDS, source, f"ownship.waypoints[{i}]"))
+        for i, w in enumerate(own["waypoints"])
+    )
+    if own["icao"] is not None:
+        own["icao"] = own["icao"].upper()
+    ownship = Ownship(**own)
+
+    intruders = []
+    for i, raw in enumerate(top["intruders"]):
+        values = _read_section(raw, INTRUDER_FIELDS, source, f"intruders[{i}]")
+        values["icao"] = values["icao"].upper()
+        if any(values["icao"] == other.icao for other in intruders):
+            raise ScenarioError(source, f"intruders[{i}].icao", f"duplicate ICAO address {values['icao']!r}")
+        intruders.append(Intruder(**values))
+
+    zone = ZoneSettings(**_read_section(top["zone"] or {}, ZONE_FIELDS, source, "zone"))
+    if zone.r2_m > zone.r1_m:
+        raise ScenarioError(source, "zone.r2_m", f"must not exceed r1_m = {zone.r1_m:g}, got {zone.r2_m:g}")
+    resolver = ResolverSettings(**_read_section(top["resolver"] or {}, RESOLVER_FIELDS, source, "resolver"))
+    simulation = SimulationSettings(**_read_section(top["simulation"] or {}, SIMULATION_FIELDS, source, "simulation"))
+    return Scenario(top["id"] or default_id, origin, ownship, tuple(intruders), zone, resolver, simulation)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read one TOML scenario; its id is the file's stem unless it names one."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ScenarioError(str(path), "<file>", exc.strerror or str(exc)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(path), "<toml>", str(exc)) from None
+    return scenario_from_dict(data, str(path), default_id=path.stem)
+
+
+def iter_encounters(path: str | Path) -> Iterator[Scenario]:
+    """Read an encounter set: one JSON scenario object with an ``"id"`` per line."""
+    path = Path(path)
+    seen: set[str] = set()
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise ScenarioError(str(path), "<file>", exc.strerror or str(exc)) from None
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        source = f"{path}:{number}"
+        try:
+            data = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise ScenarioError(source, "<json>", exc.msg) from None
+        if not isinstance(data, dict) or not isinstance(data.get("id"), str) or not data["id"]:
+            raise ScenarioError(source, "id", "missing: every encounter needs a non-empty string id")
+        if data["id"] in seen:
+            raise ScenarioError(source, "id", f"duplicate id {data['id']!r}")
+        seen.add(data["id"])
+        yield scenario_from_dict(data, source)
+
+
+def load_encounters(path: str | Path) -> list[Scenario]:
+    return list(iter_encounters(path))
+
+
+def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
+    """The schema object of a scenario (for writing encounter sets)."""
+    data = asdict(scenario)
+    data["ownship"]["waypoints"] = [asdict(w) for w in scenario.ownship.waypoints]
+    data["intruders"] = [{k: v for k, v in asdict(i).items() if v is not None} for i in scenario.intruders]
+    data["ownship"] = {k: v for k, v in data["ownship"].items() if v is not None}
+    data["simulation"] = {k: v for k, v in data["simulation"].items() if v is not None}
+    return data
