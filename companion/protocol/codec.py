@@ -1,0 +1,181 @@
+"""A MAVLink 2 codec: bytes in -> typed records out, record in -> bytes out. No I/O.
+
+Theory of operation
+-------------------
+:class:`MavlinkCodec` wraps pymavlink's generated ``MAVLink`` class, which is
+nearly I/O-free: ``parse_buffer`` turns bytes into messages and ``pack`` turns a
+message into bytes. The codec keeps one parser state, so give each byte stream
+(a TCP connection, a UDP peer) its own codec. :meth:`MavlinkCodec.feed`
+returns :class:`Inbound` items (the sender's system/component and the record)
+and never raises: bytes that are not MAVLink, bad CRCs and payloads that do not
+unpack are counted in ``stats.malformed``; valid messages that have no record
+type here are counted in ``stats.unknown`` (by name in ``stats.unknown_by_name``)
+and dropped. :meth:`MavlinkCodec.encode` packs a record with this codec's own
+system/component id and sequence number. Both directions go through
+:data:`companion.protocol.fields.FIELD_TABLE`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion.protocol.fields import field_map
+from companion.protocol.records import RECORD_TYPES, record_fields
+
+_INT_RANGES = {
+    "int8_t": (-2**7, 2**7 - 1), "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-2**15, 2**15 - 1), "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Inbound:
+    """One decoded message and who sent it."""
+
+    system_id: int
+    component_id: int
+    record: Any
+
+
+@dataclass
+class CodecStats:
+    received: int = 0  # decoded into records
+    malformed: int = 0  # not MAVLink, bad CRC, bad payload
+    unknown: int = 0  # valid MAVLink without a record type here
+    unknown_by_name: Counter = field(default_factory=Counter)
+
+
+class _MessageSpec:
+    """How one record type maps onto its pymavlink message class."""
+
+    def __init__(self, record_cls):
+        self.record_cls = record_cls
+        self.msg_cls = getattr(mavlink, f"MAVLink_{record_cls.MESSAGE.lower()}_message")
+        self.fields = field_map(record_cls.MESSAGE, record_fields(record_cls))
+        types = dict(zip(self.msg_cls.fieldnames, self.msg_cls.fieldtypes))
+        arrays = dict(zip(self.msg_cls.ordered_fieldnames, self.msg_cls.array_lengths))
+        self.types = types
+        self.defaults: dict[str, Any] = {}
+        for name in self.msg_cls.fieldnames:
+            kind, length = types[name], arrays.get(name, 0)
+            if kind == "char":
+                self.defaults[name] = b""
+            elif length:
+                self.defaults[name] = [0.0 if kind in ("float", "double") else 0] * length
+            else:
+                self.defaults[name] = 0.0 if kind in ("float", "double") else 0
+        for _, mav_name, _ in self.fields:
+            if mav_name not in types:
+                raise TypeError(f"{record_cls.__name__}: {record_cls.MESSAGE} has no field {mav_name!r}")
+
+    def decode(self, msg) -> Any:
+        values = {}
+        for name, mav_name, scale in self.fields:
+            raw = getattr(msg, mav_name)
+            values[name] = scale.decode(raw, msg) if scale is not None else raw
+        return self.record_cls(**values)
+
+    def encode_kwargs(self, record) -> dict[str, Any]:
+        kwargs = dict(self.defaults)
+        for name, mav_name, scale in self.fields:
+            value = getattr(record, name)
+            raw = scale.encode(value, record) if scale is not None else value
+            kind = self.types[mav_name]
+            if kind in _INT_RANGES and not isinstance(raw, (list, tuple, bytes)):
+                lo, hi = _INT_RANGES[kind]
+                raw = 0 if raw is None or (isinstance(raw, float) and not math.isfinite(raw)) else int(raw)
+                raw = max(lo, min(hi, raw))
+            elif kind in ("float", "double") and not isinstance(raw, (list, tuple)):
+                raw = math.nan if raw is None else float(raw)
+            elif kind == "char" and isinstance(raw, str):
+                raw = raw.encode("ascii", errors="replace")
+            kwargs[mav_name] = raw
+        return kwargs
+
+
+_SPECS: dict[str, _MessageSpec] = {name: _MessageSpec(cls) for name, cls in RECORD_TYPES.items()}
+_SPECS_BY_CLASS: dict[type, _MessageSpec] = {spec.record_cls: spec for spec in _SPECS.values()}
+
+
+def message_id(record_or_cls) -> int:
+    """The MAVLink message id of a record (or record class)."""
+    cls = record_or_cls if isinstance(record_or_cls, type) else type(record_or_cls)
+    return _SPECS_BY_CLASS[cls].msg_cls.id
+
+
+def record_type_for_id(msg_id: int):
+    """The record class of a MAVLink message id, or ``None``."""
+    for spec in _SPECS.values():
+        if spec.msg_cls.id == msg_id:
+            return spec.record_cls
+    return None
+
+
+class MavlinkCodec:
+    """Decode a byte stream into :class:`Inbound` records; encode records into packets.
+
+    Parameters
+    ----------
+    system_id, component_id:
+        Written into every packet :meth:`encode` produces.
+    """
+
+    def __init__(self, system_id: int = 255, component_id: int = 190):
+        self.system_id, self.component_id = system_id, component_id
+        self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._mav.robust_parsing = True
+        self.stats = CodecStats()
+
+    def feed(self, data: bytes) -> list[Inbound]:
+        """All complete messages in ``data`` (plus what earlier calls left over)."""
+        out: list[Inbound] = []
+        try:
+            messages = self._mav.parse_buffer(bytes(data)) or []
+        except Exception:  # pymavlink raises on some garbage even when robust
+            self.stats.malformed += 1
+            self._mav = self._fresh_parser()
+            return out
+        for msg in messages:
+            self._accept(msg, out)
+        return out
+
+    def _fresh_parser(self):
+        mav = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+        mav.robust_parsing = True
+        mav.seq = self._mav.seq
+        return mav
+
+    def _accept(self, msg, out: list[Inbound]) -> None:
+        name = msg.get_type()
+        if name == "BAD_DATA":
+            self.stats.malformed += 1
+            return
+        spec = _SPECS.get(name)
+        if spec is None:
+            self.stats.unknown += 1
+            self.stats.unknown_by_name[name] += 1
+            return
+        try:
+            record = spec.decode(msg)
+        except Exception:
+            self.stats.malformed += 1
+            return
+        self.stats.received += 1
+        out.append(Inbound(msg.get_srcSystem(), msg.get_srcComponent(), record))
+
+    def encode(self, record) -> bytes:
+        """One MAVLink 2 packet carrying ``record``."""
+        spec = _SPECS_BY_CLASS.get(type(record))
+        if spec is None:
+            raise TypeError(f"no MAVLink message for {type(record).__name__}")
+        msg = spec.msg_cls(**spec.encode_kwargs(record))
+        data = msg.pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return data

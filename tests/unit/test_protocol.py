@@ -1,0 +1,145 @@
+"""The MAVLink codec: records round-trip through bytes, bad input is counted, never raised."""
+
+import dataclasses
+
+import pytest
+from hypothesis import given, settings, strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion.protocol import (RECORD_TYPES, AdsbVehicle, CommandAck, CommandInt, GlobalPositionInt,
+                                MavlinkCodec, MissionItemInt, ParamValue, message_id)
+from companion.protocol.fields import FIELD_TABLE, CDEG_U16, DEG_E7
+
+
+def round_trip(record, src=(1, 1)):
+    sender, receiver = MavlinkCodec(*src), MavlinkCodec()
+    inbound = receiver.feed(sender.encode(record))
+    assert len(inbound) == 1
+    assert (inbound[0].system_id, inbound[0].component_id) == src
+    return inbound[0].record
+
+
+@pytest.mark.parametrize("name", sorted(RECORD_TYPES))
+def test_every_record_type_round_trips_with_defaults(name):
+    record = RECORD_TYPES[name]()
+    assert round_trip(record) == record
+
+
+def test_table_names_only_real_fields():
+    for name, table in FIELD_TABLE.items():
+        cls = getattr(mavlink, f"MAVLink_{name.lower()}_message")
+        for record_field, (mav_field, _) in table.items():
+            assert mav_field in cls.fieldnames, (name, mav_field)
+
+
+def test_scaled_integers_on_the_wire():
+    record = GlobalPositionInt(1000, 52.0705123, 4.3007456, 12.345, 2.0, 10.0, -3.25, 0.5, 271.3)
+    packet = MavlinkCodec(1, 1).encode(record)
+    msg = mavlink.MAVLink(None).parse_buffer(packet)[0]
+    assert (msg.lat, msg.lon, msg.alt, msg.vx, msg.vy, msg.hdg) == (520705123, 43007456, 12345, 1000, -325, 27130)
+    back = round_trip(record)
+    assert back.lat_deg == pytest.approx(52.0705123, abs=1e-7)
+    assert back.heading_deg == pytest.approx(271.3)
+
+
+def test_unknown_heading_is_none_both_ways():
+    assert round_trip(GlobalPositionInt(heading_deg=None)).heading_deg is None
+    assert CDEG_U16.decode(65535) is None
+    assert CDEG_U16.encode(None) == 65535
+
+
+def test_out_of_range_values_are_clamped_not_raised():
+    back = round_trip(AdsbVehicle(icao_address=1, horizontal_velocity_m_s=1e6, heading_deg=360.0, tslc_s=1e4))
+    assert back.horizontal_velocity_m_s == pytest.approx(655.34)
+    assert back.tslc_s == 255
+    assert DEG_E7.encode(1e9) == 2**31 - 1
+
+
+def test_adsb_record_fields():
+    record = AdsbVehicle(0xABC123, 52.0, 4.0, 1, 300.0, 90.0, 50.0, -1.5, "KLM123", 14, 1, 0x1FF, 0o1200)
+    back = round_trip(record)
+    assert back == record
+    assert isinstance(back.icao_address, int)
+
+
+@pytest.mark.parametrize("frame,x,raw", [(6, 52.1234567, 521234567), (5, -33.5, -335000000), (1, 12.5, 125000), (2, 7.0, 7)])
+def test_command_int_xy_scale_follows_the_frame(frame, x, raw):
+    packet = MavlinkCodec(1, 1).encode(CommandInt(frame=frame, command=192, x=x, y=x, z=10.0))
+    msg = mavlink.MAVLink(None).parse_buffer(packet)[0]
+    assert msg.x == raw
+    assert round_trip(MissionItemInt(frame=frame, x=x, y=x)).x == pytest.approx(x)
+
+
+def test_ack_addressing_fields_survive():
+    ack = CommandAck(command=400, result=0, target_system=245, target_component=190)
+    assert round_trip(ack) == ack
+
+
+def test_param_id_text_is_nul_stripped():
+    assert round_trip(ParamValue("SIM_START", 1.0, 9, 5, 2)).param_id == "SIM_START"
+
+
+def test_garbage_is_counted_as_malformed():
+    codec = MavlinkCodec()
+    assert codec.feed(b"\xfd\x09\x00\x00\x00\x01\x01\x00\x00\x00garbagegarbage") == []
+    assert codec.stats.malformed >= 1
+    good = MavlinkCodec(1, 1).encode(CommandAck(command=1))
+    corrupted = bytearray(good)
+    corrupted[-1] ^= 0xFF  # CRC
+    assert codec.feed(bytes(corrupted)) == []
+    assert codec.feed(good)[0].record == CommandAck(command=1)
+
+
+def test_valid_messages_without_a_record_are_counted_as_unknown():
+    mav = mavlink.MAVLink(None, 1, 1)
+    packet = mavlink.MAVLink_vibration_message(0, 1.0, 2.0, 3.0, 0, 0, 0).pack(mav)
+    codec = MavlinkCodec()
+    assert codec.feed(packet) == []
+    assert codec.stats.unknown == 1 and codec.stats.unknown_by_name["VIBRATION"] == 1
+
+
+def test_split_packets_are_reassembled():
+    packet = MavlinkCodec(1, 1).encode(GlobalPositionInt(lat_deg=1.0))
+    codec = MavlinkCodec()
+    assert codec.feed(packet[:7]) == []
+    assert codec.feed(packet[7:])[0].record.lat_deg == pytest.approx(1.0)
+
+
+def test_sequence_numbers_advance():
+    codec = MavlinkCodec(1, 1)
+    seqs = [mavlink.MAVLink(None).parse_buffer(codec.encode(CommandAck()))[0].get_seq() for _ in range(3)]
+    assert seqs == [0, 1, 2]
+
+
+def test_encode_rejects_non_records():
+    with pytest.raises(TypeError, match="no MAVLink message"):
+        MavlinkCodec().encode(object())
+
+
+def test_message_ids():
+    assert message_id(GlobalPositionInt) == 33 and message_id(AdsbVehicle()) == 246
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=600))
+def test_feed_never_raises(data):
+    codec = MavlinkCodec()
+    codec.feed(data)
+    # still decodes a good packet afterwards
+    good = MavlinkCodec(1, 1).encode(CommandAck(command=7))
+    assert any(i.record == CommandAck(command=7) for i in codec.feed(b"\x00" * 300 + good + good))
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(-90, 90), st.floats(-180, 180), st.floats(-1000, 10000), st.floats(-300, 300), st.floats(0, 359.99))
+def test_global_position_round_trip_within_resolution(lat, lon, alt, vn, hdg):
+    back = round_trip(GlobalPositionInt(lat_deg=lat, lon_deg=lon, alt_m=alt, velocity_north_m_s=vn, heading_deg=hdg))
+    assert back.lat_deg == pytest.approx(lat, abs=0.6e-7)
+    assert back.alt_m == pytest.approx(alt, abs=0.6e-3)
+    assert back.velocity_north_m_s == pytest.approx(vn, abs=0.006)
+    assert back.heading_deg == pytest.approx(round(hdg * 100) / 100 if hdg < 359.995 else 359.99, abs=0.006)
+
+
+def test_records_are_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        GlobalPositionInt().lat_deg = 1.0
