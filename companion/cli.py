@@ -1,0 +1,148 @@
+"""``companion``: the command line.
+
+    companion simulate SCENARIO.toml [--resolver NAME] [--plot OUT.png] [--trace DIR]
+    companion evaluate ENCOUNTERS.jsonl [--resolver NAME[,NAME...]] [--trace DIR] [--json OUT]
+                                        [--plot OUT.png] [--workers N]
+    companion encounters generate --n N --seed S -o FILE
+
+Bad input ends with one line on stderr naming the file, the key and the reason, and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+from companion.scenario import RESOLVER_MODES, ScenarioError, load_encounters, load_scenario
+
+
+def _resolver_list(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    for name in names:
+        if name not in RESOLVER_MODES:
+            raise argparse.ArgumentTypeError(f"unknown resolver {name!r} (known: {', '.join(RESOLVER_MODES)})")
+    return names
+
+
+def _resolver(text: str) -> str:
+    names = _resolver_list(text)
+    if len(names) != 1:
+        raise argparse.ArgumentTypeError("give exactly one resolver")
+    return names[0]
+
+
+def cmd_simulate(args) -> int:
+    from companion.core.metrics import outcome
+    from companion.core.simulate import simulate
+    from companion.traces import write_trace
+
+    if args.id is not None:
+        scenario = next((s for s in load_encounters(args.scenario) if s.id == args.id), None)
+        if scenario is None:
+            raise ScenarioError(args.scenario, "id", f"no encounter with id {args.id!r}")
+    else:
+        scenario = load_scenario(args.scenario)
+    name = args.resolver or scenario.resolver.mode
+    trace = simulate(scenario, name)
+    result = outcome(scenario, trace, name)
+    sep = "n/a" if result.min_separation_m is None else f"{result.min_separation_m:.1f}"
+    print(f"{scenario.id} [{name}] min_separation_m={sep} los={result.los} nmac={result.nmac} "
+          f"reached={result.reached} extra_path={100 * result.extra_path:.2f}% avoidance_s={result.avoidance_s:.1f} "
+          f"heading_reversals={result.heading_reversals} duration_s={result.duration_s:.1f}")
+    if args.trace:
+        path = write_trace(Path(args.trace) / f"{args.id or Path(args.scenario).stem}.csv", trace.t_s, trace.own_nea_m,
+                           trace.intruder_nea_m)
+        print(f"trace: {path}")
+    if args.plot:
+        from companion.plots import plot_trajectory
+
+        print(f"plot: {plot_trajectory(scenario, trace, name, args.plot, result)}")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from companion.evaluate import format_table, outcomes_json, run_all, summarise
+
+    scenarios = load_encounters(args.encounters)
+    if not scenarios:
+        raise ScenarioError(args.encounters, "<file>", "holds no encounters")
+    outcomes_by_resolver = defaultdict(list)
+    for name in args.resolver or [None]:
+        trace_dir = None
+        if args.trace:
+            trace_dir = Path(args.trace) / name if args.resolver and len(args.resolver) > 1 else Path(args.trace)
+        for result in run_all(scenarios, name, trace_dir, args.workers, progress=not args.quiet):
+            outcomes_by_resolver[result.resolver].append(result)
+    summaries = {name: summarise(v) for name, v in outcomes_by_resolver.items()}
+    print(format_table(summaries))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(outcomes_json(outcomes_by_resolver, summaries), indent=1))
+        print(f"json: {args.json}")
+    if args.plot:
+        from companion.plots import plot_evaluation
+
+        print(f"plot: {plot_evaluation(summaries, outcomes_by_resolver, args.plot)}")
+    return 0
+
+
+def cmd_generate(args) -> int:
+    from companion.encounters import generate
+
+    encounters = generate(args.n, args.seed)
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("".join(json.dumps(e) + "\n" for e in encounters))
+    print(f"wrote {len(encounters)} encounters to {out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="companion", description="Detect-and-avoid companion for UAVs.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("simulate", help="fly one scenario in fast time and plot it")
+    p.add_argument("scenario", help="a TOML scenario, or an encounter set with --id")
+    p.add_argument("--id", help="the encounter to fly from a JSON Lines encounter set")
+    p.add_argument("--resolver", type=_resolver, help=f"one of {', '.join(RESOLVER_MODES)} (default: the scenario's)")
+    p.add_argument("--plot", metavar="OUT.png")
+    p.add_argument("--trace", metavar="DIR")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("evaluate", help="fly an encounter set in fast time and summarise the outcomes")
+    p.add_argument("encounters")
+    p.add_argument("--resolver", type=_resolver_list,
+                   help="a resolver or a comma-separated list, compared side by side (default: each encounter's)")
+    p.add_argument("--trace", metavar="DIR", help="write DIR/<id>.csv (DIR/<resolver>/<id>.csv for several)")
+    p.add_argument("--json", metavar="OUT")
+    p.add_argument("--plot", metavar="OUT.png")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("encounters", help="encounter sets")
+    enc = p.add_subparsers(dest="action", required=True)
+    g = enc.add_parser("generate", help="write a mixed random encounter set (JSON Lines)")
+    g.add_argument("--n", type=int, required=True)
+    g.add_argument("--seed", type=int, required=True)
+    g.add_argument("-o", "--output", required=True)
+    g.set_defaults(func=cmd_generate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ScenarioError as exc:
+        print(f"companion: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""Encounter outcomes computed from a trace alone (positions over time).
+
+Definitions (issue 2):
+* separation: horizontal distance to intruders within ``CO_ALTITUDE_M`` vertically;
+* LoS: the ownship inside an intruder's r1/r2 ellipse (margin excluded) while
+  within ``CO_ALTITUDE_M`` vertically;
+* NMAC: closer than ``NMAC_HORIZONTAL_M`` horizontally and ``NMAC_VERTICAL_M`` vertically;
+* extra path: (path flown + what is left to the final waypoint) / route length - 1;
+* heading reversals: how often the turn direction changes between turns of
+  more than ``TURN_DEADBAND_RAD_S`` (a weave left-right-left counts 2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.core.geometry import wrap_angle
+
+CO_ALTITUDE_M = 100.0
+NMAC_HORIZONTAL_M = 15.0
+NMAC_VERTICAL_M = 10.0
+TURN_DEADBAND_RAD_S = math.radians(1.0)
+
+
+@dataclass(frozen=True)
+class Outcome:
+    id: str
+    category: str
+    resolver: str
+    min_separation_m: float | None  # None: never co-altitude with any intruder
+    los: bool
+    nmac: bool
+    reached: bool
+    extra_path: float
+    avoidance_s: float
+    heading_reversals: int
+    duration_s: float
+
+
+def heading_reversals(heading_rad: np.ndarray, dt_s: float) -> int:
+    rate = wrap_angle(np.diff(heading_rad)) / dt_s
+    signs = np.sign(rate[np.abs(rate) > TURN_DEADBAND_RAD_S])
+    return int(np.count_nonzero(signs[1:] != signs[:-1]))
+
+
+def outcome(scenario, trace, resolver: str) -> Outcome:
+    own = trace.own_nea_m
+    intr = trace.intruder_nea_m
+    min_sep = None
+    los = nmac = False
+    if intr.shape[1]:
+        d_ne = own[:, None, :2] - intr[:, :, :2]  # (T, N, 2) ownship relative to intruder
+        horizontal = np.hypot(d_ne[..., 0], d_ne[..., 1])
+        vertical = np.abs(own[:, None, 2] - intr[:, :, 2])
+        co_alt = vertical < CO_ALTITUDE_M
+        if co_alt.any():
+            min_sep = float(horizontal[co_alt].min())
+        v = np.array([[i.velocity_north_m_s, i.velocity_east_m_s] for i in scenario.intruders])
+        course = np.arctan2(v[:, 1], v[:, 0])  # a stationary intruder's zone lies north-south
+        along = d_ne[..., 0] * np.cos(course) + d_ne[..., 1] * np.sin(course)
+        across = -d_ne[..., 0] * np.sin(course) + d_ne[..., 1] * np.cos(course)
+        inside = (along / scenario.zone.r1_m) ** 2 + (across / scenario.zone.r2_m) ** 2 <= 1.0
+        los = bool((inside & co_alt).any())
+        nmac = bool(((horizontal < NMAC_HORIZONTAL_M) & (vertical < NMAC_VERTICAL_M)).any())
+    steps = np.diff(own[:, :2], axis=0)
+    flown = float(np.hypot(steps[:, 0], steps[:, 1]).sum())
+    final = scenario.ownship.waypoints[-1]
+    remaining = math.hypot(final.north_m - own[-1, 0], final.east_m - own[-1, 1])
+    route = scenario.route_length_m()
+    extra = (flown + remaining) / route - 1.0 if route > 0 else 0.0
+    return Outcome(
+        id=scenario.id, category=scenario.category, resolver=resolver, min_separation_m=min_sep,
+        los=los, nmac=nmac, reached=trace.reached, extra_path=extra,
+        avoidance_s=float(trace.avoiding.sum() * trace.dt_s),
+        heading_reversals=heading_reversals(trace.own_heading_rad, trace.dt_s),
+        duration_s=float(trace.t_s[-1]),
+    )
