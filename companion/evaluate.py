@@ -17,40 +17,47 @@ import numpy as np
 from tqdm import tqdm
 
 from companion.core.metrics import Outcome, outcome
-from companion.core.simulate import simulate
+from companion.core.simulate import simulate_batch
 from companion.traces import write_trace
 
 
-def run_one(job: tuple) -> Outcome:
-    scenario, resolver, trace_dir = job
-    name = resolver or scenario.resolver.mode
-    trace = simulate(scenario, name)
-    if trace_dir is not None:
-        write_trace(Path(trace_dir) / f"{scenario.id}.csv", trace.t_s, trace.own_nea_m, trace.intruder_nea_m)
-    return outcome(scenario, trace, name)
+#: Encounters flown in lockstep per batch: large enough to amortise numpy's per-call
+#: cost, small enough to keep every worker busy and the progress bar moving.
+BATCH = 64
+
+
+def run_batch(job: tuple) -> list[Outcome]:
+    scenarios, resolver, trace_dir = job
+    traces = simulate_batch(scenarios, resolver)
+    results = []
+    for scenario, trace in zip(scenarios, traces):
+        if trace_dir is not None:
+            write_trace(Path(trace_dir) / f"{scenario.id}.csv", trace.t_s, trace.own_nea_m, trace.intruder_nea_m)
+        results.append(outcome(scenario, trace, resolver or scenario.resolver.mode))
+    return results
 
 
 def run_all(scenarios, resolver: str | None, trace_dir: str | Path | None = None, workers: int | None = None,
             progress: bool = True, label: str = "") -> list[Outcome]:
     """Outcomes in input order; ``resolver=None`` uses each scenario's own mode."""
-    jobs = [(s, resolver, trace_dir) for s in scenarios]
     workers = workers or os.cpu_count() or 1
-    bar = tqdm(total=len(jobs), desc=label or resolver or "evaluate", unit="enc", disable=not progress,
+    size = max(1, min(BATCH, -(-len(scenarios) // workers)))
+    jobs = [(scenarios[i:i + size], resolver, trace_dir) for i in range(0, len(scenarios), size)]
+    bar = tqdm(total=len(scenarios), desc=label or resolver or "evaluate", unit="enc", disable=not progress,
                dynamic_ncols=True)
+    results: list[Outcome] = []
     try:
-        if workers == 1 or len(jobs) < 8:
-            results = []
-            for job in jobs:
-                results.append(run_one(job))
-                bar.update()
+        if workers == 1 or len(jobs) == 1:
+            batches = map(run_batch, jobs)
+            for batch in batches:
+                results += batch
+                bar.update(len(batch))
             return results
-        chunk = max(1, min(32, len(jobs) // (workers * 4)))
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            results = []
-            for result in pool.map(run_one, jobs, chunksize=chunk):
-                results.append(result)
-                bar.update()
-            return results
+            for batch in pool.map(run_batch, jobs):
+                results += batch
+                bar.update(len(batch))
+        return results
     finally:
         bar.close()
 

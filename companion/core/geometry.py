@@ -196,14 +196,20 @@ def ray_entry_time(zones: EllipseZones, start_ne_m: np.ndarray, velocity_ne_m_s:
     """
     p = zones.to_zone_frame(start_ne_m)
     v = zones.to_zone_frame(velocity_ne_m_s)
-    a = (v**2).sum(-1)
-    half_b = (p * v).sum(-1)
-    c = (p**2).sum(-1) - 1.0
-    disc = half_b**2 - a * c
+    return unit_disc_entry_time(p[..., 0], p[..., 1], v[..., 0], v[..., 1])
+
+
+def unit_disc_entry_time(pu, pw, vu, vw) -> np.ndarray:
+    """:func:`ray_entry_time` on zone-frame components: start ``(pu, pw)``, velocity ``(vu, vw)``."""
+    a = vu * vu + vw * vw
+    half_b = pu * vu + pw * vw
+    c = pu * pu + pw * pw - 1.0
+    disc = half_b * half_b - a * c
     with np.errstate(divide="ignore", invalid="ignore"):
         t_in = (-half_b - np.sqrt(np.maximum(disc, 0.0))) / a
-    outside_hit = (c > 0) & (disc > 0) & (half_b < 0) & (a > 0)
-    inside_staying = (c <= 0) & (half_b < 0)
+    approaching = half_b < 0
+    outside_hit = (c > 0) & (disc > 0) & approaching & (a > 0)
+    inside_staying = (c <= 0) & approaching
     return np.where(outside_hit, t_in, np.where(inside_staying, 0.0, np.inf))
 
 
@@ -214,8 +220,9 @@ def vertical_threat(own_alt_m, intruder_alt_m, vertical_separation_m, own_climb_
     With ``horizon_s = 0`` this is the plain gate on the current altitude difference.
     """
     dz = np.asarray(intruder_alt_m, dtype=float) - own_alt_m
-    dvz = np.asarray(intruder_climb_m_s, dtype=float) - own_climb_m_s
-    dz_end = dz + dvz * horizon_s
-    crosses = np.sign(dz) != np.sign(dz_end)
-    closest = np.where(crosses, 0.0, np.minimum(np.abs(dz), np.abs(dz_end)))
+    if horizon_s == 0.0:
+        return np.abs(dz) <= vertical_separation_m
+    dz_end = dz + (np.asarray(intruder_climb_m_s, dtype=float) - own_climb_m_s) * horizon_s
+    # Linear in time: the closest approach is an end point, or zero if the sign changes.
+    closest = np.where(dz * dz_end <= 0.0, 0.0, np.minimum(np.abs(dz), np.abs(dz_end)))
     return closest <= vertical_separation_m

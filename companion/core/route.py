@@ -13,66 +13,68 @@ A turn-rate-limited vehicle cannot reach a point inside its turning circle by
 turning towards it: it would orbit. When the target lies inside the circle on
 the side the vehicle would turn, it holds its heading until the point is
 reachable, then turns (a loop-back, as an autopilot does).
+
+Vectorised over E routes (padded to the longest; ``count`` says how many
+waypoints each has); one route is a batch of one.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+
+import numpy as np
 
 
 @dataclass(frozen=True)
-class RouteFollower:
-    start_ne_m: tuple[float, float]
-    waypoints_ne_m: tuple[tuple[float, float], ...]
+class Routes:
+    start_ne_m: np.ndarray  # (E, 2)
+    waypoints_ne_m: np.ndarray  # (E, W, 2), padded by repeating the last
+    count: np.ndarray  # (E,)
     mode: str = "leg"  # "leg" or "direct"
     lookahead_m: float = 400.0
     acceptance_m: float = 30.0
 
-    def leg_start(self, index: int) -> tuple[float, float]:
-        return self.start_ne_m if index == 0 else self.waypoints_ne_m[index - 1]
+    @classmethod
+    def from_lists(cls, starts, waypoint_lists, **kwargs) -> "Routes":
+        width = max(len(w) for w in waypoint_lists)
+        padded = np.array([list(w) + [w[-1]] * (width - len(w)) for w in waypoint_lists], dtype=float)
+        return cls(np.asarray(starts, dtype=float).reshape(-1, 2), padded.reshape(len(waypoint_lists), width, 2),
+                   np.array([len(w) for w in waypoint_lists]), **kwargs)
 
-    def advance(self, north_m: float, east_m: float, index: int) -> int:
-        """The index of the waypoint to fly to, after passing any reached ones."""
-        last = len(self.waypoints_ne_m) - 1
-        while index < last:
-            (sn, se), (wn, we) = self.leg_start(index), self.waypoints_ne_m[index]
-            leg_n, leg_e = wn - sn, we - se
-            leg_len = math.hypot(leg_n, leg_e)
-            beyond = leg_len > 0 and ((north_m - wn) * leg_n + (east_m - we) * leg_e) > 0
-            if math.hypot(north_m - wn, east_m - we) <= self.acceptance_m or beyond:
-                index += 1
-            else:
-                break
-        return index
+    def _leg(self, index):
+        rows = np.arange(len(index))
+        end = self.waypoints_ne_m[rows, index]
+        start = np.where((index == 0)[:, None], self.start_ne_m, self.waypoints_ne_m[rows, np.maximum(index - 1, 0)])
+        return start, end
 
-    def target_point(self, north_m: float, east_m: float, index: int) -> tuple[float, float]:
-        wn, we = self.waypoints_ne_m[index]
+    def advance(self, position_ne_m: np.ndarray, index: np.ndarray) -> np.ndarray:
+        """The waypoint to fly to, after passing a reached one (at most one per call)."""
+        start, end = self._leg(index)
+        leg = end - start
+        beyond = (np.einsum("ek,ek->e", position_ne_m - end, leg) > 0) & (np.einsum("ek,ek->e", leg, leg) > 0)
+        near = np.hypot(*(position_ne_m - end).T) <= self.acceptance_m
+        return np.where((index < self.count - 1) & (near | beyond), index + 1, index)
+
+    def target_point(self, position_ne_m: np.ndarray, index: np.ndarray) -> np.ndarray:
+        start, end = self._leg(index)
         if self.mode == "direct":
-            return wn, we
-        sn, se = self.leg_start(index)
-        leg_n, leg_e = wn - sn, we - se
-        leg_len = math.hypot(leg_n, leg_e)
-        if leg_len < 1e-9:
-            return wn, we
-        un, ue = leg_n / leg_len, leg_e / leg_len
-        along = (north_m - sn) * un + (east_m - se) * ue
-        ahead = along + self.lookahead_m
-        if ahead >= leg_len:
-            return wn, we
-        return sn + un * ahead, se + ue * ahead
+            return end
+        leg = end - start
+        length = np.hypot(leg[:, 0], leg[:, 1])
+        unit = leg / np.where(length > 1e-9, length, 1.0)[:, None]
+        ahead = np.einsum("ek,ek->e", position_ne_m - start, unit) + self.lookahead_m
+        carrot = start + unit * ahead[:, None]
+        return np.where((ahead >= length)[:, None], end, carrot)
 
-    def heading(self, north_m: float, east_m: float, heading_rad: float, index: int,
-                turn_radius_m: float) -> float:
-        """The heading to fly now towards ``waypoints[index]``."""
-        tn, te = self.target_point(north_m, east_m, index)
-        dn, de = tn - north_m, te - east_m
-        desired = math.atan2(de, dn)
-        turn = (desired - heading_rad + math.pi) % (2.0 * math.pi) - math.pi
-        if abs(turn) > 1e-3 and math.hypot(dn, de) < 2.0 * turn_radius_m:
-            side = 1.0 if turn > 0 else -1.0  # +1: clockwise (right) turn
-            cn = north_m - side * turn_radius_m * math.sin(heading_rad)
-            ce = east_m + side * turn_radius_m * math.cos(heading_rad)
-            if math.hypot(tn - cn, te - ce) < turn_radius_m:
-                return heading_rad
-        return desired
+    def heading(self, position_ne_m: np.ndarray, heading_rad: np.ndarray, index: np.ndarray,
+                turn_radius_m: np.ndarray) -> np.ndarray:
+        """The heading to fly now towards ``waypoints[index]``, (E,)."""
+        target = self.target_point(position_ne_m, index)
+        d = target - position_ne_m
+        desired = np.arctan2(d[:, 1], d[:, 0])
+        turn = (desired - heading_rad + np.pi) % (2.0 * np.pi) - np.pi
+        side = np.where(turn > 0, 1.0, -1.0)  # +1: clockwise (right) turn
+        centre = position_ne_m + (side * turn_radius_m)[:, None] * np.stack([-np.sin(heading_rad),
+                                                                             np.cos(heading_rad)], axis=-1)
+        unreachable = (np.abs(turn) > 1e-3) & (np.hypot(*(target - centre).T) < turn_radius_m)
+        return np.where(unreachable, heading_rad, desired)

@@ -1,15 +1,18 @@
-"""Fast-time closed loop: a scenario flown by a vehicle model under a resolver.
+"""Fast-time closed loop: scenarios flown by vehicle models under a resolver.
 
 Theory of operation
 -------------------
-Time starts at 0 with the ownship at its start position, level at cruise
+Time starts at 0 with each ownship at its start position, level at cruise
 speed, headed for its first waypoint; intruders fly their constant velocity.
 Each step the route follower gives the route's heading, the resolver turns it
 into a decision from the traffic at that instant, and the vehicle model flies
-the setpoint for one step. The loop stops when the ownship is within
-``REACHED_M`` of the final waypoint or at the time limit. Deterministic: no
-clocks, no randomness, no I/O. The trace it returns is what the metrics and
-the plots read.
+the setpoint for one step. An encounter stops when its ownship is within
+``REACHED_M`` of the final waypoint or at its time limit.
+
+Encounters that share resolver settings and time step are flown in lockstep
+as one batch (arrays over encounters), which is what makes the evaluation
+fast; the outcome of each is the same as flying it alone. Deterministic: no
+clocks, no randomness, no I/O.
 """
 
 from __future__ import annotations
@@ -20,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.core.resolvers import OwnshipKinematics, ResolverParams, RouteTarget, Traffic, make_resolver
-from companion.core.route import RouteFollower
-from companion.core.vehicle import Setpoint, level_flight_state
+from companion.core.route import Routes
+from companion.core.vehicle import Setpoint, VehicleLimits, VehicleState, level_flight_state, step_arrays
 
 REACHED_M = 30.0
 
@@ -47,65 +50,107 @@ def resolver_params(scenario) -> ResolverParams:
 
 
 def simulate(scenario, resolver_name: str | None = None) -> Trace:
-    """Fly ``scenario`` (a :class:`companion.scenario.Scenario`) with the named resolver."""
-    name = resolver_name or scenario.resolver.mode
-    resolver = make_resolver(name, resolver_params(scenario))
-    own_spec = scenario.ownship
-    model = own_spec.model()
-    dt = scenario.simulation.dt_s
-    steps = int(math.ceil(scenario.time_limit_s() / dt)) + 1
+    """Fly one scenario (a :class:`companion.scenario.Scenario`) with the named resolver."""
+    return simulate_batch([scenario], resolver_name)[0]
 
-    waypoints = tuple((w.north_m, w.east_m) for w in own_spec.waypoints)
-    route = RouteFollower((own_spec.north_m, own_spec.east_m), waypoints,
-                          mode="direct" if name == "paper" else "leg")
-    speed = own_spec.speed_m_s
-    turn_rate = model.turn_rate_limit_rad_s()
+
+def simulate_batch(scenarios, resolver_name: str | None = None) -> list[Trace]:
+    """Fly scenarios in lockstep; groups of equal settings share one batch."""
+    groups: dict[tuple, list[int]] = {}
+    for i, s in enumerate(scenarios):
+        name = resolver_name or s.resolver.mode
+        groups.setdefault((name, resolver_params(s), s.simulation.dt_s), []).append(i)
+    traces: list[Trace | None] = [None] * len(scenarios)
+    for (name, params, dt), members in groups.items():
+        for i, trace in zip(members, _fly(name, params, dt, [scenarios[i] for i in members])):
+            traces[i] = trace
+    return traces
+
+
+def _where_state(mask, new: VehicleState, old: VehicleState) -> VehicleState:
+    return VehicleState(*(np.where(mask, getattr(new, f), getattr(old, f)) for f in VehicleState.__slots__))
+
+
+def _fly(name: str, params: ResolverParams, dt: float, scenarios) -> list[Trace]:
+    resolver = make_resolver(name, params)
+    e = len(scenarios)
+    owns = [s.ownship for s in scenarios]
+    limits = VehicleLimits.stack([o.model().limits() for o in owns])
+    speed = limits.speed_m_s.astype(float)
+    turn_rate = limits.turn_rate_limit_rad_s().astype(float)
     turn_radius = speed / turn_rate
-    final = own_spec.waypoints[-1]
+    routes = Routes.from_lists([(o.north_m, o.east_m) for o in owns],
+                               [[(w.north_m, w.east_m) for w in o.waypoints] for o in owns],
+                               mode="direct" if name == "paper" else "leg")
+    wp_alt = np.array([[w.alt_m for w in o.waypoints] + [o.waypoints[-1].alt_m] * (routes.waypoints_ne_m.shape[1]
+                                                                                   - len(o.waypoints))
+                       for o in owns])
+    final = np.array([[o.waypoints[-1].north_m, o.waypoints[-1].east_m, o.waypoints[-1].alt_m] for o in owns])
+    limit_steps = np.array([int(math.ceil(s.time_limit_s() / dt)) + 1 for s in scenarios])
+    steps = int(limit_steps.max())
 
-    intruders = scenario.intruders
-    n = len(intruders)
-    p0 = np.array([[i.north_m, i.east_m, i.alt_m] for i in intruders], dtype=float).reshape(n, 3)
-    v = np.array([[i.velocity_north_m_s, i.velocity_east_m_s, i.velocity_up_m_s] for i in intruders],
-                 dtype=float).reshape(n, 3)
-    t_all = np.arange(steps) * dt
-    intr_all = p0[None, :, :] + t_all[:, None, None] * v[None, :, :]
-    vel_ne, climb = v[:, :2].copy(), v[:, 2].copy()
+    n = max(1, max(len(s.intruders) for s in scenarios))
+    p0 = np.zeros((e, n, 3))
+    v = np.zeros((e, n, 3))
+    valid = np.zeros((e, n), bool)
+    for i, s in enumerate(scenarios):
+        for j, intr in enumerate(s.intruders):
+            p0[i, j] = (intr.north_m, intr.east_m, intr.alt_m)
+            v[i, j] = (intr.velocity_north_m_s, intr.velocity_east_m_s, intr.velocity_up_m_s)
+            valid[i, j] = True
+    vel_ne, climb = v[..., :2], v[..., 2]
 
-    first = own_spec.waypoints[0]
-    state = level_flight_state(own_spec.north_m, own_spec.east_m, own_spec.alt_m,
-                               math.atan2(first.east_m - own_spec.east_m, first.north_m - own_spec.north_m), speed)
-    resolver_state = resolver.initial_state()
-    own = np.empty((steps, 3))
-    heading = np.empty(steps)
-    avoiding = np.zeros(steps, dtype=bool)
-    aim = np.full((steps, 2), np.nan)
-    index = 0
-    reached = False
-    last = 0
+    first = routes.waypoints_ne_m[:, 0]
+    start = routes.start_ne_m
+    state = level_flight_state(start[:, 0], start[:, 1], np.array([o.alt_m for o in owns], dtype=float),
+                               np.arctan2(first[:, 1] - start[:, 1], first[:, 0] - start[:, 0]), speed)
+    resolver_state = resolver.initial_state(e)
+    own = np.zeros((steps, e, 3))
+    heading = np.zeros((steps, e))
+    avoiding = np.zeros((steps, e), bool)
+    aim = np.full((steps, e, 2), np.nan)
+    index = np.zeros(e, int)
+    active = np.ones(e, bool)
+    reached = np.zeros(e, bool)
+    rows_used = np.zeros(e, int)
+    rows_all = np.arange(e)
     for k in range(steps):
-        own[k] = (state.north_m, state.east_m, state.alt_m)
+        own[k, :, 0], own[k, :, 1], own[k, :, 2] = state.north_m, state.east_m, state.alt_m
         heading[k] = state.heading_rad
-        last = k
-        if math.dist((state.north_m, state.east_m, state.alt_m), (final.north_m, final.east_m, final.alt_m)) <= REACHED_M:
-            reached = True
+        rows_used[active] = k + 1
+        pos = np.stack([state.north_m, state.east_m], axis=-1)
+        arrived = active & (np.linalg.norm(own[k] - final, axis=1) <= REACHED_M)
+        reached |= arrived
+        active &= ~arrived & (k < limit_steps - 1)
+        if not active.any():
             break
-        if k == steps - 1:
-            break
-        index = route.advance(state.north_m, state.east_m, index)
-        wp = own_spec.waypoints[index]
-        desired = route.heading(state.north_m, state.east_m, state.heading_rad, index, turn_radius)
-        kin = OwnshipKinematics(
-            np.array([state.north_m, state.east_m]), state.alt_m,
-            np.array([state.velocity_north_m_s, state.velocity_east_m_s]), state.velocity_up_m_s,
-            state.heading_rad, speed, turn_rate)
-        traffic = Traffic(intr_all[k, :, :2], intr_all[k, :, 2], vel_ne, climb)
-        decision, resolver_state = resolver.decide(kin, traffic, RouteTarget(desired, np.array([wp.north_m, wp.east_m])),
-                                                   resolver_state)
-        avoiding[k] = decision.avoiding
-        if decision.aim_ne_m is not None:
-            aim[k] = decision.aim_ne_m
-        state = model.step(state, Setpoint(decision.heading_rad, speed, wp.alt_m), dt)
-    rows = last + 1
-    return Trace(t_all[:rows], own[:rows], heading[:rows], intr_all[:rows], avoiding[:rows], aim[:rows],
-                 reached, dt)
+        act = np.flatnonzero(active)
+        index[act] = routes.advance(pos, index)[act]
+        desired = routes.heading(pos, state.heading_rad, index, turn_radius)
+        t = k * dt
+        kin = OwnshipKinematics(pos[act], state.alt_m[act], np.stack([state.velocity_north_m_s,
+                                                                      state.velocity_east_m_s], axis=-1)[act],
+                                state.velocity_up_m_s[act], state.heading_rad[act], speed[act], turn_rate[act])
+        traffic = Traffic(p0[act, :, :2] + vel_ne[act] * t, p0[act, :, 2] + climb[act] * t, vel_ne[act], climb[act],
+                          valid[act])
+        wp = routes.waypoints_ne_m[rows_all, index]
+        decision, new_state = resolver.decide_batch(kin, traffic, RouteTarget(desired[act], wp[act]),
+                                                    resolver_state.take(act))
+        resolver_state = resolver_state.put(act, new_state)
+        avoiding[k, act] = decision.avoiding
+        aim[k, act] = decision.aim_ne_m
+        course = np.array(desired)
+        course[act] = decision.heading_rad
+        new = step_arrays(state, Setpoint(course, speed, wp_alt[rows_all, index]), limits, dt)
+        state = _where_state(active, new, state)
+
+    traces = []
+    t_all = np.arange(steps) * dt
+    for i, s in enumerate(scenarios):
+        rows = rows_used[i]
+        m = len(s.intruders)
+        t = t_all[:rows]
+        intr = p0[i, None, :m] + t[:, None, None] * v[i, None, :m]
+        traces.append(Trace(t, own[:rows, i].copy(), heading[:rows, i].copy(), intr, avoiding[:rows, i].copy(),
+                            aim[:rows, i].copy(), bool(reached[i]), dt))
+    return traces

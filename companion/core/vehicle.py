@@ -7,22 +7,30 @@ time step, and returns the next state within the vehicle's limits. ``plane``
 flies at constant airspeed and turns at a bounded rate along exact circular
 arcs; ``copter`` accelerates its horizontal velocity towards the commanded one
 with bounded acceleration and speed. Both climb towards the commanded altitude
-at a bounded rate. No wind, no clocks, no I/O: the fast-time evaluator and
-sim_bridge both step these models.
+at a bounded rate. No wind, no clocks, no I/O.
+
+The arithmetic lives once, in :func:`step_arrays`, written in numpy so that it
+steps one vehicle (floats) or a batch of them (arrays, planes and copters
+mixed) alike: the fast-time evaluator steps hundreds of encounters in lockstep,
+sim_bridge steps one vehicle through :meth:`PlaneModel.step` /
+:meth:`CopterModel.step`.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
-#: Altitude error (m) per m/s of commanded climb: a first-order altitude hold.
+import numpy as np
+
+#: Commanded climb rate per metre of altitude error: a first-order altitude hold.
 ALTITUDE_GAIN_1_S = 0.5
 
 
 @dataclass(frozen=True, slots=True)
 class VehicleState:
-    """Ownship state in the local frame; altitude is up, above the origin."""
+    """Ownship state in the local frame; altitude is up, above the origin.
+
+    Fields are floats for one vehicle, or arrays of shape (E,) for a batch."""
 
     north_m: float
     east_m: float
@@ -30,17 +38,18 @@ class VehicleState:
     velocity_north_m_s: float
     velocity_east_m_s: float
     velocity_up_m_s: float
-    heading_rad: float  # plane: course; copter: yaw (it flies its velocity, yaw follows)
+    heading_rad: float  # plane: course; copter: the course it flies (yaw follows it)
 
     @property
-    def ground_speed_m_s(self) -> float:
-        return math.hypot(self.velocity_north_m_s, self.velocity_east_m_s)
+    def ground_speed_m_s(self):
+        return np.hypot(self.velocity_north_m_s, self.velocity_east_m_s)
 
     @property
-    def course_rad(self) -> float:
-        if self.ground_speed_m_s < 1e-6:
-            return self.heading_rad
-        return math.atan2(self.velocity_east_m_s, self.velocity_north_m_s)
+    def course_rad(self):
+        """The direction of motion; the heading when (nearly) still."""
+        course = np.where(self.ground_speed_m_s > 1e-6, np.arctan2(self.velocity_east_m_s, self.velocity_north_m_s),
+                          self.heading_rad)
+        return float(course) if course.ndim == 0 else course
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,20 +61,78 @@ class Setpoint:
     alt_m: float
 
 
-def level_flight_state(north_m: float, east_m: float, alt_m: float, heading_rad: float,
-                       speed_m_s: float) -> VehicleState:
+@dataclass(frozen=True)
+class VehicleLimits:
+    """The limits of one vehicle (floats) or a batch (arrays of shape (E,))."""
+
+    is_copter: bool | np.ndarray
+    speed_m_s: float | np.ndarray
+    max_turn_rate_rad_s: float | np.ndarray  # planes
+    max_accel_m_s2: float | np.ndarray  # copters
+    max_climb_rate_m_s: float | np.ndarray
+
+    def turn_rate_limit_rad_s(self):
+        # At full speed a copter turns as fast as its lateral acceleration allows.
+        return np.where(self.is_copter, self.max_accel_m_s2 / self.speed_m_s, self.max_turn_rate_rad_s)
+
+    @classmethod
+    def stack(cls, limits: list["VehicleLimits"]) -> "VehicleLimits":
+        return cls(*(np.array([getattr(v, f) for v in limits]) for f in
+                     ("is_copter", "speed_m_s", "max_turn_rate_rad_s", "max_accel_m_s2", "max_climb_rate_m_s")))
+
+
+def level_flight_state(north_m, east_m, alt_m, heading_rad, speed_m_s) -> VehicleState:
     """Flying level at ``speed_m_s`` on ``heading_rad``: how every scenario starts."""
-    return VehicleState(north_m, east_m, alt_m, speed_m_s * math.cos(heading_rad),
-                        speed_m_s * math.sin(heading_rad), 0.0, heading_rad)
+    return VehicleState(north_m, east_m, alt_m, speed_m_s * np.cos(heading_rad),
+                        speed_m_s * np.sin(heading_rad), 0.0 * np.asarray(speed_m_s), heading_rad)
 
 
-def _wrap(angle_rad: float) -> float:
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+def step_arrays(state: VehicleState, setpoint: Setpoint, limits: VehicleLimits, dt_s: float) -> VehicleState:
+    """One step of every vehicle; planes and copters picked by ``limits.is_copter``."""
+    climb = np.clip(ALTITUDE_GAIN_1_S * (setpoint.alt_m - state.alt_m), -limits.max_climb_rate_m_s,
+                    limits.max_climb_rate_m_s)
+
+    # Plane: bounded turn along an exact arc at constant speed.
+    turn = (setpoint.course_rad - state.heading_rad + np.pi) % (2.0 * np.pi) - np.pi
+    max_turn = limits.max_turn_rate_rad_s * dt_s
+    turn = np.clip(turn, -max_turn, max_turn)
+    h0 = state.heading_rad
+    h1 = h0 + turn
+    v = limits.speed_m_s
+    turning = np.abs(turn) > 1e-9
+    radius = v * dt_s / np.where(turning, turn, 1.0)
+    plane_dn = np.where(turning, radius * (np.sin(h1) - np.sin(h0)), v * dt_s * np.cos(h0))
+    plane_de = np.where(turning, radius * (np.cos(h0) - np.cos(h1)), v * dt_s * np.sin(h0))
+    h1 = (h1 + np.pi) % (2.0 * np.pi) - np.pi
+
+    # Copter: velocity towards the command, bounded acceleration and speed.
+    speed = np.clip(setpoint.speed_m_s, 0.0, limits.speed_m_s)
+    dvn = speed * np.cos(setpoint.course_rad) - state.velocity_north_m_s
+    dve = speed * np.sin(setpoint.course_rad) - state.velocity_east_m_s
+    dv = np.hypot(dvn, dve)
+    max_dv = limits.max_accel_m_s2 * dt_s
+    scale = np.where(dv > max_dv, max_dv / np.where(dv > 0, dv, 1.0), 1.0)
+    vn = state.velocity_north_m_s + dvn * scale
+    ve = state.velocity_east_m_s + dve * scale
+    copter_dn = 0.5 * (state.velocity_north_m_s + vn) * dt_s  # trapezoidal: exact for constant acceleration
+    copter_de = 0.5 * (state.velocity_east_m_s + ve) * dt_s
+    copter_h = np.where(np.hypot(vn, ve) > 1e-6, np.arctan2(ve, vn), state.heading_rad)
+
+    c = limits.is_copter
+    heading = np.where(c, copter_h, h1)
+    return VehicleState(
+        state.north_m + np.where(c, copter_dn, plane_dn),
+        state.east_m + np.where(c, copter_de, plane_de),
+        state.alt_m + climb * dt_s,
+        np.where(c, vn, v * np.cos(h1)),
+        np.where(c, ve, v * np.sin(h1)),
+        climb,
+        heading,
+    )
 
 
-def _climb_rate(state: VehicleState, target_alt_m: float, max_climb_m_s: float) -> float:
-    wanted = ALTITUDE_GAIN_1_S * (target_alt_m - state.alt_m)
-    return max(-max_climb_m_s, min(max_climb_m_s, wanted))
+def _as_float_state(state: VehicleState) -> VehicleState:
+    return VehicleState(*(float(getattr(state, f)) for f in VehicleState.__slots__))
 
 
 @dataclass(frozen=True)
@@ -76,27 +143,14 @@ class PlaneModel:
     max_turn_rate_rad_s: float
     max_climb_rate_m_s: float = 5.0
 
+    def limits(self) -> VehicleLimits:
+        return VehicleLimits(False, self.speed_m_s, self.max_turn_rate_rad_s, 0.0, self.max_climb_rate_m_s)
+
     def turn_rate_limit_rad_s(self) -> float:
         return self.max_turn_rate_rad_s
 
     def step(self, state: VehicleState, setpoint: Setpoint, dt_s: float) -> VehicleState:
-        turn = _wrap(setpoint.course_rad - state.heading_rad)
-        max_turn = self.max_turn_rate_rad_s * dt_s
-        turn = max(-max_turn, min(max_turn, turn))
-        h0, h1 = state.heading_rad, state.heading_rad + turn
-        v = self.speed_m_s
-        if abs(turn) > 1e-9:
-            radius = v * dt_s / turn  # signed: exact arc of constant turn rate
-            dn = radius * (math.sin(h1) - math.sin(h0))
-            de = radius * (math.cos(h0) - math.cos(h1))
-        else:
-            dn, de = v * dt_s * math.cos(h0), v * dt_s * math.sin(h0)
-        climb = _climb_rate(state, setpoint.alt_m, self.max_climb_rate_m_s)
-        h1 = _wrap(h1)
-        return VehicleState(
-            state.north_m + dn, state.east_m + de, state.alt_m + climb * dt_s,
-            v * math.cos(h1), v * math.sin(h1), climb, h1,
-        )
+        return _as_float_state(step_arrays(state, setpoint, self.limits(), dt_s))
 
 
 @dataclass(frozen=True)
@@ -107,30 +161,14 @@ class CopterModel:
     max_accel_m_s2: float = 3.0
     max_climb_rate_m_s: float = 3.0
 
+    def limits(self) -> VehicleLimits:
+        return VehicleLimits(True, self.speed_m_s, 0.0, self.max_accel_m_s2, self.max_climb_rate_m_s)
+
     def turn_rate_limit_rad_s(self) -> float:
-        # At full speed a copter turns as fast as its lateral acceleration allows.
         return self.max_accel_m_s2 / self.speed_m_s
 
     def step(self, state: VehicleState, setpoint: Setpoint, dt_s: float) -> VehicleState:
-        speed = max(0.0, min(self.speed_m_s, setpoint.speed_m_s))
-        want_n = speed * math.cos(setpoint.course_rad)
-        want_e = speed * math.sin(setpoint.course_rad)
-        dvn, dve = want_n - state.velocity_north_m_s, want_e - state.velocity_east_m_s
-        dv = math.hypot(dvn, dve)
-        max_dv = self.max_accel_m_s2 * dt_s
-        if dv > max_dv:
-            dvn, dve = dvn * max_dv / dv, dve * max_dv / dv
-        vn, ve = state.velocity_north_m_s + dvn, state.velocity_east_m_s + dve
-        climb = _climb_rate(state, setpoint.alt_m, self.max_climb_rate_m_s)
-        # Trapezoidal position update: exact for constant acceleration.
-        new = replace(
-            state,
-            north_m=state.north_m + 0.5 * (state.velocity_north_m_s + vn) * dt_s,
-            east_m=state.east_m + 0.5 * (state.velocity_east_m_s + ve) * dt_s,
-            alt_m=state.alt_m + climb * dt_s,
-            velocity_north_m_s=vn, velocity_east_m_s=ve, velocity_up_m_s=climb,
-        )
-        return replace(new, heading_rad=new.course_rad)
+        return _as_float_state(step_arrays(state, setpoint, self.limits(), dt_s))
 
 
 VehicleModel = PlaneModel | CopterModel

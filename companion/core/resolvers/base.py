@@ -1,68 +1,124 @@
-"""What every resolver takes and gives: kinematic snapshots in, a heading decision out.
+"""What every resolver takes and gives: kinematic snapshots in, heading decisions out.
 
-A resolver is a pure object: ``decide(own, traffic, route, state)`` returns a
-:class:`Decision` and the next state; the same inputs give the same outputs.
-State (which side we are passing on, whether we are avoiding) is passed in and
-returned rather than kept, so a caller can snapshot, replay or batch it.
+Theory of operation
+-------------------
+Resolvers are batch-native: every array carries a leading axis over E
+ownships (encounters flown in lockstep by the evaluator), and traffic a second
+axis over N intruder slots with a ``valid`` mask (encounters with fewer
+intruders leave slots empty). :meth:`BatchResolver.decide` wraps one ownship
+(arrays without the leading axis) as a batch of one, which is what the daemon
+calls.
+
+A resolver is pure: ``decide_batch(own, traffic, route, state)`` returns
+decisions and the next state; the same inputs give the same outputs. State
+(the side we pass on, whether we are avoiding) is passed in and returned
+rather than kept, so a caller can snapshot, replay or batch it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Protocol
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 
-@dataclass(frozen=True)
-class OwnshipKinematics:
-    """The ownship at the decision time, in the local NED frame (altitude up)."""
+class Batch:
+    """Row selection over the leading axis, for any dataclass of arrays."""
 
-    position_ne_m: np.ndarray  # (2,)
-    alt_m: float
-    velocity_ne_m_s: np.ndarray  # (2,)
-    climb_m_s: float
-    heading_rad: float
-    speed_m_s: float  # the speed the resolved course will be flown at
-    turn_rate_rad_s: float  # the vehicle's turn-rate limit at that speed
+    def take(self, rows):
+        """The batch of ``rows`` (an index array); itself when that is every row, as for one ownship."""
+        if len(rows) == self.size and rows[-1] == len(rows) - 1:
+            return self
+        return type(self)(*(np.asarray(getattr(self, f.name))[rows] for f in fields(self)))
 
+    @property
+    def size(self) -> int:
+        return len(getattr(self, fields(self)[0].name))
 
-@dataclass(frozen=True)
-class Traffic:
-    """N intruders projected to the decision time, as arrays over intruders."""
-
-    position_ne_m: np.ndarray  # (N, 2)
-    alt_m: np.ndarray  # (N,)
-    velocity_ne_m_s: np.ndarray  # (N, 2)
-    climb_m_s: np.ndarray  # (N,)
-
-    def __len__(self) -> int:
-        return self.position_ne_m.shape[0]
-
-    def subset(self, index: np.ndarray) -> "Traffic":
-        return Traffic(self.position_ne_m[index], self.alt_m[index], self.velocity_ne_m_s[index], self.climb_m_s[index])
+    def put(self, rows, other) -> "Batch":
+        """A copy with ``rows`` replaced by ``other``'s rows (``other`` itself when that is every row)."""
+        if len(rows) == self.size and rows[-1] == len(rows) - 1:
+            return other
+        values = []
+        for f in fields(self):
+            mine = np.array(getattr(self, f.name), copy=True)
+            mine[rows] = getattr(other, f.name)
+            values.append(mine)
+        return type(self)(*values)
 
     @classmethod
-    def empty(cls) -> "Traffic":
-        return cls(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros(0))
+    def one(cls, *values):
+        """A batch of one from unbatched values."""
+        return cls(*(np.asarray(v)[None, ...] for v in values))
 
 
 @dataclass(frozen=True)
-class RouteTarget:
+class OwnshipKinematics(Batch):
+    """Ownships at the decision time, local NED frame, altitude up. Shapes (E,) or (E, 2)."""
+
+    position_ne_m: np.ndarray  # (E, 2)
+    alt_m: np.ndarray  # (E,)
+    velocity_ne_m_s: np.ndarray  # (E, 2)
+    climb_m_s: np.ndarray  # (E,)
+    heading_rad: np.ndarray  # (E,)
+    speed_m_s: np.ndarray  # (E,) the speed the resolved course will be flown at
+    turn_rate_rad_s: np.ndarray  # (E,) the vehicle's turn-rate limit at that speed
+
+
+@dataclass(frozen=True)
+class Traffic(Batch):
+    """Intruders projected to the decision time: (E, N) slots, ``valid`` marks the filled ones."""
+
+    position_ne_m: np.ndarray  # (E, N, 2)
+    alt_m: np.ndarray  # (E, N)
+    velocity_ne_m_s: np.ndarray  # (E, N, 2)
+    climb_m_s: np.ndarray  # (E, N)
+    valid: np.ndarray | None = None  # (E, N) bool; None (one ownship only): all real
+
+    @property
+    def slots(self) -> int:
+        return self.alt_m.shape[1]
+
+    def columns(self, cols) -> "Traffic":
+        """Keep intruder slots ``cols`` (an index array over axis 1) in every row."""
+        if len(cols) == self.slots:
+            return self
+        return Traffic(self.position_ne_m[:, cols], self.alt_m[:, cols], self.velocity_ne_m_s[:, cols],
+                       self.climb_m_s[:, cols], self.valid[:, cols])
+
+
+@dataclass(frozen=True)
+class RouteTarget(Batch):
     """What the route asks for: the heading that follows it and the waypoint it leads to."""
 
-    desired_heading_rad: float
-    waypoint_ne_m: np.ndarray  # (2,)
+    desired_heading_rad: np.ndarray  # (E,)
+    waypoint_ne_m: np.ndarray  # (E, 2)
+
+
+@dataclass(frozen=True)
+class Decisions(Batch):
+    """Commanded headings; ``avoiding`` says whether each departs from the route's."""
+
+    heading_rad: np.ndarray  # (E,)
+    avoiding: np.ndarray  # (E,) bool
+    threat_index: np.ndarray  # (E,) the intruder slot that shaped it, -1 for none
+    aim_ne_m: np.ndarray  # (E, 2) a contact point aimed at (for plots), NaN for none
+
+    @classmethod
+    def follow_route(cls, route: RouteTarget) -> "Decisions":
+        e = route.desired_heading_rad.shape[0]
+        return cls(np.array(route.desired_heading_rad, dtype=float), np.zeros(e, bool), np.full(e, -1),
+                   np.full((e, 2), np.nan))
 
 
 @dataclass(frozen=True)
 class Decision:
-    """The commanded heading; ``avoiding`` says whether it departs from the route's."""
+    """One ownship's decision."""
 
     heading_rad: float
     avoiding: bool
-    threat_index: int = -1  # the intruder (index into Traffic) that shaped it, -1 for none
-    aim_ne_m: tuple[float, float] | None = None  # a contact point aimed at, for plots
+    threat_index: int = -1
+    aim_ne_m: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -78,32 +134,58 @@ class ResolverParams:
     unsafe_check: bool = True
 
 
-class Resolver(Protocol):
-    name: str
+@dataclass(frozen=True)
+class NoState(Batch):
+    """The state of a resolver that keeps none (one dummy column so rows can be taken)."""
 
-    def initial_state(self) -> Any: ...
+    rows: np.ndarray
 
-    def decide(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget,
-               state: Any) -> tuple[Decision, Any]: ...
-
-
-def in_detection_range(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams) -> np.ndarray:
-    """Intruders the sensors see and that are not vertically clear right now, (N,) bool."""
-    rel = traffic.position_ne_m - own.position_ne_m
-    horizontal = (rel * rel).sum(-1) <= params.detection_range_m**2
-    return horizontal & (np.abs(traffic.alt_m - own.alt_m) <= params.vertical_separation_m)
+    @classmethod
+    def initial(cls, e: int) -> "NoState":
+        return cls(np.zeros(e, bool))
 
 
-class NoneResolver:
-    """Flies the route and ignores traffic: the baseline."""
+class BatchResolver:
+    """Shared front: the one-ownship call the daemon makes, on top of ``decide_batch``."""
 
-    name = "none"
+    name = "?"
+    state_type: type = NoState
 
     def __init__(self, params: ResolverParams | None = None):
         self.params = params or ResolverParams()
 
-    def initial_state(self) -> None:
-        return None
+    def initial_state(self, e: int = 1):
+        return self.state_type.initial(e)
 
-    def decide(self, own, traffic, route, state):
-        return Decision(route.desired_heading_rad, False), state
+    def decide_batch(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget, state):
+        raise NotImplementedError
+
+    def decide(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget, state=None):
+        """One ownship: ``own``/``route`` fields without the batch axis, ``traffic`` (N, ...).
+
+        ``traffic.valid`` may be omitted (None): all N intruders are real."""
+        own_b = OwnshipKinematics.one(*(getattr(own, f.name) for f in fields(own)))
+        valid = traffic.valid if traffic.valid is not None else np.ones(np.shape(traffic.alt_m), bool)
+        traffic_b = Traffic.one(traffic.position_ne_m, traffic.alt_m, traffic.velocity_ne_m_s, traffic.climb_m_s,
+                                valid)
+        route_b = RouteTarget.one(route.desired_heading_rad, route.waypoint_ne_m)
+        d, state = self.decide_batch(own_b, traffic_b, route_b, state if state is not None else self.initial_state(1))
+        aim = None if np.isnan(d.aim_ne_m[0]).any() else (float(d.aim_ne_m[0, 0]), float(d.aim_ne_m[0, 1]))
+        return Decision(float(d.heading_rad[0]), bool(d.avoiding[0]), int(d.threat_index[0]), aim), state
+
+
+def in_detection_range(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams) -> np.ndarray:
+    """Intruders the sensors see and that are not vertically clear right now, (E, N) bool."""
+    rel = traffic.position_ne_m - own.position_ne_m[:, None, :]
+    horizontal = np.einsum("enk,enk->en", rel, rel) <= params.detection_range_m**2
+    vertical = np.abs(traffic.alt_m - own.alt_m[:, None]) <= params.vertical_separation_m
+    return horizontal & vertical & traffic.valid
+
+
+class NoneResolver(BatchResolver):
+    """Flies the route and ignores traffic: the baseline."""
+
+    name = "none"
+
+    def decide_batch(self, own, traffic, route, state):
+        return Decisions.follow_route(route), state

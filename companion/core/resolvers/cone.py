@@ -13,23 +13,24 @@ zone, so this is the paper's blocked-cone idea made exact and moving.
 * A heading is *blocked* when it enters any zone within ``lookahead_s``.
   The turn to reach it is priced in: the ownship is taken to hold its current
   velocity for half the time the turn takes (the chord of a rate-limited turn).
-* MONITOR: the route heading is free -> fly the route.
+* MONITOR: the route heading is free -> fly the route. This is checked first,
+  on the route heading alone, so monitoring costs one heading, not the fan.
 * AVOID: the route heading is blocked -> fly the free heading closest to it on
   one side. The side is chosen once per conflict (the smaller deviation, right
-  on a tie, as the rules of the air) and kept; it flips only when that side
-  has no free heading within ``progress_limit_deg`` of the route's (no
-  headway: escorting a parallel intruder, or boxed in). The last avoidance heading is kept while it is
-  free unless a heading ``settle_deg`` closer to the route's has come free:
-  the command moves in a few steps instead of dithering along the cone edge. While avoiding, the zones are inflated by
-  ``exit_inflation``, so the conflict ends only with some room to spare:
-  no chatter between AVOID and MONITOR.
-* When nothing is free (already boxed in), fly the heading that puts the
-  first entry furthest off.
+  on a tie, as the rules of the air) and kept; both sides are looked at again
+  only when the kept side has no free heading within ``progress_limit_deg`` of
+  the route's (no headway: escorting a parallel intruder, or boxed in). The
+  last avoidance heading is kept while it is free unless one ``settle_deg``
+  closer to the route's has come free: the command moves in a few steps
+  instead of dithering along the cone edge.
+* While avoiding, the zones are inflated by ``exit_inflation``, so a conflict
+  ends only with room to spare: no chatter between AVOID and MONITOR.
+* When nothing is free (boxed in), fly the heading whose first entry is latest.
 * Leaving AVOID hands back to the route follower, which rejoins the leg.
 
-All intruders are handled at once (an ``(N, H)`` array of entry times, min over
-N). A cheap prefilter drops intruders that cannot reach the ownship within
-the lookahead, which keeps a decision among 1000 far intruders fast.
+All intruders are handled at once: an ``(E, N, H)`` array of entry times,
+min over N. A cheap prefilter drops intruders that cannot reach a zone around
+the ownship within the lookahead, which keeps 1000 far intruders fast.
 """
 
 from __future__ import annotations
@@ -39,27 +40,37 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.core.geometry import ellipse_zones, ray_entry_time, vertical_threat, wrap_angle
-from companion.core.resolvers.base import Decision, OwnshipKinematics, ResolverParams, RouteTarget, Traffic
+from companion.core.geometry import unit_disc_entry_time, vertical_threat, wrap_angle
+from companion.core.resolvers.base import Batch, BatchResolver, Decisions, OwnshipKinematics, RouteTarget, Traffic
 
 
 @dataclass(frozen=True)
-class ConeState:
-    avoiding: bool = False
-    side: int = 0  # +1: passing with the deviation clockwise of the route heading, -1 anticlockwise
-    side_flips: int = 0
-    heading_rad: float = math.nan  # the heading commanded last while avoiding
+class ConeState(Batch):
+    avoiding: np.ndarray  # (E,) bool
+    side: np.ndarray  # (E,) +1: deviating clockwise of the route heading, -1 anticlockwise, 0 none yet
+    side_flips: np.ndarray  # (E,) how often a conflict changed sides
+    heading_rad: np.ndarray  # (E,) the heading commanded last while avoiding
+
+    @classmethod
+    def initial(cls, e: int) -> "ConeState":
+        return cls(np.zeros(e, bool), np.zeros(e, int), np.zeros(e, int), np.full(e, np.nan))
 
 
-class ConeResolver:
+def _rows_of(arrays: tuple, rows: np.ndarray) -> tuple:
+    """``rows`` of each array; the arrays themselves when that is all of them."""
+    if len(rows) == len(arrays[0]):
+        return arrays
+    return tuple(a[rows] for a in arrays)
+
+
+class ConeResolver(BatchResolver):
     name = "cone"
+    state_type = ConeState
 
-    def __init__(self, params: ResolverParams | None = None, heading_step_deg: float = 3.0,
-                 exit_inflation: float = 0.15, turn_weight: float = 0.1, settle_deg: float = 5.0,
-                 progress_limit_deg: float = 90.0):
-        self.params = params or ResolverParams()
-        step = math.radians(heading_step_deg)
-        count = int(round(math.pi / step))
+    def __init__(self, params=None, heading_step_deg: float = 3.0, exit_inflation: float = 0.15,
+                 turn_weight: float = 0.1, settle_deg: float = 5.0, progress_limit_deg: float = 90.0):
+        super().__init__(params)
+        count = int(round(180.0 / heading_step_deg))
         # Offsets from the route heading, clockwise positive; 0 and 180 deg are included.
         self._offsets = np.arange(-count + 1, count + 1) * (math.pi / count)
         self._side_of = np.sign(self._offsets) * (np.abs(self._offsets) < math.pi - 1e-9)
@@ -69,74 +80,122 @@ class ConeResolver:
         self._settle_rad = math.radians(settle_deg)
         self._progress_limit_rad = math.radians(progress_limit_deg)
 
-    def initial_state(self) -> ConeState:
-        return ConeState()
-
     def threats(self, own: OwnshipKinematics, traffic: Traffic) -> np.ndarray:
-        """Indices of intruders that could enter a zone around us within the lookahead."""
+        """(E, N): intruders that could enter a zone around the ownship within the lookahead."""
         p = self.params
-        rel = traffic.position_ne_m - own.position_ne_m
-        dist2 = (rel * rel).sum(-1)
-        int_speed = np.hypot(traffic.velocity_ne_m_s[:, 0], traffic.velocity_ne_m_s[:, 1])
-        reach = np.minimum((own.speed_m_s + int_speed) * p.lookahead_s + p.r1_m + p.margin_m, p.detection_range_m)
-        near = dist2 <= reach * reach
-        vertical = vertical_threat(own.alt_m, traffic.alt_m, p.vertical_separation_m, own.climb_m_s,
-                                   traffic.climb_m_s, p.lookahead_s)
-        return np.flatnonzero(near & vertical)
+        rel = traffic.position_ne_m - own.position_ne_m[:, None, :]
+        vel = traffic.velocity_ne_m_s
+        dist2 = np.einsum("enk,enk->en", rel, rel)
+        int_speed = np.sqrt(np.einsum("enk,enk->en", vel, vel))
+        reach = np.minimum((own.speed_m_s[:, None] + int_speed) * p.lookahead_s + (p.r1_m + p.margin_m),
+                           p.detection_range_m)
+        vertical = vertical_threat(own.alt_m[:, None], traffic.alt_m, p.vertical_separation_m,
+                                   own.climb_m_s[:, None], traffic.climb_m_s, p.lookahead_s)
+        return (dist2 <= reach * reach) & vertical & traffic.valid
+
+    @staticmethod
+    def zone_axes(traffic: Traffic) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(E, N, 1) unit course components ``ux``, ``uy`` and (E, N) speeds of the intruders."""
+        vel = traffic.velocity_ne_m_s
+        speed = np.hypot(vel[..., 0], vel[..., 1])
+        moving = speed > 1e-9
+        safe = np.where(moving, speed, 1.0)
+        ux = np.where(moving, vel[..., 0] / safe, 1.0)[..., None]  # a stationary intruder's zone lies north-south
+        uy = np.where(moving, vel[..., 1] / safe, 0.0)[..., None]
+        return ux, uy, speed
 
     def entry_times(self, own: OwnshipKinematics, traffic: Traffic, headings_rad: np.ndarray,
-                    inflation: float = 1.0) -> np.ndarray:
-        """(N, H) seconds until the ownship flying each heading enters each zone."""
+                    inflation, axes=None) -> np.ndarray:
+        """(E, N, H) seconds until each ownship flying each heading (E, H) enters each zone.
+
+        Written out in zone-frame components (:func:`geometry.ray_entry_time` is the
+        plain form): the intruder's velocity lies along its zone's major axis,
+        which saves half the products. This is the hot path.
+        """
         p = self.params
-        zones = ellipse_zones(traffic.position_ne_m, traffic.velocity_ne_m_s, p.r1_m, p.r2_m, p.margin_m)
-        if inflation != 1.0:
-            zones = zones.scaled(inflation)
-        half_turn_s = np.abs(wrap_angle(headings_rad - own.heading_rad)) / (2.0 * own.turn_rate_rad_s)
-        own_rel = own.position_ne_m - traffic.position_ne_m  # (N, 2)
-        drift = own.velocity_ne_m_s - traffic.velocity_ne_m_s  # (N, 2) before the turn
-        start = own_rel[:, None, :] + drift[:, None, :] * half_turn_s[None, :, None]
-        v_own = own.speed_m_s * np.stack([np.cos(headings_rad), np.sin(headings_rad)], axis=-1)
-        rel_velocity = v_own[None, :, :] - traffic.velocity_ne_m_s[:, None, :]
-        return ray_entry_time(zones, start, rel_velocity) + half_turn_s[None, :]
+        ux, uy, speed_i = axes if axes is not None else self.zone_axes(traffic)
+        inflation = np.asarray(inflation, dtype=float).reshape(-1, 1, 1)
+        inv_a = 1.0 / ((p.r1_m + p.margin_m) * inflation)
+        inv_b = 1.0 / ((p.r2_m + p.margin_m) * inflation)
+        rel = own.position_ne_m[:, None, :] - traffic.position_ne_m  # ownship seen from each intruder
+        drift = own.velocity_ne_m_s[:, None, :] - traffic.velocity_ne_m_s  # relative velocity before the turn
+        rn, re = rel[..., 0:1], rel[..., 1:2]
+        dn, de = drift[..., 0:1], drift[..., 1:2]
+        half_turn_s = (np.abs(wrap_angle(headings_rad - own.heading_rad[:, None]))
+                       * (0.5 / own.turn_rate_rad_s[:, None]))[:, None, :]  # (E, 1, H)
+        pu = (rn * ux + re * uy + (dn * ux + de * uy) * half_turn_s) * inv_a
+        pw = (re * ux - rn * uy + (de * ux - dn * uy) * half_turn_s) * inv_b
+        cn = (own.speed_m_s[:, None] * np.cos(headings_rad))[:, None, :]
+        ce = (own.speed_m_s[:, None] * np.sin(headings_rad))[:, None, :]
+        vu = (cn * ux + ce * uy - speed_i[..., None]) * inv_a
+        vw = (ce * ux - cn * uy) * inv_b
+        return unit_disc_entry_time(pu, pw, vu, vw) + half_turn_s
 
-    def decide(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget, state: ConeState):
-        route_heading = route.desired_heading_rad
-        index = self.threats(own, traffic) if len(traffic) else ()
-        if len(index) == 0:
-            return Decision(route_heading, False), ConeState()
-        near = traffic.subset(index)
-        # The fan around the route's heading, and last cycle's command as one more candidate.
-        previous = state.heading_rad if state.avoiding else route_heading
-        headings = np.append(route_heading + self._offsets, previous)
-        offsets = wrap_angle(headings - route_heading)
-        side_of = np.append(self._side_of, np.sign(offsets[-1]))
-        inflation = 1.0 + self._exit_inflation if state.avoiding else 1.0
-        entry = self.entry_times(own, near, headings, inflation)
-        first_entry = entry.min(axis=0)
-        free = first_entry >= self.params.lookahead_s
+    def decide_batch(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget, state: ConeState):
+        out = Decisions.follow_route(route)
+        new_state = ConeState.initial(len(out.avoiding))
+        threat = self.threats(own, traffic)
+        rows = np.flatnonzero(threat.any(axis=1))
+        if rows.size == 0:
+            return out, new_state
+        # Only the intruder slots that threaten some row take part.
+        cols = np.flatnonzero(threat[rows].any(axis=0))
+        own_r, traffic_r, old = own.take(rows), traffic.take(rows).columns(cols), state.take(rows)
+        threat_r = threat[rows][:, cols]
+        axes = self.zone_axes(traffic_r)
+        lookahead = self.params.lookahead_s
+        route_heading = route.desired_heading_rad[rows]
+
+        # MONITOR: is the route heading free? One heading per row; rows already avoiding skip
+        # this, the fan below holds the route heading (with the inflated zones) too.
+        fan = np.array(old.avoiding)
+        if not fan.all():
+            m = np.flatnonzero(~fan)
+            entry = self.entry_times(own_r.take(m), traffic_r.take(m), route_heading[m, None], 1.0,
+                                     _rows_of(axes, m))[..., 0]
+            fan[m] = (np.where(threat_r[m], entry, np.inf) < lookahead).any(axis=1)
+            if not fan.any():
+                return out, new_state
+        f = np.flatnonzero(fan)
+        rows, own_f, traffic_f, threat_f, old = rows[f], own_r.take(f), traffic_r.take(f), threat_r[f], old.take(f)
+        route_heading = route_heading[f]
+        inflation = np.where(old.avoiding, 1.0 + self._exit_inflation, 1.0)
+
+        # AVOID: the fan around the route heading, plus last cycle's command.
+        previous = np.where(old.avoiding, old.heading_rad, route_heading)
+        headings = np.concatenate([route_heading[:, None] + self._offsets, previous[:, None]], axis=1)
+        offsets = wrap_angle(headings - route_heading[:, None])
+        side_of = np.concatenate([np.broadcast_to(self._side_of, (len(rows), len(self._offsets))),
+                                  np.sign(offsets[:, -1:])], axis=1)
+        entry = self.entry_times(own_f, traffic_f, headings, inflation, _rows_of(axes, f))
+        entry = np.where(threat_f[..., None], entry, np.inf)
+        first_entry = entry.min(axis=1)  # (F, H)
+        free = first_entry >= lookahead
         route_k = self._route_index
-        if free[route_k]:
-            return Decision(route_heading, False), ConeState()
+        still = ~free[:, route_k]  # rows whose conflict is not over
 
-        threat = int(index[int(np.argmin(entry[:, route_k]))])
-        side, flips = state.side, state.side_flips
+        side = old.side[:, None]
         allowed = free & ((side == 0) | (side_of == side) | (side_of == 0))
-        if not (allowed & (np.abs(offsets) <= self._progress_limit_rad)).any():
-            # This side makes no headway (escorting a parallel intruder, or boxed in): look at both.
-            allowed = free
-        if allowed.any():
-            turn = np.abs(wrap_angle(headings - own.heading_rad))
-            # Smaller deviation first, then less turning; right of the route on a tie.
-            cost = np.abs(offsets) + self._turn_weight * turn - 1e-6 * (side_of > 0)
-            cost = np.where(allowed, cost, np.inf)
-            k = int(np.argmin(cost))
-            if allowed[-1] and cost[-1] - cost[k] < self._settle_rad:
-                k = len(headings) - 1
-        else:
-            k = int(np.argmax(first_entry))
-        if side_of[k] and side_of[k] != side:
-            flips += side != 0
-            side = int(side_of[k])
-        side = side or 1
-        heading = float(wrap_angle(headings[k]))
-        return Decision(heading, True, threat), ConeState(True, side, flips, heading)
+        headway = (allowed & (np.abs(offsets) <= self._progress_limit_rad)).any(axis=1)
+        allowed = np.where(headway[:, None], allowed, free)
+        turn = np.abs(wrap_angle(headings - own_f.heading_rad[:, None]))
+        # Smaller deviation first, then less turning; right of the route on a tie.
+        cost = np.where(allowed, np.abs(offsets) + self._turn_weight * turn - 1e-6 * (side_of > 0), np.inf)
+        r = np.arange(len(rows))
+        k = np.argmin(cost, axis=1)
+        keep_previous = allowed[:, -1] & (cost[:, -1] - cost[r, k] < self._settle_rad)
+        k = np.where(keep_previous, headings.shape[1] - 1, k)
+        k = np.where(allowed.any(axis=1), k, np.argmax(first_entry, axis=1))
+
+        chosen_side = side_of[r, k].astype(int)
+        changed = (chosen_side != 0) & (chosen_side != old.side)
+        flips = old.side_flips + (changed & (old.side != 0))
+        new_side = np.where(changed, chosen_side, old.side)
+        new_side = np.where(new_side == 0, 1, new_side)
+        heading = np.where(still, wrap_angle(headings[r, k]), route_heading)
+        blocking = np.where(still, cols[np.argmin(entry[:, :, route_k], axis=1)], -1)
+
+        out = out.put(rows, Decisions(heading, still, blocking, np.full((len(rows), 2), np.nan)))
+        new_state = new_state.put(rows, ConeState(still, np.where(still, new_side, 0), np.where(still, flips, 0),
+                                                  np.where(still, heading, np.nan)))
+        return out, new_state

@@ -27,61 +27,54 @@ kept on purpose: this mode is the reference the default is measured against.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from companion.core.geometry import contact_points, ellipse_zones, wrap_angle
-from companion.core.resolvers.base import (Decision, OwnshipKinematics, ResolverParams, RouteTarget, Traffic,
-                                           in_detection_range)
+from companion.core.geometry import bearing, contact_points, ellipse_zones, wrap_angle
+from companion.core.resolvers.base import BatchResolver, Decisions, Traffic, in_detection_range
 
 
-class PaperResolver:
+class PaperResolver(BatchResolver):
     name = "paper"
 
-    def __init__(self, params: ResolverParams | None = None):
-        self.params = params or ResolverParams()
-
-    def initial_state(self) -> None:
-        return None
-
-    def decide(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget, state: None):
-        psi_wp = route.desired_heading_rad
-        seen = np.flatnonzero(in_detection_range(own, traffic, self.params)) if len(traffic) else ()
-        if len(seen) == 0:
-            return Decision(psi_wp, False), state
-        rel = traffic.position_ne_m[seen] - own.position_ne_m
-        threat = int(seen[np.argmin((rel * rel).sum(-1))])
+    def decide_batch(self, own, traffic: Traffic, route, state):
+        out = Decisions.follow_route(route)
+        seen = in_detection_range(own, traffic, self.params)
+        rows = np.flatnonzero(seen.any(axis=1))
+        if rows.size == 0:
+            return out, state
+        own_ne = own.position_ne_m[rows]
+        rel = traffic.position_ne_m[rows] - own_ne[:, None, :]
+        nearest = np.argmin(np.where(seen[rows], np.einsum("enk,enk->en", rel, rel), np.inf), axis=1)
         p = self.params
-        zone = ellipse_zones(traffic.position_ne_m[threat:threat + 1], traffic.velocity_ne_m_s[threat:threat + 1],
-                             p.r1_m, p.r2_m, p.margin_m)
-        own_ne = own.position_ne_m
+        v_i = traffic.velocity_ne_m_s[rows, nearest]
+        zones = ellipse_zones(traffic.position_ne_m[rows, nearest], v_i, p.r1_m, p.r2_m, p.margin_m)
 
         # Eqs. 4-8: contact points for the normal of the ownship velocity.
-        h = own.heading_rad
-        g = np.array([-math.sin(h), math.cos(h)])
-        x1, x2 = contact_points(zone, g)
-        v_g = np.concatenate([x1, x2]) - own_ne  # (2, 2)
-        v_gn = v_g / np.linalg.norm(v_g, axis=1, keepdims=True)
-        v_i = traffic.velocity_ne_m_s[threat]
-        v_in = v_i / max(float(np.hypot(*v_i)), 1e-9)
-        pick = int(np.argmin(v_gn @ v_in))
-        psi_cp = math.atan2(v_g[pick, 1], v_g[pick, 0])
-        aim = (float(own_ne[0] + v_g[pick, 0]), float(own_ne[1] + v_g[pick, 1]))
+        h = own.heading_rad[rows]
+        g = np.stack([-np.sin(h), np.cos(h)], axis=-1)
+        x1, x2 = contact_points(zones, g)
+        v_g = np.stack([x1, x2], axis=1) - own_ne[:, None, :]  # (R, 2 points, 2)
+        v_gn = v_g / np.linalg.norm(v_g, axis=-1, keepdims=True)
+        v_in = v_i / np.maximum(np.linalg.norm(v_i, axis=-1, keepdims=True), 1e-9)
+        pick = np.argmin(np.einsum("rpk,rk->rp", v_gn, v_in), axis=1)
+        r = np.arange(len(rows))
+        psi_cp = bearing(v_g[r, pick])
+        aim = own_ne + v_g[r, pick]
 
-        if p.unsafe_check and not self._path_blocked(zone, own_ne, psi_wp):
-            return Decision(psi_wp, False, threat), state
-        return Decision(psi_cp, True, threat, aim), state
+        psi_wp = route.desired_heading_rad[rows]
+        avoid = self._path_blocked(zones, own_ne, psi_wp) if p.unsafe_check else np.ones(len(rows), bool)
+        heading = np.where(avoid, psi_cp, psi_wp)
+        aim = np.where(avoid[:, None], aim, np.nan)
+        return out.put(rows, Decisions(heading, avoid, nearest, aim)), state
 
     @staticmethod
-    def _path_blocked(zone, own_ne: np.ndarray, psi_wp: float) -> bool:
+    def _path_blocked(zones, own_ne: np.ndarray, psi_wp: np.ndarray) -> np.ndarray:
         """Eqs. 9-13: is the waypoint bearing between the zone's extremes across the line of sight?"""
-        v_c = zone.center_ne_m[0] - own_ne
-        g1 = np.array([-v_c[1], v_c[0]])  # V_c rotated by +90 deg; g2 = -g1
-        xs1, xs2 = contact_points(zone, g1)  # argmin along g1 and along g2
-        d1, d2 = xs1[0] - own_ne, xs2[0] - own_ne
-        los = math.atan2(v_c[1], v_c[0])
-        u1 = wrap_angle(math.atan2(d1[1], d1[0]) - los)
-        u2 = wrap_angle(math.atan2(d2[1], d2[0]) - los)
+        v_c = zones.center_ne_m - own_ne
+        g1 = np.stack([-v_c[:, 1], v_c[:, 0]], axis=-1)  # V_c rotated by +90 deg; g2 = -g1
+        xs1, xs2 = contact_points(zones, g1)  # argmin along g1, and along g2
+        los = bearing(v_c)
+        u1 = wrap_angle(bearing(xs1 - own_ne) - los)
+        u2 = wrap_angle(bearing(xs2 - own_ne) - los)
         wp = wrap_angle(psi_wp - los)
-        return bool(min(u1, u2) <= wp <= max(u1, u2))
+        return (np.minimum(u1, u2) <= wp) & (wp <= np.maximum(u1, u2))
