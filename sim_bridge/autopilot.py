@@ -1,0 +1,545 @@
+"""The simulated autopilot: flight modes, mission, guided targets. No I/O, no MAVLink bytes.
+
+Theory of operation
+-------------------
+:class:`Autopilot` owns the ownship's :class:`VehicleState` and steps it with
+the core's vehicle model (:class:`PlaneModel` or :class:`CopterModel`), so the
+ground truth can never exceed the scenario's limits. Each step it turns the
+current flight mode into a :class:`Setpoint` (course, speed, altitude), the
+way ArduPilot's mode logic would:
+
+* AUTO flies the mission (:class:`NavItem` list; item 0 is home, as in
+  ArduPilot), reporting each reached item in :attr:`Autopilot.events`.
+* GUIDED: a copter flies to a position target, or at a velocity target (which
+  times out after 3 s as in ArduCopter), with an optional yaw target; a plane
+  loiters about its guided point, or holds a commanded course, and takes only
+  the altitude from SET_POSITION_TARGET_GLOBAL_INT.
+* LOITER holds (copter) or circles (plane) where it was entered; RTL returns
+  to home (copter lands and disarms, plane circles home at RTL altitude); LAND
+  descends and disarms; TAKEOFF (plane) climbs out on its heading.
+
+Everything is in the scenario's local level frame: ``north_m``, ``east_m`` and
+``alt_m`` above the origin; angles in radians. The MAVLink side
+(:mod:`sim_bridge.vehicle`) converts lat/lon and degrees before calling in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from companion.core.vehicle import ALTITUDE_GAIN_1_S, CopterModel, PlaneModel, Setpoint, VehicleState
+from companion.protocol import constants as C
+
+#: ArduCopter stops after this long without a new velocity target (s).
+GUIDED_VELOCITY_TIMEOUT_S = 3.0
+#: Copter yaw rate when turning to a CONDITION_YAW / guided yaw target (rad/s).
+DEFAULT_YAW_RATE_RAD_S = math.radians(90.0)
+#: Below this altitude a descending copter is on the ground (m).
+LANDED_ALT_M = 0.2
+LAND_SPEED_M_S = 1.0
+
+NAV_COMMANDS = {C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_SPLINE_WAYPOINT, C.MAV_CMD_NAV_TAKEOFF, C.MAV_CMD_NAV_LAND,
+                C.MAV_CMD_NAV_RETURN_TO_LAUNCH, C.MAV_CMD_NAV_LOITER_UNLIM, C.MAV_CMD_NAV_LOITER_TIME,
+                C.MAV_CMD_NAV_LOITER_TURNS, C.MAV_CMD_NAV_LOITER_TO_ALT}
+
+
+def wrap_pi(angle_rad: float) -> float:
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class NavItem:
+    """A mission item in the local frame; ``has_position`` False means "here"."""
+
+    seq: int
+    command: int
+    north_m: float = 0.0
+    east_m: float = 0.0
+    alt_m: float = 0.0
+    has_position: bool = True
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+
+
+@dataclass
+class GuidedTarget:
+    """What GUIDED was last told. ``None`` fields are not commanded."""
+
+    position: tuple[float, float, float] | None = None  # north, east, alt
+    velocity: tuple[float, float, float] | None = None  # north, east, up
+    velocity_time_s: float = 0.0
+    yaw_rad: float | None = None
+    yaw_rate_rad_s: float | None = None
+    course_rad: float | None = None  # plane: GUIDED_CHANGE_HEADING
+    alt_m: float | None = None  # plane: altitude from position targets
+
+
+@dataclass
+class Limits:
+    """Per-vehicle numbers the modes use (the parameter set writes these)."""
+
+    cruise_speed_m_s: float
+    wp_radius_m: float
+    loiter_radius_m: float
+    rtl_alt_m: float
+    takeoff_alt_m: float
+    min_speed_m_s: float
+    max_speed_m_s: float
+
+
+class Autopilot:
+    """One ownship flown as ArduPilot would fly it, within the vehicle model's limits."""
+
+    def __init__(self, vehicle: str, model: PlaneModel | CopterModel, state: VehicleState,
+                 home: tuple[float, float, float], limits: Limits, max_accel_m_s2: float,
+                 armed: bool = True, landed: bool = False):
+        self.vehicle = vehicle
+        self.modes = C.mode_table(vehicle)
+        self.nominal_model = model
+        self.model = model
+        self.state = state
+        self.home = home
+        self.limits = limits
+        self.max_accel_m_s2 = max_accel_m_s2
+        self.armed = armed
+        self.landed = landed
+        self.taking_off_to_m: float | None = None
+        self.mode = self.modes["AUTO"]
+        self.mission: list[NavItem] = []
+        self.current_seq = 0
+        self.mission_complete = False
+        self.mission_started = False
+        self.loiter_center: tuple[float, float, float] | None = None
+        self.guided = GuidedTarget()
+        self.yaw_target_rad: float | None = None
+        self.yaw_rate_rad_s = DEFAULT_YAW_RATE_RAD_S
+        self.speed_override_m_s: float | None = None
+        self.time_s = 0.0
+        self._item_started_s = 0.0
+        self._loiter_turn_rad = 0.0
+        self.events: list[tuple[str, int]] = []  # ("reached", seq) ...
+
+    # --- queries ---------------------------------------------------------------------
+
+    @property
+    def is_copter(self) -> bool:
+        return self.vehicle == "copter"
+
+    def mode_is(self, name: str) -> bool:
+        return self.modes.get(name) == self.mode
+
+    @property
+    def flying(self) -> bool:
+        return self.armed and not self.landed
+
+    def target_speed_m_s(self) -> float:
+        if self.speed_override_m_s is not None:
+            return self.speed_override_m_s
+        return self.limits.cruise_speed_m_s
+
+    # --- commands (return True if accepted) -------------------------------------------
+
+    def set_mode(self, custom_mode: int) -> bool:
+        if custom_mode not in self.modes.values():
+            return False
+        previous = self.mode
+        self.mode = custom_mode
+        here = (self.state.north_m, self.state.east_m, self.state.alt_m)
+        if self.mode_is("GUIDED") and previous != custom_mode:
+            self.guided = GuidedTarget()
+            self.loiter_center = here
+        elif self.mode_is("LOITER") or self.mode_is("CIRCLE") or self.mode_is("BRAKE") or self.mode_is("POSHOLD") \
+                or self.mode_is("ALT_HOLD") or self.mode_is("STABILIZE"):
+            self.loiter_center = here
+        elif self.mode_is("AUTO") and previous != custom_mode:
+            self._item_started_s = self.time_s
+            if self.current_seq == 0 and len(self.mission) > 1:
+                self.current_seq = 1
+        if self.landed and not self.mode_is("AUTO"):
+            self.taking_off_to_m = None
+        return True
+
+    def arm(self) -> None:
+        self.armed = True
+
+    def disarm(self) -> None:
+        self.armed = False
+        self.taking_off_to_m = None
+
+    def takeoff(self, alt_m: float) -> bool:
+        """Climb to ``alt_m`` above home: copter in GUIDED, plane via its TAKEOFF mode."""
+        if not self.armed or not self.landed:
+            return False
+        if self.is_copter:
+            if not self.mode_is("GUIDED"):
+                return False
+            self.loiter_center = (self.state.north_m, self.state.east_m, self.home[2] + alt_m)
+            self.guided = GuidedTarget(position=self.loiter_center)
+        else:
+            self.mode = self.modes["TAKEOFF"]
+        self.taking_off_to_m = self.home[2] + alt_m
+        self.landed = False
+        return True
+
+    def set_mission(self, items: list[NavItem]) -> None:
+        self.mission = list(items)
+        self.current_seq = 1 if len(self.mission) > 1 else 0
+        self.mission_complete = False
+        self._item_started_s = self.time_s
+
+    def set_current(self, seq: int) -> bool:
+        if not 0 <= seq < max(1, len(self.mission)):
+            return False
+        self.current_seq = max(1, seq) if len(self.mission) > 1 else seq
+        self.mission_complete = False
+        self._item_started_s = self.time_s
+        return True
+
+    def start_mission(self) -> bool:
+        if len(self.mission) <= 1:
+            return False
+        if not self.mode_is("AUTO"):
+            self.set_mode(self.modes["AUTO"])
+        if self.mission_complete:
+            self.current_seq, self.mission_complete = 1, False
+        self.mission_started = True
+        if self.landed and self.armed:
+            self._maybe_auto_takeoff()
+        return True
+
+    def reposition(self, north_m: float, east_m: float, alt_m: float) -> None:
+        """Fly to (copter) / loiter about (plane) a point, in GUIDED."""
+        if not self.mode_is("GUIDED"):
+            self.set_mode(self.modes["GUIDED"])
+        if self.is_copter:
+            self.guided = GuidedTarget(position=(north_m, east_m, alt_m))
+        else:
+            self.guided = GuidedTarget(alt_m=alt_m)
+            self.loiter_center = (north_m, east_m, alt_m)
+
+    def set_guided_position(self, north_m: float | None, east_m: float | None, alt_m: float | None,
+                            velocity: tuple[float, float, float] | None, yaw_rad: float | None,
+                            yaw_rate_rad_s: float | None) -> bool:
+        """A SET_POSITION_TARGET_*: copter uses all of it, plane only the altitude."""
+        if not self.mode_is("GUIDED") or not self.flying:
+            return False
+        if not self.is_copter:
+            if alt_m is not None:
+                self.guided.alt_m = alt_m
+                if self.loiter_center is not None and self.guided.course_rad is None:
+                    self.loiter_center = (*self.loiter_center[:2], alt_m)
+            return True
+        target = GuidedTarget(velocity_time_s=self.time_s)
+        s = self.state
+        if north_m is not None and east_m is not None:
+            target.position = (north_m, east_m, s.alt_m if alt_m is None else alt_m)
+        elif alt_m is not None:
+            target.position = (s.north_m, s.east_m, alt_m) if velocity is None else None
+            target.alt_m = alt_m
+        target.velocity = velocity
+        if velocity is not None and target.position is None and alt_m is not None:
+            target.alt_m = alt_m
+        target.yaw_rad = yaw_rad
+        target.yaw_rate_rad_s = yaw_rate_rad_s
+        self.guided = target
+        self.yaw_target_rad = yaw_rad
+        if yaw_rad is not None:
+            self.yaw_rate_rad_s = DEFAULT_YAW_RATE_RAD_S
+        return True
+
+    def change_heading(self, course_rad: float) -> bool:
+        """MAV_CMD_GUIDED_CHANGE_HEADING (plane, GUIDED)."""
+        if self.is_copter or not self.mode_is("GUIDED"):
+            return False
+        self.guided.course_rad = course_rad
+        if self.guided.alt_m is None:
+            self.guided.alt_m = self.state.alt_m if self.loiter_center is None else self.loiter_center[2]
+        return True
+
+    def condition_yaw(self, yaw_rad: float, rate_rad_s: float | None) -> None:
+        self.yaw_target_rad = wrap_pi(yaw_rad)
+        self.yaw_rate_rad_s = rate_rad_s if rate_rad_s and rate_rad_s > 0 else DEFAULT_YAW_RATE_RAD_S
+
+    def change_speed(self, speed_m_s: float | None) -> None:
+        """``None`` restores the default cruise speed."""
+        self.speed_override_m_s = speed_m_s
+
+    # --- stepping --------------------------------------------------------------------
+
+    def step(self, dt_s: float) -> None:
+        """Advance the ownship by ``dt_s`` seconds of scenario time."""
+        self.time_s += dt_s
+        self._ramp_plane_speed(dt_s)
+        if not self.armed or (self.landed and self.taking_off_to_m is None):
+            self.state = replace(self.state, velocity_north_m_s=0.0, velocity_east_m_s=0.0, velocity_up_m_s=0.0)
+            if self.armed and self.mode_is("AUTO") and self.mission_started:
+                self._maybe_auto_takeoff()
+            return
+        setpoint = self._setpoint()
+        new = self.model.step(self.state, setpoint, dt_s)
+        if self.is_copter:
+            new = self._yaw(new, dt_s)
+        if self.taking_off_to_m is not None and new.alt_m >= self.taking_off_to_m - 0.5:
+            self.taking_off_to_m = None
+            if not self.is_copter and self.mode_is("TAKEOFF"):
+                self.mode = self.modes["LOITER"]
+                self.loiter_center = (new.north_m, new.east_m, new.alt_m)
+        if self._descending_to_ground() and new.alt_m <= self.home[2] + LANDED_ALT_M:
+            new = replace(new, alt_m=self.home[2], velocity_north_m_s=0.0, velocity_east_m_s=0.0,
+                          velocity_up_m_s=0.0)
+            self.landed = True
+            self.armed = False
+            if self.mode_is("AUTO"):
+                self._reached(self.current_seq)
+                self.mission_complete = True
+        self.state = new
+
+    def _ramp_plane_speed(self, dt_s: float) -> None:
+        if self.is_copter:
+            return
+        want = self.target_speed_m_s()
+        have = self.model.speed_m_s
+        if abs(want - have) > 1e-9:
+            dv = max(-self.max_accel_m_s2 * dt_s, min(self.max_accel_m_s2 * dt_s, want - have))
+            self.model = replace(self.model, speed_m_s=have + dv)
+
+    def _yaw(self, new: VehicleState, dt_s: float) -> VehicleState:
+        """Copter: yaw follows a commanded yaw target instead of the course."""
+        if self.yaw_target_rad is None:
+            return new
+        error = wrap_pi(self.yaw_target_rad - self.state.heading_rad)
+        turn = max(-self.yaw_rate_rad_s * dt_s, min(self.yaw_rate_rad_s * dt_s, error))
+        return replace(new, heading_rad=wrap_pi(self.state.heading_rad + turn))
+
+    def _descending_to_ground(self) -> bool:
+        if not self.is_copter:
+            return False
+        if self.mode_is("LAND"):
+            return True
+        if self.mode_is("RTL"):
+            return math.hypot(self.state.north_m - self.home[0], self.state.east_m - self.home[1]) < self.limits.wp_radius_m
+        if self.mode_is("AUTO") and self.mission and self.current_seq < len(self.mission):
+            item = self.mission[self.current_seq]
+            if item.command == C.MAV_CMD_NAV_LAND:
+                return self._horizontal_distance(self._item_point(item)) < self.limits.wp_radius_m
+        return False
+
+    def _maybe_auto_takeoff(self) -> None:
+        if 0 < self.current_seq < len(self.mission) and self.mission[self.current_seq].command == C.MAV_CMD_NAV_TAKEOFF:
+            self.taking_off_to_m = self.mission[self.current_seq].alt_m
+            self.landed = False
+
+    # --- setpoints per mode ----------------------------------------------------------
+
+    def _setpoint(self) -> Setpoint:
+        s = self.state
+        if self.taking_off_to_m is not None:
+            if self.is_copter:
+                return Setpoint(s.heading_rad, 0.0, self.taking_off_to_m + 0.5)
+            return Setpoint(s.heading_rad, self.model.speed_m_s, self.taking_off_to_m + 0.5)
+        if self.mode_is("AUTO"):
+            return self._auto()
+        if self.mode_is("GUIDED"):
+            return self._guided_setpoint()
+        if self.mode_is("RTL") or self.mode_is("SMART_RTL") or self.mode_is("QRTL"):
+            return self._rtl()
+        if self.mode_is("LAND") or self.mode_is("QLAND"):
+            return Setpoint(s.heading_rad, 0.0, self.home[2] - 1.0)
+        if self.mode_is("TAKEOFF"):
+            return Setpoint(s.heading_rad, self.model.speed_m_s, self.home[2] + self.limits.takeoff_alt_m)
+        if self.is_copter or self.mode_is("LOITER") or self.mode_is("CIRCLE") or self.mode_is("QLOITER") \
+                or self.mode_is("QHOVER"):
+            center = self.loiter_center or (s.north_m, s.east_m, s.alt_m)
+            return self._hold(center)
+        # Plane manual-ish modes: wings level on the present course and altitude.
+        if self.loiter_center is None:
+            self.loiter_center = (s.north_m, s.east_m, s.alt_m)
+        return Setpoint(s.heading_rad, self.model.speed_m_s, self.loiter_center[2])
+
+    def _horizontal_distance(self, point: tuple[float, float, float]) -> float:
+        return math.hypot(point[0] - self.state.north_m, point[1] - self.state.east_m)
+
+    def _bearing_to(self, point) -> float:
+        return math.atan2(point[1] - self.state.east_m, point[0] - self.state.north_m)
+
+    def _fly_to(self, point: tuple[float, float, float], stop: bool) -> Setpoint:
+        """Straight at ``point``; a copter told to ``stop`` brakes so it arrives at rest."""
+        d = self._horizontal_distance(point)
+        course = self._bearing_to(point) if d > 1e-3 else self.state.course_rad
+        if not self.is_copter:
+            return Setpoint(course, self.model.speed_m_s, point[2])
+        speed = min(self.target_speed_m_s(), self.model.speed_m_s)
+        if stop:
+            speed = min(speed, math.sqrt(2.0 * 0.8 * self.max_accel_m_s2 * d), 1.0 * d)
+        return Setpoint(course, speed, point[2])
+
+    def _hold(self, center: tuple[float, float, float]) -> Setpoint:
+        if self.is_copter:
+            return self._fly_to(center, stop=True)
+        return self._circle(center, self.limits.loiter_radius_m)
+
+    def min_turn_radius_m(self) -> float:
+        rate = self.model.turn_rate_limit_rad_s()
+        return self.model.speed_m_s / rate if rate > 0 else 0.0
+
+    def _circle(self, center: tuple[float, float, float], radius_m: float, clockwise: bool = True) -> Setpoint:
+        """Plane loiter: a vector field whose limit cycle is the circle."""
+        radius = max(radius_m, 1.3 * self.min_turn_radius_m())
+        dn, de = self.state.north_m - center[0], self.state.east_m - center[1]
+        d = math.hypot(dn, de)
+        if d < 1e-3:
+            return Setpoint(self.state.heading_rad, self.model.speed_m_s, center[2])
+        outward = math.atan2(de, dn)
+        sign = 1.0 if clockwise else -1.0
+        course = outward + sign * (math.pi / 2 + math.atan(2.0 * (d - radius) / radius))
+        return Setpoint(wrap_pi(course), self.model.speed_m_s, center[2])
+
+    def _guided_setpoint(self) -> Setpoint:
+        s, g = self.state, self.guided
+        if not self.is_copter:
+            alt = g.alt_m if g.alt_m is not None else (self.loiter_center[2] if self.loiter_center else s.alt_m)
+            if g.course_rad is not None:
+                return Setpoint(g.course_rad, self.model.speed_m_s, alt)
+            center = self.loiter_center or (s.north_m, s.east_m, s.alt_m)
+            return self._circle((center[0], center[1], alt), self.limits.loiter_radius_m)
+        if g.velocity is not None:
+            if self.time_s - g.velocity_time_s > GUIDED_VELOCITY_TIMEOUT_S:
+                self.guided = GuidedTarget(position=(s.north_m, s.east_m, s.alt_m))
+                return self._fly_to(self.guided.position, stop=True)
+            vn, ve, vu = g.velocity
+            if g.position is not None:  # position with velocity feed-forward: go for the position
+                return self._fly_to(g.position, stop=True)
+            speed = math.hypot(vn, ve)
+            course = math.atan2(ve, vn) if speed > 1e-6 else s.course_rad
+            if g.alt_m is not None:
+                alt = g.alt_m
+            else:
+                alt = s.alt_m + vu / ALTITUDE_GAIN_1_S
+            return Setpoint(course, speed, alt)
+        if g.position is not None:
+            return self._fly_to(g.position, stop=True)
+        center = self.loiter_center or (s.north_m, s.east_m, s.alt_m)
+        return self._fly_to(center, stop=True)
+
+    def _rtl(self) -> Setpoint:
+        s = self.state
+        alt = max(s.alt_m, self.home[2] + self.limits.rtl_alt_m) if self.is_copter else self.home[2] + self.limits.rtl_alt_m
+        if self.is_copter:
+            if self._horizontal_distance(self.home) < self.limits.wp_radius_m:
+                return Setpoint(s.heading_rad, 0.0, self.home[2] - 1.0)
+            if s.alt_m < alt - 1.0 and self._horizontal_distance(self.home) > 2 * self.limits.wp_radius_m:
+                return Setpoint(s.course_rad, 0.0, alt)  # climb first
+            return self._fly_to((self.home[0], self.home[1], alt), stop=True)
+        return self._circle((self.home[0], self.home[1], alt), self.limits.loiter_radius_m)
+
+    # --- AUTO ------------------------------------------------------------------------
+
+    def _item_point(self, item: NavItem) -> tuple[float, float, float]:
+        if item.has_position:
+            return (item.north_m, item.east_m, item.alt_m)
+        return (self.state.north_m, self.state.east_m, item.alt_m if item.alt_m else self.state.alt_m)
+
+    def _reached(self, seq: int) -> None:
+        self.events.append(("reached", seq))
+
+    def _advance(self) -> None:
+        self._reached(self.current_seq)
+        nxt = self.current_seq + 1
+        while nxt < len(self.mission) and self.mission[nxt].command not in NAV_COMMANDS:
+            self._do_command(self.mission[nxt])
+            self._reached(nxt)
+            nxt += 1
+        if nxt >= len(self.mission):
+            self.mission_complete = True
+            last = self.mission[self.current_seq] if self.current_seq < len(self.mission) else None
+            self.loiter_center = self._item_point(last) if last else (self.state.north_m, self.state.east_m,
+                                                                      self.state.alt_m)
+        else:
+            self.current_seq = nxt
+        self._item_started_s = self.time_s
+        self._loiter_turn_rad = 0.0
+
+    def _do_command(self, item: NavItem) -> None:
+        if item.command == C.MAV_CMD_DO_CHANGE_SPEED and item.param2 > 0:
+            self.change_speed(min(max(item.param2, self.limits.min_speed_m_s), self.limits.max_speed_m_s))
+
+    def _auto(self) -> Setpoint:
+        s = self.state
+        if len(self.mission) <= 1 or self.mission_complete:
+            center = self.loiter_center or (s.north_m, s.east_m, s.alt_m)
+            self.loiter_center = center
+            return self._hold(center)
+        if self.current_seq == 0:
+            self.current_seq = 1
+        item = self.mission[self.current_seq]
+        if item.command not in NAV_COMMANDS:
+            self._do_command(item)
+            self._advance()
+            return self._auto()
+        point = self._item_point(item)
+        if item.command == C.MAV_CMD_NAV_TAKEOFF:
+            if s.alt_m >= item.alt_m - 1.0:
+                self._advance()
+                return self._auto()
+            return Setpoint(s.heading_rad, 0.0 if self.is_copter else self.model.speed_m_s, item.alt_m + 0.5)
+        if item.command == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return self._rtl()
+        if item.command == C.MAV_CMD_NAV_LAND:
+            if self.is_copter and self._horizontal_distance(point) < self.limits.wp_radius_m:
+                return Setpoint(s.heading_rad, 0.0, self.home[2] - 1.0)
+            return self._fly_to((point[0], point[1], max(point[2], s.alt_m)), stop=True)
+        if item.command in (C.MAV_CMD_NAV_LOITER_UNLIM, C.MAV_CMD_NAV_LOITER_TIME, C.MAV_CMD_NAV_LOITER_TURNS,
+                            C.MAV_CMD_NAV_LOITER_TO_ALT):
+            return self._auto_loiter(item, point)
+        # NAV_WAYPOINT
+        last_nav = not any(i.command in NAV_COMMANDS for i in self.mission[self.current_seq + 1:])
+        d = self._horizontal_distance(point)
+        radius = self.limits.wp_radius_m if self.is_copter else max(self.limits.wp_radius_m, self.min_turn_radius_m())
+        reached = d < radius
+        if not reached and not self.is_copter:
+            reached = self._passed(point)
+        if reached:
+            self._advance()
+            return self._auto()
+        return self._fly_to(point, stop=self.is_copter and last_nav)
+
+    def _passed(self, point) -> bool:
+        """Plane: beyond the waypoint along the leg from the previous one (ArduPlane's "passed point")."""
+        prev = None
+        for i in range(self.current_seq - 1, 0, -1):
+            if self.mission[i].command in NAV_COMMANDS and self.mission[i].has_position:
+                prev = self._item_point(self.mission[i])
+                break
+        if prev is None:
+            return False
+        ln, le = point[0] - prev[0], point[1] - prev[1]
+        length = math.hypot(ln, le)
+        if length < 1e-3:
+            return True
+        along = ((self.state.north_m - prev[0]) * ln + (self.state.east_m - prev[1]) * le) / length
+        return along >= length
+
+    def _auto_loiter(self, item: NavItem, point) -> Setpoint:
+        elapsed = self.time_s - self._item_started_s
+        if item.command == C.MAV_CMD_NAV_LOITER_TIME and elapsed >= item.param1 > 0:
+            self._advance()
+            return self._auto()
+        if item.command == C.MAV_CMD_NAV_LOITER_TURNS and item.param1 > 0:
+            radius = max(abs(item.param3) or self.limits.loiter_radius_m, 1.0)
+            per_turn = 2 * math.pi * radius / max(self.model.speed_m_s, 0.1)
+            if elapsed >= item.param1 * per_turn:
+                self._advance()
+                return self._auto()
+        if item.command == C.MAV_CMD_NAV_LOITER_TO_ALT and abs(self.state.alt_m - point[2]) < 1.0:
+            self._advance()
+            return self._auto()
+        if self.is_copter:
+            return self._fly_to(point, stop=True)
+        radius = abs(item.param3) if item.param3 else self.limits.loiter_radius_m
+        return self._circle(point, radius, clockwise=item.param3 >= 0)
+
+
+__all__ = ["Autopilot", "NavItem", "GuidedTarget", "Limits"]

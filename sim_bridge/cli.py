@@ -1,0 +1,111 @@
+"""``sim-bridge SCENARIO.toml [--out CONN ...] [--speedup K] [--seed S] [--trace DIR] ...``"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from companion.scenario import ScenarioError, load_scenario
+from sim_bridge.links import ConnectionStringError, open_link, parse_connection
+from sim_bridge.shell import Shell, TraceWriter, local_address
+from sim_bridge.traffic import SensorModel
+from sim_bridge.vehicle import SimOptions, SimVehicle
+
+DEFAULT_OUT = "udpout:127.0.0.1:14550"
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _probability(text: str) -> float:
+    value = float(text)
+    if not 0 <= value < 1:
+        raise argparse.ArgumentTypeError(f"must be within [0, 1), got {text}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sim-bridge",
+        description="Run one scenario as a MAVLink 2 vehicle (ArduPilot semantics, system 1, component 1) "
+                    "with its intruders sent as ADSB_VEHICLE.")
+    p.add_argument("scenario", type=Path, help="scenario TOML file")
+    p.add_argument("--out", action="append", metavar="CONN",
+                   help=f"connection string: udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT, tcp:HOST:PORT; "
+                        f"repeat for several clients (default {DEFAULT_OUT})")
+    p.add_argument("--speedup", type=_positive, default=1.0, metavar="K", help="run K times faster than real time")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the sensor model (default 0)")
+    p.add_argument("--trace", type=Path, metavar="DIR", help="write the ground truth to DIR/<scenario stem>.csv")
+    p.add_argument("--autopilot", choices=["ardupilot"], default="ardupilot", help="autopilot semantics")
+    start = p.add_mutually_exclusive_group()
+    start.add_argument("--start-now", action="store_true",
+                       help="start the scenario clock at once instead of holding at t = 0 "
+                            "until MAV_CMD_MISSION_START or SIM_START = 1")
+    start.add_argument("--start-grounded", action="store_true",
+                       help="start disarmed on the ground at home (clock running) for an arm/takeoff flow")
+    p.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds of scenario time")
+    p.add_argument("--adsb-rate", type=_positive, default=2.0, metavar="HZ", help="ADSB_VEHICLE rate per intruder")
+    p.add_argument("--adsb-position-sigma", type=_non_negative, default=0.0, metavar="M",
+                   help="ADS-B position noise, standard deviation per axis (m)")
+    p.add_argument("--adsb-velocity-sigma", type=_non_negative, default=0.0, metavar="M_S",
+                   help="ADS-B velocity noise, standard deviation per axis (m/s)")
+    p.add_argument("--adsb-dropout", type=_probability, default=0.0, metavar="P",
+                   help="probability that an ADS-B report is lost")
+    p.add_argument("--adsb-latency", type=_non_negative, default=0.0, metavar="S",
+                   help="age of the state an ADS-B report carries (s)")
+    p.add_argument("--quiet", action="store_true", help="no start-up line")
+    p.add_argument("--verbose", action="store_true", help="print every message received (but heartbeats) to stderr")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        print(f"sim-bridge: {exc}", file=sys.stderr)
+        return 2
+    try:
+        endpoints = [parse_connection(c) for c in (args.out or [DEFAULT_OUT])]
+    except ConnectionStringError as exc:
+        print(f"sim-bridge: {exc}", file=sys.stderr)
+        return 2
+    if args.adsb_rate > 50:
+        print("sim-bridge: --adsb-rate must be at most 50 Hz", file=sys.stderr)
+        return 2
+    sensor = SensorModel(args.adsb_position_sigma, args.adsb_velocity_sigma, args.adsb_dropout, args.adsb_latency)
+    options = SimOptions(start_now=args.start_now, start_grounded=args.start_grounded, adsb_rate_hz=args.adsb_rate,
+                         sensor=sensor, seed=args.seed)
+    vehicle = SimVehicle(scenario, options)
+    links = []
+    try:
+        for endpoint in endpoints:
+            links.append(open_link(endpoint))
+    except OSError as exc:
+        print(f"sim-bridge: cannot open {endpoint}: {exc.strerror or exc}", file=sys.stderr)
+        for link in links:
+            link.close()
+        return 2
+    trace = TraceWriter(args.trace / f"{args.scenario.stem}.csv", len(scenario.intruders)) if args.trace else None
+    if not args.quiet:
+        state = "started" if vehicle.started else "held at t = 0 (MAV_CMD_MISSION_START or SIM_START = 1 starts it)"
+        print(f"sim-bridge: {scenario.id}: {scenario.ownship.vehicle}, {len(scenario.intruders)} intruder(s), "
+              f"speedup {args.speedup:g}, {state}; links: {', '.join(local_address(l) for l in links)}",
+              flush=True)
+    return Shell(vehicle, links, args.speedup, trace, args.duration, verbose=args.verbose).run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
