@@ -111,7 +111,8 @@ def step_arrays(state: VehicleState, setpoint: Setpoint, limits: VehicleLimits, 
     dve = speed * np.sin(setpoint.course_rad) - state.velocity_east_m_s
     dv = np.hypot(dvn, dve)
     max_dv = limits.max_accel_m_s2 * dt_s
-    scale = np.where(dv > max_dv, max_dv / np.where(dv > 0, dv, 1.0), 1.0)
+    over = dv > max_dv
+    scale = np.where(over, max_dv / np.where(over, dv, 1.0), 1.0)
     vn = state.velocity_north_m_s + dvn * scale
     ve = state.velocity_east_m_s + dve * scale
     copter_dn = 0.5 * (state.velocity_north_m_s + vn) * dt_s  # trapezoidal: exact for constant acceleration

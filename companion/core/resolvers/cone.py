@@ -183,7 +183,7 @@ class ConeResolver(BatchResolver):
         cost = np.where(allowed, np.abs(offsets) + self._turn_weight * turn - 1e-6 * (side_of > 0), np.inf)
         r = np.arange(len(rows))
         k = np.argmin(cost, axis=1)
-        keep_previous = allowed[:, -1] & (cost[:, -1] - cost[r, k] < self._settle_rad)
+        keep_previous = allowed[:, -1] & (cost[:, -1] < cost[r, k] + self._settle_rad)
         k = np.where(keep_previous, headings.shape[1] - 1, k)
         k = np.where(allowed.any(axis=1), k, np.argmax(first_entry, axis=1))
 

@@ -1,0 +1,146 @@
+"""The ellipse-zone geometry: contact points, tangent cones, entry times, gating."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.core.geometry import (blocked_cone, bearing, contact_points, ellipse_zones, ray_entry_time,
+                                     unit_vector, vertical_threat, wrap_angle, zone_distance_sq)
+
+coord = st.floats(-5000, 5000)
+speed = st.floats(0.5, 60)
+angle = st.floats(-math.pi, math.pi)
+r1 = st.floats(20, 500)
+ratio = st.floats(0.1, 1.0)
+margin = st.floats(0, 50)
+
+
+def boundary_points(zones, count=3600):
+    """Points on each zone boundary, (N, count, 2)."""
+    theta = np.linspace(-math.pi, math.pi, count, endpoint=False)
+    u, w = zones.axis_along_ne, zones.axis_across_ne
+    a, b = zones.semi_major_m[:, None, None], zones.semi_minor_m[:, None, None]
+    return (zones.center_ne_m[:, None, :] + a * np.cos(theta)[None, :, None] * u[:, None, :]
+            + b * np.sin(theta)[None, :, None] * w[:, None, :])
+
+
+@st.composite
+def zones_and_normal(draw, n=3):
+    pos = np.array([[draw(coord), draw(coord)] for _ in range(n)])
+    vel = np.array(draw(st.lists(st.tuples(angle, speed), min_size=n, max_size=n)))
+    vel = np.stack([vel[:, 1] * np.cos(vel[:, 0]), vel[:, 1] * np.sin(vel[:, 0])], axis=-1)
+    a = draw(r1)
+    zones = ellipse_zones(pos, vel, a, a * draw(ratio), draw(margin))
+    g = unit_vector(draw(angle)) * draw(st.floats(0.1, 10))
+    return zones, g
+
+
+@settings(max_examples=200, deadline=None)
+@given(zones_and_normal())
+def test_contact_points_lie_on_the_boundary(zn):
+    zones, g = zn
+    x_min, x_max = contact_points(zones, g)
+    np.testing.assert_allclose(zone_distance_sq(zones, x_min), 1.0, rtol=1e-9)
+    np.testing.assert_allclose(zone_distance_sq(zones, x_max), 1.0, rtol=1e-9)
+
+
+@settings(max_examples=200, deadline=None)
+@given(zones_and_normal())
+def test_contact_point_minimises_g_dot_x_over_the_zone(zn):
+    zones, g = zn
+    x_min, x_max = contact_points(zones, g)
+    samples = boundary_points(zones) @ g  # (N, count)
+    scale = np.abs(g).max() * (zones.semi_major_m + np.abs(zones.center_ne_m).max())
+    assert np.all(x_min @ g <= samples.min(axis=1) + 1e-9 * scale)
+    assert np.all(x_max @ g >= samples.max(axis=1) - 1e-9 * scale)
+    # The sampled minimum comes within the sampling error of the closed form.
+    np.testing.assert_allclose(samples.min(axis=1), x_min @ g, atol=1e-4 * scale.max())
+
+
+def test_contact_points_of_an_axis_aligned_ellipse():
+    # Intruder flying east: major axis east-west (a = 140), minor north-south (b = 80).
+    zones = ellipse_zones([[100.0, 50.0]], [[0.0, 10.0]], 120.0, 60.0, 20.0)
+    x_min, x_max = contact_points(zones, [1.0, 0.0])  # g = north
+    np.testing.assert_allclose(x_min, [[20.0, 50.0]])
+    np.testing.assert_allclose(x_max, [[180.0, 50.0]])
+    x_min, x_max = contact_points(zones, [0.0, 1.0])  # g = east
+    np.testing.assert_allclose(x_min, [[100.0, -90.0]])
+
+
+def test_shape_matrix_matches_the_zone_frame():
+    zones = ellipse_zones([[0.0, 0.0], [10.0, -5.0]], [[3.0, 4.0], [-1.0, 0.0]], 100.0, 40.0, 10.0)
+    x = np.array([[30.0, -20.0], [50.0, 60.0]])
+    rel = x - zones.center_ne_m
+    quad = np.einsum("ni,nij,nj->n", rel, zones.shape_matrix(), rel)
+    np.testing.assert_allclose(quad, zone_distance_sq(zones, x))
+
+
+@settings(max_examples=100, deadline=None)
+@given(zones_and_normal(n=1), coord, coord)
+def test_blocked_cone_edges_are_tangent(zn, own_n, own_e):
+    zones, _ = zn
+    own = np.array([own_n, own_e])
+    if zone_distance_sq(zones, own)[0] <= 1.05:
+        return  # inside or on the zone: blocked all round
+    cone = blocked_cone(zones, own)
+    left, width = cone.left_rad[0], cone.width_rad[0]
+    assert 0 < width < math.pi
+    for edge in (left, left + width):
+        direction = unit_vector(edge)
+        # Along the tangent line, the closest point of the ray to the zone touches it.
+        t = np.linspace(0, 20000, 200001)
+        along = zone_distance_sq(zones.scaled(1.0), own + t[:, None] * direction).min()
+        assert along == pytest.approx(1.0, abs=2e-3)
+    still = np.zeros((1, 1, 2))
+    inside_dirs = unit_vector(np.array([left + 0.02 * width, left + 0.5 * width, left + 0.98 * width]))
+    outside_dirs = unit_vector(np.array([left - 0.02, left + width + 0.02]))
+    hit = ray_entry_time(zones, (own - zones.center_ne_m)[:, None, :] + still, inside_dirs[None] * 10.0)
+    miss = ray_entry_time(zones, (own - zones.center_ne_m)[:, None, :] + still, outside_dirs[None] * 10.0)
+    assert np.isfinite(hit).all() and np.isinf(miss).all()
+    assert cone.contains(np.array([left + 0.5 * width]))[0]
+
+
+def test_blocked_cone_inside_a_zone_blocks_everything():
+    zones = ellipse_zones([[0.0, 0.0]], [[10.0, 0.0]], 120.0, 60.0, 20.0)
+    cone = blocked_cone(zones, [10.0, 5.0])
+    assert cone.width_rad[0] == pytest.approx(2 * math.pi)
+    assert cone.contains(np.array([1.0]))[0]
+
+
+def test_ray_entry_time_head_on():
+    zones = ellipse_zones([[0.0, 0.0]], [[-10.0, 0.0]], 120.0, 60.0, 20.0)  # a = 140 along north
+    # Ownship 1140 m south of the centre closing at 20 + 10 m/s: enters after 1000 / 30 s.
+    t = ray_entry_time(zones, np.array([[[-1140.0, 0.0]]]), np.array([[[30.0, 0.0]]]))
+    assert t[0, 0] == pytest.approx(1000.0 / 30.0)
+    # Moving away: never; inside moving outward: not blocked; inside moving in: now.
+    assert np.isinf(ray_entry_time(zones, np.array([[[-1140.0, 0.0]]]), np.array([[[-30.0, 0.0]]])))[0, 0]
+    assert np.isinf(ray_entry_time(zones, np.array([[[-10.0, 0.0]]]), np.array([[[-5.0, 0.0]]])))[0, 0]
+    assert ray_entry_time(zones, np.array([[[-10.0, 0.0]]]), np.array([[[5.0, 0.0]]]))[0, 0] == 0.0
+
+
+@pytest.mark.parametrize("own_alt, intr_alt, own_climb, intr_climb, horizon, expected", [
+    (100, 150, 0, 0, 0, True),
+    (100, 201, 0, 0, 0, False),
+    (100, -1, 0, 0, 0, False),
+    (100, 300, 0, -5, 60, True),   # descends through our level within the horizon
+    (100, 300, 0, 5, 60, False),   # climbs away
+    (100, 250, 2, 0, 60, True),    # we climb towards it
+])
+def test_vertical_threat(own_alt, intr_alt, own_climb, intr_climb, horizon, expected):
+    assert bool(vertical_threat(own_alt, intr_alt, 100.0, own_climb, intr_climb, horizon)) is expected
+
+
+@given(angle)
+def test_wrap_angle_range_and_bearing(a):
+    w = wrap_angle(a + 6 * math.pi)
+    assert -math.pi <= w < math.pi
+    assert math.isclose(math.cos(w), math.cos(a), abs_tol=1e-9)
+    assert bearing(unit_vector(a)) == pytest.approx(wrap_angle(a), abs=1e-9) or abs(abs(a) - math.pi) < 1e-9
+
+
+def test_stationary_intruder_zone_lies_north_south():
+    zones = ellipse_zones([[0.0, 0.0]], [[0.0, 0.0]], 120.0, 60.0, 0.0)
+    np.testing.assert_allclose(zones.axis_along_ne, [[1.0, 0.0]])

@@ -1,0 +1,174 @@
+"""Resolvers on hand-made geometries: the paper's rules, the default's promises, and the batch contract."""
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.core.resolvers import (ConeResolver, NoneResolver, OwnshipKinematics, PaperResolver, ResolverParams,
+                                      RouteTarget, Traffic, make_resolver)
+from companion.core.resolvers.paper import PaperResolver as Paper
+
+
+def own_at(north=0.0, east=0.0, heading=0.0, speed=20.0, turn_deg=15.0):
+    return OwnshipKinematics(np.array([north, east]), 100.0, speed * np.array([math.cos(heading), math.sin(heading)]),
+                             0.0, heading, speed, math.radians(turn_deg))
+
+
+def traffic(*intruders):
+    """Intruders as (north, east, v_north, v_east)."""
+    a = np.array(intruders, dtype=float).reshape(-1, 4)
+    return Traffic(a[:, :2], np.full(len(a), 100.0), a[:, 2:], np.zeros(len(a)))
+
+
+NORTH = RouteTarget(0.0, np.array([3000.0, 0.0]))
+
+
+def test_no_traffic_flies_the_route():
+    for name in ("cone", "paper", "none"):
+        r = make_resolver(name, ResolverParams())
+        d, _ = r.decide(own_at(), Traffic(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros(0)), NORTH)
+        assert d.heading_rad == 0.0 and not d.avoiding
+
+
+def test_unknown_resolver_and_unknown_keywords_rejected():
+    with pytest.raises(ValueError, match="unknown resolver 'magic'"):
+        make_resolver("magic", ResolverParams())
+    with pytest.raises(TypeError):
+        ConeResolver(ResolverParams(), colour="red")
+
+
+# --- paper -------------------------------------------------------------------------
+
+def test_paper_picks_the_contact_point_moving_away_from_the_intruder():
+    # Fig. 3: an intruder ahead flying west across our path. Eqs. 6-8 take the contact point whose
+    # direction has the most negative projection on V_I (west): the one to the east, on our right.
+    r = PaperResolver(ResolverParams(unsafe_check=False))
+    d, _ = r.decide(own_at(), traffic((800.0, 100.0, 0.0, -15.0)), NORTH)
+    assert d.avoiding and d.aim_ne_m is not None
+    assert d.heading_rad > 0  # turns right, towards the east contact point
+    # Mirror: intruder flying east, the west contact point wins.
+    d, _ = r.decide(own_at(), traffic((800.0, -100.0, 0.0, 15.0)), NORTH)
+    assert d.heading_rad < 0
+
+
+def test_paper_active_only_inside_detection_range_and_vertically_close():
+    r = PaperResolver(ResolverParams(unsafe_check=False, detection_range_m=1000.0))
+    far = traffic((1500.0, 0.0, -10.0, 0.0))
+    assert not r.decide(own_at(), far, NORTH)[0].avoiding
+    near = traffic((900.0, 0.0, -10.0, 0.0))
+    assert r.decide(own_at(), near, NORTH)[0].avoiding
+    high = Traffic(near.position_ne_m, np.array([250.0]), near.velocity_ne_m_s, np.zeros(1))
+    assert not r.decide(own_at(), high, NORTH)[0].avoiding
+
+
+def test_paper_takes_the_nearest_intruder():
+    r = PaperResolver(ResolverParams(unsafe_check=False))
+    d, _ = r.decide(own_at(), traffic((1500.0, 0.0, -10.0, 0.0), (700.0, 50.0, 0.0, -10.0)), NORTH)
+    assert d.threat_index == 1
+
+
+def test_unsafe_check_lets_a_clear_path_be_flown():
+    # Fig. 7: intruder close, off to the left, flying away: the path north is not blocked.
+    with_check = PaperResolver(ResolverParams(unsafe_check=True))
+    without = PaperResolver(ResolverParams(unsafe_check=False))
+    t = traffic((300.0, -350.0, 0.0, -10.0))
+    assert not with_check.decide(own_at(), t, NORTH)[0].avoiding
+    assert without.decide(own_at(), t, NORTH)[0].avoiding
+
+
+@pytest.mark.parametrize("los_deg", [179.0, -179.0, 180.0, 90.0, 0.0, -45.0])
+def test_unsafe_check_wraps_around_180_degrees(los_deg):
+    # The intruder sits on the line to the waypoint, whatever the bearing: the path is blocked,
+    # also where the bearings straddle +-180 deg and a plain min/max test would say it is free.
+    los = math.radians(los_deg)
+    direction = np.array([math.cos(los), math.sin(los)])
+    from companion.core.geometry import ellipse_zones
+    zones = ellipse_zones((800.0 * direction)[None], np.array([[5.0, 5.0]]), 120.0, 60.0, 20.0)
+    assert Paper._path_blocked(zones, np.zeros((1, 2)), np.array([los]))[0]
+    assert not Paper._path_blocked(zones, np.zeros((1, 2)), np.array([los + math.radians(40)]))[0]
+
+
+# --- cone --------------------------------------------------------------------------
+
+def test_cone_turns_right_head_on_and_clears_the_zone():
+    r = ConeResolver(ResolverParams())
+    d, state = r.decide(own_at(), traffic((1500.0, 0.0, -20.0, 0.0)), NORTH)
+    assert d.avoiding and d.heading_rad > 0 and state.side[0] == 1
+    # The commanded heading is free of the zone for the whole lookahead.
+    entry = r.entry_times(_batch_own(own_at()), _batch_traffic((1500.0, 0.0, -20.0, 0.0)), np.array([[d.heading_rad]]),
+                          1.0)
+    assert entry.min() >= r.params.lookahead_s
+
+
+def _batch_own(own):
+    return OwnshipKinematics.one(*(getattr(own, f) for f in OwnshipKinematics.__dataclass_fields__))
+
+
+def _batch_traffic(*intruders):
+    t = traffic(*intruders)
+    return Traffic.one(t.position_ne_m, t.alt_m, t.velocity_ne_m_s, t.climb_m_s, np.ones(len(t.alt_m), bool))
+
+
+def test_cone_leaves_a_route_alone_when_the_intruder_passes_clear():
+    r = ConeResolver(ResolverParams())
+    d, _ = r.decide(own_at(), traffic((1000.0, 900.0, 0.0, 10.0)), NORTH)  # ahead-right, flying away east
+    assert not d.avoiding and d.heading_rad == 0.0
+
+
+def test_cone_ignores_vertically_separated_traffic():
+    r = ConeResolver(ResolverParams())
+    t = traffic((1500.0, 0.0, -20.0, 0.0))
+    high = Traffic(t.position_ne_m, np.array([300.0]), t.velocity_ne_m_s, np.zeros(1))
+    assert not r.decide(own_at(), high, NORTH)[0].avoiding
+    descending = Traffic(t.position_ne_m, np.array([300.0]), t.velocity_ne_m_s, np.array([-5.0]))
+    assert r.decide(own_at(), descending, NORTH)[0].avoiding
+
+
+def test_cone_resolves_two_intruders_at_once():
+    r = ConeResolver(ResolverParams())
+    # One head-on, one coming from the right: the heading must be free of both.
+    t = traffic((1500.0, 0.0, -20.0, 0.0), (800.0, 900.0, 0.0, -15.0))
+    d, _ = r.decide(own_at(), t, NORTH)
+    assert d.avoiding
+    entry = r.entry_times(_batch_own(own_at()), _batch_traffic((1500.0, 0.0, -20.0, 0.0), (800.0, 900.0, 0.0, -15.0)),
+                          np.array([[d.heading_rad]]), 1.0)
+    assert entry.min() >= r.params.lookahead_s
+
+
+def test_cone_keeps_its_side():
+    r = ConeResolver(ResolverParams())
+    # Chosen side is kept even when the other side would become slightly cheaper.
+    d, state = r.decide(own_at(), traffic((1500.0, 0.0, -20.0, 0.0)), NORTH)
+    side = state.side[0]
+    d2, state2 = r.decide(own_at(), traffic((1500.0, 30.0, -20.0, 0.0)), NORTH, state)
+    assert state2.side[0] == side and np.sign(d2.heading_rad) == side
+
+
+def test_decide_is_deterministic_and_batch_equals_single():
+    rng = np.random.default_rng(3)
+    r = ConeResolver(ResolverParams())
+    rows = []
+    for _ in range(6):
+        own = own_at(*rng.uniform(-100, 100, 2), heading=rng.uniform(-3, 3))
+        t = traffic(*[(*rng.uniform(-1500, 1500, 2), *rng.uniform(-20, 20, 2)) for _ in range(3)])
+        route = RouteTarget(float(rng.uniform(-3, 3)), np.array([3000.0, 0.0]))
+        rows.append((own, t, route))
+    singles = [r.decide(*row)[0] for row in rows]
+    assert singles == [r.decide(*row)[0] for row in rows]
+    fields = list(OwnshipKinematics.__dataclass_fields__)
+    own_b = OwnshipKinematics(*(np.stack([np.asarray(getattr(o, f)) for o, _, _ in rows]) for f in fields))
+    traffic_b = Traffic(np.stack([t.position_ne_m for _, t, _ in rows]), np.stack([t.alt_m for _, t, _ in rows]),
+                        np.stack([t.velocity_ne_m_s for _, t, _ in rows]), np.stack([t.climb_m_s for _, t, _ in rows]),
+                        np.ones((len(rows), 3), bool))
+    route_b = RouteTarget(np.array([q.desired_heading_rad for _, _, q in rows]),
+                          np.stack([q.waypoint_ne_m for _, _, q in rows]))
+    batch, _ = r.decide_batch(own_b, traffic_b, route_b, r.initial_state(len(rows)))
+    for i, single in enumerate(singles):
+        assert batch.heading_rad[i] == pytest.approx(single.heading_rad)
+        assert bool(batch.avoiding[i]) == single.avoiding
+
+
+def test_none_resolver_ignores_everything():
+    d, _ = NoneResolver().decide(own_at(), traffic((100.0, 0.0, -20.0, 0.0)), NORTH)
+    assert d.heading_rad == 0.0 and not d.avoiding

@@ -1,0 +1,95 @@
+"""The fast-time loop: invariance, batching, the metrics' definitions."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.core.metrics import heading_reversals, outcome
+from companion.core.simulate import simulate, simulate_batch
+from companion.encounters import generate
+from companion.scenario import scenario_from_dict
+
+
+def transformed(data, angle, dn, de):
+    """The whole encounter rotated by ``angle`` about the origin and moved by (dn, de)."""
+    c, s = math.cos(angle), math.sin(angle)
+
+    def point(n, e):
+        return c * n - s * e + dn, s * n + c * e + de
+
+    out = {k: v for k, v in data.items()}
+    own = dict(data["ownship"])
+    own["north_m"], own["east_m"] = point(own["north_m"], own["east_m"])
+    own["waypoints"] = [dict(w, **dict(zip(("north_m", "east_m"), point(w["north_m"], w["east_m"]))))
+                        for w in own["waypoints"]]
+    out["ownship"] = own
+    intruders = []
+    for i in data["intruders"]:
+        j = dict(i)
+        j["north_m"], j["east_m"] = point(i["north_m"], i["east_m"])
+        j["velocity_north_m_s"] = c * i["velocity_north_m_s"] - s * i["velocity_east_m_s"]
+        j["velocity_east_m_s"] = s * i["velocity_north_m_s"] + c * i["velocity_east_m_s"]
+        intruders.append(j)
+    out["intruders"] = intruders
+    return out
+
+
+ENCOUNTERS = generate(14, seed=11)
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.sampled_from(range(len(ENCOUNTERS))), st.floats(-math.pi, math.pi), st.floats(-5e3, 5e3),
+       st.floats(-5e3, 5e3), st.sampled_from(["cone", "paper"]))
+def test_outcomes_unchanged_under_rotation_and_translation(k, angle, dn, de, resolver):
+    base = scenario_from_dict(ENCOUNTERS[k], "gen")
+    moved = scenario_from_dict(transformed(ENCOUNTERS[k], angle, dn, de), "gen")
+    a, b = outcome(base, simulate(base, resolver), resolver), outcome(moved, simulate(moved, resolver), resolver)
+    assert a.los == b.los and a.nmac == b.nmac and a.reached == b.reached
+    if a.min_separation_m is not None:
+        # Candidate headings are offsets from the route heading, so the only differences are rounding.
+        assert b.min_separation_m == pytest.approx(a.min_separation_m, abs=0.5)
+    assert b.extra_path == pytest.approx(a.extra_path, abs=2e-3)
+
+
+def test_batch_gives_the_same_traces_as_one_at_a_time():
+    scenarios = [scenario_from_dict(e, "gen") for e in ENCOUNTERS]
+    batch = simulate_batch(scenarios, "cone")
+    for s, t in zip(scenarios, batch):
+        alone = simulate(s, "cone")
+        np.testing.assert_allclose(alone.own_nea_m, t.own_nea_m, atol=1e-9)
+        assert alone.reached == t.reached
+
+
+def test_trace_starts_at_t0_on_the_start_and_keeps_the_intruders_on_their_tracks():
+    s = scenario_from_dict(ENCOUNTERS[0], "gen")
+    trace = simulate(s, "cone")
+    assert trace.t_s[0] == 0.0 and np.allclose(np.diff(trace.t_s), s.simulation.dt_s)
+    assert trace.own_nea_m[0] == pytest.approx([s.ownship.north_m, s.ownship.east_m, s.ownship.alt_m])
+    for j, intr in enumerate(s.intruders):
+        expected = np.array([intr.position_at(t) for t in trace.t_s])
+        np.testing.assert_allclose(trace.intruder_nea_m[:, j], expected)
+
+
+def test_metrics_on_a_synthetic_head_on():
+    data = {"id": "headon-x", "ownship": {"alt_m": 100.0, "speed_m_s": 20.0,
+                                         "waypoints": [{"north_m": 3000.0, "east_m": 0.0, "alt_m": 100.0}]},
+            "intruders": [{"icao": "ABCDEF", "north_m": 2000.0, "east_m": 0.0, "alt_m": 105.0,
+                           "velocity_north_m_s": -20.0, "velocity_east_m_s": 0.0}]}
+    s = scenario_from_dict(data, "x")
+    result = outcome(s, simulate(s, "none"), "none")
+    assert result.nmac and result.los and result.min_separation_m == pytest.approx(0.0, abs=1e-6)
+    assert result.reached and result.extra_path == pytest.approx(0.0, abs=1e-3)
+    assert result.category == "headon" and result.avoidance_s == 0.0
+
+
+def test_heading_reversals_count_turn_direction_changes():
+    dt = 0.5
+    right = np.cumsum(np.full(10, math.radians(5)))
+    weave = np.concatenate([right, right[-1] - np.cumsum(np.full(10, math.radians(5))),
+                            -np.cumsum(np.full(10, math.radians(5))) + right[-1] - right[-1]])
+    assert heading_reversals(right, dt) == 0
+    assert heading_reversals(weave, dt) == 1
+    assert heading_reversals(np.zeros(20), dt) == 0
