@@ -125,7 +125,7 @@ class Shell:
             return
         for peer, data in chunks:
             wall = time.monotonic()
-            for inbound in peer.codec.feed(data):
+            for inbound in peer.codec.feed(data, datagram=isinstance(link, UdpLink)):
                 if self.verbose and type(inbound.record).__name__ != "Heartbeat":
                     print(f"sim-bridge: <- {inbound.system_id}/{inbound.component_id} {inbound.record}", file=self.log)
                 try:

@@ -133,8 +133,13 @@ class MavlinkCodec:
         self._mav.robust_parsing = True
         self.stats = CodecStats()
 
-    def feed(self, data: bytes) -> list[Inbound]:
-        """All complete messages in ``data`` (plus what earlier calls left over)."""
+    def feed(self, data: bytes, datagram: bool = False) -> list[Inbound]:
+        """All complete messages in ``data`` (plus what earlier calls left over).
+
+        With ``datagram=True`` (UDP) ``data`` is a whole datagram: a packet cut
+        short at its end is counted as malformed and forgotten, so that it
+        cannot swallow the next datagram.
+        """
         out: list[Inbound] = []
         try:
             messages = self._mav.parse_buffer(bytes(data)) or []
@@ -144,6 +149,9 @@ class MavlinkCodec:
             return out
         for msg in messages:
             self._accept(msg, out)
+        if datagram and self._mav.buf_len() > 0:
+            self.stats.malformed += 1
+            self._mav = self._fresh_parser()
         return out
 
     def _fresh_parser(self):

@@ -143,3 +143,14 @@ def test_global_position_round_trip_within_resolution(lat, lon, alt, vn, hdg):
 def test_records_are_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         GlobalPositionInt().lat_deg = 1.0
+
+
+def test_a_truncated_datagram_does_not_swallow_the_next():
+    good = MavlinkCodec(1, 1).encode(CommandAck(command=5))
+    codec = MavlinkCodec()
+    assert codec.feed(good[:9], datagram=True) == []
+    assert codec.stats.malformed == 1
+    assert codec.feed(good, datagram=True)[0].record == CommandAck(command=5)
+    # a stream (TCP) keeps the partial packet instead
+    stream = MavlinkCodec()
+    assert stream.feed(good[:9]) == [] and stream.feed(good[9:])[0].record == CommandAck(command=5)
