@@ -1,0 +1,158 @@
+"""sim-bridge driven by MAVSDK 4 (the native binding) over loopback UDP.
+
+MAVSDK listens (``udpin://``) and the simulator sends to it (``udpout:``), as a
+ground station and an autopilot are usually wired.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import pytest
+
+from tests.integration.test_sim_bridge import COPTER, SimProcess, free_udp_port
+
+mavsdk = pytest.importorskip("mavsdk.asyncio")
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
+from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan  # noqa: E402
+from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
+from mavsdk.asyncio.plugins.transponder import TransponderAsync  # noqa: E402
+
+ORIGIN = (52.0705, 4.3007)
+M_PER_DEG_LAT = 111_250.0
+
+
+def run(coro, timeout_s: float = 30.0):
+    return asyncio.run(asyncio.wait_for(coro, timeout_s))
+
+
+async def first(gen, cond=lambda x: True, timeout_s: float = 10.0):
+    async def scan():
+        async for item in gen:
+            if cond(item):
+                return item
+    return await asyncio.wait_for(scan(), timeout_s)
+
+
+class Session:
+    """A simulator process and a MAVSDK ground station connected to it."""
+
+    def __init__(self, *sim_args: str):
+        self.port = free_udp_port()
+        self.sim_args = ("--out", f"udpout:127.0.0.1:{self.port}", *sim_args)
+
+    async def __aenter__(self):
+        self.mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        await self.mavsdk.add_any_connection(f"udpin://127.0.0.1:{self.port}")
+        self.sim = SimProcess(COPTER, *self.sim_args)
+        self.system = await self.mavsdk.first_autopilot(timeout_s=10.0)
+        assert self.system is not None, "MAVSDK found no autopilot"
+        return self
+
+    async def __aexit__(self, *exc):
+        self.sim.stop()
+        self.mavsdk.destroy()
+
+
+def mission_item(lat, lon, alt, speed=10.0):
+    return MissionItem(lat, lon, alt, speed, True, math.nan, math.nan, MissionItem.CameraAction.NONE, math.nan, 1.0,
+                       2.0, math.nan, math.nan, MissionItem.VehicleAction.NONE)
+
+
+def test_mavsdk_streams_position_and_sees_every_intruder():
+    async def body():
+        async with Session("--speedup", "10", "--start-now") as s:
+            assert await s.system.has_autopilot()
+            telemetry, transponder = TelemetryAsync(s.system), TransponderAsync(s.system)
+            pos = await first(telemetry.subscribe_position())
+            assert pos.latitude_deg == pytest.approx(ORIGIN[0], abs=0.01)
+            assert pos.relative_altitude_m == pytest.approx(50.0, abs=5.0)
+            later = await first(telemetry.subscribe_position(), lambda p: p.latitude_deg > pos.latitude_deg + 1e-4)
+            assert later.longitude_deg == pytest.approx(ORIGIN[1], abs=1e-5)  # flying north
+            seen = {}
+            async def collect():
+                async for adsb in transponder.subscribe_transponder():
+                    seen[adsb.icao_address] = adsb
+                    if len(seen) == 2:
+                        return
+            await asyncio.wait_for(collect(), 10)
+            assert set(seen) == {0xA1B2C3, 0x00BEEF}
+            assert seen[0xA1B2C3].callsign == "INTR1"
+            assert seen[0xA1B2C3].horizontal_velocity_m_s == pytest.approx(20.0, abs=0.01)
+            assert seen[0xA1B2C3].heading_deg == pytest.approx(90.0, abs=0.01)
+            assert seen[0x00BEEF].vertical_velocity_m_s == pytest.approx(-1.0, abs=0.01)
+            assert (await telemetry.flight_mode()).name == "MISSION"
+            assert await telemetry.armed()
+    run(body())
+
+
+def test_mavsdk_arms_takes_off_and_flies_goto_location():
+    async def body():
+        async with Session("--speedup", "10", "--start-grounded") as s:
+            telemetry, action = TelemetryAsync(s.system), ActionAsync(s.system)
+            assert not await telemetry.armed()
+            assert not await first(telemetry.subscribe_in_air())
+            await action.arm()
+            await first(telemetry.subscribe_armed(), lambda armed: armed)
+            await action.set_takeoff_altitude(20.0)
+            await action.takeoff()
+            up = await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 19.0, 15)
+            assert abs(up.latitude_deg - ORIGIN[0]) < 1e-5  # straight up
+            assert await first(telemetry.subscribe_in_air())
+            target = (ORIGIN[0] + 150.0 / M_PER_DEG_LAT, ORIGIN[1])
+            await action.goto_location(target[0], target[1], 30.0, 0.0)  # AMSL; the origin is at 0 m
+            there = await first(telemetry.subscribe_position(),
+                                lambda p: abs(p.latitude_deg - target[0]) * M_PER_DEG_LAT < 3.0
+                                and abs(p.absolute_altitude_m - 30.0) < 1.0, 20)
+            assert abs(there.longitude_deg - target[1]) < 1e-5
+            velocity = await first(telemetry.subscribe_velocity_ned())
+            assert math.hypot(velocity.north_m_s, velocity.east_m_s) <= 10.0 + 1e-6
+    run(body(), 45)
+
+
+def test_mavsdk_uploads_a_mission_starts_it_and_follows_progress():
+    async def body():
+        async with Session("--speedup", "20") as s:
+            mission, telemetry = MissionAsync(s.system), TelemetryAsync(s.system)
+            # Held at t = 0: the vehicle does not move until the mission starts.
+            p0 = await first(telemetry.subscribe_position())
+            await asyncio.sleep(0.3)
+            p1 = await first(telemetry.subscribe_position())
+            assert (p0.latitude_deg, p0.longitude_deg) == (p1.latitude_deg, p1.longitude_deg)
+            d = 80.0 / M_PER_DEG_LAT
+            plan = MissionPlan([mission_item(ORIGIN[0] + d, ORIGIN[1], 40.0),
+                                mission_item(ORIGIN[0] + d, ORIGIN[1] + 0.0012, 45.0),
+                                mission_item(ORIGIN[0], ORIGIN[1] + 0.0012, 50.0)])
+            await mission.upload_mission(plan)
+            await mission.start_mission()
+            progress = []
+            async def follow():
+                async for p in mission.subscribe_mission_progress():
+                    progress.append((p.current, p.total))
+                    if p.total and p.current == p.total:
+                        return
+            await asyncio.wait_for(follow(), 25)
+            assert progress[-1] == (3, 3)
+            currents = [c for c, _ in progress]
+            assert currents == sorted(currents) and len(set(currents)) >= 2
+            assert await mission.is_mission_finished()
+            end = await first(telemetry.subscribe_position())
+            # ArduPilot keeps item 0 as home, so the last waypoint is where the flight ends.
+            assert abs(end.longitude_deg - (ORIGIN[1] + 0.0012)) < 1e-4
+            assert abs(end.latitude_deg - ORIGIN[0]) < 1e-4
+    run(body(), 45)
+
+
+def test_mavsdk_param_plugin_reads_and_starts_the_scenario():
+    async def body():
+        async with Session("--speedup", "10") as s:
+            params, telemetry = ParamAsync(s.system), TelemetryAsync(s.system)
+            assert await params.get_param_int("SIM_START") == 0
+            assert await params.get_param_float("WPNAV_SPEED") == pytest.approx(1000.0)
+            p0 = await first(telemetry.subscribe_position())
+            await params.set_param_int("SIM_START", 1)
+            await first(telemetry.subscribe_position(), lambda p: p.latitude_deg > p0.latitude_deg + 2e-4)
+    run(body())
