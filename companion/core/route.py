@@ -7,7 +7,9 @@ point ``lookahead_m`` ahead along the current leg (the projection of the
 ownship on the leg, moved forward), so after a deviation the vehicle rejoins
 the leg rather than cutting across. ``direct`` mode steers straight at the
 waypoint, as the paper's ``psi_wp``. A waypoint is passed when the ownship is
-within the acceptance radius or beyond the end of its leg.
+beyond the end of its leg or within the acceptance radius, which grows to the
+turn's anticipation distance ``R tan(turn / 2)`` so that the vehicle turns onto
+the next leg along the arc that joins both, instead of overshooting.
 
 A turn-rate-limited vehicle cannot reach a point inside its turning circle by
 turning towards it: it would orbit. When the target lies inside the circle on
@@ -47,13 +49,23 @@ class Routes:
         start = np.where((index == 0)[:, None], self.start_ne_m, self.waypoints_ne_m[rows, np.maximum(index - 1, 0)])
         return start, end
 
-    def advance(self, position_ne_m: np.ndarray, index: np.ndarray) -> np.ndarray:
+    def advance(self, position_ne_m: np.ndarray, index: np.ndarray, turn_radius_m: np.ndarray) -> np.ndarray:
         """The waypoint to fly to, after passing a reached one (at most one per call)."""
         start, end = self._leg(index)
         leg = end - start
         beyond = (np.einsum("ek,ek->e", position_ne_m - end, leg) > 0) & (np.einsum("ek,ek->e", leg, leg) > 0)
-        near = np.hypot(*(position_ne_m - end).T) <= self.acceptance_m
+        turn = np.abs(self.next_heading(index) - np.arctan2(leg[:, 1], leg[:, 0]))
+        turn = np.minimum(turn % (2 * np.pi), 2 * np.pi - turn % (2 * np.pi))
+        anticipation = turn_radius_m * np.tan(np.minimum(turn, np.radians(150.0)) / 2.0)
+        near = np.hypot(*(position_ne_m - end).T) <= np.maximum(self.acceptance_m, anticipation)
         return np.where((index < self.count - 1) & (near | beyond), index + 1, index)
+
+    def next_heading(self, index: np.ndarray) -> np.ndarray:
+        """The course of the leg after ``waypoints[index]``; NaN after the last waypoint."""
+        rows = np.arange(len(index))
+        nxt = np.minimum(index + 1, self.waypoints_ne_m.shape[1] - 1)
+        leg = self.waypoints_ne_m[rows, nxt] - self.waypoints_ne_m[rows, index]
+        return np.where(index < self.count - 1, np.arctan2(leg[:, 1], leg[:, 0]), np.nan)
 
     def target_point(self, position_ne_m: np.ndarray, index: np.ndarray) -> np.ndarray:
         start, end = self._leg(index)

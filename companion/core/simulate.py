@@ -54,15 +54,20 @@ def simulate(scenario, resolver_name: str | None = None) -> Trace:
     return simulate_batch([scenario], resolver_name)[0]
 
 
-def simulate_batch(scenarios, resolver_name: str | None = None) -> list[Trace]:
-    """Fly scenarios in lockstep; groups of equal settings share one batch."""
+def simulate_batch(scenarios, resolver_name: str | None = None, route_lookahead_m: float = 400.0,
+                   **resolver_options) -> list[Trace]:
+    """Fly scenarios in lockstep; groups of equal settings share one batch.
+
+    ``route_lookahead_m`` and ``resolver_options`` (the resolver's design constants)
+    are for tuning studies; the defaults are the measured choices of docs/resolver.md."""
     groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(scenarios):
         name = resolver_name or s.resolver.mode
         groups.setdefault((name, resolver_params(s), s.simulation.dt_s), []).append(i)
     traces: list[Trace | None] = [None] * len(scenarios)
     for (name, params, dt), members in groups.items():
-        for i, trace in zip(members, _fly(name, params, dt, [scenarios[i] for i in members])):
+        resolver = make_resolver(name, params, **resolver_options)
+        for i, trace in zip(members, _fly(resolver, dt, [scenarios[i] for i in members], route_lookahead_m)):
             traces[i] = trace
     return traces
 
@@ -71,8 +76,7 @@ def _where_state(mask, new: VehicleState, old: VehicleState) -> VehicleState:
     return VehicleState(*(np.where(mask, getattr(new, f), getattr(old, f)) for f in VehicleState.__slots__))
 
 
-def _fly(name: str, params: ResolverParams, dt: float, scenarios) -> list[Trace]:
-    resolver = make_resolver(name, params)
+def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace]:
     e = len(scenarios)
     owns = [s.ownship for s in scenarios]
     limits = VehicleLimits.stack([o.model().limits() for o in owns])
@@ -81,7 +85,7 @@ def _fly(name: str, params: ResolverParams, dt: float, scenarios) -> list[Trace]
     turn_radius = speed / turn_rate
     routes = Routes.from_lists([(o.north_m, o.east_m) for o in owns],
                                [[(w.north_m, w.east_m) for w in o.waypoints] for o in owns],
-                               mode="direct" if name == "paper" else "leg")
+                               mode="direct" if resolver.name == "paper" else "leg", lookahead_m=route_lookahead_m)
     wp_alt = np.array([[w.alt_m for w in o.waypoints] + [o.waypoints[-1].alt_m] * (routes.waypoints_ne_m.shape[1]
                                                                                    - len(o.waypoints))
                        for o in owns])
@@ -125,7 +129,7 @@ def _fly(name: str, params: ResolverParams, dt: float, scenarios) -> list[Trace]
         if not active.any():
             break
         act = np.flatnonzero(active)
-        index[act] = routes.advance(pos, index)[act]
+        index[act] = routes.advance(pos, index, turn_radius)[act]
         desired = routes.heading(pos, state.heading_rad, index, turn_radius)
         t = k * dt
         kin = OwnshipKinematics(pos[act], state.alt_m[act], np.stack([state.velocity_north_m_s,
@@ -134,8 +138,8 @@ def _fly(name: str, params: ResolverParams, dt: float, scenarios) -> list[Trace]
         traffic = Traffic(p0[act, :, :2] + vel_ne[act] * t, p0[act, :, 2] + climb[act] * t, vel_ne[act], climb[act],
                           valid[act])
         wp = routes.waypoints_ne_m[rows_all, index]
-        decision, new_state = resolver.decide_batch(kin, traffic, RouteTarget(desired[act], wp[act]),
-                                                    resolver_state.take(act))
+        route = RouteTarget(desired[act], wp[act], routes.next_heading(index)[act])
+        decision, new_state = resolver.decide_batch(kin, traffic, route, resolver_state.take(act))
         resolver_state = resolver_state.put(act, new_state)
         avoiding[k, act] = decision.avoiding
         aim[k, act] = decision.aim_ne_m

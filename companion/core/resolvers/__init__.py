@@ -8,11 +8,11 @@ from companion.core.resolvers.paper import PaperResolver
 RESOLVERS = {"cone": ConeResolver, "paper": PaperResolver, "none": NoneResolver}
 
 
-def make_resolver(name: str, params: ResolverParams) -> BatchResolver:
-    try:
-        return RESOLVERS[name](params)
-    except KeyError:
-        raise ValueError(f"unknown resolver {name!r} (known: {', '.join(RESOLVERS)})") from None
+def make_resolver(name: str, params: ResolverParams, **options) -> BatchResolver:
+    """The resolver called ``name``; ``options`` are its design constants (see its class)."""
+    if name not in RESOLVERS:
+        raise ValueError(f"unknown resolver {name!r} (known: {', '.join(RESOLVERS)})")
+    return RESOLVERS[name](params, **options)
 
 
 __all__ = ["BatchResolver", "ConeResolver", "Decision", "Decisions", "NoneResolver", "OwnshipKinematics", "PaperResolver",

@@ -89,10 +89,12 @@ class Traffic(Batch):
 
 @dataclass(frozen=True)
 class RouteTarget(Batch):
-    """What the route asks for: the heading that follows it and the waypoint it leads to."""
+    """What the route asks for: the heading that follows it, the waypoint it leads to and
+    the course of the leg after that waypoint (NaN when it is the last)."""
 
     desired_heading_rad: np.ndarray  # (E,)
     waypoint_ne_m: np.ndarray  # (E, 2)
+    next_heading_rad: np.ndarray | None = None  # (E,); None (one ownship only): no next leg
 
 
 @dataclass(frozen=True)
@@ -168,7 +170,8 @@ class BatchResolver:
         valid = traffic.valid if traffic.valid is not None else np.ones(np.shape(traffic.alt_m), bool)
         traffic_b = Traffic.one(traffic.position_ne_m, traffic.alt_m, traffic.velocity_ne_m_s, traffic.climb_m_s,
                                 valid)
-        route_b = RouteTarget.one(route.desired_heading_rad, route.waypoint_ne_m)
+        next_heading = route.next_heading_rad if route.next_heading_rad is not None else np.nan
+        route_b = RouteTarget.one(route.desired_heading_rad, route.waypoint_ne_m, next_heading)
         d, state = self.decide_batch(own_b, traffic_b, route_b, state if state is not None else self.initial_state(1))
         aim = None if np.isnan(d.aim_ne_m[0]).any() else (float(d.aim_ne_m[0, 0]), float(d.aim_ne_m[0, 1]))
         return Decision(float(d.heading_rad[0]), bool(d.avoiding[0]), int(d.threat_index[0]), aim), state

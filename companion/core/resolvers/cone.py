@@ -56,6 +56,12 @@ class ConeState(Batch):
         return cls(np.zeros(e, bool), np.zeros(e, int), np.zeros(e, int), np.full(e, np.nan))
 
 
+def _next_heading(route: RouteTarget, rows: np.ndarray) -> np.ndarray:
+    if route.next_heading_rad is None:
+        return np.full(len(rows), np.nan)
+    return route.next_heading_rad[rows]
+
+
 def _rows_of(arrays: tuple, rows: np.ndarray) -> tuple:
     """``rows`` of each array; the arrays themselves when that is all of them."""
     if len(rows) == len(arrays[0]):
@@ -74,7 +80,6 @@ class ConeResolver(BatchResolver):
         # Offsets from the route heading, clockwise positive; 0 and 180 deg are included.
         self._offsets = np.arange(-count + 1, count + 1) * (math.pi / count)
         self._side_of = np.sign(self._offsets) * (np.abs(self._offsets) < math.pi - 1e-9)
-        self._route_index = count - 1
         self._exit_inflation = exit_inflation
         self._turn_weight = turn_weight
         self._settle_rad = math.radians(settle_deg)
@@ -146,20 +151,18 @@ class ConeResolver(BatchResolver):
         lookahead = self.params.lookahead_s
         route_heading = route.desired_heading_rad[rows]
 
-        # MONITOR: is the route heading free? One heading per row; rows already avoiding skip
-        # this, the fan below holds the route heading (with the inflated zones) too.
-        fan = np.array(old.avoiding)
-        if not fan.all():
-            m = np.flatnonzero(~fan)
-            entry = self.entry_times(own_r.take(m), traffic_r.take(m), route_heading[m, None], 1.0,
-                                     _rows_of(axes, m))[..., 0]
-            fan[m] = (np.where(threat_r[m], entry, np.inf) < lookahead).any(axis=1)
-            if not fan.any():
-                return out, new_state
-        f = np.flatnonzero(fan)
-        rows, own_f, traffic_f, threat_f, old = rows[f], own_r.take(f), traffic_r.take(f), threat_r[f], old.take(f)
-        route_heading = route_heading[f]
+        # MONITOR: is the route free? One heading per row (two near a waypoint), with the
+        # inflated zones for rows already avoiding: the conflict is over when this says so.
         inflation = np.where(old.avoiding, 1.0 + self._exit_inflation, 1.0)
+        first_route = self.route_entry_times(own_r, traffic_r, RouteTarget(
+            route_heading, route.waypoint_ne_m[rows], _next_heading(route, rows)), inflation, axes)
+        first_route = np.where(threat_r, first_route, np.inf)
+        blocked = first_route.min(axis=1) < lookahead
+        if not blocked.any():
+            return out, new_state
+        f = np.flatnonzero(blocked)
+        rows, own_f, traffic_f, threat_f, old = rows[f], own_r.take(f), traffic_r.take(f), threat_r[f], old.take(f)
+        route_heading, inflation, first_route = route_heading[f], inflation[f], first_route[f]
 
         # AVOID: the fan around the route heading, plus last cycle's command.
         previous = np.where(old.avoiding, old.heading_rad, route_heading)
@@ -171,8 +174,6 @@ class ConeResolver(BatchResolver):
         entry = np.where(threat_f[..., None], entry, np.inf)
         first_entry = entry.min(axis=1)  # (F, H)
         free = first_entry >= lookahead
-        route_k = self._route_index
-        still = ~free[:, route_k]  # rows whose conflict is not over
 
         side = old.side[:, None]
         allowed = free & ((side == 0) | (side_of == side) | (side_of == 0))
@@ -192,10 +193,38 @@ class ConeResolver(BatchResolver):
         flips = old.side_flips + (changed & (old.side != 0))
         new_side = np.where(changed, chosen_side, old.side)
         new_side = np.where(new_side == 0, 1, new_side)
-        heading = np.where(still, wrap_angle(headings[r, k]), route_heading)
-        blocking = np.where(still, cols[np.argmin(entry[:, :, route_k], axis=1)], -1)
+        heading = wrap_angle(headings[r, k])
+        blocking = cols[np.argmin(first_route, axis=1)]
+        avoiding = np.ones(len(rows), bool)
+        out = out.put(rows, Decisions(heading, avoiding, blocking, np.full((len(rows), 2), np.nan)))
+        return out, new_state.put(rows, ConeState(avoiding, new_side, flips, heading))
 
-        out = out.put(rows, Decisions(heading, still, blocking, np.full((len(rows), 2), np.nan)))
-        new_state = new_state.put(rows, ConeState(still, np.where(still, new_side, 0), np.where(still, flips, 0),
-                                                  np.where(still, heading, np.nan)))
-        return out, new_state
+    def route_entry_times(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget,
+                          inflation: np.ndarray, axes) -> np.ndarray:
+        """(E, N) first zone entry flying the route: its heading up to the waypoint, then the next leg.
+
+        Without a next leg, or beyond the lookahead, this is the straight line along the route
+        heading. The turn at the waypoint is taken as instant: the zones' margin covers the
+        corner that the turn cuts.
+        """
+        straight = self.entry_times(own, traffic, route.desired_heading_rad[:, None], inflation, axes)[..., 0]
+        to_waypoint = route.waypoint_ne_m - own.position_ne_m
+        t_turn = np.hypot(to_waypoint[:, 0], to_waypoint[:, 1]) / own.speed_m_s
+        turning = np.isfinite(route.next_heading_rad) & (t_turn < self.params.lookahead_s)
+        t_turn = np.where(turning, t_turn, np.inf)
+        first = np.where(straight < t_turn[:, None], straight, np.inf)
+        if turning.any():
+            t = np.flatnonzero(turning)
+            dt = t_turn[t]
+            heading = route.next_heading_rad[t]
+            at_turn = OwnshipKinematics(
+                route.waypoint_ne_m[t], own.alt_m[t] + own.climb_m_s[t] * dt,
+                own.speed_m_s[t, None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1), own.climb_m_s[t],
+                heading, own.speed_m_s[t], own.turn_rate_rad_s[t])
+            later = traffic.take(t)
+            later = Traffic(later.position_ne_m + later.velocity_ne_m_s * dt[:, None, None],
+                            later.alt_m + later.climb_m_s * dt[:, None], later.velocity_ne_m_s, later.climb_m_s,
+                            later.valid)
+            next_leg = self.entry_times(at_turn, later, heading[:, None], inflation[t], _rows_of(axes, t))[..., 0]
+            first[t] = np.minimum(first[t], next_leg + dt[:, None])
+        return first

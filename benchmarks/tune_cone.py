@@ -1,0 +1,85 @@
+"""Design study for the ``cone`` resolver: each design constant varied alone around the default,
+on one encounter set, all printed as a table (the figures docs/resolver.md quotes).
+
+    python benchmarks/tune_cone.py [ENCOUNTERS.jsonl] [--workers N]
+
+Without a file it generates 700 encounters (seed 7). Takes a few minutes on two cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+
+import numpy as np
+
+from companion.core.metrics import outcome
+from companion.core.simulate import simulate_batch
+from companion.encounters import generate
+from companion.scenario import load_encounters, scenario_from_dict
+
+# (label, lookahead_s, route_lookahead_m, resolver options)
+VARIANTS = [
+    ("default", 60.0, 400.0, {}),
+    ("lookahead 30 s", 30.0, 400.0, {}),
+    ("lookahead 45 s", 45.0, 400.0, {}),
+    ("lookahead 90 s", 90.0, 400.0, {}),
+    ("exit inflation 0", 60.0, 400.0, {"exit_inflation": 0.0}),
+    ("exit inflation 0.3", 60.0, 400.0, {"exit_inflation": 0.3}),
+    ("no settling", 60.0, 400.0, {"settle_deg": 0.0}),
+    ("no turn pricing (weight 0)", 60.0, 400.0, {"turn_weight": 0.0}),
+    ("heading step 5 deg", 60.0, 400.0, {"heading_step_deg": 5.0}),
+    ("heading step 2 deg", 60.0, 400.0, {"heading_step_deg": 2.0}),
+    ("side free (limit 0 deg)", 60.0, 400.0, {"progress_limit_deg": 0.0}),
+    ("side locked (limit 180 deg)", 60.0, 400.0, {"progress_limit_deg": 180.0}),
+    ("route lookahead 200 m", 60.0, 200.0, {}),
+    ("route lookahead 800 m", 60.0, 800.0, {}),
+]
+
+
+def run(job):
+    label, lookahead, route_lookahead, options, scenarios = job
+    scenarios = [replace(s, resolver=replace(s.resolver, lookahead_s=lookahead)) for s in scenarios]
+    traces = simulate_batch(scenarios, "cone", route_lookahead_m=route_lookahead, **options)
+    return label, [outcome(s, t, "cone") for s, t in zip(scenarios, traces)]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("encounters", nargs="?")
+    parser.add_argument("--workers", type=int, default=os.cpu_count())
+    args = parser.parse_args()
+    if args.encounters:
+        scenarios = load_encounters(args.encounters)
+    else:
+        scenarios = [scenario_from_dict(e, "generated") for e in generate(700, seed=7)]
+    chunks = [scenarios[i:i + 64] for i in range(0, len(scenarios), 64)]
+    jobs = [(label, la, rl, opts, chunk) for label, la, rl, opts in VARIANTS for chunk in chunks]
+    results: dict[str, list] = {label: [] for label, *_ in VARIANTS}
+    with ProcessPoolExecutor(args.workers) as pool:
+        for done, (label, outs) in enumerate(pool.map(run, jobs), start=1):
+            results[label] += outs
+            print(f"\r{done}/{len(jobs)} batches", end="", file=sys.stderr, flush=True)
+    print(file=sys.stderr)
+    print(f"{len(scenarios)} encounters")
+    print("| variant | NMAC % | LoS % | reached % | extra mean % | extra p95 % | extra p95 conflicts % "
+          "| clear/vertical max extra % | reversals mean | avoiding s |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for label, outs in results.items():
+        n = len(outs)
+        extra = np.array([o.extra_path for o in outs])
+        conflict = np.array([o.extra_path for o in outs if o.category not in ("clear", "vertical")])
+        quiet = np.array([o.extra_path for o in outs if o.category in ("clear", "vertical")] or [0.0])
+        print(f"| {label} | {100 * sum(o.nmac for o in outs) / n:.2f} | {100 * sum(o.los for o in outs) / n:.2f} "
+              f"| {100 * sum(o.reached for o in outs) / n:.1f} | {100 * extra.mean():.2f} "
+              f"| {100 * np.percentile(extra, 95):.2f} | {100 * np.percentile(conflict, 95):.2f} "
+              f"| {100 * quiet.max():.2f} | {np.mean([o.heading_reversals for o in outs]):.2f} "
+              f"| {np.mean([o.avoidance_s for o in outs]):.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
