@@ -407,7 +407,11 @@ class Autopilot:
             return self._circle((center[0], center[1], alt), self.limits.loiter_radius_m)
         if g.velocity is not None:
             if self.time_s - g.velocity_time_s > GUIDED_VELOCITY_TIMEOUT_S:
-                self.guided = GuidedTarget(position=(s.north_m, s.east_m, s.alt_m))
+                # ArduCopter brakes to a stop: hold the point where braking ends.
+                v = s.ground_speed_m_s
+                reach = v * v / (2.0 * 0.8 * self.max_accel_m_s2) / v if v > 1e-6 else 0.0
+                self.guided = GuidedTarget(position=(s.north_m + s.velocity_north_m_s * reach,
+                                                     s.east_m + s.velocity_east_m_s * reach, s.alt_m))
                 return self._fly_to(self.guided.position, stop=True)
             vn, ve, vu = g.velocity
             if g.position is not None:  # position with velocity feed-forward: go for the position

@@ -1,0 +1,111 @@
+"""The simulated autopilot's modes, stepped directly (no MAVLink)."""
+
+import math
+
+import pytest
+
+from companion.core.vehicle import CopterModel, PlaneModel, VehicleState, level_flight_state
+from companion.protocol import constants as C
+from sim_bridge.autopilot import Autopilot, Limits, NavItem
+
+PLANE_LIMITS = Limits(20.0, 90.0, 80.0, 100.0, 50.0, 14.0, 26.0)
+COPTER_LIMITS = Limits(8.0, 2.0, 0.0, 15.0, 10.0, 0.1, 10.0)
+
+
+def plane(state=None, **kw):
+    model = PlaneModel(20.0, math.radians(15.0), 4.0)
+    return Autopilot("plane", model, state or level_flight_state(0, 0, 100, 0.0, 20.0), (0, 0, 0), PLANE_LIMITS, 2.0,
+                     **kw)
+
+
+def copter(state=None, **kw):
+    model = CopterModel(10.0, 3.0, 3.0)
+    return Autopilot("copter", model, state or level_flight_state(0, 0, 30, 0.0, 0.0), (0, 0, 0), COPTER_LIMITS,
+                     3.0, **kw)
+
+
+def run(ap, seconds, dt=0.1):
+    for _ in range(int(round(seconds / dt))):
+        ap.step(dt)
+
+
+def wp(seq, n, e, alt, command=C.MAV_CMD_NAV_WAYPOINT):
+    return NavItem(seq, command, n, e, alt)
+
+
+def test_plane_flies_its_mission_in_order_and_then_loiters_at_the_last_waypoint():
+    ap = plane()
+    ap.set_mission([wp(0, 0, 0, 0), wp(1, 2000, 0, 100), wp(2, 2000, 1500, 150)])
+    run(ap, 250)
+    assert [seq for kind, seq in ap.events] == [1, 2]
+    assert ap.mission_complete
+    radii = []
+    for _ in range(100):
+        run(ap, 1.0)
+        radii.append(math.hypot(ap.state.north_m - 2000, ap.state.east_m - 1500))
+    assert max(radii) < 200 and ap.state.alt_m == pytest.approx(150, abs=0.5)
+
+
+def test_plane_loiter_circles_where_it_was_entered():
+    ap = plane()
+    ap.set_mode(C.PLANE_MODES["LOITER"])
+    run(ap, 200)
+    radius = 1.3 * 20.0 / math.radians(15.0)  # the loiter radius is at least 1.3 turn radii
+    distances = []
+    for _ in range(60):
+        run(ap, 1.0)
+        distances.append(math.hypot(ap.state.north_m, ap.state.east_m))
+    assert min(distances) > 0.8 * radius and max(distances) < 1.2 * radius
+
+
+def test_plane_takeoff_climbs_out_then_loiters():
+    ap = plane(VehicleState(0, 0, 0, 0, 0, 0, 0.5), armed=True, landed=True)
+    assert ap.takeoff(40.0)
+    assert ap.mode == C.PLANE_MODES["TAKEOFF"]
+    run(ap, 30)
+    assert ap.state.alt_m > 39 and ap.mode == C.PLANE_MODES["LOITER"]
+
+
+def test_disarmed_vehicle_does_not_move():
+    ap = copter(VehicleState(5, 5, 0, 0, 0, 0, 0), armed=False, landed=True)
+    ap.set_mission([wp(0, 0, 0, 0), wp(1, 100, 0, 20)])
+    run(ap, 10)
+    assert (ap.state.north_m, ap.state.east_m, ap.state.alt_m) == (5, 5, 0)
+
+
+def test_copter_land_mode_descends_and_disarms():
+    ap = copter()
+    ap.set_mode(C.COPTER_MODES["LAND"])
+    run(ap, 60)
+    assert ap.landed and not ap.armed and ap.state.alt_m == 0.0
+
+
+def test_copter_auto_takeoff_item_from_the_ground():
+    ap = copter(VehicleState(0, 0, 0, 0, 0, 0, 0), armed=True, landed=True)
+    ap.set_mission([wp(0, 0, 0, 0), NavItem(1, C.MAV_CMD_NAV_TAKEOFF, 0, 0, 20, False), wp(2, 50, 0, 20)])
+    assert ap.start_mission()
+    run(ap, 40)
+    assert [seq for _, seq in ap.events] == [1, 2]
+    assert (ap.state.north_m, ap.state.alt_m) == pytest.approx((50, 20), abs=0.5)
+
+
+def test_do_change_speed_in_a_mission_sets_the_cruise_speed():
+    ap = copter()
+    ap.set_mission([wp(0, 0, 0, 0), NavItem(1, C.MAV_CMD_DO_CHANGE_SPEED, has_position=False, param2=4.0),
+                    wp(2, 400, 0, 30)])
+    run(ap, 20)
+    assert ap.state.ground_speed_m_s == pytest.approx(4.0)
+
+
+def test_set_mode_rejects_numbers_that_are_not_modes():
+    ap = copter()
+    assert not ap.set_mode(8) and not ap.set_mode(1234)
+    assert ap.set_mode(C.COPTER_MODES["BRAKE"])
+
+
+def test_loiter_turns_item_completes():
+    ap = plane()
+    ap.set_mission([wp(0, 0, 0, 0), NavItem(1, C.MAV_CMD_NAV_LOITER_TURNS, 500, 0, 100, True, 1.0, 0, 100.0),
+                    wp(2, 3000, 0, 100)])
+    run(ap, 120)
+    assert (1 in [seq for _, seq in ap.events])

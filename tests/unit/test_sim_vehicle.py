@@ -1,0 +1,387 @@
+"""SimVehicle through an in-memory MAVLink link: commands, modes, guided targets, params, streams.
+
+No sockets and no clocks: the test owns the boot clock and the wall clock, and
+every record crosses the real codec in both directions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.protocol import (AdsbVehicle, CommandAck, CommandInt, CommandLong, GlobalPositionInt, Heartbeat,
+                                MavlinkCodec, MissionCurrent, MissionItemReached, ParamRequestList, ParamSet,
+                                ParamValue, SetMode, SetPositionTargetGlobalInt, SetPositionTargetLocalNed)
+from companion.protocol import constants as C
+from companion.scenario import load_scenario
+from sim_bridge.vehicle import SimOptions, SimVehicle
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+COPTER = CONFIGS / "sim_copter_crossing.toml"
+PLANE = CONFIGS / "sim_plane_headon.toml"
+
+IGNORE_ALL_BUT_POSITION = 0b110111111000
+IGNORE_ALL_BUT_VELOCITY = 0b110111000111
+
+
+class Link:
+    """A client (255/190 unless told) joined to a SimVehicle through two codecs, in memory."""
+
+    def __init__(self, vehicle: SimVehicle):
+        self.vehicle = vehicle
+        self.vehicle_codec = MavlinkCodec(1, 1)
+        self.boot_s = 0.0
+        self.wall_s = 1000.0
+
+    def _deliver(self, outbound) -> list:
+        client = MavlinkCodec()
+        data = b"".join(self.vehicle_codec.encode(o.record) for o in outbound)
+        return [i.record for i in client.feed(data)]
+
+    def send(self, record, sysid: int = 255, compid: int = 190) -> list:
+        """The vehicle's replies to ``record``."""
+        inbound = MavlinkCodec(sysid, compid).encode(record)
+        replies = []
+        for item in self.vehicle_codec.feed(inbound):
+            replies += self.vehicle.handle(item, "peer", self.wall_s)
+        return self._deliver(replies)
+
+    def command(self, command: int, *params: float) -> list:
+        p = list(params) + [0.0] * (7 - len(params))
+        return self.send(CommandLong(1, 1, command, 0, *p))
+
+    def run(self, seconds: float, wall_per_s: float = 1.0) -> list:
+        """Advance the boot clock by ``seconds``; everything the vehicle sent meanwhile."""
+        out = []
+        end = self.boot_s + seconds
+        while self.boot_s < end - 1e-9:
+            self.boot_s = min(end, self.boot_s + 0.1)
+            self.wall_s += 0.1 * wall_per_s
+            out += self.vehicle.advance(self.boot_s, self.wall_s)
+        return self._deliver(out)
+
+    @staticmethod
+    def latest(cls, records):
+        return [r for r in records if isinstance(r, cls)][-1]
+
+
+def make(path=COPTER, **options) -> Link:
+    return Link(SimVehicle(load_scenario(path), SimOptions(epoch_unix_s=0.0, **options)))
+
+
+def test_ack_is_addressed_to_the_sender_and_unknown_commands_are_unsupported():
+    link = make()
+    acks = link.send(CommandLong(1, 1, 31999), sysid=42, compid=77)
+    assert acks == [CommandAck(31999, C.MAV_RESULT_UNSUPPORTED, 0, 0, 42, 77)]
+
+
+def test_commands_for_other_systems_are_ignored():
+    link = make()
+    assert link.send(CommandLong(7, 1, C.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1.0)) == []
+    assert link.vehicle.counters.ignored == 1
+
+
+@pytest.mark.parametrize("command,params", [
+    (C.MAV_CMD_DO_CHANGE_SPEED, (1, 11.0)),  # above the scenario's 10 m/s
+    (C.MAV_CMD_DO_CHANGE_SPEED, (1, math.nan)),
+    (C.MAV_CMD_CONDITION_YAW, (361.0, 10.0, 1, 0)),
+    (C.MAV_CMD_CONDITION_YAW, (10.0, 10.0, 1, 2)),
+    (C.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, -5.0)),
+    (C.MAV_CMD_DO_SET_MODE, (1, 42)),
+    (C.MAV_CMD_COMPONENT_ARM_DISARM, (0.5,)),
+    (C.MAV_CMD_SET_MESSAGE_INTERVAL, (33, -5)),
+])
+def test_out_of_range_values_are_denied(command, params):
+    link = make()
+    ack, = link.command(command, *params)
+    assert ack.result == C.MAV_RESULT_DENIED
+
+
+def test_start_hold_and_mission_start():
+    link = make()
+    link.run(2.0)
+    assert link.vehicle.t_s == 0.0 and link.vehicle.autopilot.state.north_m == 0.0
+    ack, *_ = link.command(C.MAV_CMD_MISSION_START)
+    assert ack.result == C.MAV_RESULT_ACCEPTED
+    link.run(2.0)
+    assert link.vehicle.t_s == pytest.approx(2.0)
+    assert link.vehicle.autopilot.state.north_m == pytest.approx(20.0)
+
+
+def test_disarm_in_flight_is_denied_unless_forced():
+    link = make(start_now=True)
+    assert link.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 0)[0].result == C.MAV_RESULT_DENIED
+    assert link.vehicle.autopilot.armed
+
+
+def test_set_mode_message_is_acked_like_ardupilot():
+    link = make()
+    ack, = link.send(SetMode(1, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, C.COPTER_MODES["LOITER"]))
+    assert (ack.command, ack.result) == (11, C.MAV_RESULT_ACCEPTED)
+    assert link.vehicle.autopilot.mode == 5
+
+
+def test_heartbeat_carries_armed_flag_and_custom_mode():
+    link = make(start_grounded=True)
+    hb = link.latest(Heartbeat, link.run(1.0))
+    assert hb.autopilot == C.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.type == C.MAV_TYPE_QUADROTOR
+    assert not hb.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == C.COPTER_MODES["STABILIZE"]
+    link.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    hb = link.latest(Heartbeat, link.run(1.0))
+    assert hb.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_copter_takeoff_needs_guided_and_arming():
+    link = make(start_grounded=True)
+    assert link.command(C.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 20.0)[0].result == C.MAV_RESULT_FAILED
+    link.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert link.command(C.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 20.0)[0].result == C.MAV_RESULT_FAILED
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    assert link.command(C.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 20.0)[0].result == C.MAV_RESULT_ACCEPTED
+    link.run(15.0)
+    s = link.vehicle.autopilot.state
+    assert s.alt_m == pytest.approx(20.0, abs=0.6) and math.hypot(s.north_m, s.east_m) < 0.01
+
+
+def test_copter_guided_global_position_target():
+    link = make(start_now=True)
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    lat, lon, _ = link.vehicle.to_geodetic(-100.0, 200.0, 0.0)
+    link.send(SetPositionTargetGlobalInt(0, 1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, IGNORE_ALL_BUT_POSITION,
+                                         lat, lon, 70.0))
+    link.run(60.0)
+    s = link.vehicle.autopilot.state
+    assert (s.north_m, s.east_m, s.alt_m) == pytest.approx((-100.0, 200.0, 70.0), abs=0.5)
+
+
+def test_copter_guided_velocity_target_times_out_after_3_s():
+    link = make(start_now=True)
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    target = SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, IGNORE_ALL_BUT_VELOCITY,
+                                       velocity_north_m_s=0.0, velocity_east_m_s=4.0, velocity_down_m_s=-1.0)
+    for _ in range(8):  # a client repeats its target, here at 1 Hz
+        link.send(target)
+        link.run(1.0)
+    s = link.vehicle.autopilot.state
+    assert s.velocity_east_m_s == pytest.approx(4.0, abs=0.01) and s.velocity_up_m_s == pytest.approx(1.0, abs=0.01)
+    link.run(6.0)
+    assert link.vehicle.autopilot.state.ground_speed_m_s < 0.05  # stopped after the timeout
+
+
+def test_copter_local_offset_and_body_frames():
+    link = make(start_now=True)
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.run(5.0)
+    here = link.vehicle.autopilot.state
+    link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_OFFSET_NED, IGNORE_ALL_BUT_POSITION,
+                                        north_m=0.0, east_m=50.0, down_m=-10.0))
+    link.run(30.0)
+    s = link.vehicle.autopilot.state
+    assert (s.north_m, s.east_m, s.alt_m) == pytest.approx((here.north_m, here.east_m + 50, here.alt_m + 10), abs=0.5)
+
+
+def test_copter_yaw_target_and_condition_yaw():
+    link = make(start_now=True)
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.run(10.0)
+    mask = IGNORE_ALL_BUT_POSITION & ~C.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    s = link.vehicle.autopilot.state
+    link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, mask, s.north_m, s.east_m, -s.alt_m,
+                                        yaw_rad=math.radians(-90)))
+    link.run(5.0)
+    assert link.vehicle.autopilot.state.heading_rad == pytest.approx(math.radians(-90), abs=1e-6)
+    link.command(C.MAV_CMD_CONDITION_YAW, 45.0, 10.0, 1, 1)  # 45 deg clockwise, relative, at 10 deg/s
+    link.run(2.0)
+    assert math.degrees(link.vehicle.autopilot.state.heading_rad) == pytest.approx(-70.0, abs=1e-4)
+    link.run(5.0)
+    assert math.degrees(link.vehicle.autopilot.state.heading_rad) == pytest.approx(-45.0, abs=1e-4)
+
+
+def test_targets_outside_guided_are_ignored():
+    link = make(start_now=True)
+    link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, IGNORE_ALL_BUT_VELOCITY,
+                                        velocity_east_m_s=5.0))
+    link.run(2.0)
+    assert link.vehicle.autopilot.state.velocity_east_m_s == pytest.approx(0.0, abs=1e-9)
+
+
+def test_copter_reposition_is_denied_outside_guided_without_the_change_mode_flag():
+    link = make(start_now=True)
+    lat, lon, _ = link.vehicle.to_geodetic(0.0, 100.0, 0.0)
+    cmd = CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, math.nan,
+                     lat, lon, 50.0)
+    assert link.send(cmd)[0].result == C.MAV_RESULT_DENIED
+    assert link.send(replace(cmd, param2=1.0))[0].result == C.MAV_RESULT_ACCEPTED
+    assert link.vehicle.autopilot.mode == C.COPTER_MODES["GUIDED"]
+    link.run(40.0)
+    s = link.vehicle.autopilot.state
+    assert (s.north_m, s.east_m) == pytest.approx((0.0, 100.0), abs=0.5)
+
+
+def test_plane_guided_uses_only_the_altitude_of_a_global_position_target():
+    link = make(PLANE, start_now=True)
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.PLANE_MODES["GUIDED"])
+    lat, lon, _ = link.vehicle.to_geodetic(-5000.0, -5000.0, 0.0)
+    link.send(SetPositionTargetGlobalInt(0, 1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, IGNORE_ALL_BUT_POSITION,
+                                         lat, lon, 200.0))
+    link.run(60.0)
+    s = link.vehicle.autopilot.state
+    assert s.alt_m == pytest.approx(200.0, abs=0.5)
+    assert math.hypot(s.north_m, s.east_m) < 400  # still circling where GUIDED began, not off to the target
+
+
+def test_plane_change_heading_only_in_guided_and_not_for_copters():
+    plane = make(PLANE, start_now=True)
+    assert plane.command(C.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 270.0)[0].result == C.MAV_RESULT_FAILED
+    plane.command(C.MAV_CMD_DO_SET_MODE, 1, C.PLANE_MODES["GUIDED"])
+    assert plane.command(C.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 400.0)[0].result == C.MAV_RESULT_DENIED
+    assert plane.command(C.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 270.0)[0].result == C.MAV_RESULT_ACCEPTED
+    plane.run(20.0)
+    assert math.degrees(plane.vehicle.autopilot.state.heading_rad) == pytest.approx(-90.0, abs=1e-6)
+    copter = make()
+    assert copter.command(C.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 270.0)[0].result == C.MAV_RESULT_UNSUPPORTED
+
+
+def test_plane_reposition_circles_the_point():
+    link = make(PLANE, start_now=True)
+    lat, lon, _ = link.vehicle.to_geodetic(1000.0, 1000.0, 0.0)
+    ack, = link.send(CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1,
+                                C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, 0, lat, lon, 150.0))
+    assert ack.result == C.MAV_RESULT_ACCEPTED
+    link.run(150.0)
+    radii = []
+    for _ in range(60):
+        link.run(1.0)
+        s = link.vehicle.autopilot.state
+        radii.append(math.hypot(s.north_m - 1000.0, s.east_m - 1000.0))
+    assert 60.0 < min(radii) and max(radii) < 160.0
+    assert link.vehicle.autopilot.state.alt_m == pytest.approx(150.0, abs=0.5)
+
+
+def test_rtl_copter_lands_at_home_and_disarms():
+    link = make(start_now=True)
+    link.run(20.0)
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["RTL"])
+    link.run(120.0)
+    ap = link.vehicle.autopilot
+    assert ap.landed and not ap.armed
+    assert (ap.state.north_m, ap.state.east_m, ap.state.alt_m) == pytest.approx((0.0, 0.0, 0.0), abs=2.0)
+
+
+def test_auto_mission_reports_each_item_and_current():
+    link = make(start_now=True)
+    records = link.run(200.0)
+    reached = [r.seq for r in records if isinstance(r, MissionItemReached)]
+    assert reached == [1, 2]
+    last = link.latest(MissionCurrent, records)
+    assert (last.seq, last.total, last.mission_state) == (2, 2, C.MISSION_STATE_COMPLETE)
+    s = link.vehicle.autopilot.state
+    assert (s.north_m, s.east_m, s.alt_m) == pytest.approx((600.0, 600.0, 60.0), abs=0.5)
+
+
+def test_do_change_speed_slows_the_copter_within_limits():
+    link = make(start_now=True)
+    assert link.command(C.MAV_CMD_DO_CHANGE_SPEED, 1, 4.0)[0].result == C.MAV_RESULT_ACCEPTED
+    link.run(5.0)
+    assert link.vehicle.autopilot.state.ground_speed_m_s == pytest.approx(4.0, abs=1e-6)
+
+
+def test_params_list_set_and_refuse():
+    link = make()
+    values = link.send(ParamRequestList(1, 1))
+    assert len(values) == values[0].param_count and {v.param_index for v in values} == set(range(len(values)))
+    reply, = link.send(ParamSet(1, 1, "WPNAV_SPEED", 800.0))
+    assert reply.param_value == 800.0 and link.vehicle.autopilot.limits.cruise_speed_m_s == 8.0
+    reply, = link.send(ParamSet(1, 1, "SYSID_THISMAV", 9.0))
+    assert reply.param_value == 1.0
+    assert link.send(ParamSet(1, 1, "NO_SUCH_PARAM", 1.0)) == []
+
+
+def test_message_interval_and_streams_follow_the_boot_clock():
+    link = make()
+    ack, = link.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 100_000)
+    assert ack.result == C.MAV_RESULT_ACCEPTED
+    positions = [r for r in link.run(2.0) if isinstance(r, GlobalPositionInt)]
+    assert len(positions) in (20, 21)
+    assert np.allclose(np.diff([p.time_boot_ms for p in positions]), 100)
+    assert link.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, 30_000, 1000)[0].result == C.MAV_RESULT_DENIED
+
+
+def test_adsb_reports_are_the_scripted_tracks():
+    link = make(start_now=True)
+    records = link.run(10.0)
+    reports = [r for r in records if isinstance(r, AdsbVehicle)]
+    assert len(reports) == 2 * 2 * 10 or len(reports) == 2 * 21
+    last = [r for r in reports if r.icao_address == 0xA1B2C3][-1]
+    north, east, alt = link.vehicle.to_local(last.lat_deg, last.lon_deg, last.altitude_m)
+    intruder = link.vehicle.scenario.intruders[0]
+    assert (north, east, alt) == pytest.approx(intruder.position_at(link.vehicle.t_s), abs=0.02)
+
+
+def test_sensor_model_is_seeded():
+    from sim_bridge.traffic import SensorModel
+    sensor = SensorModel(position_sigma_m=5.0, velocity_sigma_m_s=0.5, dropout=0.3, latency_s=1.0)
+    runs = []
+    for seed in (7, 7, 8):
+        link = make(start_now=True, sensor=sensor, seed=seed)
+        runs.append([(r.icao_address, r.lat_deg, r.lon_deg) for r in link.run(20.0) if isinstance(r, AdsbVehicle)])
+    assert runs[0] == runs[1] and runs[0] != runs[2]
+    assert 0.5 * 80 < len(runs[0]) < 0.9 * 80  # ~30 % of 2 x 40 reports lost
+
+
+def test_trace_follows_vehicle_limits_and_intruder_tracks():
+    for path in (COPTER, PLANE):
+        scenario = load_scenario(path)
+        link = make(path, start_now=True)
+        link.run(40.0)
+        link.command(C.MAV_CMD_DO_SET_MODE, 1, C.mode_table(scenario.ownship.vehicle)["GUIDED"])
+        lat, lon, _ = link.vehicle.to_geodetic(-800.0, 300.0, 0.0)
+        link.send(CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 0, 0,
+                             lat, lon, 90.0))
+        link.run(60.0)
+        rows = np.array(link.vehicle.trace_rows)
+        t, own, intruders = rows[:, 0], rows[:, 1:4], rows[:, 4:]
+        dt = scenario.simulation.dt_s
+        assert np.allclose(np.diff(t), dt)
+        v = np.diff(own, axis=0) / dt
+        horizontal = np.hypot(v[:, 0], v[:, 1])
+        own_limits = scenario.ownship
+        assert horizontal.max() <= own_limits.speed_m_s + 1e-6
+        assert np.abs(v[:, 2]).max() <= own_limits.max_climb_rate_m_s + 1e-6
+        if own_limits.vehicle == "plane":
+            course = np.arctan2(v[:, 1], v[:, 0])
+            turn = np.abs((np.diff(course) + np.pi) % (2 * np.pi) - np.pi) / dt
+            assert turn.max() <= math.radians(own_limits.max_turn_rate_deg_s) + 1e-6
+        else:
+            accel = np.hypot(*np.diff(v[:, :2], axis=0).T) / dt
+            assert accel.max() <= own_limits.max_accel_m_s2 + 1e-6
+        for k, intruder in enumerate(scenario.intruders):
+            expected = np.array([intruder.position_at(ti) for ti in t])
+            assert np.allclose(intruders[:, 3 * k:3 * k + 3], expected, atol=1e-9)
+
+
+def test_handle_never_raises_on_odd_values():
+    link = make(start_now=True)
+    nan, inf = math.nan, math.inf
+    odd = [
+        CommandLong(1, 1, C.MAV_CMD_DO_SET_MODE, 0, nan, nan),
+        CommandLong(1, 1, C.MAV_CMD_MISSION_START, 0, inf),
+        CommandLong(1, 1, C.MAV_CMD_REQUEST_MESSAGE, 0, nan),
+        CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, inf, nan),
+        CommandLong(1, 1, C.MAV_CMD_DO_SET_MISSION_CURRENT, 0, nan),
+        CommandInt(1, 1, 99, C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 0, 0, 1e9, 1e9, nan),
+        SetPositionTargetGlobalInt(0, 1, 1, 99, 0, 91.0, 500.0, nan),
+        SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, 0, nan, inf, 3e38),
+        ParamSet(1, 1, "WPNAV_SPEED", nan),
+    ]
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    for record in odd:
+        link.send(record)
+    link.run(5.0)
+    s = link.vehicle.autopilot.state
+    assert all(math.isfinite(v) for v in (s.north_m, s.east_m, s.alt_m, s.heading_rad))
+    assert isinstance(link.send(ParamRequestList(1, 1))[0], ParamValue)
