@@ -298,7 +298,8 @@ class SimVehicle:
                 return [Outbound(Timesync(int(self.boot_s * 1e9), rec.ts1), peer)]
             return []
         if isinstance(rec, RequestDataStream):
-            return []  # streams are on by default; SET_MESSAGE_INTERVAL sets rates
+            self._request_data_stream(rec)
+            return []
         if isinstance(rec, Heartbeat):
             return []
         self.counters.ignored += 1
@@ -395,8 +396,10 @@ class SimVehicle:
             alt = self._alt_local(frame if is_int else C.MAV_FRAME_GLOBAL_RELATIVE_ALT, p[6])
             if self.vehicle != "plane":
                 return C.MAV_RESULT_UNSUPPORTED
-            if alt is None or not math.isfinite(alt) or not ap.mode_is("GUIDED"):
+            if alt is None or not math.isfinite(alt):
                 return denied
+            if not ap.mode_is("GUIDED"):
+                return C.MAV_RESULT_FAILED
             ap.set_guided_position(None, None, alt, None, None, None)
             return ok
         if cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -590,6 +593,23 @@ class SimVehicle:
             stream.interval_s = max(interval_us / 1e6, 0.01)
         stream.due_s = self.boot_s
         return C.MAV_RESULT_ACCEPTED
+
+    #: MAV_DATA_STREAM groups as ArduPilot fills them (of the messages simulated here).
+    DATA_STREAMS = {
+        2: (SysStatus, MissionCurrent, GpsRawInt),  # EXTENDED_STATUS
+        6: (GlobalPositionInt, LocalPositionNed),  # POSITION
+        10: (Attitude,),  # EXTRA1
+        11: (VfrHud,),  # EXTRA2
+        12: (SystemTime,),  # EXTRA3
+    }
+
+    def _request_data_stream(self, rec: RequestDataStream) -> None:
+        """The deprecated REQUEST_DATA_STREAM: a rate in Hz for a group (0 = all)."""
+        groups = self.DATA_STREAMS.values() if rec.req_stream_id == 0 else [self.DATA_STREAMS.get(rec.req_stream_id, ())]
+        stop = rec.start_stop == 0 or rec.req_message_rate == 0
+        for group in groups:
+            for cls in group:
+                self._set_interval(message_id(cls), -1 if stop else 1e6 / rec.req_message_rate)
 
     def _request_message(self, msg_id: int) -> list | None:
         if msg_id == message_id(AutopilotVersion):

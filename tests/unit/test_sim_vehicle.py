@@ -385,3 +385,14 @@ def test_handle_never_raises_on_odd_values():
     s = link.vehicle.autopilot.state
     assert all(math.isfinite(v) for v in (s.north_m, s.east_m, s.alt_m, s.heading_rad))
     assert isinstance(link.send(ParamRequestList(1, 1))[0], ParamValue)
+
+
+def test_request_data_stream_sets_group_rates():
+    from companion.protocol import Attitude, RequestDataStream
+    link = make()
+    link.send(RequestDataStream(1, 1, 10, 2, 1))  # EXTRA1 (ATTITUDE) at 2 Hz
+    assert len([r for r in link.run(5.0) if isinstance(r, Attitude)]) in (10, 11)
+    link.send(RequestDataStream(1, 1, 0, 0, 0))  # all off
+    records = link.run(3.0)
+    assert not any(isinstance(r, (Attitude, GlobalPositionInt)) for r in records)
+    assert any(isinstance(r, Heartbeat) for r in records)
