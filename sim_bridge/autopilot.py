@@ -147,6 +147,8 @@ class Autopilot:
             return False
         previous = self.mode
         self.mode = custom_mode
+        if previous != custom_mode:
+            self.yaw_target_rad = None  # a yaw target lasts until the mode or the waypoint changes
         here = (self.state.north_m, self.state.east_m, self.state.alt_m)
         if self.mode_is("GUIDED") and previous != custom_mode:
             self.guided = GuidedTarget()
@@ -451,6 +453,7 @@ class Autopilot:
 
     def _advance(self) -> None:
         self._reached(self.current_seq)
+        self.yaw_target_rad = None
         nxt = self.current_seq + 1
         while nxt < len(self.mission) and self.mission[nxt].command not in NAV_COMMANDS:
             self._do_command(self.mission[nxt])

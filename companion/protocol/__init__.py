@@ -2,8 +2,10 @@
 
 ``MavlinkCodec`` (``feed(bytes) -> [Inbound]``, ``encode(record) -> bytes``), the
 records in :mod:`companion.protocol.records`, the scaled-integer table in
-:mod:`companion.protocol.fields` and the MAVLink/ArduPilot numbers in
-:mod:`companion.protocol.constants`.
+:mod:`companion.protocol.fields`, the MAVLink/ArduPilot numbers in
+:mod:`companion.protocol.constants`, command/target builders in
+:mod:`companion.protocol.commands` and an in-memory link pair for tests in
+:mod:`companion.protocol.memory`.
 """
 
 from companion.protocol.codec import CodecStats, Inbound, MavlinkCodec, message_id, record_type_for_id

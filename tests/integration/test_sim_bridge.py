@@ -340,3 +340,52 @@ def test_bad_scenario_and_bad_connection_string_exit_with_one_line(tmp_path):
                               text=True, timeout=20)
         assert done.returncode == 2
         assert done.stderr.startswith("sim-bridge: ") and done.stderr.count("\n") == 1
+
+
+def test_trace_of_a_commanded_flight_keeps_the_limits_and_the_tracks(tmp_path):
+    from companion.scenario import load_scenario
+    scenario = load_scenario(PLANE)
+    with SimProcess(PLANE, "--out", "udpin:127.0.0.1:0", "--speedup", "40", "--start-now",
+                    "--trace", str(tmp_path)) as sim:
+        m = connect(sim.ports[0])
+        mav = mavutil.mavlink
+        m.set_mode("GUIDED")
+        recv(m, "HEARTBEAT", cond=lambda h: h.get_srcSystem() == 1 and h.custom_mode == 15)
+        assert command(m, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 180.0).result == 0  # a U-turn at full rate
+        m.mav.set_position_target_global_int_send(0, 1, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111011,
+                                                  0, 0, 400.0, 0, 0, 0, 0, 0, 0, 0, 0)  # a long climb
+        recv(m, "GLOBAL_POSITION_INT", cond=lambda p: p.vx < -2000 and p.relative_alt > 200_000, timeout=15)
+    rows = read_trace(tmp_path / "sim_plane_headon.csv")
+    assert len(rows) > 40
+    dt = scenario.simulation.dt_s
+    own = scenario.ownship
+    for prev, row, nxt in zip(rows, rows[1:], rows[2:]):
+        v1 = ((row["own_north_m"] - prev["own_north_m"]) / dt, (row["own_east_m"] - prev["own_east_m"]) / dt)
+        v2 = ((nxt["own_north_m"] - row["own_north_m"]) / dt, (nxt["own_east_m"] - row["own_east_m"]) / dt)
+        assert math.hypot(*v1) <= own.speed_m_s + 1e-2  # 3 decimals in the file
+        turn = abs((math.atan2(v2[1], v2[0]) - math.atan2(v1[1], v1[0]) + math.pi) % (2 * math.pi) - math.pi)
+        assert turn / dt <= math.radians(own.max_turn_rate_deg_s) + 1e-3
+        assert abs(row["own_alt_m"] - prev["own_alt_m"]) / dt <= own.max_climb_rate_m_s + 1e-2
+    for row in rows:
+        for k, intruder in enumerate(scenario.intruders):
+            expected = intruder.position_at(row["t_s"])
+            got = (row[f"int{k}_north_m"], row[f"int{k}_east_m"], row[f"int{k}_alt_m"])
+            assert got == pytest.approx(expected, abs=1e-3)
+
+
+def test_tcp_client_link_connects_out():
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen(1)
+        server.settimeout(5)
+        port = server.getsockname()[1]
+        with SimProcess(COPTER, "--out", f"tcp:127.0.0.1:{port}", "--speedup", "5"):
+            conn, _ = server.accept()
+            with conn:
+                conn.settimeout(5)
+                from companion.protocol import Heartbeat, MavlinkCodec
+                codec, records = MavlinkCodec(), []
+                deadline = time.monotonic() + 5
+                while not any(isinstance(r.record, Heartbeat) for r in records) and time.monotonic() < deadline:
+                    records += codec.feed(conn.recv(4096))
+                assert any(isinstance(r.record, Heartbeat) and r.system_id == 1 for r in records)

@@ -1,0 +1,65 @@
+"""Builders for the commands and targets a companion sends an ArduPilot vehicle.
+
+Theory of operation
+-------------------
+Small functions that return records (never bytes), with units in the
+argument names and degrees only where MAVLink wants them. The type masks say
+"use only these fields", so a caller cannot forget an ignore bit. Used by the
+daemon to steer the vehicle and by the tests to drive sim_bridge.
+"""
+
+from __future__ import annotations
+
+import math
+
+from companion.protocol import constants as C
+from companion.protocol.records import CommandInt, CommandLong, SetPositionTargetGlobalInt, SetPositionTargetLocalNed
+
+_ALL_IGNORED = 0b110111111111  # x y z vx vy vz ax ay az yaw yaw_rate (bit 9 force: off)
+POSITION_ONLY = _ALL_IGNORED & ~0b111
+VELOCITY_ONLY = _ALL_IGNORED & ~0b111000
+ALTITUDE_ONLY = _ALL_IGNORED & ~C.POSITION_TARGET_TYPEMASK_Z_IGNORE
+
+
+def command_long(command: int, *params: float, target_system: int = 1, target_component: int = 1) -> CommandLong:
+    p = list(params) + [0.0] * (7 - len(params))
+    return CommandLong(target_system, target_component, command, 0, *p)
+
+
+def set_mode(vehicle: str, mode: str, target_system: int = 1) -> CommandLong:
+    """MAV_CMD_DO_SET_MODE with ArduPilot's custom mode number (``vehicle`` "copter" or "plane")."""
+    number = C.mode_table(vehicle)[mode]
+    return command_long(C.MAV_CMD_DO_SET_MODE, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number,
+                        target_system=target_system)
+
+
+def reposition(lat_deg: float, lon_deg: float, alt_m: float, frame: int = C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+               speed_m_s: float = -1.0, change_mode: bool = True, target_system: int = 1) -> CommandInt:
+    """MAV_CMD_DO_REPOSITION as COMMAND_INT (``alt_m`` in ``frame``; relative to home by default)."""
+    flags = C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE if change_mode else 0
+    return CommandInt(target_system, 1, frame, C.MAV_CMD_DO_REPOSITION, 0, 0, speed_m_s, flags, 0.0, math.nan,
+                      lat_deg, lon_deg, alt_m)
+
+
+def change_heading(course_deg: float, target_system: int = 1) -> CommandLong:
+    """MAV_CMD_GUIDED_CHANGE_HEADING (plane, GUIDED): fly this course over ground, degrees from north."""
+    return command_long(C.MAV_CMD_GUIDED_CHANGE_HEADING, 0, course_deg % 360.0, target_system=target_system)
+
+
+def altitude_target(alt_m: float, frame: int = C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, target_system: int = 1,
+                    time_boot_ms: int = 0) -> SetPositionTargetGlobalInt:
+    """SET_POSITION_TARGET_GLOBAL_INT carrying only an altitude: what ArduPlane takes in GUIDED."""
+    return SetPositionTargetGlobalInt(time_boot_ms, target_system, 1, frame, ALTITUDE_ONLY, 0.0, 0.0, alt_m)
+
+
+def position_target(lat_deg: float, lon_deg: float, alt_m: float, frame: int = C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                    target_system: int = 1, time_boot_ms: int = 0) -> SetPositionTargetGlobalInt:
+    """SET_POSITION_TARGET_GLOBAL_INT with a position only (copter GUIDED)."""
+    return SetPositionTargetGlobalInt(time_boot_ms, target_system, 1, frame, POSITION_ONLY, lat_deg, lon_deg, alt_m)
+
+
+def velocity_target(velocity_north_m_s: float, velocity_east_m_s: float, velocity_down_m_s: float = 0.0,
+                    target_system: int = 1, time_boot_ms: int = 0) -> SetPositionTargetLocalNed:
+    """SET_POSITION_TARGET_LOCAL_NED with a NED velocity only (copter GUIDED; repeat within 3 s)."""
+    return SetPositionTargetLocalNed(time_boot_ms, target_system, 1, C.MAV_FRAME_LOCAL_NED, VELOCITY_ONLY, 0.0, 0.0,
+                                     0.0, velocity_north_m_s, velocity_east_m_s, velocity_down_m_s)
