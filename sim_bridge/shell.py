@@ -96,7 +96,7 @@ class Shell:
             while not self.stop:
                 wall = time.monotonic()
                 self._reconnect(wall)
-                self.send(self.vehicle.advance((wall - start) * self.speedup, wall))
+                self.send(self.vehicle.advance((wall - start) * self.speedup, wall, self.duration_s))
                 if self.trace is not None and self.vehicle.trace_rows:
                     self.trace.write(self.vehicle.trace_rows)
                     self.vehicle.trace_rows.clear()

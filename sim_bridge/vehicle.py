@@ -638,10 +638,13 @@ class SimVehicle:
     def next_step_boot_s(self) -> float:
         return self._next_step_boot_s
 
-    def advance(self, boot_s: float, wall_s: float) -> list[Outbound]:
-        """Run every physics step due by ``boot_s`` and send what is due meanwhile."""
+    def advance(self, boot_s: float, wall_s: float, until_t_s: float | None = None) -> list[Outbound]:
+        """Run every physics step due by ``boot_s`` (but none past scenario time ``until_t_s``)
+        and send what is due meanwhile."""
         out: list[Outbound] = [Outbound(r, p) for r, p in self.mission.tick(wall_s)]
         while self._next_step_boot_s <= boot_s + 1e-9:
+            if until_t_s is not None and self.t_s >= until_t_s - 1e-9:
+                break
             self.boot_s = self._next_step_boot_s
             self._step()
             out.extend(self._due_streams())
