@@ -1,0 +1,262 @@
+"""The traffic table: ADS-B and cooperative MAVLink traffic in, projected tracks out. Pure.
+
+Theory of operation
+-------------------
+Each track is keyed by where it came from: ``("adsb", icao)`` for an ADSB_VEHICLE
+report, ``("mavlink", system_id)`` for GLOBAL_POSITION_INT from another MAVLink system
+(cooperative traffic). :meth:`TrafficTable.ingest_adsb` keeps a report only when its
+flags say the position (VALID_COORDS) and altitude (VALID_ALTITUDE) are valid, its
+values are finite and in range, and it is not our own ICAO address; every dropped
+report is counted under its reason in :attr:`TrafficTable.dropped`.
+
+Time. The caller passes ``now_s`` (any monotonic clock, seconds). A report's
+observation time is ``now_s - tslc_s`` (ADS-B "time since last communication"), so a
+report that was already 2 s old when it arrived ages from 2 s. A track whose
+observation is older than ``stale_s`` (default 5 s) is expired. :meth:`snapshot`
+projects every live track along its velocity to the decision time and returns the
+core's :class:`~companion.core.resolvers.Traffic` arrays, in the local frame about
+``origin`` (north/east metres, altitude above the origin's altitude).
+
+Velocity. Horizontal velocity comes from heading + horizontal speed when the report
+has VALID_HEADING and VALID_VELOCITY; with only VALID_VELOCITY (a speed without a
+direction) the direction is taken from the last two positions of the track, when they
+are far enough apart in time, else the track is taken as still. Vertical velocity is
+used only with VERTICAL_VELOCITY_VALID (ADS-B positive up).
+
+Size. At most ``max_tracks`` tracks are kept; when a new one would exceed that, the
+farthest from the ownship (the new one included) is dropped. Ingest does dictionary
+work only; the geodetic -> local conversion is done once per snapshot for all tracks
+(vectorised), which is what lets the table take tens of thousands of reports a second.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.core import frames
+from companion.core.resolvers import Traffic
+from companion.protocol import AdsbVehicle, GlobalPositionInt
+from companion.protocol import constants as C
+
+DEFAULT_STALE_S = 5.0
+DEFAULT_MAX_TRACKS = 100
+#: Reports faster than this are not believed (m/s); ADS-B encodes up to ~600 m/s anyway.
+MAX_SPEED_M_S = 600.0
+#: Altitudes outside this band (m, AMSL) are not believed.
+ALT_RANGE_M = (-500.0, 20_000.0)
+#: Two positions this far apart in time give a velocity when the report has no heading.
+MIN_DIFF_DT_S = 0.3
+_M_PER_DEG = 111_320.0
+
+
+@dataclass(slots=True)
+class Track:
+    """One intruder's latest report (degrees/AMSL as received) and what is derived from it."""
+
+    key: tuple
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    velocity_north_m_s: float
+    velocity_east_m_s: float
+    climb_m_s: float
+    observed_s: float  # when the position was true
+    received_s: float
+    callsign: str = ""
+    reports: int = 1
+
+    @property
+    def label(self) -> str:
+        kind, ident = self.key
+        return f"{ident:06X}" if kind == "adsb" else f"sys{ident}"
+
+
+@dataclass(frozen=True)
+class TrafficSnapshot:
+    """Live tracks projected to ``t_s``: the core's arrays plus who each slot is."""
+
+    t_s: float
+    traffic: Traffic
+    keys: tuple
+    labels: tuple[str, ...]
+    age_s: np.ndarray  # (N,) age of each track's observation at t_s
+
+
+class TrafficTable:
+    """Tracks by source; see the module docstring.
+
+    Parameters
+    ----------
+    origin:
+        The local frame's origin (:class:`companion.core.frames.Origin`).
+    own_icao:
+        Our own ICAO address (reports of it are our own transponder, dropped).
+    ignore_systems:
+        MAVLink system ids whose GLOBAL_POSITION_INT is not traffic (our autopilot).
+    """
+
+    def __init__(self, origin: frames.Origin, own_icao: int | None = None, stale_s: float = DEFAULT_STALE_S,
+                 max_tracks: int = DEFAULT_MAX_TRACKS, ignore_systems: frozenset[int] | set[int] = frozenset(),
+                 cooperative: bool = True):
+        if stale_s <= 0 or max_tracks < 1:
+            raise ValueError("stale_s must be > 0 and max_tracks >= 1")
+        self.origin = origin
+        self.own_icao = own_icao
+        self.stale_s = stale_s
+        self.max_tracks = max_tracks
+        self.ignore_systems = set(ignore_systems)
+        self.cooperative = cooperative
+        self.tracks: dict[tuple, Track] = {}
+        self.accepted = 0
+        self.dropped: Counter = Counter()
+        self.expired = 0
+        self._own_lat_deg: float | None = None
+        self._own_lon_deg: float | None = None
+        self._cos_lat = math.cos(origin.lat_rad)
+
+    # --- input -------------------------------------------------------------------------
+
+    def set_ownship(self, lat_deg: float, lon_deg: float) -> None:
+        """Where we are, for "farthest first" when the table is full."""
+        self._own_lat_deg, self._own_lon_deg = lat_deg, lon_deg
+        self._cos_lat = math.cos(math.radians(lat_deg))
+
+    def ingest_adsb(self, rec: AdsbVehicle, now_s: float) -> bool:
+        """Take one ADSB_VEHICLE report; False (and a counted reason) when it is dropped."""
+        flags = rec.flags
+        if not flags & C.ADSB_FLAGS_VALID_COORDS:
+            return self._drop("no_valid_coords")
+        if not flags & C.ADSB_FLAGS_VALID_ALTITUDE:
+            return self._drop("no_valid_altitude")
+        if rec.icao_address == 0:
+            return self._drop("icao_zero")
+        if self.own_icao is not None and rec.icao_address == self.own_icao:
+            return self._drop("own_icao")
+        lat, lon, alt = rec.lat_deg, rec.lon_deg, rec.altitude_m
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):  # also False for NaN
+            return self._drop("bad_position")
+        if not ALT_RANGE_M[0] <= alt <= ALT_RANGE_M[1]:
+            return self._drop("bad_altitude")
+        tslc = rec.tslc_s if rec.tslc_s is not None and rec.tslc_s >= 0 else 0.0
+        observed = now_s - tslc
+        if now_s - observed > self.stale_s:
+            return self._drop("stale")
+        key = ("adsb", rec.icao_address)
+        old = self.tracks.get(key)
+        vn = ve = 0.0
+        speed = rec.horizontal_velocity_m_s
+        if flags & C.ADSB_FLAGS_VALID_VELOCITY and speed is not None:
+            if not 0.0 <= speed <= MAX_SPEED_M_S:
+                return self._drop("bad_velocity")
+            heading = rec.heading_deg
+            if flags & C.ADSB_FLAGS_VALID_HEADING and heading is not None and math.isfinite(heading):
+                h = math.radians(heading)
+                vn, ve = speed * math.cos(h), speed * math.sin(h)
+            elif old is not None and observed - old.observed_s >= MIN_DIFF_DT_S:
+                dn = (lat - old.lat_deg) * _M_PER_DEG
+                de = (lon - old.lon_deg) * _M_PER_DEG * self._cos_lat
+                d = math.hypot(dn, de)
+                if d > 1e-6:
+                    vn, ve = speed * dn / d, speed * de / d
+        climb = 0.0
+        if flags & C.ADSB_FLAGS_VERTICAL_VELOCITY_VALID:
+            climb = rec.vertical_velocity_m_s
+            if not abs(climb) <= MAX_SPEED_M_S:
+                return self._drop("bad_velocity")
+        return self._store(key, old, lat, lon, alt, vn, ve, climb, observed, now_s, rec.callsign)
+
+    def ingest_position(self, system_id: int, rec: GlobalPositionInt, now_s: float) -> bool:
+        """GLOBAL_POSITION_INT from another MAVLink system: cooperative traffic."""
+        if not self.cooperative or system_id in self.ignore_systems:
+            return False
+        lat, lon, alt = rec.lat_deg, rec.lon_deg, rec.alt_m
+        if lat == 0.0 and lon == 0.0:
+            return self._drop("no_position")
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            return self._drop("bad_position")
+        if not ALT_RANGE_M[0] <= alt <= ALT_RANGE_M[1]:
+            return self._drop("bad_altitude")
+        vn, ve, vd = rec.velocity_north_m_s, rec.velocity_east_m_s, rec.velocity_down_m_s
+        if not (abs(vn) <= MAX_SPEED_M_S and abs(ve) <= MAX_SPEED_M_S and abs(vd) <= MAX_SPEED_M_S):
+            return self._drop("bad_velocity")
+        key = ("mavlink", system_id)
+        return self._store(key, self.tracks.get(key), lat, lon, alt, vn, ve, -vd, now_s, now_s, "")
+
+    def _drop(self, reason: str) -> bool:
+        self.dropped[reason] += 1
+        return False
+
+    def _store(self, key, old, lat, lon, alt, vn, ve, climb, observed, now_s, callsign) -> bool:
+        if old is not None:
+            if observed < old.observed_s:
+                return self._drop("out_of_order")
+            old.lat_deg, old.lon_deg, old.alt_amsl_m = lat, lon, alt
+            old.velocity_north_m_s, old.velocity_east_m_s, old.climb_m_s = vn, ve, climb
+            old.observed_s, old.received_s = observed, now_s
+            old.reports += 1
+            if callsign:
+                old.callsign = callsign
+            self.accepted += 1
+            return True
+        track = Track(key, lat, lon, alt, vn, ve, climb, observed, now_s, callsign)
+        if len(self.tracks) >= self.max_tracks:
+            self.expire(now_s)
+        if len(self.tracks) >= self.max_tracks:
+            farthest = max(self.tracks.values(), key=self._distance2)
+            if self._distance2(track) >= self._distance2(farthest):
+                return self._drop("table_full")
+            del self.tracks[farthest.key]
+            self.dropped["evicted_farther"] += 1
+        self.tracks[key] = track
+        self.accepted += 1
+        return True
+
+    def _distance2(self, track: Track) -> float:
+        if self._own_lat_deg is None:
+            return 0.0
+        dn = track.lat_deg - self._own_lat_deg
+        de = (track.lon_deg - self._own_lon_deg) * self._cos_lat
+        return dn * dn + de * de
+
+    # --- output ------------------------------------------------------------------------
+
+    def expire(self, now_s: float) -> int:
+        """Forget tracks whose observation is older than ``stale_s``; how many went."""
+        limit = now_s - self.stale_s
+        gone = [k for k, t in self.tracks.items() if t.observed_s < limit]
+        for k in gone:
+            del self.tracks[k]
+        self.expired += len(gone)
+        return len(gone)
+
+    def clear(self) -> None:
+        self.tracks.clear()
+
+    def __len__(self) -> int:
+        return len(self.tracks)
+
+    def snapshot(self, t_s: float) -> TrafficSnapshot:
+        """Every live track projected to ``t_s`` (after expiring the stale ones)."""
+        self.expire(t_s)
+        tracks = list(self.tracks.values())
+        n = len(tracks)
+        if n == 0:
+            empty = Traffic(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros(0))
+            return TrafficSnapshot(t_s, empty, (), (), np.zeros(0))
+        raw = np.array([(t.lat_deg, t.lon_deg, t.alt_amsl_m, t.velocity_north_m_s, t.velocity_east_m_s,
+                         t.climb_m_s, t.observed_s) for t in tracks])
+        local = frames.geodetic_to_local(np.radians(raw[:, 0]), np.radians(raw[:, 1]), raw[:, 2], self.origin)
+        age = t_s - raw[:, 6]
+        vel = raw[:, 3:5]
+        position = local[:, :2] + vel * age[:, None]
+        alt = local[:, 2] + raw[:, 5] * age
+        traffic = Traffic(position, alt, vel.copy(), raw[:, 5].copy())
+        return TrafficSnapshot(t_s, traffic, tuple(t.key for t in tracks), tuple(t.label for t in tracks), age)
+
+    def counters(self) -> dict:
+        return {"tracks": len(self.tracks), "accepted": self.accepted, "expired": self.expired,
+                "dropped": dict(self.dropped)}

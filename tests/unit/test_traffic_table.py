@@ -1,0 +1,142 @@
+"""The daemon's traffic table: validity flags, own ICAO, ageing by tslc, expiry, size bound, projection."""
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.core import frames
+from companion.daemon.traffic import TrafficTable
+from companion.protocol import AdsbVehicle, GlobalPositionInt
+from companion.protocol import constants as C
+from companion.protocol.memory import link_pair
+
+ORIGIN = frames.Origin.from_degrees(52.0705, 4.3007, 0.0)
+VALID = (C.ADSB_FLAGS_VALID_COORDS | C.ADSB_FLAGS_VALID_ALTITUDE | C.ADSB_FLAGS_VALID_VELOCITY
+         | C.ADSB_FLAGS_VALID_HEADING | C.ADSB_FLAGS_VERTICAL_VELOCITY_VALID)
+
+
+def geo(north_m, east_m, alt_m=120.0):
+    lat, lon, alt = frames.local_to_geodetic(north_m, east_m, alt_m, ORIGIN)
+    return math.degrees(float(lat)), math.degrees(float(lon)), float(alt)
+
+
+def report(icao=0xA1B2C3, north_m=1000.0, east_m=0.0, alt_m=120.0, heading_deg=270.0, speed_m_s=10.0,
+           climb_m_s=0.0, flags=VALID, tslc_s=0):
+    lat, lon, alt = geo(north_m, east_m, alt_m)
+    return AdsbVehicle(icao_address=icao, lat_deg=lat, lon_deg=lon, altitude_type=C.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+                       altitude_m=alt, heading_deg=heading_deg, horizontal_velocity_m_s=speed_m_s,
+                       vertical_velocity_m_s=climb_m_s, callsign="INTR1", tslc_s=tslc_s, flags=flags)
+
+
+def through_wire(rec):
+    """The record as the daemon sees it: encoded and decoded by the protocol layer."""
+    a, b = link_pair()
+    a.send(rec)
+    return b.receive()[0].record
+
+
+def test_valid_report_is_projected_to_the_decision_time():
+    table = TrafficTable(ORIGIN)
+    assert table.ingest_adsb(through_wire(report(north_m=1000, east_m=500, heading_deg=270, speed_m_s=10,
+                                                 climb_m_s=1.0)), now_s=10.0)
+    snap = table.snapshot(12.0)
+    assert snap.labels == ("A1B2C3",)
+    np.testing.assert_allclose(snap.traffic.position_ne_m[0], [1000.0, 480.0], atol=0.05)
+    np.testing.assert_allclose(snap.traffic.velocity_ne_m_s[0], [0.0, -10.0], atol=0.01)
+    assert snap.traffic.alt_m[0] == pytest.approx(122.0, abs=0.01)
+    assert snap.age_s[0] == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("missing, reason", [(C.ADSB_FLAGS_VALID_COORDS, "no_valid_coords"),
+                                             (C.ADSB_FLAGS_VALID_ALTITUDE, "no_valid_altitude")])
+def test_reports_without_valid_position_or_altitude_are_dropped(missing, reason):
+    table = TrafficTable(ORIGIN)
+    assert not table.ingest_adsb(report(flags=VALID & ~missing), 0.0)
+    assert len(table) == 0 and table.dropped[reason] == 1
+
+
+def test_velocity_only_with_its_flags():
+    table = TrafficTable(ORIGIN)
+    table.ingest_adsb(report(flags=VALID & ~C.ADSB_FLAGS_VALID_VELOCITY & ~C.ADSB_FLAGS_VERTICAL_VELOCITY_VALID,
+                             climb_m_s=3.0), 0.0)
+    snap = table.snapshot(0.0)
+    np.testing.assert_allclose(snap.traffic.velocity_ne_m_s[0], [0.0, 0.0])
+    assert snap.traffic.climb_m_s[0] == 0.0
+
+
+def test_speed_without_heading_takes_its_direction_from_the_track():
+    table = TrafficTable(ORIGIN)
+    no_heading = VALID & ~C.ADSB_FLAGS_VALID_HEADING
+    table.ingest_adsb(report(north_m=1000, east_m=0, flags=no_heading, heading_deg=None), 0.0)
+    table.ingest_adsb(report(north_m=1000, east_m=10, flags=no_heading, heading_deg=None), 1.0)
+    v = table.snapshot(1.0).traffic.velocity_ne_m_s[0]
+    np.testing.assert_allclose(v, [0.0, 10.0], atol=0.05)
+
+
+def test_own_icao_and_icao_zero_are_dropped():
+    table = TrafficTable(ORIGIN, own_icao=0xABCDEF)
+    assert not table.ingest_adsb(report(icao=0xABCDEF), 0.0)
+    assert not table.ingest_adsb(report(icao=0), 0.0)
+    assert table.dropped["own_icao"] == 1 and table.dropped["icao_zero"] == 1
+
+
+def test_tslc_ages_the_report_and_stale_tracks_expire():
+    table = TrafficTable(ORIGIN, stale_s=5.0)
+    table.ingest_adsb(report(tslc_s=3), 100.0)
+    snap = table.snapshot(101.0)
+    assert snap.age_s[0] == pytest.approx(4.0)
+    # the projection starts from the observation time, 3 s before arrival
+    assert snap.traffic.position_ne_m[0, 1] == pytest.approx(-40.0, abs=0.05)
+    assert len(table.snapshot(102.5).keys) == 0
+    assert table.expired == 1
+    assert not table.ingest_adsb(report(tslc_s=6), 200.0)
+    assert table.dropped["stale"] == 1
+
+
+def test_out_of_order_report_does_not_move_the_track_back():
+    table = TrafficTable(ORIGIN)
+    table.ingest_adsb(report(north_m=1000), 10.0)
+    assert not table.ingest_adsb(report(north_m=900, tslc_s=2), 11.0)
+    assert table.snapshot(11.0).traffic.position_ne_m[0, 0] == pytest.approx(1000.0, abs=0.1)
+
+
+def test_bounded_size_drops_the_farthest_first():
+    table = TrafficTable(ORIGIN, max_tracks=3)
+    lat, lon, _ = geo(0.0, 0.0)
+    table.set_ownship(lat, lon)
+    for i, d in enumerate([1000, 3000, 2000]):
+        table.ingest_adsb(report(icao=i + 1, north_m=d), 0.0)
+    assert table.ingest_adsb(report(icao=10, north_m=500), 0.0)  # nearer: the 3000 m one goes
+    assert sorted(k[1] for k in table.tracks) == [1, 3, 10]
+    assert not table.ingest_adsb(report(icao=11, north_m=9000), 0.0)  # farther than all: not taken
+    assert table.dropped["table_full"] == 1 and table.dropped["evicted_farther"] == 1
+
+
+@pytest.mark.parametrize("field, value, reason", [("lat_deg", float("nan"), "bad_position"),
+                                                  ("lat_deg", 95.0, "bad_position"),
+                                                  ("altitude_m", 1e6, "bad_altitude"),
+                                                  ("horizontal_velocity_m_s", 900.0, "bad_velocity")])
+def test_absurd_values_are_counted_and_dropped(field, value, reason):
+    import dataclasses
+
+    table = TrafficTable(ORIGIN)
+    assert not table.ingest_adsb(dataclasses.replace(report(), **{field: value}), 0.0)
+    assert table.dropped[reason] == 1
+
+
+def test_global_position_from_another_system_is_cooperative_traffic():
+    table = TrafficTable(ORIGIN, ignore_systems={1})
+    lat, lon, alt = geo(200.0, 300.0, 80.0)
+    rec = GlobalPositionInt(0, lat, lon, alt, 80.0, 5.0, 0.0, -1.0, 0.0)
+    assert not table.ingest_position(1, rec, 0.0)  # our own autopilot
+    assert table.ingest_position(7, rec, 0.0)
+    snap = table.snapshot(1.0)
+    assert snap.labels == ("sys7",)
+    np.testing.assert_allclose(snap.traffic.position_ne_m[0], [205.0, 300.0], atol=0.05)
+    assert snap.traffic.climb_m_s[0] == pytest.approx(1.0)
+
+
+def test_empty_table_gives_empty_traffic():
+    snap = TrafficTable(ORIGIN).snapshot(0.0)
+    assert snap.traffic.position_ne_m.shape == (0, 2) and snap.traffic.alt_m.shape == (0,)
