@@ -119,8 +119,8 @@ class Autopilot:
         self.speed_override_m_s: float | None = None
         self.time_s = 0.0
         self._item_started_s = 0.0
-        self._loiter_turn_rad = 0.0
-        self.events: list[tuple[str, int]] = []  # ("reached", seq) ...
+        self._arrived_s: float | None = None
+        self.events: list[tuple[str, object]] = []  # ("reached", seq), ("text", message)
 
     # --- queries ---------------------------------------------------------------------
 
@@ -158,8 +158,8 @@ class Autopilot:
             self.loiter_center = here
         elif self.mode_is("AUTO") and previous != custom_mode:
             self._item_started_s = self.time_s
-            if self.current_seq == 0 and len(self.mission) > 1:
-                self.current_seq = 1
+            if (self.current_seq == 0 or self.mission_complete) and len(self.mission) > 1:
+                self.current_seq, self.mission_complete = 1, False  # a finished mission starts again
         if self.landed and not self.mode_is("AUTO"):
             self.taking_off_to_m = None
         return True
@@ -464,10 +464,13 @@ class Autopilot:
             last = self.mission[self.current_seq] if self.current_seq < len(self.mission) else None
             self.loiter_center = self._item_point(last) if last else (self.state.north_m, self.state.east_m,
                                                                       self.state.alt_m)
+            if not self.is_copter and self.mode_is("AUTO"):  # ArduPlane goes home at the end of a mission
+                self.mode = self.modes["RTL"]
+                self.events.append(("text", "Mission complete, changing mode to RTL"))
         else:
             self.current_seq = nxt
         self._item_started_s = self.time_s
-        self._loiter_turn_rad = 0.0
+        self._arrived_s = None
 
     def _do_command(self, item: NavItem) -> None:
         if item.command == C.MAV_CMD_DO_CHANGE_SPEED and item.param2 > 0:
@@ -508,10 +511,16 @@ class Autopilot:
         reached = d < radius
         if not reached and not self.is_copter:
             reached = self._passed(point)
+        hold_s = item.param1 if self.is_copter and math.isfinite(item.param1) else 0.0
+        if reached and hold_s > 0:  # copter: hold time at the waypoint (param1)
+            if self._arrived_s is None:
+                self._arrived_s = self.time_s
+            if self.time_s - self._arrived_s < hold_s:
+                return self._fly_to(point, stop=True)
         if reached:
             self._advance()
             return self._auto()
-        return self._fly_to(point, stop=self.is_copter and last_nav)
+        return self._fly_to(point, stop=self.is_copter and (last_nav or hold_s > 0))
 
     def _passed(self, point) -> bool:
         """Plane: beyond the waypoint along the leg from the previous one (ArduPlane's "passed point")."""

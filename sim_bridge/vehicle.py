@@ -462,9 +462,9 @@ class SimVehicle:
         lat, lon, z = p[4], p[5], p[6]
         if not ap.flying:
             return C.MAV_RESULT_FAILED
-        if not ap.mode_is("GUIDED") and not int(p[1]) & C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE \
-                and self.vehicle == "copter":
-            return C.MAV_RESULT_DENIED
+        if not ap.mode_is("GUIDED") and not int(p[1]) & C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+            # ArduCopter says DENIED, ArduPlane FAILED
+            return C.MAV_RESULT_DENIED if self.vehicle == "copter" else C.MAV_RESULT_FAILED
         s = ap.state
         if math.isnan(lat) or math.isnan(lon) or (lat == 0 and lon == 0):
             north, east = s.north_m, s.east_m
@@ -547,6 +547,14 @@ class SimVehicle:
             return
         yaw = None if mask & C.POSITION_TARGET_TYPEMASK_YAW_IGNORE else yaw_rad
         rate = None if mask & C.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE else yaw_rate
+        if north is None and east is None and alt is None and velocity is None:
+            # Nothing to fly to (e.g. acceleration only): a yaw, if any, and keep the present target.
+            ap = self.autopilot
+            if yaw is not None and ap.is_copter and ap.mode_is("GUIDED") and ap.flying:
+                ap.condition_yaw(yaw, None)
+            else:
+                self.counters.ignored += 1
+            return
         if velocity is not None:
             own = self.scenario.ownship
             speed = math.hypot(velocity[0], velocity[1])
@@ -672,9 +680,12 @@ class SimVehicle:
 
     def _events(self) -> list[Outbound]:
         out = []
-        for kind, seq in self.autopilot.events:
+        for kind, value in self.autopilot.events:
             if kind == "reached":
-                out.append(Outbound(MissionItemReached(seq)))
+                out.append(Outbound(MissionItemReached(value)))
+                out.append(Outbound(StatusText(C.MAV_SEVERITY_INFO, f"Reached command #{value}")))
+            elif kind == "text":
+                out.append(Outbound(StatusText(C.MAV_SEVERITY_INFO, str(value))))
         self.autopilot.events.clear()
         current = (self.autopilot.current_seq, self.autopilot.mission_complete, self.autopilot.mode)
         if current != self._last_mission_current:

@@ -33,17 +33,17 @@ def wp(seq, n, e, alt, command=C.MAV_CMD_NAV_WAYPOINT):
     return NavItem(seq, command, n, e, alt)
 
 
-def test_plane_flies_its_mission_in_order_and_then_loiters_at_the_last_waypoint():
+def test_plane_flies_its_mission_in_order_and_then_returns_home():
     ap = plane()
     ap.set_mission([wp(0, 0, 0, 0), wp(1, 2000, 0, 100), wp(2, 2000, 1500, 150)])
-    run(ap, 250)
-    assert [seq for kind, seq in ap.events] == [1, 2]
-    assert ap.mission_complete
+    run(ap, 400)
+    assert [seq for kind, seq in ap.events if kind == "reached"] == [1, 2]
+    assert ap.mission_complete and ap.mode == C.PLANE_MODES["RTL"]
     radii = []
     for _ in range(100):
         run(ap, 1.0)
-        radii.append(math.hypot(ap.state.north_m - 2000, ap.state.east_m - 1500))
-    assert max(radii) < 200 and ap.state.alt_m == pytest.approx(150, abs=0.5)
+        radii.append(math.hypot(ap.state.north_m, ap.state.east_m))
+    assert max(radii) < 200 and ap.state.alt_m == pytest.approx(PLANE_LIMITS.rtl_alt_m, abs=0.5)
 
 
 def test_plane_loiter_circles_where_it_was_entered():
@@ -109,3 +109,25 @@ def test_loiter_turns_item_completes():
                     wp(2, 3000, 0, 100)])
     run(ap, 120)
     assert (1 in [seq for _, seq in ap.events])
+
+
+def test_plane_switches_to_rtl_at_the_end_of_its_mission():
+    ap = plane()
+    ap.set_mission([wp(0, 0, 0, 0), wp(1, 1000, 0, 100)])
+    run(ap, 80)
+    assert ap.mission_complete and ap.mode == C.PLANE_MODES["RTL"]
+    assert ("text", "Mission complete, changing mode to RTL") in ap.events
+    ap.set_mode(C.PLANE_MODES["AUTO"])  # a finished mission starts again
+    assert ap.current_seq == 1 and not ap.mission_complete
+
+
+def test_copter_holds_at_a_waypoint_for_its_hold_time():
+    ap = copter()
+    ap.set_mission([wp(0, 0, 0, 0), NavItem(1, C.MAV_CMD_NAV_WAYPOINT, 20, 0, 30, True, 5.0), wp(2, 40, 0, 30)])
+    at_wp1 = 0.0
+    for _ in range(300):
+        ap.step(0.1)
+        if abs(ap.state.north_m - 20) < 2.0:
+            at_wp1 += 0.1
+    assert 5.0 <= at_wp1 < 7.0
+    assert [seq for kind, seq in ap.events if kind == "reached"] == [1, 2]

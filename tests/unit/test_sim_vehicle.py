@@ -396,3 +396,22 @@ def test_request_data_stream_sets_group_rates():
     records = link.run(3.0)
     assert not any(isinstance(r, (Attitude, GlobalPositionInt)) for r in records)
     assert any(isinstance(r, Heartbeat) for r in records)
+
+
+def test_acceleration_only_target_keeps_the_present_target():
+    link = make(start_now=True)
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, IGNORE_ALL_BUT_POSITION, 0.0, 300.0, -50.0))
+    link.run(5.0)
+    link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, 0b110000111111, accel_north_m_s2=1.0))
+    link.run(60.0)
+    s = link.vehicle.autopilot.state
+    assert (s.north_m, s.east_m) == pytest.approx((0.0, 300.0), abs=0.5)
+
+
+def test_plane_reposition_outside_guided_needs_the_flag():
+    link = make(PLANE, start_now=True)
+    lat, lon, _ = link.vehicle.to_geodetic(500.0, 0.0, 0.0)
+    ack, = link.send(CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, 0,
+                                lat, lon, 100.0))
+    assert ack.result == C.MAV_RESULT_FAILED and link.vehicle.autopilot.mode == C.PLANE_MODES["AUTO"]
