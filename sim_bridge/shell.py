@@ -75,7 +75,10 @@ class Shell:
 
     def send(self, outbound: list[Outbound]) -> None:
         for out in outbound:
-            targets = [out.peer] if out.peer is not None else [p for link in self.links for p in link.peers]
+            if out.peer is not None:
+                targets = [out.peer]
+            else:
+                targets = [p for link in self.links for p in link.peers if p not in out.exclude]
             for peer in targets:
                 peer.link.send(peer, peer.codec.encode(out.record))
 

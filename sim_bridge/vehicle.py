@@ -66,10 +66,11 @@ GRAVITY_M_S2 = 9.80665
 
 @dataclass(frozen=True)
 class Outbound:
-    """A record to send: to ``peer``, or to every connected client when ``peer`` is None."""
+    """A record to send: to ``peer``, or, when ``peer`` is None, to every client but those in ``exclude``."""
 
     record: Any
     peer: Any = None
+    exclude: frozenset = frozenset()
 
 
 @dataclass(frozen=True)
@@ -140,6 +141,7 @@ class SimVehicle:
         self._yaw_rate = 0.0
         self._epoch = options.epoch_unix_s if options.epoch_unix_s is not None else time.time()
         self._streams = self._default_streams()
+        self._peer_streams: dict[Any, dict[int, _Stream]] = {}  # per-client SET_MESSAGE_INTERVAL
         self.trace_rows: list[tuple[float, ...]] = []
         self.counters = Counters()
         self._last_mission_current: tuple | None = None
@@ -298,7 +300,7 @@ class SimVehicle:
                 return [Outbound(Timesync(int(self.boot_s * 1e9), rec.ts1), peer)]
             return []
         if isinstance(rec, RequestDataStream):
-            self._request_data_stream(rec)
+            self._request_data_stream(rec, peer)
             return []
         if isinstance(rec, Heartbeat):
             return []
@@ -415,9 +417,9 @@ class SimVehicle:
             extra.append(Outbound(self._mission_current(), peer))
             return ok
         if cmd == C.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(int(p[0]), p[1])
+            return self._set_interval(int(p[0]), p[1], peer)
         if cmd == C.MAV_CMD_GET_MESSAGE_INTERVAL:
-            stream = self._streams.get(int(p[0]))
+            stream = self._peer_streams.get(peer, {}).get(int(p[0])) or self._streams.get(int(p[0]))
             interval = -1 if stream is None or stream.interval_s < 0 else int(stream.interval_s * 1e6)
             extra.append(Outbound(MessageInterval(int(p[0]), interval if stream else 0), peer))
             return ok
@@ -587,12 +589,21 @@ class SimVehicle:
 
     # --- message intervals ---------------------------------------------------------------
 
-    def _set_interval(self, msg_id: int, interval_us: float) -> int:
-        stream = self._streams.get(msg_id)
-        if stream is None:
+    def _set_interval(self, msg_id: int, interval_us: float, peer=None) -> int:
+        """Set a stream's interval for one client (``peer``), or the default for all (None)."""
+        default = self._streams.get(msg_id)
+        if default is None:
             return C.MAV_RESULT_DENIED if record_type_for_id(msg_id) is None else C.MAV_RESULT_UNSUPPORTED
         if not math.isfinite(interval_us) or interval_us < -1:
             return C.MAV_RESULT_DENIED
+        if peer is None:
+            stream = default
+        elif interval_us == 0:  # back to the shared default
+            self._peer_streams.get(peer, {}).pop(msg_id, None)
+            return C.MAV_RESULT_ACCEPTED
+        else:
+            stream = self._peer_streams.setdefault(peer, {}).setdefault(msg_id, _Stream(default.default_s,
+                                                                                       default.interval_s))
         if interval_us == 0:
             stream.interval_s = stream.default_s
         elif interval_us == -1:
@@ -611,13 +622,13 @@ class SimVehicle:
         12: (SystemTime,),  # EXTRA3
     }
 
-    def _request_data_stream(self, rec: RequestDataStream) -> None:
+    def _request_data_stream(self, rec: RequestDataStream, peer) -> None:
         """The deprecated REQUEST_DATA_STREAM: a rate in Hz for a group (0 = all)."""
         groups = self.DATA_STREAMS.values() if rec.req_stream_id == 0 else [self.DATA_STREAMS.get(rec.req_stream_id, ())]
         stop = rec.start_stop == 0 or rec.req_message_rate == 0
         for group in groups:
             for cls in group:
-                self._set_interval(message_id(cls), -1 if stop else 1e6 / rec.req_message_rate)
+                self._set_interval(message_id(cls), -1 if stop else 1e6 / rec.req_message_rate, peer)
 
     def _request_message(self, msg_id: int) -> list | None:
         if msg_id == message_id(AutopilotVersion):
@@ -695,13 +706,29 @@ class SimVehicle:
 
     def _due_streams(self) -> list[Outbound]:
         out = []
-        for msg_id, stream in self._streams.items():
+        made: dict[int, list] = {}  # one set of records per message and step, however many clients get it
+
+        def records(msg_id):
+            if msg_id not in made:
+                made[msg_id] = self._stream_records(msg_id)
+            return made[msg_id]
+
+        def due(stream) -> bool:
             if stream.interval_s <= 0 or self.boot_s + 1e-9 < stream.due_s:
-                continue
-            out.extend(Outbound(r) for r in self._stream_records(msg_id))
+                return False
             stream.due_s += stream.interval_s
             if stream.due_s < self.boot_s:
                 stream.due_s = self.boot_s + stream.interval_s
+            return True
+
+        for msg_id, stream in self._streams.items():
+            if due(stream):
+                exclude = frozenset(p for p, own in self._peer_streams.items() if msg_id in own)
+                out.extend(Outbound(r, None, exclude) for r in records(msg_id))
+        for peer, own in self._peer_streams.items():
+            for msg_id, stream in own.items():
+                if due(stream):
+                    out.extend(Outbound(r, peer) for r in records(msg_id))
         return out
 
     # --- telemetry -----------------------------------------------------------------------

@@ -230,6 +230,15 @@ def test_two_connections_both_get_the_streams():
         companion.mav.command_long_send(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0)
         ack = recv(companion, "COMMAND_ACK")
         assert (ack.target_system, ack.target_component) == (255, 190)
+        # Message intervals are per client, as on ArduPilot: the companion turns a stream off for itself only.
+        assert command(companion, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 33, -1).result == 0
+        time.sleep(0.3)
+        while companion.recv_match(type="GLOBAL_POSITION_INT", blocking=False):
+            pass
+        while gcs.recv_match(blocking=False):
+            pass
+        recv(gcs, "GLOBAL_POSITION_INT", timeout=2)
+        assert companion.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=1.0) is None
 
 
 def test_adsb_vehicles_follow_the_scripted_tracks():

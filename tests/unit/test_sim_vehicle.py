@@ -39,7 +39,8 @@ class Link:
 
     def _deliver(self, outbound) -> list:
         client = MavlinkCodec()
-        data = b"".join(self.vehicle_codec.encode(o.record) for o in outbound)
+        mine = [o for o in outbound if o.peer == "peer" or (o.peer is None and "peer" not in o.exclude)]
+        data = b"".join(self.vehicle_codec.encode(o.record) for o in mine)
         return [i.record for i in client.feed(data)]
 
     def send(self, record, sysid: int = 255, compid: int = 190) -> list:
@@ -415,3 +416,27 @@ def test_plane_reposition_outside_guided_needs_the_flag():
     ack, = link.send(CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, 0,
                                 lat, lon, 100.0))
     assert ack.result == C.MAV_RESULT_FAILED and link.vehicle.autopilot.mode == C.PLANE_MODES["AUTO"]
+
+
+def test_message_intervals_are_per_client():
+    vehicle = SimVehicle(load_scenario(COPTER), SimOptions(epoch_unix_s=0.0))
+    codec = MavlinkCodec(1, 1)
+
+    def handle(record, peer):
+        inbound = codec.feed(MavlinkCodec(255, 190).encode(record))[0]
+        return vehicle.handle(inbound, peer, 0.0)
+
+    handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, -1), "companion")
+    handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 246, 100_000), "gcs")
+    out = vehicle.advance(2.0, 2.0)
+    positions = [o for o in out if isinstance(o.record, GlobalPositionInt)]
+    assert positions and all(o.peer is None and o.exclude == {"companion"} for o in positions)
+    adsb_gcs = [o for o in out if isinstance(o.record, AdsbVehicle) and o.peer == "gcs"]
+    adsb_all = [o for o in out if isinstance(o.record, AdsbVehicle) and o.peer is None]
+    assert len(adsb_gcs) == 2 * 21 and len(adsb_all) == 2 * 5  # 10 Hz for the gcs, 2 Hz for the others
+    assert all(o.exclude == {"gcs"} for o in adsb_all)
+    ack, = handle(CommandLong(1, 1, C.MAV_CMD_GET_MESSAGE_INTERVAL, 0, 246), "gcs")[1:]
+    assert ack.record.interval_us == 100_000
+    handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 0), "companion")  # back to the default
+    out = vehicle.advance(3.0, 3.0)
+    assert all(o.exclude == frozenset() for o in out if isinstance(o.record, GlobalPositionInt))
