@@ -91,7 +91,7 @@ def test_mavsdk_streams_position_and_sees_every_intruder():
 
 def test_mavsdk_arms_takes_off_and_flies_goto_location():
     async def body():
-        async with Session("--speedup", "10", "--start-grounded") as s:
+        async with Session("--speedup", "20", "--start-grounded") as s:
             telemetry, action = TelemetryAsync(s.system), ActionAsync(s.system)
             assert not await telemetry.armed()
             assert not await first(telemetry.subscribe_in_air())
@@ -110,7 +110,14 @@ def test_mavsdk_arms_takes_off_and_flies_goto_location():
             assert abs(there.longitude_deg - target[1]) < 1e-5
             velocity = await first(telemetry.subscribe_velocity_ned())
             assert math.hypot(velocity.north_m_s, velocity.east_m_s) <= 10.0 + 1e-6
-    run(body(), 45)
+            # Home again: RTL flies back, lands and disarms.
+            await action.return_to_launch()
+            assert (await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "RETURN_TO_LAUNCH")).name
+            await first(telemetry.subscribe_armed(), lambda armed: not armed, 30)
+            home = await first(telemetry.subscribe_position())
+            assert abs(home.latitude_deg - ORIGIN[0]) * M_PER_DEG_LAT < 3.0 and home.relative_altitude_m < 0.5
+            assert not await first(telemetry.subscribe_in_air())
+    run(body(), 60)
 
 
 def test_mavsdk_uploads_a_mission_starts_it_and_follows_progress():

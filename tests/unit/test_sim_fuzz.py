@@ -7,7 +7,7 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings, strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.protocol import RECORD_TYPES, Inbound, MavlinkCodec
+from companion.protocol import RECORD_TYPES, MavlinkCodec
 from companion.scenario import load_scenario
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
