@@ -11,8 +11,8 @@ zone exactly when its direction lies inside the true tangent cone of the
 zone, so this is the paper's blocked-cone idea made exact and moving.
 
 * A heading is *blocked* when it enters any zone within ``lookahead_s``.
-  The turn to reach it is priced in: the ownship is taken to hold its current
-  velocity for half the time the turn takes (the chord of a rate-limited turn).
+  The turn to reach it is part of the path: a rate-limited arc, flown as a few
+  chords, then the straight line.
 * MONITOR: the route heading is free -> fly the route. This is checked first,
   on the route heading alone, so monitoring costs one heading, not the fan.
 * AVOID: the route heading is blocked -> fly the free heading closest to it on
@@ -74,13 +74,17 @@ class ConeResolver(BatchResolver):
     state_type = ConeState
 
     def __init__(self, params=None, heading_step_deg: float = 3.0, exit_inflation: float = 0.15,
-                 turn_weight: float = 0.1, settle_deg: float = 5.0, progress_limit_deg: float = 90.0):
+                 choice_inflation: float | None = None, turn_weight: float = 0.1, settle_deg: float = 5.0,
+                 progress_limit_deg: float = 90.0, arc_pieces: int = 4):
         super().__init__(params)
         count = int(round(180.0 / heading_step_deg))
         # Offsets from the route heading, clockwise positive; 0 and 180 deg are included.
         self._offsets = np.arange(-count + 1, count + 1) * (math.pi / count)
         self._side_of = np.sign(self._offsets) * (np.abs(self._offsets) < math.pi - 1e-9)
+        self._route_k = count - 1  # the fan's column of the route heading itself
         self._exit_inflation = exit_inflation
+        self._arc_pieces = arc_pieces
+        self._choice_inflation = exit_inflation if choice_inflation is None else choice_inflation
         self._turn_weight = turn_weight
         self._settle_rad = math.radians(settle_deg)
         self._progress_limit_rad = math.radians(progress_limit_deg)
@@ -113,28 +117,57 @@ class ConeResolver(BatchResolver):
                     inflation, axes=None) -> np.ndarray:
         """(E, N, H) seconds until each ownship flying each heading (E, H) enters each zone.
 
-        Written out in zone-frame components (:func:`geometry.ray_entry_time` is the
-        plain form): the intruder's velocity lies along its zone's major axis,
-        which saves half the products. This is the hot path.
+        The path to a heading is the rate-limited turn, an arc of radius v / omega, then the
+        straight line. The arc is flown as ``arc_pieces`` chords (each with the same ends and
+        time as its piece of arc), so a path is ``arc_pieces + 1`` rays, each a ray-disc test
+        in zone-frame components (:func:`geometry.ray_entry_time` is the plain form). The
+        intruder's velocity lies along its zone's major axis, which saves half the products.
+        This is the hot path: arrays are (E, N, segments, H).
         """
         p = self.params
         ux, uy, speed_i = axes if axes is not None else self.zone_axes(traffic)
-        inflation = np.asarray(inflation, dtype=float).reshape(-1, 1, 1)
+        ux, uy = ux[..., None], uy[..., None]  # (E, N, 1, 1)
+        inflation = np.asarray(inflation, dtype=float).reshape(-1, 1, 1, 1)
         inv_a = 1.0 / ((p.r1_m + p.margin_m) * inflation)
         inv_b = 1.0 / ((p.r2_m + p.margin_m) * inflation)
+        pieces = self._arc_pieces
+        speed = own.speed_m_s[:, None, None]
+        piece = wrap_angle(headings_rad - own.heading_rad[:, None])[:, None, :] / pieces  # (E, 1, H) signed
+        piece_s = np.abs(piece) / own.turn_rate_rad_s[:, None, None]
+        half = 0.5 * np.abs(piece)
+        chord_speed = speed * np.where(half > 1e-6, np.sin(half) / np.where(half > 1e-6, half, 1.0), 1.0)
+        chord = own.heading_rad[:, None, None] + (np.arange(pieces)[None, :, None] + 0.5) * piece  # (E, P, H)
+        vn = np.concatenate([chord_speed * np.cos(chord), speed * np.cos(headings_rad)[:, None, :]], axis=1)
+        ve = np.concatenate([chord_speed * np.sin(chord), speed * np.sin(headings_rad)[:, None, :]], axis=1)
+        vn, ve = vn[:, None], ve[:, None]  # (E, 1, S, H)
+        rel_vn = vn - traffic.velocity_ne_m_s[..., 0, None, None]  # (E, N, S, H)
+        rel_ve = ve - traffic.velocity_ne_m_s[..., 1, None, None]
+        piece_s = piece_s[:, None]  # (E, 1, 1, H)
+        # Where each segment starts, relative to each intruder: the pieces flown before it.
+        steps = np.arange(pieces + 1)[None, None, :, None] * piece_s  # segment start times (E, 1, S, H)
+        before_n = np.concatenate([np.zeros_like(rel_vn[:, :, :1]), np.cumsum(rel_vn[:, :, :-1], axis=2)], axis=2)
+        before_e = np.concatenate([np.zeros_like(rel_ve[:, :, :1]), np.cumsum(rel_ve[:, :, :-1], axis=2)], axis=2)
         rel = own.position_ne_m[:, None, :] - traffic.position_ne_m  # ownship seen from each intruder
-        drift = own.velocity_ne_m_s[:, None, :] - traffic.velocity_ne_m_s  # relative velocity before the turn
-        rn, re = rel[..., 0:1], rel[..., 1:2]
-        dn, de = drift[..., 0:1], drift[..., 1:2]
-        half_turn_s = (np.abs(wrap_angle(headings_rad - own.heading_rad[:, None]))
-                       * (0.5 / own.turn_rate_rad_s[:, None]))[:, None, :]  # (E, 1, H)
-        pu = (rn * ux + re * uy + (dn * ux + de * uy) * half_turn_s) * inv_a
-        pw = (re * ux - rn * uy + (de * ux - dn * uy) * half_turn_s) * inv_b
-        cn = (own.speed_m_s[:, None] * np.cos(headings_rad))[:, None, :]
-        ce = (own.speed_m_s[:, None] * np.sin(headings_rad))[:, None, :]
-        vu = (cn * ux + ce * uy - speed_i[..., None]) * inv_a
-        vw = (ce * ux - cn * uy) * inv_b
-        return unit_disc_entry_time(pu, pw, vu, vw) + half_turn_s
+        start_n = rel[..., 0, None, None] + before_n * piece_s
+        start_e = rel[..., 1, None, None] + before_e * piece_s
+        pu = (start_n * ux + start_e * uy) * inv_a
+        pw = (start_e * ux - start_n * uy) * inv_b
+        vu = (rel_vn * ux + rel_ve * uy) * inv_a
+        vw = (rel_ve * ux - rel_vn * uy) * inv_b
+        entry = unit_disc_entry_time(pu, pw, vu, vw)
+        last = np.arange(pieces + 1)[None, None, :, None] == pieces  # the straight line runs on
+        within = last | (entry < piece_s)
+        return np.where(within, steps + entry, np.inf).min(axis=2)
+
+    def zone_depth(self, own: OwnshipKinematics, traffic: Traffic, inflation, axes) -> np.ndarray:
+        """(E, N) ``(x-c)^T M (x-c)`` of the ownship in each (inflated) zone: <= 1 is inside."""
+        p = self.params
+        ux, uy, _ = axes
+        inflation = np.asarray(inflation, dtype=float).reshape(-1, 1)
+        rel = own.position_ne_m[:, None, :] - traffic.position_ne_m
+        along = (rel[..., 0] * ux[..., 0] + rel[..., 1] * uy[..., 0]) / ((p.r1_m + p.margin_m) * inflation)
+        across = (rel[..., 1] * ux[..., 0] - rel[..., 0] * uy[..., 0]) / ((p.r2_m + p.margin_m) * inflation)
+        return along * along + across * across
 
     def decide_batch(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget, state: ConeState):
         out = Decisions.follow_route(route)
@@ -151,18 +184,25 @@ class ConeResolver(BatchResolver):
         lookahead = self.params.lookahead_s
         route_heading = route.desired_heading_rad[rows]
 
-        # MONITOR: is the route free? One heading per row (two near a waypoint), with the
-        # inflated zones for rows already avoiding: the conflict is over when this says so.
+        route_r = RouteTarget(route_heading, route.waypoint_ne_m[rows], _next_heading(route, rows))
+        # Rows already avoiding see inflated zones: their conflict ends only with room to spare.
         inflation = np.where(old.avoiding, 1.0 + self._exit_inflation, 1.0)
-        first_route = self.route_entry_times(own_r, traffic_r, RouteTarget(
-            route_heading, route.waypoint_ne_m[rows], _next_heading(route, rows)), inflation, axes)
-        first_route = np.where(threat_r, first_route, np.inf)
-        blocked = first_route.min(axis=1) < lookahead
-        if not blocked.any():
-            return out, new_state
-        f = np.flatnonzero(blocked)
+
+        # MONITOR: is the route free? One heading per row (two near a waypoint). Rows already
+        # avoiding skip this: the fan below holds their route heading.
+        fan = np.array(old.avoiding)
+        if not fan.all():
+            m = np.flatnonzero(~fan)
+            first = self.route_entry_times(own_r.take(m), traffic_r.take(m), route_r.take(m), inflation[m],
+                                           _rows_of(axes, m))
+            inside = self.zone_depth(own_r.take(m), traffic_r.take(m), 1.0, _rows_of(axes, m)) <= 1.0
+            fan[m] = ((np.where(threat_r[m], first, np.inf) < lookahead) | (inside & threat_r[m])).any(axis=1)
+            if not fan.any():
+                return out, new_state
+        f = np.flatnonzero(fan)
         rows, own_f, traffic_f, threat_f, old = rows[f], own_r.take(f), traffic_r.take(f), threat_r[f], old.take(f)
-        route_heading, inflation, first_route = route_heading[f], inflation[f], first_route[f]
+        route_f, inflation, axes = route_r.take(f), inflation[f], _rows_of(axes, f)
+        route_heading = route_f.desired_heading_rad
 
         # AVOID: the fan around the route heading, plus last cycle's command.
         previous = np.where(old.avoiding, old.heading_rad, route_heading)
@@ -170,10 +210,16 @@ class ConeResolver(BatchResolver):
         offsets = wrap_angle(headings - route_heading[:, None])
         side_of = np.concatenate([np.broadcast_to(self._side_of, (len(rows), len(self._offsets))),
                                   np.sign(offsets[:, -1:])], axis=1)
-        entry = self.entry_times(own_f, traffic_f, headings, inflation, _rows_of(axes, f))
-        entry = np.where(threat_f[..., None], entry, np.inf)
+        choice = np.where(old.avoiding, 1.0 + self._choice_inflation, 1.0)
+        entry = np.where(threat_f[..., None], self.entry_times(own_f, traffic_f, headings, choice, axes), np.inf)
         first_entry = entry.min(axis=1)  # (F, H)
         free = first_entry >= lookahead
+        straight = entry[:, :, self._route_k] if self._choice_inflation == self._exit_inflation else None
+        first_route = self.route_entry_times(own_f, traffic_f, route_f, inflation, axes, straight)
+        first_route = np.where(threat_f, first_route, np.inf)
+        # The conflict is over when the route is free and the ownship outside every zone.
+        inside = (self.zone_depth(own_f, traffic_f, inflation, axes) <= 1.0) & threat_f
+        still = ((first_route < lookahead) | inside).any(axis=1)
 
         side = old.side[:, None]
         allowed = free & ((side == 0) | (side_of == side) | (side_of == 0))
@@ -193,21 +239,23 @@ class ConeResolver(BatchResolver):
         flips = old.side_flips + (changed & (old.side != 0))
         new_side = np.where(changed, chosen_side, old.side)
         new_side = np.where(new_side == 0, 1, new_side)
-        heading = wrap_angle(headings[r, k])
-        blocking = cols[np.argmin(first_route, axis=1)]
-        avoiding = np.ones(len(rows), bool)
-        out = out.put(rows, Decisions(heading, avoiding, blocking, np.full((len(rows), 2), np.nan)))
-        return out, new_state.put(rows, ConeState(avoiding, new_side, flips, heading))
+        heading = np.where(still, wrap_angle(headings[r, k]), route_heading)
+        blocking = np.where(still, cols[np.argmin(first_route, axis=1)], -1)
+        out = out.put(rows, Decisions(heading, still, blocking, np.full((len(rows), 2), np.nan)))
+        return out, new_state.put(rows, ConeState(still, np.where(still, new_side, 0), np.where(still, flips, 0),
+                                                  np.where(still, heading, np.nan)))
 
     def route_entry_times(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget,
-                          inflation: np.ndarray, axes) -> np.ndarray:
+                          inflation: np.ndarray, axes, straight: np.ndarray | None = None) -> np.ndarray:
         """(E, N) first zone entry flying the route: its heading up to the waypoint, then the next leg.
 
         Without a next leg, or beyond the lookahead, this is the straight line along the route
         heading. The turn at the waypoint is taken as instant: the zones' margin covers the
-        corner that the turn cuts.
+        corner that the turn cuts. ``straight`` is the entry along the route heading when the
+        caller has it already.
         """
-        straight = self.entry_times(own, traffic, route.desired_heading_rad[:, None], inflation, axes)[..., 0]
+        if straight is None:
+            straight = self.entry_times(own, traffic, route.desired_heading_rad[:, None], inflation, axes)[..., 0]
         to_waypoint = route.waypoint_ne_m - own.position_ne_m
         t_turn = np.hypot(to_waypoint[:, 0], to_waypoint[:, 1]) / own.speed_m_s
         turning = np.isfinite(route.next_heading_rad) & (t_turn < self.params.lookahead_s)
