@@ -163,3 +163,15 @@ def test_mavsdk_param_plugin_reads_and_starts_the_scenario():
             await params.set_param_int("SIM_START", 1)
             await first(telemetry.subscribe_position(), lambda p: p.latitude_deg > p0.latitude_deg + 2e-4)
     run(body())
+
+
+def test_mavsdk_can_also_dial_out_to_a_listening_simulator():
+    async def body():
+        with SimProcess(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "10", "--start-now") as sim:
+            async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as m:
+                await m.add_any_connection(f"udpout://127.0.0.1:{sim.ports[0]}")
+                system = await m.first_autopilot(timeout_s=10.0)
+                assert system is not None
+                pos = await first(TelemetryAsync(system).subscribe_position())
+                assert pos.relative_altitude_m == pytest.approx(50.0, abs=1.0)
+    run(body())
