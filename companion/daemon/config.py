@@ -1,0 +1,181 @@
+"""VEHICLE.toml: the daemon's configuration, checked like a scenario.
+
+Theory of operation
+-------------------
+A vehicle config has the sections ``[link]``, ``[vehicle]``, ``[zone]``, ``[resolver]``,
+``[traffic]``, ``[guidance]``, ``[logs]`` and an optional ``[origin]``; every key carries
+its unit in its name and is documented in docs/config.md. Each section is checked
+against a field table with the helpers of :mod:`companion.scenario` (the same
+:class:`~companion.scenario.ScenarioError`: one line naming the file, the key, the value
+and the reason). A mission scenario (the core schema, recognised by its ``[ownship]``
+table) can be given instead: the vehicle, zone, resolver and origin come from it and the
+rest takes its defaults, which is what ``companion sitl`` does.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from companion.core import frames
+from companion.core.resolvers import ResolverParams, make_resolver
+from companion.core.vehicle import CopterModel, PlaneModel
+from companion.daemon.guidance import GuidanceConfig
+from companion.daemon.session import SessionConfig
+from companion.scenario import (ORIGIN_FIELDS, RESOLVER_FIELDS, VEHICLES, ZONE_FIELDS, Field, ScenarioError,
+                                _read_section, icao_address, non_negative, one_of, positive, scenario_from_dict)
+
+
+def _system_id(v):
+    return None if float(v).is_integer() and 1 <= v <= 255 else "must be an integer within [1, 255]"
+
+
+def _system_id_or_zero(v):
+    return None if float(v).is_integer() and 0 <= v <= 255 else "must be an integer within [0, 255] (0: any)"
+
+
+def _count(v):
+    return None if float(v).is_integer() and v >= 1 else "must be an integer >= 1"
+
+
+def _rate(v):
+    return None if 0 < v <= 50 else "must be > 0 and <= 50 Hz"
+
+
+def _at_least_2_hz(v):
+    return None if 0 < v <= 0.5 else "must be > 0 and <= 0.5 s (commands at >= 2 Hz)"
+
+
+LINK_FIELDS = {
+    "connect": Field("string", None),
+    "system_id": Field("number", 1, _system_id),
+    "component_id": Field("number", 191, _system_id),
+    "autopilot_system_id": Field("number", 0, _system_id_or_zero),
+    "heartbeat_timeout_s": Field("number", 3.0, positive),
+    "position_rate_hz": Field("number", 10.0, _rate),
+    "request_timeout_s": Field("number", 1.5, positive),
+    "request_retries": Field("number", 5, _count),
+}
+VEHICLE_FIELDS = {
+    "type": Field("string", "plane", one_of(VEHICLES)),
+    "speed_m_s": Field("number", check=positive),
+    "max_turn_rate_deg_s": Field("number", 15.0, positive),
+    "max_accel_m_s2": Field("number", 3.0, positive),
+    "max_climb_rate_m_s": Field("number", 5.0, positive),
+    "icao": Field("string", None, icao_address),
+}
+TRAFFIC_FIELDS = {
+    "stale_s": Field("number", 5.0, positive),
+    "max_tracks": Field("number", 100, _count),
+    "cooperative": Field("bool", True),
+}
+GUIDANCE_FIELDS = {
+    "command_period_s": Field("number", 0.25, _at_least_2_hz),
+    "clear_hold_s": Field("number", 2.0, non_negative),
+    "mode_timeout_s": Field("number", 2.0, positive),
+    "mode_retries": Field("number", 3, _count),
+    "plane_command": Field("string", "change_heading", one_of(("change_heading", "reposition"))),
+    "reposition_distance_m": Field("number", None, positive),
+    "ardupilot_avoidance": Field("string", "warn", one_of(("warn", "refuse", "ignore"))),
+}
+LOGS_FIELDS = {
+    "dir": Field("string", "logs"),
+    "tlog": Field("bool", True),
+    "decisions": Field("bool", True),
+}
+VEHICLE_TOP_FIELDS = {
+    "link": Field("table", None), "vehicle": Field("table"), "zone": Field("table", None),
+    "resolver": Field("table", None), "traffic": Field("table", None), "guidance": Field("table", None),
+    "logs": Field("table", None), "origin": Field("table", None),
+}
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    source: str
+    connect: str | None
+    session: SessionConfig
+    guidance: GuidanceConfig
+    resolver_name: str
+    resolver_params: ResolverParams
+    origin: frames.Origin | None
+    log_dir: Path
+    tlog: bool = True
+    decisions: bool = True
+
+    def make_resolver(self):
+        return make_resolver(self.resolver_name, self.resolver_params)
+
+    def with_resolver(self, name: str) -> "DaemonConfig":
+        return replace(self, resolver_name=name)
+
+
+def _guidance_config(vehicle: str, speed, turn_rate_deg_s, accel, climb, g: dict) -> GuidanceConfig:
+    model = CopterModel(speed, accel, climb) if vehicle == "copter" else PlaneModel(speed, math.radians(turn_rate_deg_s),
+                                                                                     climb)
+    return GuidanceConfig(vehicle, speed, model.turn_rate_limit_rad_s(), climb,
+                          command_period_s=g["command_period_s"], clear_hold_s=g["clear_hold_s"],
+                          mode_timeout_s=g["mode_timeout_s"], mode_retries=int(g["mode_retries"]),
+                          plane_command=g["plane_command"], reposition_distance_m=g["reposition_distance_m"])
+
+
+def _defaults(spec: dict) -> dict:
+    return {k: f.default for k, f in spec.items()}
+
+
+def config_from_dict(data, source: str) -> DaemonConfig:
+    """A vehicle config, or a scenario (with ``[ownship]``), validated."""
+    if isinstance(data, dict) and "ownship" in data:
+        return _from_scenario(scenario_from_dict(data, source, Path(source).stem), source)
+    top = _read_section(data, VEHICLE_TOP_FIELDS, source, "")
+    link = _read_section(top["link"] or {}, LINK_FIELDS, source, "link")
+    veh = _read_section(top["vehicle"], VEHICLE_FIELDS, source, "vehicle")
+    zone = _read_section(top["zone"] or {}, ZONE_FIELDS, source, "zone")
+    if zone["r2_m"] > zone["r1_m"]:
+        raise ScenarioError(source, "zone.r2_m", f"must not exceed r1_m = {zone['r1_m']:g}, got {zone['r2_m']:g}")
+    res = _read_section(top["resolver"] or {}, RESOLVER_FIELDS, source, "resolver")
+    traffic = _read_section(top["traffic"] or {}, TRAFFIC_FIELDS, source, "traffic")
+    guid = _read_section(top["guidance"] or {}, GUIDANCE_FIELDS, source, "guidance")
+    logs = _read_section(top["logs"] or {}, LOGS_FIELDS, source, "logs")
+    origin = None
+    if top["origin"] is not None:
+        o = _read_section(top["origin"], ORIGIN_FIELDS, source, "origin")
+        origin = frames.Origin.from_degrees(o["lat_deg"], o["lon_deg"], o["alt_m"])
+    session = SessionConfig(int(link["system_id"]), int(link["component_id"]), int(link["autopilot_system_id"]),
+                            link["heartbeat_timeout_s"], link["position_rate_hz"], link["request_timeout_s"],
+                            int(link["request_retries"]), guid["ardupilot_avoidance"],
+                            int(veh["icao"], 16) if veh["icao"] else None, traffic["stale_s"],
+                            int(traffic["max_tracks"]), traffic["cooperative"])
+    guidance = _guidance_config(veh["type"], veh["speed_m_s"], veh["max_turn_rate_deg_s"], veh["max_accel_m_s2"],
+                                veh["max_climb_rate_m_s"], guid)
+    params = ResolverParams(zone["r1_m"], zone["r2_m"], zone["margin_m"], res["detection_range_m"],
+                            res["lookahead_s"], res["vertical_separation_m"], res["unsafe_check"])
+    return DaemonConfig(source, link["connect"], session, guidance, res["mode"], params, origin, Path(logs["dir"]),
+                        logs["tlog"], logs["decisions"])
+
+
+def _from_scenario(scenario, source: str) -> DaemonConfig:
+    own = scenario.ownship
+    guid = _defaults(GUIDANCE_FIELDS)
+    session = SessionConfig(own_icao=int(own.icao, 16) if own.icao else None)
+    guidance = _guidance_config(own.vehicle, own.speed_m_s, own.max_turn_rate_deg_s, own.max_accel_m_s2,
+                                own.max_climb_rate_m_s, guid)
+    z, r = scenario.zone, scenario.resolver
+    params = ResolverParams(z.r1_m, z.r2_m, z.margin_m, r.detection_range_m, r.lookahead_s, r.vertical_separation_m,
+                            r.unsafe_check)
+    o = scenario.origin
+    return DaemonConfig(source, None, session, guidance, r.mode, params,
+                        frames.Origin.from_degrees(o.lat_deg, o.lon_deg, o.alt_m), Path("logs"))
+
+
+def load_config(path: str | Path) -> DaemonConfig:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ScenarioError(str(path), "<file>", exc.strerror or str(exc)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(path), "<toml>", str(exc)) from None
+    return config_from_dict(data, str(path))

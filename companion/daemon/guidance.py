@@ -1,0 +1,532 @@
+"""Guidance: the MONITOR -> AVOID -> REJOIN -> MONITOR state machine around a resolver. Pure.
+
+Theory of operation
+-------------------
+:class:`Guidance` is told what the autopilot reports (its mode from HEARTBEAT, the
+mission and the current item, command acks) and, at every decision, the ownship fix and
+the traffic projected to that time; it returns the records to send. Time is the
+autopilot's clock in seconds, passed in; there are no sockets and no clocks here.
+
+Route. The route heading comes from :class:`companion.core.route.Routes` on the leg the
+autopilot flies: from the previous mission item with a position (item 0 is home) to the
+current one, then the rest of the mission; after a return to AUTO the leg starts where
+the vehicle was, since that is where ArduPilot's navigator starts it. While avoiding,
+the leg index is advanced by ``Routes.advance`` so that a waypoint passed during the
+manoeuvre is not flown back to.
+
+Phases.
+
+* **MONITOR** (vehicle in AUTO, flying the mission): every decision runs the resolver on
+  the route heading. When it says ``avoiding`` (the route heading is unsafe) the vehicle
+  is switched to GUIDED (one DO_SET_MODE) and the resolved heading is commanded at once.
+* **AVOID**: the resolved heading is commanded at least every ``command_period_s`` (4 Hz
+  by default), sooner when it changes by more than ``heading_deadband_deg`` or a new
+  report of the threat arrives, never more often than ``min_command_interval_s``.
+  Copter: SET_POSITION_TARGET_GLOBAL_INT with a NED velocity along the heading at
+  cruise speed, a climb towards the leg's altitude and the yaw (ArduCopter stops after
+  3 s without a new one). Plane: MAV_CMD_GUIDED_CHANGE_HEADING (43002, course over
+  ground, with the centripetal acceleration the turn-rate limit allows) as COMMAND_INT;
+  if the autopilot answers UNSUPPORTED, MAV_CMD_DO_REPOSITION to a point
+  ``reposition_distance_m`` ahead along the heading instead (ArduPlane ignores the
+  horizontal part of SET_POSITION_TARGET_GLOBAL_INT). When the resolver has said
+  "clear" for ``clear_hold_s`` without a break, REJOIN.
+* **REJOIN**: MISSION_SET_CURRENT to the item of the leg being flown, then DO_SET_MODE
+  AUTO (once); when the heartbeat shows AUTO, MONITOR again. A conflict that returns
+  before AUTO is confirmed goes back to AVOID without another GUIDED entry.
+* **STOOD_DOWN**: someone else changed the mode while we were avoiding (a pilot, RTL,
+  a failsafe, ArduPilot's own AVOID_ADSB), or the autopilot refused GUIDED/AUTO
+  ``mode_retries`` times. We send nothing but reports until the vehicle is back in AUTO.
+
+So one conflict costs exactly one entry into GUIDED and one return to AUTO. Each phase
+change is reported with a STATUSTEXT; a threat being acted on with COLLISION (247) at
+``collision_period_s`` and once more with threat level NONE when it is over. Every
+decision and event is appended to :attr:`Guidance.events` for the decision log.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from companion.core import frames
+from companion.core.resolvers import OwnshipKinematics, RouteTarget
+from companion.core.route import Routes
+from companion.daemon import wire
+from companion.daemon.traffic import TrafficSnapshot
+from companion.protocol import CommandInt, CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt, StatusText
+from companion.protocol import constants as C
+
+#: Copter: use vx vy vz and yaw; ignore position, acceleration and yaw rate.
+VELOCITY_YAW_MASK = (C.POSITION_TARGET_TYPEMASK_X_IGNORE | C.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                     | C.POSITION_TARGET_TYPEMASK_Z_IGNORE | C.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                     | C.POSITION_TARGET_TYPEMASK_AY_IGNORE | C.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                     | C.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+#: Plane: only the altitude (what ArduPlane takes from SET_POSITION_TARGET_GLOBAL_INT).
+ALTITUDE_ONLY_MASK = 0b110111111111 & ~C.POSITION_TARGET_TYPEMASK_Z_IGNORE
+HEADING_TYPE_COURSE_OVER_GROUND = 0
+ALTITUDE_GAIN_1_S = 0.5
+#: Mission commands with a position that the navigator flies to.
+NAV_WITH_POSITION = frozenset({C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_SPLINE_WAYPOINT, C.MAV_CMD_NAV_LOITER_UNLIM,
+                               C.MAV_CMD_NAV_LOITER_TURNS, C.MAV_CMD_NAV_LOITER_TIME, C.MAV_CMD_NAV_LOITER_TO_ALT,
+                               C.MAV_CMD_NAV_LAND})
+
+
+class Phase(str, Enum):
+    MONITOR = "MONITOR"
+    AVOID = "AVOID"
+    REJOIN = "REJOIN"
+    STOOD_DOWN = "STOOD_DOWN"
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    vehicle: str  # "plane" or "copter"
+    speed_m_s: float
+    turn_rate_rad_s: float  # the turn-rate limit at that speed
+    max_climb_rate_m_s: float = 3.0
+    command_period_s: float = 0.25
+    min_command_interval_s: float = 0.05
+    heading_deadband_deg: float = 2.0
+    clear_hold_s: float = 2.0
+    mode_timeout_s: float = 2.0
+    mode_retries: int = 3
+    collision_period_s: float = 1.0
+    plane_command: str = "change_heading"  # or "reposition"
+    reposition_distance_m: float | None = None  # None: 30 s of flight, at least 400 m
+    route_lookahead_m: float = 400.0
+
+    @property
+    def turn_radius_m(self) -> float:
+        return self.speed_m_s / self.turn_rate_rad_s
+
+
+@dataclass(frozen=True)
+class RouteItem:
+    """A mission item with a position, in the local frame (altitude above the origin)."""
+
+    seq: int
+    north_m: float
+    east_m: float
+    alt_m: float
+
+
+@dataclass(frozen=True)
+class OwnshipFix:
+    """The ownship from GLOBAL_POSITION_INT, local frame; ``course_rad`` clockwise from north."""
+
+    t_s: float
+    north_m: float
+    east_m: float
+    alt_m: float
+    velocity_north_m_s: float
+    velocity_east_m_s: float
+    climb_m_s: float
+    heading_rad: float
+
+    @property
+    def position_ne_m(self) -> np.ndarray:
+        return np.array([self.north_m, self.east_m])
+
+    @property
+    def ground_speed_m_s(self) -> float:
+        return math.hypot(self.velocity_north_m_s, self.velocity_east_m_s)
+
+    @property
+    def course_rad(self) -> float:
+        if self.ground_speed_m_s > 1.0:
+            return math.atan2(self.velocity_east_m_s, self.velocity_north_m_s)
+        return self.heading_rad
+
+
+@dataclass
+class Leg:
+    """The part of the mission being flown, as the core's route follower sees it."""
+
+    routes: Routes
+    seqs: list[int]
+    alts_m: list[float]
+    index: np.ndarray = field(default_factory=lambda: np.zeros(1, int))
+
+    @property
+    def seq(self) -> int:
+        return self.seqs[int(self.index[0])]
+
+
+class Guidance:
+    """See the module docstring. ``origin`` is the local frame's origin (for lat/lon commands)."""
+
+    def __init__(self, config: GuidanceConfig, resolver, origin: frames.Origin, target_system: int = 1,
+                 target_component: int = 1):
+        self.config = config
+        self.resolver = resolver
+        self.resolver_state = resolver.initial_state()
+        self.origin = origin
+        self.target_system, self.target_component = target_system, target_component
+        self.modes = C.mode_table(config.vehicle)
+        self.phase = Phase.MONITOR
+        self.mode: int | None = None
+        self.armed = False
+        self.mission: list[RouteItem] = []
+        self.mission_seqs: list[int] = []
+        self.current_seq: int | None = None
+        self.mission_complete = False
+        self.mission_active = False
+        self.leg: Leg | None = None
+        self.plane_command = config.plane_command
+        self.events: list[dict] = []
+        self.conflicts = 0
+        self.guided_entries = 0
+        self.auto_returns = 0
+        self.last_decision = None
+        self.last_fix: OwnshipFix | None = None
+        self._threat: tuple | None = None
+        self._threat_label = ""
+        self._phase_since_s = 0.0
+        self._mode_sent_s: float | None = None
+        self._mode_tries = 0
+        self._guided_seen = False
+        self._clear_since_s: float | None = None
+        self._last_command_s = -math.inf
+        self._last_command_heading: float | None = None
+        self._last_collision_s = -math.inf
+        self._leg_from_rejoin = False
+        self._altitude_sent_for: int | None = None
+        self._last_snapshot: TrafficSnapshot | None = None
+
+    # --- what the autopilot says ---------------------------------------------------------
+
+    def set_mission(self, items: list[RouteItem], all_seqs: list[int] | None = None) -> None:
+        """The mission's items with positions (item 0, home, included), in seq order."""
+        self.mission = sorted(items, key=lambda i: i.seq)
+        self.mission_seqs = all_seqs or [i.seq for i in self.mission]
+        self.leg = None
+
+    def on_mission_current(self, seq: int, mission_state: int = 0) -> None:
+        """MISSION_CURRENT: the item flown and (MAVLink 2 extension; 0 when not sent) the mission state."""
+        self.mission_complete = mission_state == C.MISSION_STATE_COMPLETE
+        self.mission_active = mission_state in (C.MISSION_STATE_ACTIVE, C.MISSION_STATE_UNKNOWN)
+        if seq != self.current_seq:
+            self.current_seq = seq
+            if self.phase == Phase.MONITOR:
+                self._leg_from_rejoin = False
+                self.leg = None  # rebuilt at the next decision, from the previous item
+
+    def on_heartbeat(self, custom_mode: int, armed: bool, now_s: float) -> list:
+        previous, self.mode, self.armed = self.mode, custom_mode, armed
+        guided, auto = self.modes["GUIDED"], self.modes["AUTO"]
+        out: list = []
+        if self.phase == Phase.AVOID:
+            if custom_mode == guided:
+                if not self._guided_seen:
+                    self._guided_seen = True
+                    self._mode_sent_s = None
+                    self._event(now_s, "guided_confirmed")
+            elif custom_mode == auto and not self._guided_seen:
+                pass  # our switch is on its way
+            else:
+                out += self._stand_down(now_s, f"mode changed to {self._mode_name(custom_mode)}")
+        elif self.phase == Phase.REJOIN:
+            if custom_mode == auto:
+                self._mode_sent_s = None
+                self.auto_returns += 1
+                out += self._set_phase(Phase.MONITOR, now_s, f"DAA: clear, mission resumed at item {self.current_seq}")
+            elif custom_mode != guided:
+                out += self._stand_down(now_s, f"mode changed to {self._mode_name(custom_mode)}")
+        elif self.phase == Phase.STOOD_DOWN:
+            if custom_mode == auto and previous != auto:
+                self.leg = None
+                out += self._set_phase(Phase.MONITOR, now_s, "DAA: AUTO again, monitoring")
+        return out
+
+    def on_ack(self, command: int, result: int, now_s: float) -> list:
+        out: list = []
+        if command == C.MAV_CMD_GUIDED_CHANGE_HEADING and result in (C.MAV_RESULT_UNSUPPORTED, C.MAV_RESULT_DENIED):
+            if self.plane_command != "reposition":
+                self.plane_command = "reposition"
+                self._event(now_s, "fallback_reposition", result=result)
+                out.append(self._text("DAA: no GUIDED_CHANGE_HEADING, using DO_REPOSITION", C.MAV_SEVERITY_WARNING))
+                self._last_command_s = -math.inf
+        elif command == C.MAV_CMD_DO_SET_MODE and result != C.MAV_RESULT_ACCEPTED:
+            self._event(now_s, "mode_refused", result=result, phase=self.phase.value)
+        return out
+
+    def link_lost(self, now_s: float) -> list:
+        """The autopilot went silent: nothing is commanded until it is back (see :meth:`link_back`)."""
+        self._event(now_s, "link_lost", phase=self.phase.value)
+        return []
+
+    def reset(self, now_s: float, reason: str) -> None:
+        """Forget the autopilot (it rebooted): back to MONITOR, mission unknown."""
+        self.phase = Phase.MONITOR
+        self.mode = None
+        self.mission, self.mission_seqs, self.current_seq, self.leg = [], [], None, None
+        self.resolver_state = self.resolver.initial_state()
+        self._threat = None
+        self._mode_sent_s = None
+        self._event(now_s, "reset", reason=reason)
+
+    # --- decisions ---------------------------------------------------------------------
+
+    def ready(self) -> bool:
+        return bool(self.mission) and self.current_seq is not None and self.mode is not None
+
+    def decide(self, fix: OwnshipFix, snapshot: TrafficSnapshot, triggers=frozenset()) -> list:
+        """One decision at ``fix.t_s``; ``triggers`` are the tracks whose new reports prompted it."""
+        now = fix.t_s
+        self.last_fix = fix
+        self._last_snapshot = snapshot
+        if not self.ready():
+            return []
+        route = self._route_target(fix)
+        if route is None:
+            return []
+        cfg = self.config
+        own = OwnshipKinematics(fix.position_ne_m, fix.alt_m,
+                                np.array([fix.velocity_north_m_s, fix.velocity_east_m_s]), fix.climb_m_s,
+                                fix.course_rad, cfg.speed_m_s, cfg.turn_rate_rad_s)
+        decision, self.resolver_state = self.resolver.decide(own, snapshot.traffic, route, self.resolver_state)
+        self.last_decision = decision
+        threat = snapshot.keys[decision.threat_index] if 0 <= decision.threat_index < len(snapshot.keys) else None
+        out: list = []
+        auto = self.modes["AUTO"]
+
+        if self.phase == Phase.MONITOR:
+            if decision.avoiding and self.mode == auto and self.armed and self.mission_active:
+                out += self._enter_avoid(now, decision, threat, snapshot)
+        elif self.phase == Phase.AVOID:
+            out += self._avoid(now, decision, threat, triggers, snapshot)
+        elif self.phase == Phase.REJOIN:
+            if decision.avoiding:
+                self._clear_since_s = None
+                self._mode_sent_s = None
+                self.phase = Phase.AVOID
+                self._guided_seen = self.mode == self.modes["GUIDED"]
+                self._event(now, "conflict_again_before_auto")
+                out += self._avoid(now, decision, threat, triggers, snapshot)
+            elif self._mode_sent_s is not None and now - self._mode_sent_s > cfg.mode_timeout_s:
+                out += self._retry_mode(now, auto)
+
+        self._event(now, "decision", heading_deg=round(math.degrees(decision.heading_rad) % 360.0, 2),
+                    route_deg=round(math.degrees(float(route.desired_heading_rad)) % 360.0, 2),
+                    avoiding=decision.avoiding, threat=self._label(threat, snapshot), seq=self._leg_seq(),
+                    tracks=len(snapshot.keys), north_m=round(fix.north_m, 1), east_m=round(fix.east_m, 1),
+                    alt_m=round(fix.alt_m, 1))
+        return out
+
+    def _enter_avoid(self, now, decision, threat, snapshot) -> list:
+        self.conflicts += 1
+        self.guided_entries += 1
+        self._guided_seen = False
+        self._clear_since_s = None
+        self._mode_tries = 1
+        self._mode_sent_s = now
+        self._threat, self._threat_label = threat, self._label(threat, snapshot)
+        out = self._set_phase(Phase.AVOID, now, f"DAA: avoiding {self._threat_label}, hdg "
+                                                f"{math.degrees(decision.heading_rad) % 360:.0f}")
+        out.append(self._set_mode(self.modes["GUIDED"]))
+        out += self._collision(now, snapshot, threat, force=True)
+        out += self._command(now, decision.heading_rad, force=True)
+        return out
+
+    def _avoid(self, now, decision, threat, triggers, snapshot) -> list:
+        cfg = self.config
+        out: list = []
+        if not self._guided_seen and self._mode_sent_s is not None and now - self._mode_sent_s > cfg.mode_timeout_s:
+            out += self._retry_mode(now, self.modes["GUIDED"])
+            if self.phase != Phase.AVOID:
+                return out
+        if decision.avoiding:
+            self._clear_since_s = None
+            if threat is not None and threat != self._threat:
+                self._threat, self._threat_label = threat, self._label(threat, snapshot)
+                self._event(now, "threat_changed", threat=self._threat_label)
+                out += self._collision(now, snapshot, threat, force=True)
+            else:
+                out += self._collision(now, snapshot, self._threat)
+        else:
+            if self._clear_since_s is None:
+                self._clear_since_s = now
+            if now - self._clear_since_s >= cfg.clear_hold_s:
+                return out + self._rejoin(now, snapshot)
+        force = self._threat is not None and self._threat in triggers
+        out += self._command(now, decision.heading_rad, force=force)
+        return out
+
+    def _rejoin(self, now, snapshot) -> list:
+        seq = self._leg_seq()
+        out = self._set_phase(Phase.REJOIN, now, f"DAA: clear of {self._threat_label}, AUTO at item {seq}")
+        out += self._collision(now, snapshot, self._threat, force=True, over=True)
+        if self.leg is not None:
+            self.current_seq = seq
+        out.append(MissionSetCurrent(self.target_system, self.target_component, seq))
+        out.append(self._set_mode(self.modes["AUTO"]))
+        self._mode_sent_s = now
+        self._mode_tries = 1
+        self._leg_from_rejoin = True
+        self.leg = None  # AUTO flies from here to the item: rebuild the leg from the fix
+        self._threat = None
+        return out
+
+    def _retry_mode(self, now, mode) -> list:
+        if self._mode_tries >= self.config.mode_retries:
+            return self._stand_down(now, f"autopilot did not take {self._mode_name(mode)}")
+        self._mode_tries += 1
+        self._mode_sent_s = now
+        self._event(now, "mode_retry", mode=self._mode_name(mode), attempt=self._mode_tries)
+        return [self._set_mode(mode)]
+
+    def _stand_down(self, now, why: str) -> list:
+        self._mode_sent_s = None
+        out = self._set_phase(Phase.STOOD_DOWN, now, f"DAA: {why}, standing down", C.MAV_SEVERITY_WARNING)
+        if self._threat is not None and self._last_snapshot is not None:
+            out += self._collision(now, self._last_snapshot, self._threat, force=True, over=True)
+        self._threat = None
+        return out
+
+    # --- commands ----------------------------------------------------------------------
+
+    def _command(self, now: float, heading_rad: float, force: bool = False) -> list:
+        cfg = self.config
+        since = now - self._last_command_s
+        if since < cfg.min_command_interval_s:
+            return []
+        changed = (self._last_command_heading is None
+                   or abs(_wrap(heading_rad - self._last_command_heading)) > math.radians(cfg.heading_deadband_deg))
+        if not (force or changed or since >= cfg.command_period_s):
+            return []
+        self._last_command_s = now
+        self._last_command_heading = heading_rad
+        fix = self.last_fix
+        target_alt = self._target_alt_m(fix)
+        out: list = []
+        if cfg.vehicle == "copter":
+            climb = max(-cfg.max_climb_rate_m_s, min(cfg.max_climb_rate_m_s, ALTITUDE_GAIN_1_S * (target_alt - fix.alt_m)))
+            out.append(SetPositionTargetGlobalInt(
+                int(now * 1000) & 0xFFFFFFFF, self.target_system, self.target_component, C.MAV_FRAME_GLOBAL_INT,
+                VELOCITY_YAW_MASK, 0.0, 0.0, 0.0, cfg.speed_m_s * math.cos(heading_rad),
+                cfg.speed_m_s * math.sin(heading_rad), -climb, 0.0, 0.0, 0.0, _wrap(heading_rad), 0.0))
+        elif self.plane_command == "reposition":
+            d = cfg.reposition_distance_m or max(400.0, 30.0 * cfg.speed_m_s)
+            lat, lon, alt = self._geodetic(fix.north_m + d * math.cos(heading_rad),
+                                           fix.east_m + d * math.sin(heading_rad), target_alt)
+            out.append(CommandInt(self.target_system, self.target_component, C.MAV_FRAME_GLOBAL_INT,
+                                  C.MAV_CMD_DO_REPOSITION, 0, 0, -1.0, C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0.0,
+                                  math.nan, lat, lon, alt))
+        else:
+            course_deg = math.degrees(heading_rad) % 360.0
+            if course_deg >= 360.0:
+                course_deg = 0.0
+            accel = cfg.speed_m_s * cfg.turn_rate_rad_s  # the centripetal acceleration of the limiting turn
+            out.append(CommandInt(self.target_system, self.target_component, C.MAV_FRAME_GLOBAL_INT,
+                                  C.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 0, HEADING_TYPE_COURSE_OVER_GROUND,
+                                  course_deg, accel, 0.0, 0.0, 0.0, 0.0))
+            seq = self._leg_seq()
+            if self._altitude_sent_for != seq:
+                self._altitude_sent_for = seq
+                _, _, alt = self._geodetic(fix.north_m, fix.east_m, target_alt)
+                out.append(SetPositionTargetGlobalInt(int(now * 1000) & 0xFFFFFFFF, self.target_system,
+                                                      self.target_component, C.MAV_FRAME_GLOBAL_INT,
+                                                      ALTITUDE_ONLY_MASK, 0.0, 0.0, alt))
+        return out
+
+    def _set_mode(self, custom_mode: int) -> CommandLong:
+        self._event(None, "set_mode", mode=self._mode_name(custom_mode))
+        return CommandLong(self.target_system, self.target_component, C.MAV_CMD_DO_SET_MODE, 0,
+                           float(C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(custom_mode))
+
+    def _collision(self, now, snapshot: TrafficSnapshot, key, force=False, over=False) -> list:
+        if key is None or (not force and now - self._last_collision_s < self.config.collision_period_s):
+            return []
+        self._last_collision_s = now
+        kind, ident = key
+        src = wire.MAV_COLLISION_SRC_ADSB if kind == "adsb" else wire.MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT
+        tcpa = dz = dh = 0.0
+        if key in snapshot.keys and self.last_fix is not None:
+            j = snapshot.keys.index(key)
+            tr, fix = snapshot.traffic, self.last_fix
+            p = tr.position_ne_m[j] - fix.position_ne_m
+            v = tr.velocity_ne_m_s[j] - np.array([fix.velocity_north_m_s, fix.velocity_east_m_s])
+            vv = float(v @ v)
+            tcpa = max(0.0, -float(p @ v) / vv) if vv > 1e-9 else 0.0
+            dh = float(np.hypot(*(p + v * tcpa)))
+            dz = float(tr.alt_m[j] - fix.alt_m + (tr.climb_m_s[j] - fix.climb_m_s) * tcpa)
+        if over:
+            return [wire.Collision(src, ident, wire.MAV_COLLISION_ACTION_NONE, wire.MAV_COLLISION_THREAT_LEVEL_NONE,
+                                   tcpa, dz, dh)]
+        return [wire.Collision(src, ident, wire.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY,
+                               wire.MAV_COLLISION_THREAT_LEVEL_HIGH, tcpa, dz, dh)]
+
+    # --- route -------------------------------------------------------------------------
+
+    def _route_target(self, fix: OwnshipFix) -> RouteTarget | None:
+        if self.leg is None:
+            self.leg = self._build_leg(fix)
+            if self.leg is None:
+                return None
+        leg, cfg = self.leg, self.config
+        pos = fix.position_ne_m[None, :]
+        radius = np.array([cfg.turn_radius_m])
+        if self.phase != Phase.MONITOR:
+            leg.index = leg.routes.advance(pos, leg.index, radius)
+        desired = leg.routes.heading(pos, np.array([fix.course_rad]), leg.index, radius)
+        wp = leg.routes.waypoints_ne_m[0, int(leg.index[0])]
+        return RouteTarget(float(desired[0]), wp.copy(), float(leg.routes.next_heading(leg.index)[0]))
+
+    def _build_leg(self, fix: OwnshipFix) -> Leg | None:
+        seq = self.current_seq
+        ahead = [i for i in self.mission if i.seq >= max(seq, 1)]
+        if not ahead:
+            return None
+        before = [i for i in self.mission if i.seq < ahead[0].seq]
+        if self._leg_from_rejoin or not before:
+            start = (fix.north_m, fix.east_m)
+        else:
+            start = (before[-1].north_m, before[-1].east_m)
+        # as the fast-time evaluator: the paper's resolver steers straight at the waypoint
+        mode = "direct" if getattr(self.resolver, "name", "") == "paper" else "leg"
+        routes = Routes.from_lists([start], [[(i.north_m, i.east_m) for i in ahead]], mode=mode,
+                                   lookahead_m=self.config.route_lookahead_m)
+        return Leg(routes, [i.seq for i in ahead], [i.alt_m for i in ahead])
+
+    def _leg_seq(self) -> int | None:
+        return self.leg.seq if self.leg is not None else self.current_seq
+
+    def _target_alt_m(self, fix: OwnshipFix) -> float:
+        if self.leg is None:
+            return fix.alt_m
+        return self.leg.alts_m[int(self.leg.index[0])]
+
+    # --- helpers -----------------------------------------------------------------------
+
+    def _geodetic(self, north_m, east_m, alt_m) -> tuple[float, float, float]:
+        lat, lon, alt = frames.local_to_geodetic(north_m, east_m, alt_m, self.origin)
+        return math.degrees(float(lat)), math.degrees(float(lon)), float(alt)
+
+    def _set_phase(self, phase: Phase, now, text: str, severity: int = C.MAV_SEVERITY_NOTICE) -> list:
+        self._event(now, "phase", phase=phase.value, previous=self.phase.value, text=text)
+        self.phase = phase
+        self._phase_since_s = now
+        return [self._text(text, severity)]
+
+    def _text(self, text: str, severity: int) -> StatusText:
+        return StatusText(severity, text[:50])
+
+    def _mode_name(self, custom_mode) -> str:
+        return C.mode_name(self.config.vehicle, custom_mode) or str(custom_mode)
+
+    @staticmethod
+    def _label(key, snapshot: TrafficSnapshot) -> str:
+        if key is None:
+            return ""
+        kind, ident = key
+        return f"{ident:06X}" if kind == "adsb" else f"sys{ident}"
+
+    def _event(self, now, kind: str, **fields) -> None:
+        self.events.append({"t_s": None if now is None else round(now, 3), "event": kind, **fields})
+
+
+def _wrap(angle_rad: float) -> float:
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi

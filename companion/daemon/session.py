@@ -1,0 +1,473 @@
+"""The daemon's MAVLink session with one autopilot: records in, records out. Pure.
+
+Theory of operation
+-------------------
+:class:`Session` is the whole daemon minus I/O, in the manner of h11: the shell feeds it
+every decoded message (:meth:`Session.handle`) and calls :meth:`Session.tick` and
+:meth:`Session.decide` with the wall clock; each returns the records to send to the
+autopilot. It
+
+* says who it is (HEARTBEAT as MAV_TYPE_ONBOARD_CONTROLLER, once a second of wall time);
+* finds the autopilot from its heartbeat (the first system whose heartbeat names a real
+  autopilot, or the configured system id), asks for the streams it needs with
+  SET_MESSAGE_INTERVAL, reads AVD_ENABLE / AVD_F_ACTION and downloads the mission
+  (MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_REQUEST_INT ... -> MISSION_ACK), each
+  with retries;
+* notices the autopilot going silent (no heartbeat for ``heartbeat_timeout_s`` of wall
+  time: commands stop) and coming back, and a reboot (``time_boot_ms`` going backwards:
+  everything is asked for again and guidance starts over);
+* keeps the traffic table (ADSB_VEHICLE from anyone, GLOBAL_POSITION_INT from systems
+  other than the autopilot) and the ownship fix (the autopilot's GLOBAL_POSITION_INT);
+* runs :class:`~companion.daemon.guidance.Guidance` whenever something new arrived.
+
+Clocks. Link health is wall time. Everything about flight (track ages, command rates,
+guidance timeouts) is the autopilot's clock, ``time_boot_ms`` of its latest message
+extrapolated by wall time for at most a second, so a SITL run at ``--speedup K`` sees the
+same behaviour in simulated time. Messages that make no sense are counted in
+:attr:`Session.counters` and dropped; nothing received raises.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+from companion.core import frames
+from companion.daemon.guidance import NAV_WITH_POSITION, Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem
+from companion.daemon.traffic import TrafficTable
+from companion.daemon.wire import MAV_TYPE_ONBOARD_CONTROLLER
+from companion.protocol import (AdsbVehicle, CommandAck, CommandLong, GlobalPositionInt, Heartbeat, HomePosition,
+                                Inbound, MissionAck, MissionCount, MissionCurrent, MissionItemInt,
+                                MissionRequestInt, MissionRequestList, ParamRequestRead, ParamValue, StatusText,
+                                message_id)
+from companion.protocol import constants as C
+
+#: MAV_TYPEs that are not autopilots (GCS, onboard controller, gimbal, ADS-B, camera, ...).
+NOT_AUTOPILOT_TYPES = frozenset({6, 18, 26, 27, 30, 31})
+MAV_AUTOPILOT_INVALID = 8
+GLOBAL_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT})
+RELATIVE_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL_RELATIVE_ALT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                 C.MAV_FRAME_GLOBAL_TERRAIN_ALT, C.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
+AVOIDANCE_PARAMS = ("AVD_ENABLE", "AVD_F_ACTION")
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    system_id: int = 1
+    component_id: int = 191
+    autopilot_system_id: int = 0  # 0: the first autopilot heard
+    heartbeat_timeout_s: float = 3.0
+    position_rate_hz: float = 10.0
+    request_timeout_s: float = 1.5  # wall time before a request is repeated
+    request_retries: int = 5
+    ardupilot_avoidance: str = "warn"  # warn | refuse | ignore
+    own_icao: int | None = None
+    stale_s: float = 5.0
+    max_tracks: int = 100
+    cooperative_traffic: bool = True
+
+
+@dataclass
+class _Request:
+    """A request waiting for its answer: repeated until answered or out of tries."""
+
+    make: object  # () -> record
+    sent_wall: float = -math.inf
+    tries: int = 0
+
+
+@dataclass
+class _MissionDownload:
+    count: int | None = None
+    items: dict = field(default_factory=dict)
+    started_wall: float = 0.0
+    last_wall: float = -math.inf
+    tries: int = 0
+
+
+class Session:
+    """See the module docstring."""
+
+    def __init__(self, config: SessionConfig, guidance_config: GuidanceConfig, resolver,
+                 origin: frames.Origin | None = None):
+        self.config = config
+        self.guidance_config = guidance_config
+        self.resolver = resolver
+        self.fixed_origin = origin
+        self.origin: frames.Origin | None = origin
+        self.counters: Counter = Counter()
+        self.events: list[dict] = []
+        self.fatal: str | None = None
+        self.target: tuple[int, int] | None = None
+        self.autopilot_type: int | None = None
+        self.vehicle = guidance_config.vehicle
+        self.params: dict[str, float | None] = {}
+        self.mission_items: list[MissionItemInt] | None = None
+        self.home_alt_amsl_m: float | None = None
+        self.guidance: Guidance | None = None
+        self.traffic: TrafficTable | None = None
+        self.fix: OwnshipFix | None = None
+        self.alive = False
+        self._last_heartbeat_wall: float | None = None
+        self._next_heartbeat_wall = 0.0
+        self._boot_s: float | None = None
+        self._boot_wall = 0.0
+        self._streams: dict[int, _Request] = {}
+        self._param_requests: dict[str, _Request] = {}
+        self._download: _MissionDownload | None = None
+        self._dirty = False
+        self._triggers: set = set()
+        self._fix_new = False
+        self._pending_out: list = []
+
+    # --- clocks ------------------------------------------------------------------------
+
+    def autopilot_time_s(self, wall_s: float) -> float | None:
+        if self._boot_s is None:
+            return None
+        return self._boot_s + min(max(wall_s - self._boot_wall, 0.0), 1.0)
+
+    def _stamp(self, time_boot_ms: int, wall_s: float) -> list:
+        boot = time_boot_ms / 1000.0
+        out: list = []
+        if self._boot_s is not None and boot < self._boot_s - 1.0:
+            out += self._rebooted(wall_s, boot)
+        if self._boot_s is None or boot >= self._boot_s:
+            self._boot_s, self._boot_wall = boot, wall_s
+        return out
+
+    # --- input -------------------------------------------------------------------------
+
+    def handle(self, inbound: Inbound, wall_s: float) -> list:
+        """React to one message; never raises on what it is sent."""
+        try:
+            return self._handle(inbound, wall_s)
+        except (ValueError, TypeError, OverflowError, ZeroDivisionError, KeyError, IndexError) as exc:
+            self.counters["handler_errors"] += 1
+            self.counters[f"handler_error:{type(exc).__name__}"] += 1
+            return []
+
+    def _handle(self, inbound: Inbound, wall_s: float) -> list:
+        rec, sysid, compid = inbound.record, inbound.system_id, inbound.component_id
+        self.counters["received"] += 1
+        if (sysid, compid) == (self.config.system_id, self.config.component_id):
+            self.counters["own_echo"] += 1
+            return []
+        if isinstance(rec, AdsbVehicle):
+            if self.traffic is not None and self._boot_s is not None:
+                if self.traffic.ingest_adsb(rec, self.autopilot_time_s(wall_s)):
+                    self._dirty = True
+                    self._triggers.add(("adsb", rec.icao_address))
+            else:
+                self.counters["adsb_before_autopilot"] += 1
+            return []
+        if isinstance(rec, Heartbeat):
+            return self._heartbeat(rec, sysid, compid, wall_s)
+        if self.target is None or sysid != self.target[0]:
+            if isinstance(rec, GlobalPositionInt) and self.traffic is not None and self._boot_s is not None:
+                if self.traffic.ingest_position(sysid, rec, self.autopilot_time_s(wall_s)):
+                    self._dirty = True
+            else:
+                self.counters["not_from_autopilot"] += 1
+            return []
+        if compid != self.target[1] and not isinstance(rec, (CommandAck, StatusText)):
+            self.counters["other_component"] += 1
+            return []
+        out: list = []
+        if isinstance(rec, GlobalPositionInt):
+            out += self._stamp(rec.time_boot_ms, wall_s)
+            out += self._position(rec, wall_s)
+        elif isinstance(rec, MissionCurrent):
+            self._mission_current(rec, wall_s)
+        elif isinstance(rec, HomePosition):
+            self.home_alt_amsl_m = rec.alt_m
+            if self.origin is None:
+                self._set_origin(frames.Origin.from_degrees(rec.lat_deg, rec.lon_deg, rec.alt_m))
+        elif isinstance(rec, CommandAck):
+            out += self._ack(rec, wall_s)
+        elif isinstance(rec, ParamValue):
+            self._param(rec)
+        elif isinstance(rec, (MissionCount, MissionItemInt)):
+            out += self._mission_transfer(rec, wall_s)
+        elif isinstance(rec, MissionAck):
+            pass
+        elif hasattr(rec, "time_boot_ms"):
+            out += self._stamp(rec.time_boot_ms, wall_s)
+        return out
+
+    def _heartbeat(self, rec: Heartbeat, sysid: int, compid: int, wall_s: float) -> list:
+        if rec.type in NOT_AUTOPILOT_TYPES or rec.autopilot == MAV_AUTOPILOT_INVALID:
+            return []
+        if self.target is None:
+            wanted = self.config.autopilot_system_id
+            if wanted and sysid != wanted:
+                return []
+            self.target = (sysid, compid)
+            self.autopilot_type = rec.type
+            self._event(wall_s, "autopilot_found", system=sysid, component=compid, mav_type=rec.type,
+                        autopilot=rec.autopilot)
+            if rec.type == C.MAV_TYPE_FIXED_WING and self.vehicle != "plane" or \
+                    rec.type == C.MAV_TYPE_QUADROTOR and self.vehicle != "copter":
+                self._event(wall_s, "vehicle_type_mismatch", configured=self.vehicle, mav_type=rec.type)
+            self._start_requests(wall_s)
+        if (sysid, compid) != self.target:
+            return []
+        out: list = []
+        self._last_heartbeat_wall = wall_s
+        if not self.alive:
+            self.alive = True
+            if self.counters["link_lost"]:
+                self._event(wall_s, "autopilot_back")
+                out.append(StatusText(C.MAV_SEVERITY_NOTICE, "DAA: autopilot back"))
+        if self.guidance is not None:
+            armed = bool(rec.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED)
+            out += self.guidance.on_heartbeat(rec.custom_mode, armed, self.autopilot_time_s(wall_s) or 0.0)
+        return out
+
+    def _position(self, rec: GlobalPositionInt, wall_s: float) -> list:
+        if not (-90 <= rec.lat_deg <= 90 and -180 <= rec.lon_deg <= 180) or (rec.lat_deg == 0 and rec.lon_deg == 0):
+            self.counters["bad_own_position"] += 1
+            return []
+        if self.origin is None:
+            self._set_origin(frames.Origin.from_degrees(rec.lat_deg, rec.lon_deg, rec.alt_m - rec.relative_alt_m))
+        if self.traffic is None:
+            self._make_traffic()
+        self.traffic.set_ownship(rec.lat_deg, rec.lon_deg)
+        n, e, a = frames.geodetic_to_local(math.radians(rec.lat_deg), math.radians(rec.lon_deg), rec.alt_m,
+                                           self.origin)
+        heading = math.radians(rec.heading_deg) if rec.heading_deg is not None else \
+            math.atan2(rec.velocity_east_m_s, rec.velocity_north_m_s)
+        self.fix = OwnshipFix(rec.time_boot_ms / 1000.0, float(n), float(e), float(a), rec.velocity_north_m_s,
+                              rec.velocity_east_m_s, -rec.velocity_down_m_s, heading)
+        self._fix_new = True
+        self._dirty = True
+        return []
+
+    def _mission_current(self, rec: MissionCurrent, wall_s: float) -> None:
+        if self.mission_items is not None and rec.total not in (65535, len(self.mission_items) - 1) \
+                and self._download is None:
+            self._event(wall_s, "mission_changed", total=rec.total)
+            self._begin_download(wall_s)
+        if self.guidance is not None:
+            self.guidance.on_mission_current(rec.seq, rec.mission_state)
+
+    def _ack(self, rec: CommandAck, wall_s: float) -> list:
+        if rec.target_system not in (0, self.config.system_id) or \
+                rec.target_component not in (0, self.config.component_id):
+            return []
+        if rec.command == C.MAV_CMD_SET_MESSAGE_INTERVAL:
+            # acks do not say which message: the oldest outstanding one is answered
+            for msg_id, req in list(self._streams.items()):
+                if req.tries:
+                    del self._streams[msg_id]
+                    if rec.result != C.MAV_RESULT_ACCEPTED:
+                        self._event(wall_s, "stream_refused", message_id=msg_id, result=rec.result)
+                    break
+            return []
+        if self.guidance is not None:
+            return self.guidance.on_ack(rec.command, rec.result, self.autopilot_time_s(wall_s) or 0.0)
+        return []
+
+    def _param(self, rec: ParamValue) -> None:
+        name = rec.param_id
+        if name in self._param_requests:
+            del self._param_requests[name]
+        if name in AVOIDANCE_PARAMS:
+            self.params[name] = rec.param_value
+            self._check_avoidance()
+
+    # --- requests ----------------------------------------------------------------------
+
+    def _start_requests(self, wall_s: float) -> None:
+        sys, comp = self.target
+        interval_us = int(1e6 / self.config.position_rate_hz)
+        wanted = {message_id(GlobalPositionInt): interval_us, message_id(MissionCurrent): 1_000_000,
+                  message_id(HomePosition): 5_000_000}
+        self._streams = {
+            m: _Request(lambda m=m, us=us: CommandLong(sys, comp, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(m),
+                                                       float(us)))
+            for m, us in wanted.items()}
+        self._param_requests = {name: _Request(lambda name=name: ParamRequestRead(sys, comp, name, -1))
+                                for name in AVOIDANCE_PARAMS}
+        self.params = {}
+        self._begin_download(wall_s)
+
+    def _begin_download(self, wall_s: float) -> None:
+        self._download = _MissionDownload(started_wall=wall_s)
+
+    def _mission_transfer(self, rec, wall_s: float) -> list:
+        d = self._download
+        if d is None:
+            return []
+        sys, comp = self.target
+        if isinstance(rec, MissionCount):
+            if rec.mission_type != C.MAV_MISSION_TYPE_MISSION:
+                return []
+            d.count, d.items, d.last_wall, d.tries = rec.count, {}, wall_s, 0
+            if rec.count == 0:
+                return self._mission_done(wall_s)
+            return [MissionRequestInt(sys, comp, 0, C.MAV_MISSION_TYPE_MISSION)]
+        if d.count is None or rec.mission_type != C.MAV_MISSION_TYPE_MISSION or not 0 <= rec.seq < d.count:
+            return []
+        d.items[rec.seq] = rec
+        d.last_wall, d.tries = wall_s, 0
+        nxt = next((s for s in range(d.count) if s not in d.items), None)
+        if nxt is None:
+            return self._mission_done(wall_s)
+        return [MissionRequestInt(sys, comp, nxt, C.MAV_MISSION_TYPE_MISSION)]
+
+    def _mission_done(self, wall_s: float) -> list:
+        d, self._download = self._download, None
+        sys, comp = self.target
+        self.mission_items = [d.items[s] for s in range(d.count or 0)]
+        self._event(wall_s, "mission", count=len(self.mission_items))
+        self._install_mission()
+        return [MissionAck(sys, comp, C.MAV_MISSION_ACCEPTED, C.MAV_MISSION_TYPE_MISSION)]
+
+    def _install_mission(self) -> None:
+        if self.guidance is None or self.mission_items is None or self.origin is None:
+            return
+        items = []
+        home_alt = self.home_alt_amsl_m
+        if home_alt is None and self.mission_items and self.mission_items[0].frame in GLOBAL_ALT_FRAMES:
+            home_alt = self.mission_items[0].z
+        for it in self.mission_items:
+            has_pos = it.seq == 0 or it.command in NAV_WITH_POSITION
+            if not has_pos or it.frame not in GLOBAL_ALT_FRAMES | RELATIVE_ALT_FRAMES or (it.x == 0 and it.y == 0):
+                continue
+            if it.frame in GLOBAL_ALT_FRAMES:
+                alt_amsl = it.z
+            else:
+                alt_amsl = it.z + (home_alt if home_alt is not None else self.origin.alt_m)
+            n, e, a = frames.geodetic_to_local(math.radians(it.x), math.radians(it.y), alt_amsl, self.origin)
+            items.append(RouteItem(it.seq, float(n), float(e), float(a)))
+        self.guidance.set_mission(items)
+
+    def _check_avoidance(self) -> None:
+        enable, action = self.params.get("AVD_ENABLE"), self.params.get("AVD_F_ACTION")
+        if enable is None or action is None or self.config.ardupilot_avoidance == "ignore":
+            return
+        if enable >= 1 and action >= 2:
+            text = (f"ArduPilot's own avoidance is on (AVD_ENABLE={enable:g}, AVD_F_ACTION={action:g}): its "
+                    f"AVOID_ADSB mode overrides GUIDED")
+            if self.config.ardupilot_avoidance == "refuse":
+                self.fatal = text + "; refusing to run (set AVD_F_ACTION <= 1 or ardupilot_avoidance = \"warn\")"
+            self._event(None, "ardupilot_avoidance", enable=enable, action=action,
+                        policy=self.config.ardupilot_avoidance)
+            self._pending_out.append(StatusText(C.MAV_SEVERITY_WARNING, "DAA: AVD_F_ACTION>=2 overrides GUIDED"))
+
+    def _set_origin(self, origin: frames.Origin) -> None:
+        self.origin = origin
+        self._event(None, "origin", lat_deg=math.degrees(origin.lat_rad), lon_deg=math.degrees(origin.lon_rad),
+                    alt_m=origin.alt_m)
+
+    def _make_traffic(self) -> None:
+        c = self.config
+        self.traffic = TrafficTable(self.origin, c.own_icao, c.stale_s, c.max_tracks, {self.target[0]},
+                                    c.cooperative_traffic)
+        self.guidance = Guidance(self.guidance_config, self.resolver, self.origin, *self.target)
+        self._install_mission()
+
+    def _rebooted(self, wall_s: float, boot_s: float) -> list:
+        self.counters["autopilot_reboots"] += 1
+        self._event(wall_s, "autopilot_rebooted", boot_s=boot_s)
+        self._boot_s = None
+        if self.traffic is not None:
+            self.traffic.clear()
+        if self.guidance is not None:
+            self.guidance.reset(boot_s, "autopilot rebooted")
+        self.mission_items = None
+        if self.fixed_origin is None:
+            self.origin = None
+            self.traffic, self.guidance = None, None
+        if self.target is not None:
+            self._start_requests(wall_s)
+        return [StatusText(C.MAV_SEVERITY_NOTICE, "DAA: autopilot rebooted, starting over")]
+
+    # --- output ------------------------------------------------------------------------
+
+    def tick(self, wall_s: float) -> list:
+        """Heartbeat, request retries, link health. Call often (every loop turn)."""
+        out, self._pending_out = self._pending_out, []
+        if wall_s >= self._next_heartbeat_wall:
+            self._next_heartbeat_wall = wall_s + 1.0
+            status = C.MAV_STATE_ACTIVE if self.alive else C.MAV_STATE_STANDBY
+            out.append(Heartbeat(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, status, 3))
+        if self.target is None:
+            return out
+        if self.alive and self._last_heartbeat_wall is not None and \
+                wall_s - self._last_heartbeat_wall > self.config.heartbeat_timeout_s:
+            self.alive = False
+            self.counters["link_lost"] += 1
+            self._event(wall_s, "autopilot_silent", after_s=round(wall_s - self._last_heartbeat_wall, 2))
+            if self.guidance is not None:
+                self.guidance.link_lost(self.autopilot_time_s(wall_s) or 0.0)
+        if not self.alive:
+            return out
+        timeout, retries = self.config.request_timeout_s, self.config.request_retries
+        for table in (self._streams, self._param_requests):
+            for key, req in list(table.items()):
+                if wall_s - req.sent_wall >= timeout:
+                    if req.tries >= retries:
+                        del table[key]
+                        self._event(wall_s, "no_answer", request=str(key))
+                        continue
+                    req.tries += 1
+                    req.sent_wall = wall_s
+                    out.append(req.make())
+        d = self._download
+        if d is not None and wall_s - d.last_wall >= timeout:
+            d.tries += 1
+            d.last_wall = wall_s
+            if d.tries > retries:
+                self._event(wall_s, "mission_download_failed")
+                self._download = None
+            else:
+                sys, comp = self.target
+                if d.count is None:
+                    out.append(MissionRequestList(sys, comp, C.MAV_MISSION_TYPE_MISSION))
+                else:
+                    nxt = next((s for s in range(d.count) if s not in d.items), 0)
+                    out.append(MissionRequestInt(sys, comp, nxt, C.MAV_MISSION_TYPE_MISSION))
+        return out
+
+    def decide(self, wall_s: float) -> list:
+        """Run guidance if anything new arrived since the last decision."""
+        if not self._dirty or not self.alive or self.guidance is None or self.fix is None:
+            return []
+        now = self.autopilot_time_s(wall_s)
+        if now is None:
+            return []
+        self._dirty = False
+        triggers, self._triggers = frozenset(self._triggers), set()
+        fix = self.fix
+        dt = max(0.0, min(now - fix.t_s, 1.0))
+        projected = OwnshipFix(now, fix.north_m + fix.velocity_north_m_s * dt, fix.east_m + fix.velocity_east_m_s * dt,
+                               fix.alt_m + fix.climb_m_s * dt, fix.velocity_north_m_s, fix.velocity_east_m_s,
+                               fix.climb_m_s, fix.heading_rad)
+        snapshot = self.traffic.snapshot(now)
+        self.counters["decisions"] += 1
+        return self.guidance.decide(projected, snapshot, triggers)
+
+    def drain_events(self) -> list[dict]:
+        events, self.events = self.events, []
+        if self.guidance is not None:
+            events += self.guidance.events
+            self.guidance.events = []
+        return events
+
+    @property
+    def phase(self) -> Phase | None:
+        return self.guidance.phase if self.guidance is not None else None
+
+    def _event(self, wall_s, kind: str, **fields) -> None:
+        self.events.append({"event": kind, **fields})
+
+    def summary(self) -> dict:
+        g = self.guidance
+        return {"counters": dict(self.counters),
+                "traffic": self.traffic.counters() if self.traffic is not None else None,
+                "phase": g.phase.value if g else None,
+                "conflicts": g.conflicts if g else 0, "guided_entries": g.guided_entries if g else 0,
+                "auto_returns": g.auto_returns if g else 0}

@@ -1,0 +1,172 @@
+"""The guidance state machine alone: records in, records out, time passed in (no resolver geometry)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.core import frames
+from companion.core.resolvers import Decision, Traffic
+from companion.daemon.guidance import (VELOCITY_YAW_MASK, Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem)
+from companion.daemon.traffic import TrafficSnapshot
+from companion.daemon.wire import Collision
+from companion.protocol import CommandInt, CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt, StatusText
+from companion.protocol import constants as C
+
+ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)
+
+
+class ScriptedResolver:
+    """Says what the test wants: ``avoiding`` with ``heading_rad``, threat in slot 0."""
+
+    name = "scripted"
+
+    def __init__(self):
+        self.avoiding, self.heading_rad = False, 0.0
+
+    def initial_state(self, e=1):
+        return None
+
+    def decide(self, own, traffic, route, state):
+        if self.avoiding:
+            return Decision(self.heading_rad, True, 0), state
+        return Decision(float(route.desired_heading_rad), False, -1), state
+
+
+def make(vehicle="plane"):
+    cfg = GuidanceConfig(vehicle, 20.0 if vehicle == "plane" else 10.0, math.radians(15.0) if vehicle == "plane" else 0.3)
+    resolver = ScriptedResolver()
+    g = Guidance(cfg, resolver, ORIGIN)
+    modes = C.mode_table(vehicle)
+    g.set_mission([RouteItem(0, 0.0, 0.0, 0.0), RouteItem(1, 3000.0, 0.0, 120.0), RouteItem(2, 3000.0, 2000.0, 120.0)])
+    g.on_mission_current(1, C.MISSION_STATE_ACTIVE)
+    g.on_heartbeat(modes["AUTO"], True, 0.0)
+    return g, resolver, modes
+
+
+def snapshot(t):
+    traffic = Traffic(np.array([[1000.0, 0.0]]), np.array([120.0]), np.array([[-20.0, 0.0]]), np.zeros(1))
+    return TrafficSnapshot(t, traffic, (("adsb", 0xA1B2C3),), ("A1B2C3",), np.zeros(1))
+
+
+def fix(t, north=None):
+    return OwnshipFix(t, 20.0 * t if north is None else north, 0.0, 120.0, 20.0, 0.0, 0.0, 0.0)
+
+
+def run(g, t0, t1, dt=0.1, stamped=False):
+    out, t = [], t0
+    while t < t1 - 1e-9:
+        out += [(t, r) for r in g.decide(fix(t), snapshot(t))] if stamped else g.decide(fix(t), snapshot(t))
+        t += dt
+    return out
+
+
+def of(records, cls, command=None):
+    return [r for r in records if isinstance(r, cls) and (command is None or r.command == command)]
+
+
+def test_monitor_sends_nothing_without_a_conflict():
+    g, resolver, modes = make()
+    assert run(g, 0.0, 5.0) == []
+    assert g.phase == Phase.MONITOR
+
+
+def test_conflict_enters_guided_once_and_commands_at_4_hz():
+    g, resolver, modes = make()
+    resolver.avoiding, resolver.heading_rad = True, math.radians(40.0)
+    out = run(g, 0.0, 0.1)
+    assert [r.param2 for r in of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)] == [modes["GUIDED"]]
+    assert of(out, StatusText) and of(out, Collision)[0].threat_level == 2
+    g.on_heartbeat(modes["GUIDED"], True, 0.5)
+    stamped = run(g, 0.1, 5.1, stamped=True)
+    out = [r for _, r in stamped]
+    times = [t for t, r in stamped if isinstance(r, CommandInt) and r.command == C.MAV_CMD_GUIDED_CHANGE_HEADING]
+    assert max(np.diff(times)) <= 0.5 + 1e-9  # >= 2 Hz
+    heading = of(out, CommandInt, C.MAV_CMD_GUIDED_CHANGE_HEADING)
+    assert heading[0].param2 == pytest.approx(40.0) and heading[0].param3 == pytest.approx(20.0 * math.radians(15.0))
+    assert not of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)
+
+
+def test_clear_for_the_hold_time_rejoins_at_the_leg_flown_then_monitors():
+    g, resolver, modes = make()
+    resolver.avoiding = True
+    run(g, 0.0, 1.0)
+    g.on_heartbeat(modes["GUIDED"], True, 1.0)
+    resolver.avoiding = False
+    out = run(g, 1.0, 2.5)
+    assert not of(out, MissionSetCurrent)  # still inside clear_hold_s
+    out = run(g, 2.5, 3.5)
+    assert [r.seq for r in of(out, MissionSetCurrent)] == [1]
+    assert [r.param2 for r in of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)] == [modes["AUTO"]]
+    assert g.phase == Phase.REJOIN
+    assert of(out, Collision)[-1].threat_level == 0
+    g.on_heartbeat(modes["AUTO"], True, 4.0)
+    assert g.phase == Phase.MONITOR and g.guided_entries == 1 and g.auto_returns == 1
+
+
+def test_waypoint_passed_while_avoiding_resumes_at_the_next_item():
+    g, resolver, modes = make()
+    resolver.avoiding = True
+    g.decide(fix(0.0, north=2900.0), snapshot(0.0))
+    g.on_heartbeat(modes["GUIDED"], True, 0.5)
+    g.decide(fix(1.0, north=3050.0), snapshot(1.0))  # beyond the end of leg 1
+    resolver.avoiding = False
+    out = []
+    for k in range(40):
+        out += g.decide(fix(1.1 + 0.1 * k, north=3050.0), snapshot(1.1 + 0.1 * k))
+    assert [r.seq for r in of(out, MissionSetCurrent)] == [2]
+
+
+@pytest.mark.parametrize("mode", ["RTL", "LOITER", "MANUAL", "AVOID_ADSB"])
+def test_someone_else_changing_the_mode_makes_it_stand_down(mode):
+    g, resolver, modes = make()
+    resolver.avoiding = True
+    run(g, 0.0, 1.0)
+    g.on_heartbeat(modes["GUIDED"], True, 1.0)
+    out = g.on_heartbeat(modes[mode], True, 1.5)
+    assert g.phase == Phase.STOOD_DOWN
+    assert any("standing down" in r.text for r in of(out, StatusText))
+    assert [r for r in run(g, 1.5, 5.0) if not isinstance(r, StatusText)] == []
+    g.on_heartbeat(modes["AUTO"], True, 6.0)  # the pilot hands back
+    assert g.phase == Phase.MONITOR
+
+
+def test_auto_heartbeat_before_the_switch_lands_is_not_a_pilot():
+    g, resolver, modes = make()
+    resolver.avoiding = True
+    run(g, 0.0, 0.2)
+    g.on_heartbeat(modes["AUTO"], True, 0.3)
+    assert g.phase == Phase.AVOID
+
+
+def test_refused_guided_is_retried_then_stood_down():
+    g, resolver, modes = make()
+    resolver.avoiding = True
+    out = run(g, 0.0, 10.0)
+    assert len(of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)) == 3
+    assert g.phase == Phase.STOOD_DOWN
+
+
+def test_plane_without_change_heading_falls_back_to_reposition_ahead():
+    g, resolver, modes = make()
+    resolver.avoiding, resolver.heading_rad = True, math.radians(90.0)
+    run(g, 0.0, 0.2)
+    g.on_heartbeat(modes["GUIDED"], True, 0.2)
+    g.on_ack(C.MAV_CMD_GUIDED_CHANGE_HEADING, C.MAV_RESULT_UNSUPPORTED, 0.3)
+    out = run(g, 0.3, 1.0)
+    rep = of(out, CommandInt, C.MAV_CMD_DO_REPOSITION)
+    assert rep
+    n, e, _ = frames.geodetic_to_local(math.radians(rep[0].x), math.radians(rep[0].y), rep[0].z, ORIGIN)
+    assert e > 400.0 and abs(n - 20.0 * 0.3) < 30.0  # a point ahead along 090
+
+
+def test_copter_gets_velocity_and_yaw_targets():
+    g, resolver, modes = make("copter")
+    resolver.avoiding, resolver.heading_rad = True, math.radians(90.0)
+    out = run(g, 0.0, 0.2)
+    target = of(out, SetPositionTargetGlobalInt)[0]
+    assert target.type_mask == VELOCITY_YAW_MASK
+    assert target.velocity_north_m_s == pytest.approx(0.0, abs=1e-9) and target.velocity_east_m_s == pytest.approx(10.0)
+    assert target.yaw_rad == pytest.approx(math.pi / 2)

@@ -1,0 +1,159 @@
+"""The daemon's pure session and guidance flying sim_bridge's vehicle through an in-memory link (no sockets).
+
+The simulated autopilot (``SimVehicle``) and the daemon's ``Session`` exchange real MAVLink bytes
+through ``companion.protocol.memory``; one loop steps both on a shared clock.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.core.metrics import outcome
+from companion.core.simulate import Trace
+from companion.daemon import wire
+from companion.daemon.config import load_config
+from companion.daemon.guidance import Phase
+from companion.daemon.session import Session
+from companion.protocol import CommandLong, Inbound
+from companion.protocol import constants as C
+from companion.protocol.memory import link_pair
+from companion.scenario import Intruder, load_scenario
+from sim_bridge.vehicle import SimOptions, SimVehicle
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+class Loop:
+    """SimVehicle <-> Session on one clock (speedup 1, wall = boot time)."""
+
+    def __init__(self, scenario, resolver: str | None = None, step_s: float = 0.05):
+        self.scenario = scenario
+        path = CONFIGS / "paper_case1_crossing.toml"
+        config = load_config(path)
+        config = dataclasses.replace(config, guidance=dataclasses.replace(config.guidance))
+        from companion.daemon.config import _from_scenario
+
+        config = _from_scenario(scenario, "test")
+        if resolver:
+            config = config.with_resolver(resolver)
+        self.vehicle = SimVehicle(scenario, SimOptions())
+        self.ap_end, self.daemon_end = link_pair((1, 1), (1, 191))
+        self.session = Session(config.session, config.guidance, config.make_resolver(), config.origin)
+        self.step_s = step_s
+        self.t = 0.0
+        self.modes: list[int] = []
+        self.sent: list = []
+        self.events: list[dict] = []
+        self.rows: list = []
+
+    def start(self):
+        out = self.vehicle.handle(Inbound(255, 190, CommandLong(1, 1, C.MAV_CMD_MISSION_START)), None, self.t)
+        self._to_daemon([o.record for o in out])
+
+    def _to_daemon(self, records):
+        for r in records:
+            self.ap_end.send(r)
+
+    def _to_vehicle(self, records):
+        for r in records:
+            self.sent.append(r)
+            self.daemon_end.send_bytes(wire.encode(self.daemon_end.codec, r))
+
+    def run(self, seconds: float, until=None):
+        for _ in range(int(round(seconds / self.step_s))):
+            self.t += self.step_s
+            self._to_daemon([o.record for o in self.vehicle.advance(self.t, self.t)])
+            replies = []
+            for inbound in self.daemon_end.receive():
+                replies += self.session.handle(inbound, self.t)
+            replies += self.session.tick(self.t)
+            replies += self.session.decide(self.t)
+            self._to_vehicle(replies)
+            for inbound in self.ap_end.receive():
+                self._to_daemon([o.record for o in self.vehicle.handle(inbound, None, self.t)])
+            mode = self.vehicle.autopilot.mode
+            if (not self.modes or self.modes[-1] != mode) and not self.vehicle.autopilot.mission_complete:
+                # (ArduPlane goes RTL after the last item: not ours to count)
+                self.modes.append(mode)
+            self.events += self.session.drain_events()
+            self.rows += self.vehicle.trace_rows
+            self.vehicle.trace_rows.clear()
+            if until is not None and until(self):
+                return True
+        return False
+
+    def reached(self) -> bool:
+        return self.vehicle.autopilot.mission_complete
+
+    def trace(self) -> Trace:
+        rows = np.array(self.rows)
+        n = len(self.scenario.intruders)
+        return Trace(rows[:, 0], rows[:, 1:4], np.zeros(len(rows)), rows[:, 4:].reshape(len(rows), n, 3),
+                     np.zeros(len(rows), bool), np.full((len(rows), 2), np.nan), self.reached(),
+                     self.scenario.simulation.dt_s)
+
+    def mode_names(self):
+        return [C.mode_name(self.scenario.ownship.vehicle, m) for m in self.modes]
+
+
+def test_paper_case1_avoided_through_the_loop_with_one_guided_entry():
+    loop = Loop(load_scenario(CONFIGS / "paper_case1_crossing.toml"), resolver="cone")
+    loop.run(3.0)
+    assert loop.session.mission_items is not None and len(loop.session.mission_items) == 2
+    loop.start()
+    assert loop.run(400.0, until=lambda l: l.reached())
+    result = outcome(loop.scenario, loop.trace(), "cone")
+    assert not result.los and not result.nmac
+    assert loop.mode_names() == ["AUTO", "GUIDED", "AUTO"]
+    assert loop.session.guidance.guided_entries == 1 and loop.session.guidance.auto_returns == 1
+    assert loop.session.phase == Phase.MONITOR
+    kinds = {type(r).__name__ for r in loop.sent}
+    assert {"CommandInt", "StatusText", "Collision", "MissionSetCurrent"} <= kinds
+    headings = [r for r in loop.sent if type(r).__name__ == "CommandInt" and r.command == C.MAV_CMD_GUIDED_CHANGE_HEADING]
+    assert headings and all(r.param3 > 1.0 for r in headings)  # a real turn-rate, not ArduPlane's 0.05 floor
+
+
+def test_clear_scenario_never_leaves_auto():
+    scenario = load_scenario(CONFIGS / "paper_case1_crossing.toml")
+    far = dataclasses.replace(scenario.intruders[0], east_m=5000.0, velocity_north_m_s=0.0, velocity_east_m_s=10.0)
+    scenario = dataclasses.replace(scenario, intruders=(far,))
+    loop = Loop(scenario, resolver="cone")
+    loop.run(3.0)
+    loop.start()
+    assert loop.run(400.0, until=lambda l: l.reached())
+    assert loop.mode_names() == ["AUTO"]
+    assert loop.session.guidance.conflicts == 0
+
+
+def test_pilot_mode_change_during_avoidance_stands_down():
+    loop = Loop(load_scenario(CONFIGS / "paper_case1_crossing.toml"), resolver="cone")
+    loop.run(3.0)
+    loop.start()
+    assert loop.run(200.0, until=lambda l: l.session.phase == Phase.AVOID and l.vehicle.autopilot.mode_is("GUIDED"))
+    loop.vehicle.handle(Inbound(255, 190, CommandLong(1, 1, C.MAV_CMD_DO_SET_MODE, 0, 1, C.PLANE_MODES["LOITER"])),
+                        None, loop.t)
+    loop.run(5.0)
+    assert loop.session.phase == Phase.STOOD_DOWN
+    n = len(loop.sent)
+    loop.run(10.0)
+    assert not [r for r in loop.sent[n:] if type(r).__name__ in ("CommandInt", "CommandLong")
+                and r.command != C.MAV_CMD_SET_MESSAGE_INTERVAL]
+    assert loop.vehicle.autopilot.mode_is("LOITER")
+    assert any(type(r).__name__ == "StatusText" and "standing down" in r.text for r in loop.sent)
+
+
+def test_copter_two_intruders_avoided_with_velocity_targets():
+    loop = Loop(load_scenario(CONFIGS / "sim_copter_crossing.toml"), resolver="cone")
+    loop.run(3.0)
+    loop.start()
+    assert loop.run(400.0, until=lambda l: l.reached())
+    result = outcome(loop.scenario, loop.trace(), "cone")
+    assert not result.los
+    names = loop.mode_names()
+    assert names[0] == "AUTO" and names[-1] == "AUTO"
+    assert names.count("GUIDED") == loop.session.guidance.guided_entries
