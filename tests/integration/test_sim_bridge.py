@@ -398,3 +398,24 @@ def test_tcp_client_link_connects_out():
                 while not any(isinstance(r.record, Heartbeat) for r in records) and time.monotonic() < deadline:
                     records += codec.feed(conn.recv(4096))
                 assert any(isinstance(r.record, Heartbeat) and r.system_id == 1 for r in records)
+
+
+def test_same_seed_same_adsb_noise_different_seed_different():
+    from companion.protocol import AdsbVehicle, MavlinkCodec
+
+    def first_reports(seed: str) -> list[tuple[int, float, float]]:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
+            gcs.bind(("127.0.0.1", 0))
+            gcs.settimeout(5)
+            with SimProcess(COPTER, "--out", f"udpout:127.0.0.1:{gcs.getsockname()[1]}", "--speedup", "10",
+                            "--start-now", "--seed", seed, "--adsb-position-sigma", "5", "--adsb-dropout", "0.2"):
+                codec, reports = MavlinkCodec(), []
+                while len(reports) < 12:  # bound before the start: these are the very first reports
+                    for item in codec.feed(gcs.recv(65535), datagram=True):
+                        if isinstance(item.record, AdsbVehicle):
+                            reports.append((item.record.icao_address, item.record.lat_deg, item.record.lon_deg))
+                return reports[:12]
+
+    a, b, c = first_reports("3"), first_reports("3"), first_reports("4")
+    assert a == b
+    assert not set(a) & set(c)
