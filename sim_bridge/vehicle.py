@@ -575,7 +575,9 @@ class SimVehicle:
         p = self.params.get(rec.param_id)
         if p is None:
             return []
-        if self.params.set(p.name, rec.param_value):
+        if p.name == "SIM_START" and self.started:
+            pass  # a started scenario cannot be held again
+        elif self.params.set(p.name, rec.param_value):
             self._apply_param(p.name)
         return [Outbound(self._param_value(self.params.index(p.name)), None)]
 

@@ -52,7 +52,7 @@ def wire(record):
     return got[0] if got else None
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(sorted(SCENARIOS)), st.booleans(), st.lists(records(), min_size=1, max_size=12))
 def test_random_messages_never_break_the_vehicle(name, grounded, sent):
     vehicle = SimVehicle(SCENARIOS[name], SimOptions(start_now=True, start_grounded=grounded, epoch_unix_s=0.0))

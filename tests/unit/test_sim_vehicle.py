@@ -440,3 +440,11 @@ def test_message_intervals_are_per_client():
     handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 0), "companion")  # back to the default
     out = vehicle.advance(3.0, 3.0)
     assert all(o.exclude == frozenset() for o in out if isinstance(o.record, GlobalPositionInt))
+
+
+def test_sim_start_cannot_be_undone():
+    link = make()
+    assert link.send(ParamSet(1, 1, "SIM_START", 1.0))[0].param_value == 1.0
+    assert link.send(ParamSet(1, 1, "SIM_START", 0.0))[0].param_value == 1.0
+    link.run(1.0)
+    assert link.vehicle.t_s == pytest.approx(1.0)
