@@ -130,6 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=int, required=True)
     g.add_argument("-o", "--output", required=True)
     g.set_defaults(func=cmd_generate)
+
+    from companion.daemon.run import add_run_parser
+    from companion.daemon.sitl import add_sitl_parser
+
+    add_run_parser(sub)
+    add_sitl_parser(sub)
     return parser
 
 

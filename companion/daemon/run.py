@@ -1,0 +1,185 @@
+"""``companion run --config VEHICLE.toml --connect CONN``: the daemon's loop.
+
+Theory of operation
+-------------------
+One thread. Each turn the loop waits (at most ``TICK_S``) for input, drains everything
+that has arrived through the :class:`~companion.daemon.link.Link`, hands each record to
+the pure :class:`~companion.daemon.session.Session`, then lets it tick (heartbeat,
+retries, link health) and decide once (if anything new arrived), and sends what it
+returned. Draining before deciding is what keeps the latency low under a flood: one
+decision per batch, not one per message. Events go to the JSON-lines decision log, the
+important ones also to stdout. SIGINT and SIGTERM end the loop at the next turn; the
+logs are flushed and a summary printed. Nothing received can stop the loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+from companion.daemon.config import DaemonConfig, load_config
+from companion.daemon.link import ConnectionStringError, Link, open_link
+from companion.daemon.session import Session
+from companion.scenario import RESOLVER_MODES
+
+TICK_S = 0.02
+#: Events worth a line on stdout (the rest go to the decision log only).
+LOUD_EVENTS = {"autopilot_found", "autopilot_silent", "autopilot_back", "autopilot_rebooted", "mission", "phase",
+               "ardupilot_avoidance", "vehicle_type_mismatch", "mission_download_failed", "fallback_reposition",
+               "mode_refused"}
+
+
+class DecisionLog:
+    def __init__(self, path: Path | None):
+        self.file = None
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.file = path.open("a", buffering=1 << 16)
+
+    def write(self, record: dict) -> None:
+        if self.file is not None:
+            self.file.write(json.dumps(record, separators=(",", ":"), default=str) + "\n")
+
+    def close(self) -> None:
+        if self.file is not None:
+            self.file.close()
+
+
+class Daemon:
+    """The loop around one :class:`Session` and one :class:`Link`."""
+
+    def __init__(self, config: DaemonConfig, connect: str, log_dir: Path | None = None, quiet: bool = False,
+                 out=sys.stdout):
+        self.config = config
+        self.quiet = quiet
+        self.out = out
+        log_dir = Path(log_dir) if log_dir is not None else config.log_dir
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.tlog_path = log_dir / f"daemon-{stamp}.tlog" if config.tlog else None
+        self.decisions_path = log_dir / f"daemon-{stamp}.jsonl" if config.decisions else None
+        self.link: Link = open_link(connect, config.session.system_id, config.session.component_id, self.tlog_path)
+        self.session = Session(config.session, config.guidance, config.make_resolver(), config.origin)
+        self.log = DecisionLog(self.decisions_path)
+        self.stop = False
+        self.latency_s: list[float] = []
+
+    def say(self, text: str) -> None:
+        if not self.quiet:
+            print(f"companion: {text}", file=self.out, flush=True)
+
+    def run(self, duration_s: float | None = None) -> int:
+        previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        session, link = self.session, self.link
+        port = f" (local port {link.local_port})" if link.local_port else ""
+        self.say(f"daemon {self.config.session.system_id}/{self.config.session.component_id} on "
+                 f"{link.endpoint}{port}, resolver {self.config.resolver_name}, vehicle {self.config.guidance.vehicle}; "
+                 f"tlog {self.tlog_path}, decisions {self.decisions_path}")
+        start = time.monotonic()
+        status = 0
+        try:
+            while not self.stop:
+                link.wait(TICK_S)
+                wall = time.monotonic()
+                out: list = []
+                arrived = link.receive(time.time())
+                for inbound in arrived:
+                    out += session.handle(inbound, wall)
+                if session.target is not None and link.target_system != session.target[0]:
+                    link.set_target(session.target[0])
+                out += session.tick(wall)
+                out += session.decide(wall)
+                if out:
+                    link.send(out, time.time())
+                    if arrived:
+                        self.latency_s.append(time.monotonic() - wall)
+                self._log_events(wall)
+                if session.fatal:
+                    self.say(f"error: {session.fatal}")
+                    status = 3
+                    break
+                if duration_s is not None and wall - start >= duration_s:
+                    break
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+            self._finish()
+        return status
+
+    def _on_signal(self, *_):
+        self.stop = True
+
+    def _log_events(self, wall: float) -> None:
+        events = self.session.drain_events()
+        if not events:
+            return
+        boot = self.session.autopilot_time_s(wall)
+        now = time.time()
+        for e in events:
+            e.setdefault("t_s", None)
+            if e["t_s"] is None and boot is not None:
+                e["t_s"] = round(boot, 3)
+            e["wall_s"] = round(now, 3)
+            self.log.write(e)
+            if e["event"] in LOUD_EVENTS:
+                detail = e.get("text") or ", ".join(f"{k}={v}" for k, v in e.items()
+                                                    if k not in ("event", "wall_s", "t_s"))
+                self.say(f"[{e['event']}] {detail}")
+
+    def _finish(self) -> None:
+        summary = self.session.summary()
+        summary["link"] = self.link.decode_stats | {"sent": self.link.sent, "send_errors": self.link.send_errors}
+        self._log_events(time.monotonic())
+        self.log.write({"event": "summary", "wall_s": round(time.time(), 3), **summary})
+        self.log.close()
+        self.link.close()
+        traffic = summary["traffic"] or {}
+        self.say(f"stopped; received {summary['link']['received']} messages ({summary['link']['malformed']} malformed, "
+                 f"{summary['link']['unknown']} unknown), sent {summary['link']['sent']}; "
+                 f"{summary['conflicts']} conflict(s), {summary['guided_entries']} GUIDED entr(y/ies), "
+                 f"{summary['auto_returns']} return(s) to AUTO; traffic accepted {traffic.get('accepted', 0)}, "
+                 f"dropped {sum((traffic.get('dropped') or {}).values())}")
+
+
+def cmd_run(args) -> int:
+    config = load_config(args.config)
+    if args.resolver:
+        config = config.with_resolver(args.resolver)
+    connect = args.connect or config.connect
+    if not connect:
+        print(f"companion: {args.config}: link.connect: missing (give --connect CONN)", file=sys.stderr)
+        return 2
+    try:
+        daemon = Daemon(config, connect, Path(args.log_dir) if args.log_dir else None, quiet=args.quiet)
+    except ConnectionStringError as exc:
+        print(f"companion: --connect: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"companion: --connect: cannot open {connect}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    return daemon.run(args.duration)
+
+
+def add_run_parser(sub) -> None:
+    p = sub.add_parser("run", help="the companion daemon: ADS-B in, avoidance commands out, mission resumed")
+    p.add_argument("--config", required=True, metavar="VEHICLE.toml",
+                   help="vehicle config (docs/config.md), or a scenario TOML")
+    p.add_argument("--connect", metavar="CONN",
+                   help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or DEVICE,BAUD "
+                        "(default: the config's link.connect)")
+    p.add_argument("--resolver", choices=RESOLVER_MODES, help="override the config's resolver")
+    p.add_argument("--log-dir", metavar="DIR", help="where the tlog and the decision log go (default: logs.dir)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of wall time")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_run)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="companion-run")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_run_parser(sub)
+    args = parser.parse_args(["run", *(argv if argv is not None else sys.argv[1:])])
+    return args.func(args)

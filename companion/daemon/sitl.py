@@ -1,0 +1,415 @@
+"""``companion sitl SCENARIO.toml``: the simulator, the daemon and the summary, in one command.
+
+Theory of operation
+-------------------
+:class:`SitlRun` starts ``sim-bridge`` as its own process on loopback with two UDP
+links (ports picked by the simulator, read from its start-up line): one for the daemon
+and one for a small ground station of our own, the *observer*. It then starts the
+daemon (``companion run``, its own process) against the first link. The observer asks
+for heartbeats at 10 Hz, records every mode change with the autopilot's clock, and,
+once the daemon says it has the mission, starts the held scenario with
+MAV_CMD_MISSION_START, exactly as a pilot's ground station would. The run ends when
+the autopilot reports the mission complete (MISSION_CURRENT state COMPLETE or
+MISSION_ITEM_REACHED of the last item), or at the scenario's time limit; then both
+processes get SIGTERM.
+
+The summary is computed from the simulator's ground truth (``--trace``) with
+:func:`companion.core.metrics.outcome`; the trace's ``avoiding`` column is the time the
+vehicle spent in GUIDED, and ``mode_changes`` counts the mode changes the observer saw
+between the start and the end of the mission. Nothing here depends on how the daemon
+works inside: it is driven only through its command line and observed only through
+MAVLink, so the same run can be pointed at a real ArduPilot SITL.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from companion.core.metrics import outcome
+from companion.core.simulate import Trace
+from companion.protocol import (CommandAck, CommandLong, GlobalPositionInt, Heartbeat, MavlinkCodec, MissionCurrent,
+                                MissionItemReached)
+from companion.protocol import constants as C
+from companion.scenario import RESOLVER_MODES, ScenarioError, load_scenario
+from companion.traces import read_trace
+
+OBSERVER_IDS = (255, 190)
+_PORT_RE = re.compile(r"local port (\d+)")
+
+
+class SitlError(RuntimeError):
+    pass
+
+
+class _Process:
+    """A child process whose output lines are collected by a thread."""
+
+    def __init__(self, name: str, argv: list[str], env=None):
+        self.name = name
+        self.lines: list[str] = []
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+                                     env=env, start_new_session=True)
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_line(self, pattern: str, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        seen = 0
+        while time.monotonic() < deadline:
+            while seen < len(self.lines):
+                if pattern in self.lines[seen]:
+                    return self.lines[seen]
+                seen += 1
+            if self.proc.poll() is not None and seen >= len(self.lines):
+                break
+            time.sleep(0.01)
+        raise SitlError(f"{self.name}: no {pattern!r} within {timeout_s:g} s; output: {' | '.join(self.lines[-5:])}")
+
+    def has_line(self, pattern: str) -> bool:
+        return any(pattern in line for line in self.lines)
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout_s: float = 5.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout_s)
+        self._thread.join(1.0)
+        return self.proc.returncode
+
+
+class Observer:
+    """Our ground station on the simulator's second link: modes, mission progress, commands."""
+
+    def __init__(self, port: int, vehicle: str):
+        self.vehicle = vehicle
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.remote = ("127.0.0.1", port)
+        self.codec = MavlinkCodec(*OBSERVER_IDS)
+        self.decoder = MavlinkCodec(*OBSERVER_IDS)
+        self.boot_s = 0.0
+        self.mode: int | None = None
+        self.modes: list[tuple[float, int]] = []  # (boot s, custom mode) at each change
+        self.acks: list[CommandAck] = []
+        self.reached: set[int] = set()
+        self.mission_total: int | None = None
+        self.complete_boot_s: float | None = None
+        self.started_boot_s: float | None = None
+        self._next_heartbeat = 0.0
+
+    def set_remote(self, port: int) -> None:
+        self.remote = ("127.0.0.1", port)
+
+    def send(self, record) -> None:
+        try:
+            self.sock.sendto(self.codec.encode(record), self.remote)
+        except OSError:
+            pass
+
+    def command(self, command: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.send(CommandLong(1, 1, command, 0, *p))
+
+    def set_mode(self, name: str) -> None:
+        self.command(C.MAV_CMD_DO_SET_MODE, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, C.mode_table(self.vehicle)[name])
+
+    def poll(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + 1.0
+            self.send(Heartbeat(C.MAV_TYPE_GCS, C.MAV_AUTOPILOT_INVALID, 0, 0, C.MAV_STATE_ACTIVE, 3))
+        while True:
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except (BlockingIOError, OSError):
+                return
+            for inbound in self.decoder.feed(data, datagram=True):
+                self._handle(inbound)
+
+    def _handle(self, inbound) -> None:
+        rec = inbound.record
+        if inbound.system_id != 1:
+            return
+        t = getattr(rec, "time_boot_ms", None)
+        if t is not None:
+            self.boot_s = t / 1000.0
+        if isinstance(rec, Heartbeat) and inbound.component_id == 1:
+            if rec.custom_mode != self.mode:
+                self.mode = rec.custom_mode
+                self.modes.append((self.boot_s, rec.custom_mode))
+        elif isinstance(rec, CommandAck):
+            self.acks.append(rec)
+            if rec.command == C.MAV_CMD_MISSION_START and rec.result == C.MAV_RESULT_ACCEPTED \
+                    and self.started_boot_s is None:
+                self.started_boot_s = self.boot_s
+                self.modes = [(self.boot_s, self.mode)]
+        elif isinstance(rec, MissionItemReached):
+            self.reached.add(rec.seq)
+            if self.mission_total is not None and rec.seq >= self.mission_total and self.complete_boot_s is None:
+                self.complete_boot_s = self.boot_s
+        elif isinstance(rec, MissionCurrent):
+            if rec.total != 65535:
+                self.mission_total = rec.total
+            if rec.mission_state == C.MISSION_STATE_COMPLETE and self.complete_boot_s is None \
+                    and self.started_boot_s is not None:
+                self.complete_boot_s = self.boot_s
+
+    def acked(self, command: int) -> CommandAck | None:
+        return next((a for a in reversed(self.acks) if a.command == command), None)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _python_module(module: str) -> list[str]:
+    return [sys.executable, "-m", module]
+
+
+class SitlRun:
+    """One scenario through sim-bridge and the daemon (see the module docstring)."""
+
+    def __init__(self, scenario_path: str | Path, speedup: float = 10.0, resolver: str | None = None,
+                 log_dir: str | Path | None = None, trace_dir: str | Path | None = None, seed: int = 0,
+                 sim_args: list[str] | None = None, sim_port: int | None = None, quiet: bool = True):
+        self.scenario_path = Path(scenario_path)
+        self.scenario = load_scenario(self.scenario_path)
+        self.speedup = speedup
+        self.resolver = resolver or self.scenario.resolver.mode
+        self._tmp = tempfile.TemporaryDirectory(prefix="companion-sitl-")
+        self.log_dir = Path(log_dir) if log_dir else Path(self._tmp.name) / "logs"
+        self.trace_dir = Path(trace_dir) if trace_dir else Path(self._tmp.name) / "trace"
+        self.seed = seed
+        self.sim_args = sim_args or []
+        self.sim_port = sim_port
+        self.quiet = quiet
+        self.sim: _Process | None = None
+        self.daemon: _Process | None = None
+        self.observer: Observer | None = None
+        self.time_limit_s = self.scenario.time_limit_s()
+        self.env = dict(os.environ, PYTHONUNBUFFERED="1")
+
+    # --- processes ---------------------------------------------------------------------
+
+    def start_sim(self, start_now: bool = False) -> None:
+        port = self.sim_port if self.sim_port is not None else 0
+        argv = _python_module("sim_bridge.cli") + [
+            str(self.scenario_path), "--out", f"udpin:127.0.0.1:{port}", "--out", "udpin:127.0.0.1:0",
+            "--speedup", f"{self.speedup:g}", "--seed", str(self.seed), "--trace", str(self.trace_dir),
+            "--duration", f"{self.time_limit_s + 60:g}", *self.sim_args]
+        if start_now:
+            argv.append("--start-now")
+        self.sim = _Process("sim-bridge", argv, self.env)
+        line = self.sim.wait_line("links:", 15.0)
+        ports = [int(p) for p in _PORT_RE.findall(line)]
+        if len(ports) != 2:
+            raise SitlError(f"sim-bridge: cannot read its ports from {line!r}")
+        self.daemon_port, observer_port = ports
+        self.sim_port = self.daemon_port
+        if self.observer is None:
+            self.observer = Observer(observer_port, self.scenario.ownship.vehicle)
+        else:
+            self.observer.set_remote(observer_port)
+
+    def start_daemon(self) -> None:
+        argv = _python_module("companion.cli") + [
+            "run", "--config", str(self.scenario_path), "--connect", f"udpout:127.0.0.1:{self.daemon_port}",
+            "--log-dir", str(self.log_dir), "--resolver", self.resolver,
+            "--duration", f"{self.time_limit_s / self.speedup + 120:g}"]
+        self.daemon = _Process("daemon", argv, self.env)
+
+    def start(self, timeout_s: float = 30.0) -> None:
+        """Both processes up, the daemon holding the mission, the scenario started."""
+        self.start_sim()
+        self.start_daemon()
+        self.daemon.wait_line("[mission]", timeout_s)
+        self.wait(lambda: self.observer.mode is not None, timeout_s, "no heartbeat from the simulator")
+        self.observer.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 100_000)  # heartbeats at 10 Hz: every mode change
+        deadline = time.monotonic() + timeout_s
+        while self.observer.acked(C.MAV_CMD_MISSION_START) is None:
+            if time.monotonic() > deadline:
+                raise SitlError("the simulator did not accept MAV_CMD_MISSION_START")
+            self.observer.command(C.MAV_CMD_MISSION_START)
+            self.pump(0.3)
+
+    def pump(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            self.observer.poll()
+            if time.monotonic() >= end:
+                return
+            time.sleep(0.005)
+
+    def wait(self, predicate, timeout_s: float, what: str = "condition") -> None:
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise SitlError(f"timed out waiting for {what}")
+            self.pump(0.01)
+
+    def run_to_end(self) -> bool:
+        """Until the mission is complete or the time limit; True if complete."""
+        wall_limit = (self.time_limit_s + 10.0) / self.speedup + 10.0
+        deadline = time.monotonic() + wall_limit
+        while time.monotonic() < deadline:
+            self.pump(0.02)
+            if self.observer.complete_boot_s is not None:
+                self.pump(min(1.0, 2.0 / self.speedup))
+                return True
+            if not self.sim.alive:
+                return False
+        return False
+
+    def stop(self) -> None:
+        for proc in (self.daemon, self.sim):
+            if proc is not None:
+                proc.stop()
+        if self.observer is not None:
+            self.observer.close()
+
+    def cleanup(self) -> None:
+        self._tmp.cleanup()
+
+    # --- results -----------------------------------------------------------------------
+
+    @property
+    def trace_path(self) -> Path:
+        return self.trace_dir / f"{self.scenario_path.stem}.csv"
+
+    def files(self, suffix: str) -> list[Path]:
+        return sorted(self.log_dir.glob(f"daemon-*{suffix}"))
+
+    def guided_intervals(self) -> list[tuple[float, float]]:
+        """Scenario-time intervals spent in GUIDED."""
+        obs = self.observer
+        start = obs.started_boot_s or 0.0
+        end = obs.complete_boot_s if obs.complete_boot_s is not None else obs.boot_s
+        guided = C.mode_table(self.scenario.ownship.vehicle)["GUIDED"]
+        out, since = [], None
+        for t, mode in obs.modes + [(end, None)]:
+            if mode == guided and since is None:
+                since = t
+            elif mode != guided and since is not None:
+                out.append((since - start, t - start))
+                since = None
+        return out
+
+    def mode_changes(self) -> int:
+        obs = self.observer
+        end = obs.complete_boot_s if obs.complete_boot_s is not None else math.inf
+        return sum(1 for t, _ in obs.modes[1:] if t < end)
+
+    def mode_sequence(self) -> list[str]:
+        obs = self.observer
+        end = obs.complete_boot_s if obs.complete_boot_s is not None else math.inf
+        return [C.mode_name(self.scenario.ownship.vehicle, m) or str(m) for t, m in obs.modes[:1] + [
+            (t, m) for t, m in obs.modes[1:] if t < end]]
+
+    def trace(self, reached: bool) -> Trace:
+        _, rows = read_trace(self.trace_path)
+        t = rows[:, 0]
+        own = rows[:, 1:4]
+        n = len(self.scenario.intruders)
+        intr = rows[:, 4:4 + 3 * n].reshape(len(rows), n, 3)
+        d = np.diff(own[:, :2], axis=0, prepend=own[:1, :2])
+        heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+        avoiding = np.zeros(len(t), bool)
+        for a, b in self.guided_intervals():
+            avoiding |= (t >= a) & (t < b)
+        dt = self.scenario.simulation.dt_s
+        return Trace(t, own, heading, intr, avoiding, np.full((len(t), 2), np.nan), reached, dt)
+
+    def summary(self, reached: bool) -> tuple[dict, Trace, object]:
+        trace = self.trace(reached)
+        result = outcome(self.scenario, trace, self.resolver)
+        summary = {
+            "scenario": self.scenario.id, "resolver": self.resolver, "speedup": self.speedup,
+            "min_separation_m": None if result.min_separation_m is None else round(result.min_separation_m, 1),
+            "los": result.los, "nmac": result.nmac, "reached": result.reached,
+            "extra_path": round(result.extra_path, 4), "avoidance_s": round(result.avoidance_s, 1),
+            "mode_changes": self.mode_changes(), "modes": self.mode_sequence(),
+            "final_mode": self.mode_sequence()[-1] if self.observer.modes else None,
+            "duration_s": round(result.duration_s, 1),
+            "tlog": [str(p) for p in self.files(".tlog")], "decisions": [str(p) for p in self.files(".jsonl")],
+            "trace": str(self.trace_path),
+        }
+        return summary, trace, result
+
+
+def format_summary(s: dict) -> str:
+    sep = "n/a" if s["min_separation_m"] is None else f"{s['min_separation_m']:.1f}"
+    return (f"{s['scenario']} [{s['resolver']}, sitl x{s['speedup']:g}] min_separation_m={sep} los={s['los']} "
+            f"nmac={s['nmac']} reached={s['reached']} extra_path={100 * s['extra_path']:.2f}% "
+            f"avoidance_s={s['avoidance_s']:.1f} mode_changes={s['mode_changes']} ({' -> '.join(s['modes'])})")
+
+
+def cmd_sitl(args) -> int:
+    try:
+        run = SitlRun(args.scenario, args.speedup, args.resolver, args.log_dir, args.trace, seed=args.seed)
+    except ScenarioError:
+        raise
+    try:
+        run.start()
+        reached = run.run_to_end()
+    except SitlError as exc:
+        run.stop()
+        print(f"companion: sitl: {exc}", file=sys.stderr)
+        return 1
+    run.stop()
+    summary, trace, result = run.summary(reached)
+    print(format_summary(summary))
+    print(f"tlog: {', '.join(summary['tlog'])}\ndecisions: {', '.join(summary['decisions'])}")
+    if args.trace:
+        print(f"trace: {summary['trace']}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(summary, indent=1))
+        print(f"json: {args.json}")
+    if args.plot:
+        from companion.plots import plot_trajectory
+
+        print(f"plot: {plot_trajectory(run.scenario, trace, run.resolver, args.plot, result)}")
+    if not args.log_dir:
+        print("(logs were in a temporary directory; give --log-dir DIR to keep them)")
+    run.cleanup()
+    return 0
+
+
+def add_sitl_parser(sub) -> None:
+    p = sub.add_parser("sitl", help="fly a scenario through sim-bridge and the daemon over loopback UDP")
+    p.add_argument("scenario", help="a TOML scenario")
+    p.add_argument("--speedup", type=float, default=10.0, metavar="K", help="simulated time K times the wall clock "
+                                                                           "(default 10; 1 is real time)")
+    p.add_argument("--resolver", choices=RESOLVER_MODES, help="default: the scenario's")
+    p.add_argument("--plot", metavar="OUT.png")
+    p.add_argument("--json", metavar="OUT")
+    p.add_argument("--trace", metavar="DIR", help="write the ground truth to DIR/<scenario stem>.csv")
+    p.add_argument("--log-dir", metavar="DIR", help="keep the daemon's tlog and decision log in DIR")
+    p.add_argument("--seed", type=int, default=0, help="the simulator's sensor-noise seed")
+    p.set_defaults(func=cmd_sitl)
