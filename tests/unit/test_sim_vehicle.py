@@ -448,3 +448,23 @@ def test_sim_start_cannot_be_undone():
     assert link.send(ParamSet(1, 1, "SIM_START", 0.0))[0].param_value == 1.0
     link.run(1.0)
     assert link.vehicle.started and link.vehicle.t_s > 0.9
+
+
+def test_a_daemon_style_avoidance_and_rejoin():
+    """GUIDED, velocity + yaw targets in GLOBAL_INT (as the companion sends), then back to AUTO at an item."""
+    from companion.protocol import MissionSetCurrent
+    link = make(start_now=True)
+    link.run(10.0)
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    mask = 0b010111000111  # ignore position, acceleration and yaw rate
+    for _ in range(10):
+        link.send(SetPositionTargetGlobalInt(0, 1, 1, C.MAV_FRAME_GLOBAL_INT, mask, 0, 0, 0,
+                                             0.0, 10.0, 0.0, 0, 0, 0, math.pi / 2, 0.0))
+        link.run(1.0)
+    s = link.vehicle.autopilot.state
+    assert s.velocity_east_m_s == pytest.approx(10.0, abs=1e-6) and s.heading_rad == pytest.approx(math.pi / 2)
+    assert s.alt_m == pytest.approx(50.0, abs=1e-6)
+    link.send(MissionSetCurrent(1, 1, 1))
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["AUTO"])
+    records = link.run(120.0)
+    assert [r.seq for r in records if isinstance(r, MissionItemReached)] == [1, 2]

@@ -1,0 +1,4 @@
+from sim_bridge.cli import main
+import sys
+
+sys.exit(main())
