@@ -98,7 +98,6 @@ class Autopilot:
                  armed: bool = True, landed: bool = False):
         self.vehicle = vehicle
         self.modes = C.mode_table(vehicle)
-        self.nominal_model = model
         self.model = model
         self.state = state
         self.home = home
@@ -116,6 +115,7 @@ class Autopilot:
         self.guided = GuidedTarget()
         self.yaw_target_rad: float | None = None
         self.yaw_rate_rad_s = DEFAULT_YAW_RATE_RAD_S
+        self.yaw_spin_rad_s: float | None = None  # guided yaw-rate target (copter)
         self.speed_override_m_s: float | None = None
         self.time_s = 0.0
         self._item_started_s = 0.0
@@ -148,7 +148,7 @@ class Autopilot:
         previous = self.mode
         self.mode = custom_mode
         if previous != custom_mode:
-            self.yaw_target_rad = None  # a yaw target lasts until the mode or the waypoint changes
+            self.yaw_target_rad = self.yaw_spin_rad_s = None  # yaw targets last until the mode changes
         here = (self.state.north_m, self.state.east_m, self.state.alt_m)
         if self.mode_is("GUIDED") and previous != custom_mode:
             self.guided = GuidedTarget()
@@ -234,20 +234,18 @@ class Autopilot:
                 if self.loiter_center is not None and self.guided.course_rad is None:
                     self.loiter_center = (*self.loiter_center[:2], alt_m)
             return True
-        target = GuidedTarget(velocity_time_s=self.time_s)
+        target = GuidedTarget(velocity=velocity, velocity_time_s=self.time_s, yaw_rad=yaw_rad,
+                              yaw_rate_rad_s=yaw_rate_rad_s)
         s = self.state
         if north_m is not None and east_m is not None:
             target.position = (north_m, east_m, s.alt_m if alt_m is None else alt_m)
-        elif alt_m is not None:
-            target.position = (s.north_m, s.east_m, alt_m) if velocity is None else None
+        elif alt_m is not None:  # an altitude alone, or with a velocity: hold/fly at that altitude
             target.alt_m = alt_m
-        target.velocity = velocity
-        if velocity is not None and target.position is None and alt_m is not None:
-            target.alt_m = alt_m
-        target.yaw_rad = yaw_rad
-        target.yaw_rate_rad_s = yaw_rate_rad_s
+            if velocity is None:
+                target.position = (s.north_m, s.east_m, alt_m)
         self.guided = target
         self.yaw_target_rad = yaw_rad
+        self.yaw_spin_rad_s = yaw_rate_rad_s if yaw_rad is None else None
         if yaw_rad is not None:
             self.yaw_rate_rad_s = DEFAULT_YAW_RATE_RAD_S
         return True
@@ -262,7 +260,7 @@ class Autopilot:
         return True
 
     def condition_yaw(self, yaw_rad: float, rate_rad_s: float | None) -> None:
-        self.yaw_target_rad = wrap_pi(yaw_rad)
+        self.yaw_target_rad, self.yaw_spin_rad_s = wrap_pi(yaw_rad), None
         self.yaw_rate_rad_s = rate_rad_s if rate_rad_s and rate_rad_s > 0 else DEFAULT_YAW_RATE_RAD_S
 
     def change_speed(self, speed_m_s: float | None) -> None:
@@ -309,7 +307,10 @@ class Autopilot:
             self.model = replace(self.model, speed_m_s=have + dv)
 
     def _yaw(self, new: VehicleState, dt_s: float) -> VehicleState:
-        """Copter: yaw follows a commanded yaw target instead of the course."""
+        """Copter: yaw follows a commanded yaw (or yaw rate) target instead of the course."""
+        if self.yaw_spin_rad_s is not None and self.mode_is("GUIDED"):
+            rate = max(-DEFAULT_YAW_RATE_RAD_S, min(DEFAULT_YAW_RATE_RAD_S, self.yaw_spin_rad_s))
+            return replace(new, heading_rad=wrap_pi(self.state.heading_rad + rate * dt_s))
         if self.yaw_target_rad is None:
             return new
         error = wrap_pi(self.yaw_target_rad - self.state.heading_rad)

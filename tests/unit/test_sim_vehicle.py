@@ -456,7 +456,7 @@ def test_a_daemon_style_avoidance_and_rejoin():
     link = make(start_now=True)
     link.run(10.0)
     link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
-    mask = 0b010111000111  # ignore position, acceleration and yaw rate
+    mask = 0b100111000111  # ignore position, acceleration and yaw rate
     for _ in range(10):
         link.send(SetPositionTargetGlobalInt(0, 1, 1, C.MAV_FRAME_GLOBAL_INT, mask, 0, 0, 0,
                                              0.0, 10.0, 0.0, 0, 0, 0, math.pi / 2, 0.0))
@@ -468,3 +468,17 @@ def test_a_daemon_style_avoidance_and_rejoin():
     link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["AUTO"])
     records = link.run(120.0)
     assert [r.seq for r in records if isinstance(r, MissionItemReached)] == [1, 2]
+
+
+def test_copter_yaw_rate_target_spins_in_place():
+    link = make(start_now=True)
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.run(8.0)  # brake to a hover
+    s = link.vehicle.autopilot.state
+    mask = IGNORE_ALL_BUT_POSITION & ~C.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+    link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, mask, s.north_m, s.east_m, -s.alt_m,
+                                        yaw_rate_rad_s=math.radians(30)))
+    before = link.vehicle.autopilot.state.heading_rad
+    link.run(2.0)
+    turned = (link.vehicle.autopilot.state.heading_rad - before + math.pi) % (2 * math.pi) - math.pi
+    assert math.degrees(turned) == pytest.approx(60.0, abs=3.1)  # 30 deg/s for 2 s (one step either way)
