@@ -84,10 +84,10 @@ def default_params(vehicle: str, speed_m_s: float, max_accel_m_s2: float, adsb_r
             Param("WP_YAW_BEHAVIOR", 1, i8, 0, 3, doc="yaw follows the course (the model's behaviour)"),
         ])
     return ParamTable(common + [
-        Param("AIRSPEED_CRUISE", speed_m_s, minimum=0.7 * speed_m_s, maximum=1.3 * speed_m_s,
-              doc="cruise airspeed (m/s)"),
+        Param("AIRSPEED_CRUISE", speed_m_s, minimum=0.7 * speed_m_s, maximum=speed_m_s,
+              doc="cruise airspeed (m/s), at most the scenario's speed"),
         Param("AIRSPEED_MIN", 0.7 * speed_m_s, read_only=True, doc="minimum airspeed (m/s)"),
-        Param("AIRSPEED_MAX", 1.3 * speed_m_s, read_only=True, doc="maximum airspeed (m/s)"),
+        Param("AIRSPEED_MAX", speed_m_s, read_only=True, doc="maximum airspeed (m/s): the scenario's speed"),
         Param("WP_RADIUS", 90, minimum=1, maximum=1000, doc="waypoint radius (m)"),
         Param("WP_LOITER_RAD", 80, minimum=-1000, maximum=1000, doc="loiter radius (m)"),
         Param("RTL_ALTITUDE", 100, minimum=0, maximum=5000, doc="RTL altitude above home (m)"),

@@ -137,7 +137,6 @@ class SimVehicle:
         self.t_s = 0.0
         self.step_index = 0  # scenario steps since the start
         self._next_step_boot_s = 0.0
-        self._last_heading = state.heading_rad
         self._yaw_rate = 0.0
         self._epoch = options.epoch_unix_s if options.epoch_unix_s is not None else time.time()
         self._streams = self._default_streams()

@@ -8,7 +8,7 @@ from companion.core.vehicle import CopterModel, PlaneModel, VehicleState, level_
 from companion.protocol import constants as C
 from sim_bridge.autopilot import Autopilot, Limits, NavItem
 
-PLANE_LIMITS = Limits(20.0, 90.0, 80.0, 100.0, 50.0, 14.0, 26.0)
+PLANE_LIMITS = Limits(20.0, 90.0, 80.0, 100.0, 50.0, 14.0, 20.0)
 COPTER_LIMITS = Limits(8.0, 2.0, 0.0, 15.0, 10.0, 0.1, 10.0)
 
 

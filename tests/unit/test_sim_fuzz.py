@@ -72,4 +72,4 @@ def test_random_messages_never_break_the_vehicle(name, grounded, sent):
     s = vehicle.autopilot.state
     assert all(math.isfinite(v) for v in (s.north_m, s.east_m, s.alt_m, s.velocity_north_m_s, s.heading_rad))
     speed = math.hypot(s.velocity_north_m_s, s.velocity_east_m_s)
-    assert speed <= SCENARIOS[name].ownship.speed_m_s * 1.3 + 1e-6
+    assert speed <= SCENARIOS[name].ownship.speed_m_s + 1e-6
