@@ -258,11 +258,18 @@ class Guidance:
         self._event(now_s, "link_lost", phase=self.phase.value)
         return []
 
+    def stale(self) -> None:
+        """The link was silent: the mission state must be heard again before anything is started."""
+        self.current_seq = None
+        self.mission_active = False
+        self.leg = None
+
     def reset(self, now_s: float, reason: str) -> None:
         """Forget the autopilot (it rebooted): back to MONITOR, mission unknown."""
         self.phase = Phase.MONITOR
         self.mode = None
         self.mission, self.mission_seqs, self.current_seq, self.leg = [], [], None, None
+        self.mission_active = self.mission_complete = False
         self.resolver_state = self.resolver.initial_state()
         self._threat = None
         self._mode_sent_s = None

@@ -218,6 +218,11 @@ class Session:
         if not self.alive:
             self.alive = True
             if self.counters["link_lost"]:
+                # Nothing from before the silence is trusted: wait for a fresh fix and mission state
+                # (whose timestamps also tell whether the autopilot rebooted meanwhile).
+                self.fix = None
+                if self.guidance is not None:
+                    self.guidance.stale()
                 self._event(wall_s, "autopilot_back")
                 out.append(StatusText(C.MAV_SEVERITY_NOTICE, "DAA: autopilot back"))
         if self.guidance is not None:

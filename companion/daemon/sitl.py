@@ -333,6 +333,10 @@ class SitlRun:
 
     def trace(self, reached: bool) -> Trace:
         _, rows = read_trace(self.trace_path)
+        obs = self.observer
+        if obs.complete_boot_s is not None and obs.started_boot_s is not None:
+            # the simulator runs on while the processes stop: the mission ends where the autopilot said so
+            rows = rows[rows[:, 0] <= obs.complete_boot_s - obs.started_boot_s + 1e-6]
         t = rows[:, 0]
         own = rows[:, 1:4]
         n = len(self.scenario.intruders)

@@ -1,0 +1,154 @@
+"""The full loop over loopback UDP: sim-bridge and `companion run` as their own processes, driven by
+`companion.daemon.sitl.SitlRun` (the machinery of `companion sitl`), checked from the simulator's
+ground truth and from the daemon's tlog (read back with pymavlink, as mavlogdump.py does)."""
+
+from __future__ import annotations
+
+import json
+import socket
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from companion.daemon.sitl import SitlRun
+from companion.protocol import constants as C
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+SPEEDUP = 40.0
+
+
+def tlog_messages(path: Path, types: list[str]):
+    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    out = []
+    while True:
+        msg = log.recv_match(type=types)
+        if msg is None:
+            return out
+        out.append(msg)
+
+
+def sent_by_daemon(run: SitlRun, types: list[str]):
+    return [m for p in run.files(".tlog") for m in tlog_messages(p, types)
+            if m.get_srcSystem() == 1 and m.get_srcComponent() == 191]
+
+
+def set_modes(run: SitlRun):
+    return [C.mode_name(run.scenario.ownship.vehicle, int(m.param2))
+            for m in sent_by_daemon(run, ["COMMAND_LONG"]) if m.command == C.MAV_CMD_DO_SET_MODE]
+
+
+def decisions(run: SitlRun):
+    return [json.loads(line) for p in run.files(".jsonl") for line in p.read_text().splitlines()]
+
+
+@pytest.fixture
+def sitl(tmp_path):
+    runs = []
+
+    def make(name, **kw):
+        run = SitlRun(CONFIGS / name, kw.pop("speedup", SPEEDUP), log_dir=tmp_path / "logs",
+                      trace_dir=tmp_path / "trace", **kw)
+        runs.append(run)
+        return run
+
+    yield make
+    for run in runs:
+        run.stop()
+        run.cleanup()
+
+
+@pytest.mark.parametrize("resolver", ["paper", "cone"])
+def test_paper_case1_avoided_back_in_auto_one_guided_entry(sitl, resolver):
+    run = sitl("paper_case1_crossing.toml", resolver=resolver)
+    run.start()
+    assert run.run_to_end()
+    run.stop()
+    summary, _, _ = run.summary(True)
+    assert not summary["los"] and not summary["nmac"] and summary["reached"]
+    assert summary["modes"] == ["AUTO", "GUIDED", "AUTO"] and summary["mode_changes"] == 2
+    assert set_modes(run) == ["GUIDED", "AUTO"]  # one entry, one return: no flapping
+    heading = [m for m in sent_by_daemon(run, ["COMMAND_INT"]) if m.command == C.MAV_CMD_GUIDED_CHANGE_HEADING]
+    assert len(heading) >= 2 * summary["avoidance_s"]  # >= 2 Hz of simulated time while avoiding
+    kinds = {m.get_type() for m in sent_by_daemon(run, ["STATUSTEXT", "COLLISION", "MISSION_SET_CURRENT", "HEARTBEAT"])}
+    assert kinds == {"STATUSTEXT", "COLLISION", "MISSION_SET_CURRENT", "HEARTBEAT"}
+    assert any(e.get("event") == "summary" for e in decisions(run))
+
+
+def test_clear_scenario_never_leaves_auto(sitl):
+    run = sitl("sitl_clear.toml")
+    run.start()
+    assert run.run_to_end()
+    run.stop()
+    summary, _, _ = run.summary(True)
+    assert summary["modes"] == ["AUTO"] and summary["mode_changes"] == 0 and summary["reached"]
+    assert set_modes(run) == []
+
+
+def test_two_intruders_at_once(sitl):
+    run = sitl("sitl_two_intruders.toml")
+    run.start()
+    assert run.run_to_end()
+    run.stop()
+    summary, _, _ = run.summary(True)
+    assert not summary["los"] and summary["reached"] and summary["min_separation_m"] > 100
+    assert summary["modes"][0] == "AUTO" and summary["modes"][-1] == "AUTO"
+    assert set_modes(run) == ["GUIDED", "AUTO"]
+    threats = {e["threat"] for e in decisions(run) if e.get("event") == "decision" and e.get("avoiding")}
+    assert threats == {"A00001", "A00002"}  # both shaped the manoeuvre
+
+
+def test_pilot_mode_change_during_avoidance_stands_down(sitl):
+    run = sitl("paper_case1_crossing.toml", resolver="cone", speedup=20.0)
+    run.start()
+    guided = C.PLANE_MODES["GUIDED"]
+    run.wait(lambda: run.observer.mode == guided, 20.0, "GUIDED")
+    run.pump(0.1)
+    run.observer.set_mode("LOITER")  # the pilot takes over
+    run.wait(lambda: run.observer.mode == C.PLANE_MODES["LOITER"], 5.0, "LOITER")
+    changed_wall = time.time()
+    run.pump(1.5)  # 30 s of simulated time
+    run.stop()
+    events = decisions(run)
+    stood = [e for e in events if e.get("event") == "phase" and e.get("phase") == "STOOD_DOWN"]
+    assert stood and "LOITER" in stood[0]["text"]
+    assert run.observer.mode == C.PLANE_MODES["LOITER"]
+    assert set_modes(run) == ["GUIDED"]  # it never took the vehicle back
+    late = [m for m in sent_by_daemon(run, ["COMMAND_INT"]) if m._timestamp > changed_wall + 0.3]
+    assert late == []  # no more steering after standing down
+    texts = [m.text for m in sent_by_daemon(run, ["STATUSTEXT"])]
+    assert any("standing down" in t for t in texts)
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_daemon_rides_out_a_simulator_restart(sitl):
+    run = sitl("paper_case1_crossing.toml", resolver="cone", sim_port=free_udp_port())
+    run.start()
+    run.pump(0.5)
+    run.sim.stop()  # the autopilot goes away mid-flight ...
+    time.sleep(4.0)  # longer than the heartbeat timeout
+    run.observer.started_boot_s = run.observer.complete_boot_s = None
+    run.observer.mode = None
+    run.observer.acks.clear()
+    run.start_sim()  # ... and comes back on the same port, held at t = 0
+    run.daemon.wait_line("[autopilot_back]", 10.0)
+    run.wait(lambda: sum("[mission]" in line for line in run.daemon.lines) >= 2, 15.0, "a second mission download")
+    run.wait(lambda: run.observer.mode is not None, 10.0, "a heartbeat")
+    while run.observer.started_boot_s is None:
+        run.observer.command(C.MAV_CMD_MISSION_START)
+        run.pump(0.3)
+    assert run.run_to_end()
+    run.stop()
+    assert run.daemon.proc.returncode == 0
+    summary, _, _ = run.summary(True)
+    assert not summary["los"] and summary["reached"] and summary["modes"] == ["AUTO", "GUIDED", "AUTO"]
+    events = {e.get("event") for e in decisions(run)}
+    assert {"autopilot_silent", "autopilot_back", "autopilot_rebooted"} <= events
