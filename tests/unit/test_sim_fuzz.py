@@ -71,5 +71,10 @@ def test_random_messages_never_break_the_vehicle(name, grounded, sent):
     vehicle.advance(boot + 5.0, wall + 5.0)
     s = vehicle.autopilot.state
     assert all(math.isfinite(v) for v in (s.north_m, s.east_m, s.alt_m, s.velocity_north_m_s, s.heading_rad))
-    speed = math.hypot(s.velocity_north_m_s, s.velocity_east_m_s)
-    assert speed <= SCENARIOS[name].ownship.speed_m_s + 1e-6
+    # Whatever was commanded, the ground truth stayed within the vehicle's limits.
+    own = SCENARIOS[name].ownship
+    dt = SCENARIOS[name].simulation.dt_s
+    rows = vehicle.trace_rows
+    for a, b in zip(rows, rows[1:]):
+        assert math.hypot(b[1] - a[1], b[2] - a[2]) / dt <= own.speed_m_s + 1e-6
+        assert abs(b[3] - a[3]) / dt <= own.max_climb_rate_m_s + 1e-6
