@@ -1,0 +1,55 @@
+"""VEHICLE.toml: the example configs load; bad keys and values stop with one line naming file, key, value, reason."""
+
+from pathlib import Path
+
+import pytest
+
+from companion.daemon.config import config_from_dict, load_config
+from companion.scenario import ScenarioError
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+@pytest.mark.parametrize("name, vehicle", [("vehicle_plane.toml", "plane"), ("vehicle_copter.toml", "copter")])
+def test_example_configs_load(name, vehicle):
+    config = load_config(CONFIGS / name)
+    assert config.guidance.vehicle == vehicle
+    assert config.session.component_id == 191 and config.connect
+    assert config.make_resolver().name == "cone"
+
+
+def test_copter_turn_rate_is_accel_over_speed():
+    config = config_from_dict({"vehicle": {"type": "copter", "speed_m_s": 10.0, "max_accel_m_s2": 2.0}}, "v.toml")
+    assert config.guidance.turn_rate_rad_s == pytest.approx(0.2)
+
+
+def test_scenario_can_stand_in_for_a_vehicle_config():
+    config = load_config(CONFIGS / "paper_case1_crossing.toml")
+    assert config.guidance.vehicle == "plane" and config.resolver_name == "paper"
+    assert config.origin is not None and config.resolver_params.r1_m == 120.0
+
+
+@pytest.mark.parametrize("data, key, words", [
+    ({"vehicle": {"speed_m_s": 20.0}, "link": {"baud": 57600}}, "link.baud", "unknown key"),
+    ({"vehicle": {"speed_m_s": -1.0}}, "vehicle.speed_m_s", "must be > 0, got -1.0"),
+    ({"vehicle": {"speed_m_s": "fast"}}, "vehicle.speed_m_s", "must be a finite number, got 'fast'"),
+    ({"vehicle": {}}, "vehicle.speed_m_s", "missing"),
+    ({"vehicle": {"speed_m_s": 20.0, "type": "boat"}}, "vehicle.type", "must be one of"),
+    ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"command_period_s": 1.0}}, "guidance.command_period_s", ">= 2 Hz"),
+    ({"vehicle": {"speed_m_s": 20.0}, "link": {"component_id": 300}}, "link.component_id", "within [1, 255]"),
+    ({"vehicle": {"speed_m_s": 20.0}, "zone": {"r1_m": 50.0, "r2_m": 60.0}}, "zone.r2_m", "must not exceed r1_m"),
+    ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"ardupilot_avoidance": "maybe"}}, "guidance.ardupilot_avoidance",
+     "must be one of"),
+])
+def test_bad_config_stops_with_one_line(data, key, words):
+    with pytest.raises(ScenarioError, match=r"^v\.toml: ") as err:
+        config_from_dict(data, "v.toml")
+    message = str(err.value)
+    assert "\n" not in message and err.value.key == key and words in message
+
+
+def test_unreadable_file(tmp_path):
+    bad = tmp_path / "v.toml"
+    bad.write_text("[vehicle\nspeed_m_s = 1")
+    with pytest.raises(ScenarioError, match="<toml>"):
+        load_config(bad)

@@ -1,0 +1,96 @@
+"""The daemon's pure MAVLink session: discovery, stream requests, AVD_* checks, silence, reboot."""
+
+import math
+
+import pytest
+
+from companion.core import frames
+from companion.core.resolvers import make_resolver, ResolverParams
+from companion.daemon.guidance import GuidanceConfig
+from companion.daemon.session import Session, SessionConfig
+from companion.protocol import (CommandLong, GlobalPositionInt, Heartbeat, Inbound, MissionCount, MissionItemInt,
+                                MissionRequestInt, MissionRequestList, ParamRequestRead, ParamValue, StatusText)
+from companion.protocol import constants as C
+
+ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)
+AP = (1, 1)
+
+
+def make(**kw):
+    cfg = SessionConfig(**kw)
+    g = GuidanceConfig("plane", 20.0, math.radians(15.0))
+    return Session(cfg, g, make_resolver("cone", ResolverParams()), ORIGIN)
+
+
+def hb(mode=C.PLANE_MODES["AUTO"], mav_type=C.MAV_TYPE_FIXED_WING, autopilot=C.MAV_AUTOPILOT_ARDUPILOTMEGA):
+    return Heartbeat(mav_type, autopilot, C.MAV_MODE_FLAG_SAFETY_ARMED | C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 4)
+
+
+def feed(session, record, wall, src=AP):
+    return session.handle(Inbound(*src, record), wall)
+
+
+def test_finds_the_autopilot_not_a_ground_station_and_asks_for_streams_params_and_mission():
+    s = make()
+    feed(s, Heartbeat(C.MAV_TYPE_GCS, C.MAV_AUTOPILOT_INVALID), 0.0, src=(255, 190))
+    assert s.target is None
+    feed(s, hb(), 0.0)
+    assert s.target == AP
+    out = s.tick(0.0)
+    intervals = {int(r.param1): r.param2 for r in out if isinstance(r, CommandLong)
+                 and r.command == C.MAV_CMD_SET_MESSAGE_INTERVAL}
+    assert intervals[33] == 100_000  # GLOBAL_POSITION_INT at 10 Hz
+    assert {r.param_id for r in out if isinstance(r, ParamRequestRead)} == {"AVD_ENABLE", "AVD_F_ACTION"}
+    assert any(isinstance(r, MissionRequestList) for r in out)
+    assert any(isinstance(r, Heartbeat) and r.type == 18 for r in out)  # MAV_TYPE_ONBOARD_CONTROLLER
+
+
+def test_mission_download_item_by_item():
+    s = make()
+    feed(s, hb(), 0.0)
+    s.tick(0.0)
+    out = feed(s, MissionCount(1, 191, 2), 0.1)
+    assert [r.seq for r in out if isinstance(r, MissionRequestInt)] == [0]
+    out = feed(s, MissionItemInt(1, 191, 0, C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0), 0.2)
+    assert [r.seq for r in out if isinstance(r, MissionRequestInt)] == [1]
+    feed(s, MissionItemInt(1, 191, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.01, y=4.0, z=100.0), 0.3)
+    assert len(s.mission_items) == 2
+
+
+@pytest.mark.parametrize("policy, action, fatal", [("warn", 3, False), ("refuse", 3, True), ("refuse", 1, False),
+                                                   ("ignore", 3, False)])
+def test_ardupilot_avoidance_parameters_warn_or_refuse(policy, action, fatal):
+    s = make(ardupilot_avoidance=policy)
+    feed(s, hb(), 0.0)
+    feed(s, ParamValue("AVD_ENABLE", 1.0), 0.1)
+    feed(s, ParamValue("AVD_F_ACTION", float(action)), 0.1)
+    assert (s.fatal is not None) == fatal
+    warned = any(isinstance(r, StatusText) and "AVD_F_ACTION" in r.text for r in s.tick(0.2))
+    assert warned == (action >= 2 and policy != "ignore")
+
+
+def test_silence_and_return_are_noticed_and_a_reboot_starts_over():
+    s = make()
+    feed(s, hb(), 0.0)
+    feed(s, GlobalPositionInt(50_000, 52.0, 4.0, 100.0, 100.0), 0.0)
+    s.tick(0.0)
+    assert s.alive
+    s.tick(4.0)
+    assert not s.alive and s.counters["link_lost"] == 1
+    assert s.decide(4.0) == []
+    out = feed(s, hb(), 5.0)
+    assert s.alive and any(isinstance(r, StatusText) and "back" in r.text for r in out)
+    out = feed(s, GlobalPositionInt(1_000, 52.0, 4.0, 100.0, 100.0), 5.1)  # time_boot_ms went backwards
+    assert s.counters["autopilot_reboots"] == 1
+    assert any(isinstance(r, MissionRequestList) for r in s.tick(5.2))
+
+
+def test_garbage_values_never_raise():
+    s = make()
+    feed(s, hb(), 0.0)
+    for rec in (GlobalPositionInt(0, float("nan"), 4.0, 100.0), GlobalPositionInt(0, 95.0, 4.0, 1.0),
+                MissionItemInt(1, 191, 7), MissionCount(1, 191, -1), ParamValue("\x00", float("inf"))):
+        feed(s, rec, 0.1)
+    s.tick(0.2)
+    s.decide(0.2)
+    assert s.counters["bad_own_position"] == 2
