@@ -63,6 +63,7 @@ class Peer:
     sock: socket.socket | None = None  # TCP only
     codec: MavlinkCodec = field(default_factory=lambda: MavlinkCodec(SYSTEM_ID, COMPONENT_ID))
     out_buffer: bytearray = field(default_factory=bytearray)
+    last_heard: int = 0  # the link's receive counter when this peer last sent something
 
     def __repr__(self) -> str:
         return f"Peer({self.link.endpoint}, {self.address})"
@@ -83,6 +84,9 @@ class Link:
 
 
 class UdpLink(Link):
+    #: A udpin link keeps this many peers; a new one replaces the one silent longest.
+    MAX_PEERS = 16
+
     def __init__(self, endpoint: Endpoint):
         super().__init__(endpoint)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -94,6 +98,7 @@ class UdpLink(Link):
             self.sock.bind(("127.0.0.1" if endpoint.host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
             self.peers.append(Peer(self, (socket.gethostbyname(endpoint.host), endpoint.port)))
         self._by_address = {p.address: p for p in self.peers}
+        self._received = 0
 
     @property
     def local_port(self) -> int:
@@ -116,9 +121,15 @@ class UdpLink(Link):
                 if self.endpoint.scheme == "udpout":
                     peer = self.peers[0]  # replies may come from anywhere; treat as the one peer
                 else:
+                    if len(self.peers) >= self.MAX_PEERS:
+                        oldest = min(self.peers, key=lambda p: p.last_heard)
+                        self.peers.remove(oldest)
+                        del self._by_address[oldest.address]
                     peer = Peer(self, address)
                     self.peers.append(peer)
                     self._by_address[address] = peer
+            self._received += 1
+            peer.last_heard = self._received
             out.append((peer, data))
         return out
 
