@@ -120,6 +120,7 @@ class Autopilot:
         self.time_s = 0.0
         self._item_started_s = 0.0
         self._arrived_s: float | None = None
+        self._jumps_done: dict[int, int] = {}  # DO_JUMP item seq -> jumps made
         self.events: list[tuple[str, object]] = []  # ("reached", seq), ("text", message)
 
     # --- queries ---------------------------------------------------------------------
@@ -160,6 +161,7 @@ class Autopilot:
             self._item_started_s = self.time_s
             if (self.current_seq == 0 or self.mission_complete) and len(self.mission) > 1:
                 self.current_seq, self.mission_complete = 1, False  # a finished mission starts again
+                self._jumps_done = {}
         if self.landed and not self.mode_is("AUTO"):
             self.taking_off_to_m = None
         return True
@@ -188,6 +190,7 @@ class Autopilot:
 
     def set_mission(self, items: list[NavItem]) -> None:
         self.mission = list(items)
+        self._jumps_done = {}
         self.current_seq = 1 if len(self.mission) > 1 else 0
         self.mission_complete = False
         self._item_started_s = self.time_s
@@ -452,14 +455,28 @@ class Autopilot:
     def _reached(self, seq: int) -> None:
         self.events.append(("reached", seq))
 
-    def _advance(self) -> None:
-        self._reached(self.current_seq)
+    def _advance(self, from_current: bool = False) -> None:
+        """Go to the next nav item, doing the DO items (and jumps) on the way.
+
+        ``from_current``: the current item is itself a DO item to run, not a nav item just reached.
+        """
+        nxt = self.current_seq
+        if not from_current:
+            self._reached(self.current_seq)
+            nxt += 1
         self.yaw_target_rad = None
-        nxt = self.current_seq + 1
-        while nxt < len(self.mission) and self.mission[nxt].command not in NAV_COMMANDS:
-            self._do_command(self.mission[nxt])
+        for _ in range(4 * len(self.mission) + 4):  # bounded: a jump loop without nav items ends
+            if nxt >= len(self.mission) or self.mission[nxt].command in NAV_COMMANDS:
+                break
+            item = self.mission[nxt]
+            if item.command == C.MAV_CMD_DO_JUMP and self._jump(item):
+                nxt = int(item.param1)
+                continue
+            self._do_command(item)
             self._reached(nxt)
             nxt += 1
+        else:
+            nxt = len(self.mission)  # only DO items in a loop: the mission is over
         if nxt >= len(self.mission):
             self.mission_complete = True
             last = self.mission[self.current_seq] if self.current_seq < len(self.mission) else None
@@ -472,6 +489,17 @@ class Autopilot:
             self.current_seq = nxt
         self._item_started_s = self.time_s
         self._arrived_s = None
+
+    def _jump(self, item: NavItem) -> bool:
+        """DO_JUMP to item param1, param2 times (-1: for ever); True if it jumps now."""
+        target, repeat = item.param1, item.param2
+        if not (math.isfinite(target) and 1 <= target < len(self.mission)) or not math.isfinite(repeat):
+            return False
+        done = self._jumps_done.get(item.seq, 0)
+        if repeat >= 0 and done >= repeat:
+            return False
+        self._jumps_done[item.seq] = done + 1
+        return True
 
     def _do_command(self, item: NavItem) -> None:
         if item.command == C.MAV_CMD_DO_CHANGE_SPEED and item.param2 > 0:
@@ -487,8 +515,7 @@ class Autopilot:
             self.current_seq = 1
         item = self.mission[self.current_seq]
         if item.command not in NAV_COMMANDS:
-            self._do_command(item)
-            self._advance()
+            self._advance(from_current=True)
             return self._auto()
         point = self._item_point(item)
         if item.command == C.MAV_CMD_NAV_TAKEOFF:

@@ -131,3 +131,22 @@ def test_copter_holds_at_a_waypoint_for_its_hold_time():
             at_wp1 += 0.1
     assert 5.0 <= at_wp1 < 7.0
     assert [seq for kind, seq in ap.events if kind == "reached"] == [1, 2]
+
+
+def test_do_jump_repeats_a_leg():
+    ap = copter()
+    jump = NavItem(3, C.MAV_CMD_DO_JUMP, has_position=False, param1=1, param2=2)
+    ap.set_mission([wp(0, 0, 0, 0), wp(1, 30, 0, 30), wp(2, 0, 0, 30), jump, wp(4, 0, 30, 30)])
+    run(ap, 150)
+    reached = [seq for kind, seq in ap.events if kind == "reached"]
+    assert reached == [1, 2, 1, 2, 1, 2, 3, 4]
+    assert ap.mission_complete
+
+
+@pytest.mark.parametrize("jump_to", [1, 2])
+def test_a_jump_loop_without_nav_items_ends_the_mission(jump_to):
+    ap = copter()
+    ap.set_mission([wp(0, 0, 0, 0), NavItem(1, C.MAV_CMD_DO_JUMP, has_position=False, param1=jump_to, param2=-1),
+                    NavItem(2, C.MAV_CMD_DO_JUMP, has_position=False, param1=1, param2=-1)])
+    run(ap, 2)
+    assert ap.mission_complete
