@@ -121,6 +121,7 @@ class Autopilot:
         self._item_started_s = 0.0
         self._arrived_s: float | None = None
         self._jumps_done: dict[int, int] = {}  # DO_JUMP item seq -> jumps made
+        self.nav_target: tuple[float, float, float] | None = None  # the point steered for in the last step
         self.events: list[tuple[str, object]] = []  # ("reached", seq), ("text", message)
 
     # --- queries ---------------------------------------------------------------------
@@ -342,6 +343,7 @@ class Autopilot:
 
     def _setpoint(self) -> Setpoint:
         s = self.state
+        self.nav_target = None  # set by _fly_to / _circle when the mode steers for a point
         if self.taking_off_to_m is not None:
             if self.is_copter:
                 return Setpoint(s.heading_rad, 0.0, self.taking_off_to_m + 0.5)
@@ -373,6 +375,7 @@ class Autopilot:
 
     def _fly_to(self, point: tuple[float, float, float], stop: bool) -> Setpoint:
         """Straight at ``point``; a copter told to ``stop`` brakes so it arrives at rest."""
+        self.nav_target = point
         d = self._horizontal_distance(point)
         course = self._bearing_to(point) if d > 1e-3 else self.state.course_rad
         if not self.is_copter:
@@ -393,6 +396,7 @@ class Autopilot:
 
     def _circle(self, center: tuple[float, float, float], radius_m: float, clockwise: bool = True) -> Setpoint:
         """Plane loiter: a vector field whose limit cycle is the circle."""
+        self.nav_target = center
         radius = max(radius_m, 1.3 * self.min_turn_radius_m())
         dn, de = self.state.north_m - center[0], self.state.east_m - center[1]
         d = math.hypot(dn, de)

@@ -39,7 +39,7 @@ from companion.core import frames
 from companion.core.vehicle import VehicleState, level_flight_state
 from companion.protocol import (AdsbVehicle, Attitude, AutopilotVersion, CommandAck, CommandInt, CommandLong,
                                 ExtendedSysState, GlobalPositionInt, GpsRawInt, Heartbeat, HomePosition, Inbound,
-                                LocalPositionNed, MessageInterval, MissionAck, MissionClearAll, MissionCount,
+                                LocalPositionNed, MessageInterval, MissionAck, NavControllerOutput, PositionTargetGlobalInt, MissionClearAll, MissionCount,
                                 MissionCurrent, MissionItem, MissionItemInt, MissionItemReached, MissionRequest,
                                 MissionRequestInt, MissionRequestList, MissionSetCurrent, ParamRequestList,
                                 ParamRequestRead, ParamSet, ParamValue, RequestDataStream, SetMode,
@@ -170,7 +170,7 @@ class SimVehicle:
         defaults = {
             Heartbeat: 1.0, SysStatus: 1.0, SystemTime: 1.0, GpsRawInt: 0.5, GlobalPositionInt: 0.25,
             LocalPositionNed: 0.25, Attitude: 0.1, VfrHud: 0.25, HomePosition: 5.0, ExtendedSysState: 1.0,
-            MissionCurrent: 1.0, AdsbVehicle: adsb_s,
+            MissionCurrent: 1.0, NavControllerOutput: 1.0, PositionTargetGlobalInt: 1.0, AdsbVehicle: adsb_s,
         }
         return {message_id(cls): _Stream(s, s, 0.0) for cls, s in defaults.items()}
 
@@ -616,7 +616,7 @@ class SimVehicle:
 
     #: MAV_DATA_STREAM groups as ArduPilot fills them (of the messages simulated here).
     DATA_STREAMS = {
-        2: (SysStatus, MissionCurrent, GpsRawInt),  # EXTENDED_STATUS
+        2: (SysStatus, MissionCurrent, GpsRawInt, NavControllerOutput, PositionTargetGlobalInt),  # EXTENDED_STATUS
         6: (GlobalPositionInt, LocalPositionNed),  # POSITION
         10: (Attitude,),  # EXTRA1
         11: (VfrHud,),  # EXTRA2
@@ -745,7 +745,10 @@ class SimVehicle:
             GpsRawInt: self._gps_raw, GlobalPositionInt: self._global_position, LocalPositionNed: self._local_position,
             Attitude: self._attitude, VfrHud: self._vfr_hud, HomePosition: self._home_position,
             ExtendedSysState: self._extended_sys_state, MissionCurrent: self._mission_current,
+            NavControllerOutput: self._nav_controller_output,
         }.get(cls)
+        if cls is PositionTargetGlobalInt:
+            return self._position_target()
         if cls is AdsbVehicle:
             return self._adsb()
         return [make()] if make else []
@@ -806,6 +809,25 @@ class SimVehicle:
         lat, lon, alt = self.to_geodetic(*self.home)
         return HomePosition(lat, lon, alt, self.home[0], self.home[1], -self.home[2], (1.0, 0.0, 0.0, 0.0),
                             int(self.boot_s * 1e6))
+
+    def _nav_controller_output(self) -> NavControllerOutput:
+        ap, s = self.autopilot, self.autopilot.state
+        target = ap.nav_target if ap.flying else None
+        course_deg = math.degrees(s.course_rad) % 360.0
+        if target is None:
+            return NavControllerOutput(0.0, 0.0, course_deg, course_deg, 0.0, 0.0, 0.0, 0.0)
+        dn, de = target[0] - s.north_m, target[1] - s.east_m
+        bearing = math.degrees(math.atan2(de, dn)) % 360.0
+        return NavControllerOutput(0.0, 0.0, course_deg, bearing, math.hypot(dn, de), target[2] - s.alt_m, 0.0, 0.0)
+
+    def _position_target(self) -> list[PositionTargetGlobalInt]:
+        """What GUIDED is steering for, as ArduPilot reports it (nothing outside GUIDED)."""
+        ap = self.autopilot
+        if not ap.mode_is("GUIDED") or not ap.flying or ap.nav_target is None:
+            return []
+        lat, lon, alt = self.to_geodetic(*ap.nav_target)
+        mask = 0b110111111000  # a position target
+        return [PositionTargetGlobalInt(self.time_boot_ms, C.MAV_FRAME_GLOBAL_INT, mask, lat, lon, alt)]
 
     def _extended_sys_state(self) -> ExtendedSysState:
         ap = self.autopilot

@@ -172,6 +172,12 @@ FIELD_TABLE: dict[str, dict[str, tuple[str, Scale]]] = {
         "heading_deg": ("heading", DEG_I16), "throttle_pct": ("throttle", THROTTLE_U16),
         "alt_m": ("alt", NONE), "climb_m_s": ("climb", NONE),
     },
+    "NAV_CONTROLLER_OUTPUT": {
+        "nav_roll_deg": ("nav_roll", NONE), "nav_pitch_deg": ("nav_pitch", NONE),
+        "nav_bearing_deg": ("nav_bearing", DEG_I16), "target_bearing_deg": ("target_bearing", DEG_I16),
+        "wp_distance_m": ("wp_dist", Scale("m u16", limits=(0, 65535))), "alt_error_m": ("alt_error", NONE),
+        "airspeed_error_m_s": ("aspd_error", NONE), "crosstrack_error_m": ("xtrack_error", NONE),
+    },
     "HOME_POSITION": {
         "lat_deg": ("latitude", DEG_E7), "lon_deg": ("longitude", DEG_E7), "alt_m": ("altitude", MM),
         "north_m": ("x", NONE), "east_m": ("y", NONE), "down_m": ("z", NONE), "q": ("q", ARRAY),

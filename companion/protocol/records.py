@@ -152,6 +152,19 @@ class HomePosition:
     time_usec: int = 0
 
 
+@message("NAV_CONTROLLER_OUTPUT")
+@dataclass(frozen=True, slots=True)
+class NavControllerOutput:
+    nav_roll_deg: float = 0.0
+    nav_pitch_deg: float = 0.0
+    nav_bearing_deg: float = 0.0
+    target_bearing_deg: float = 0.0  # to the current target point
+    wp_distance_m: float = 0.0
+    alt_error_m: float = 0.0
+    airspeed_error_m_s: float = 0.0
+    crosstrack_error_m: float = 0.0
+
+
 @message("EXTENDED_SYS_STATE")
 @dataclass(frozen=True, slots=True)
 class ExtendedSysState:

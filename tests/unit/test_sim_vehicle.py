@@ -482,3 +482,21 @@ def test_copter_yaw_rate_target_spins_in_place():
     link.run(2.0)
     turned = (link.vehicle.autopilot.state.heading_rad - before + math.pi) % (2 * math.pi) - math.pi
     assert math.degrees(turned) == pytest.approx(60.0, abs=3.1)  # 30 deg/s for 2 s (one step either way)
+
+
+def test_nav_controller_output_and_position_target_report_the_guided_point():
+    from companion.protocol import NavControllerOutput, PositionTargetGlobalInt
+    link = make(start_now=True)
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    lat, lon, _ = link.vehicle.to_geodetic(0.0, 400.0, 0.0)
+    link.send(SetPositionTargetGlobalInt(0, 1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, IGNORE_ALL_BUT_POSITION,
+                                         lat, lon, 50.0))
+    records = link.run(3.0)
+    nav = link.latest(NavControllerOutput, records)
+    s = link.vehicle.autopilot.state
+    assert nav.wp_distance_m == round(math.hypot(s.north_m, 400.0 - s.east_m))
+    assert nav.target_bearing_deg == pytest.approx(round(math.degrees(math.atan2(400.0 - s.east_m, -s.north_m))))
+    target = link.latest(PositionTargetGlobalInt, records)
+    assert (target.lat_deg, target.lon_deg) == pytest.approx((lat, lon), abs=1e-7)
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["AUTO"])
+    assert not any(isinstance(r, PositionTargetGlobalInt) for r in link.run(3.0)[5:])
