@@ -22,17 +22,19 @@ import time
 from pathlib import Path
 
 from sim_bridge.links import Link, TcpClientLink, TcpServerLink, UdpLink, open_link
-from sim_bridge.vehicle import Outbound, SimVehicle, trace_header
+from companion.traces import trace_header
+from sim_bridge.vehicle import Outbound, SimVehicle
 
 
 class TraceWriter:
-    """Ground truth as CSV: ``t_s,own_north_m,own_east_m,own_alt_m,int0_north_m,...``."""
+    """Ground truth as CSV in the core's trace format (:mod:`companion.traces`), written as it comes:
+    ``t_s,own_north_m,own_east_m,own_alt_m,int0_north_m,...``, three decimals."""
 
     def __init__(self, path: Path, n_intruders: int):
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self.file = path.open("w", newline="")
-        self.file.write(trace_header(n_intruders) + "\n")
+        self.file.write(",".join(trace_header(n_intruders)) + "\n")
 
     def write(self, rows) -> None:
         for row in rows:

@@ -878,10 +878,3 @@ class SimVehicle:
         """The current ground-truth row (as in the trace)."""
         s = self.autopilot.state
         return np.array([self.t_s, s.north_m, s.east_m, s.alt_m, *self.traffic.truth(self.t_s).reshape(-1)])
-
-
-def trace_header(n_intruders: int) -> str:
-    cols = ["t_s", "own_north_m", "own_east_m", "own_alt_m"]
-    for i in range(n_intruders):
-        cols += [f"int{i}_north_m", f"int{i}_east_m", f"int{i}_alt_m"]
-    return ",".join(cols)
