@@ -65,6 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="probability that an ADS-B report is lost")
     p.add_argument("--adsb-latency", type=_non_negative, default=0.0, metavar="S",
                    help="age of the state an ADS-B report carries (s)")
+    p.add_argument("--adsb-ownship", action="store_true",
+                   help="also send the ownship's own ADS-B Out as ADSB_VEHICLE (needs ownship.icao in the scenario)")
     p.add_argument("--quiet", action="store_true", help="no start-up line")
     p.add_argument("--verbose", action="store_true", help="print every message received (but heartbeats) to stderr")
     return p
@@ -87,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     sensor = SensorModel(args.adsb_position_sigma, args.adsb_velocity_sigma, args.adsb_dropout, args.adsb_latency)
     options = SimOptions(start_now=args.start_now, start_grounded=args.start_grounded, adsb_rate_hz=args.adsb_rate,
-                         sensor=sensor, seed=args.seed)
+                         sensor=sensor, seed=args.seed, adsb_ownship=args.adsb_ownship)
     vehicle = SimVehicle(scenario, options)
     links = []
     try:

@@ -66,11 +66,13 @@ class ParamTable:
         return True
 
 
-def default_params(vehicle: str, speed_m_s: float, max_accel_m_s2: float, adsb_rate_hz: float) -> ParamTable:
+def default_params(vehicle: str, speed_m_s: float, max_accel_m_s2: float, adsb_rate_hz: float,
+                   own_icao: int = 0) -> ParamTable:
     """The parameters a scenario's vehicle starts with."""
     i8, i32 = C.MAV_PARAM_TYPE_INT8, C.MAV_PARAM_TYPE_INT32
     common = [
         Param("SYSID_THISMAV", 1, i32, 1, 255, read_only=True, doc="this vehicle's MAVLink system id"),
+        Param("ADSB_ICAO_ID", own_icao, i32, read_only=True, doc="the ownship's ICAO address (0: none)"),
         Param("SIM_START", 0, i8, 0, 1, doc="0 while held at t = 0; set 1 to start the scenario clock"),
         Param("SIM_ADSB_RATE", adsb_rate_hz, minimum=0.1, maximum=50.0, doc="ADSB_VEHICLE rate per intruder (Hz)"),
     ]

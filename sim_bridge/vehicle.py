@@ -83,6 +83,7 @@ class SimOptions:
     epoch_unix_s: float | None = None  # SYSTEM_TIME's clock at boot; None: the wall clock
     emitter_type: int = C.ADSB_EMITTER_TYPE_LIGHT
     squawk: int = 1200
+    adsb_ownship: bool = False  # also report the ownship's own ADS-B Out (needs ownship.icao)
 
 
 @dataclass
@@ -114,7 +115,8 @@ class SimVehicle:
         self.trace_dt_s = scenario.simulation.dt_s
         self.steps_per_trace = k
         self.step_s = scenario.simulation.dt_s / k
-        self.params = default_params(own.vehicle, own.speed_m_s, own.max_accel_m_s2, options.adsb_rate_hz)
+        self.params = default_params(own.vehicle, own.speed_m_s, own.max_accel_m_s2, options.adsb_rate_hz,
+                                     int(own.icao, 16) if own.icao else 0)
         self.home = (own.north_m, own.east_m, 0.0)
         limits = self._limits()
         if options.start_grounded:
@@ -872,6 +874,14 @@ class SimVehicle:
             out.append(AdsbVehicle(int(r.intruder.icao, 16), lat, lon, C.ADSB_ALTITUDE_TYPE_GEOMETRIC, alt, heading,
                                    r.ground_speed_m_s, r.velocity_up_m_s, callsign, self.options.emitter_type,
                                    round(r.tslc_s), flags, self.options.squawk))
+        own_icao = int(self.params.value("ADSB_ICAO_ID"))
+        if self.options.adsb_ownship and own_icao:
+            s, lat, lon, alt = self._position()
+            flags = (C.ADSB_FLAGS_VALID_COORDS | C.ADSB_FLAGS_VALID_ALTITUDE | C.ADSB_FLAGS_VALID_VELOCITY
+                     | C.ADSB_FLAGS_VALID_HEADING | C.ADSB_FLAGS_VERTICAL_VELOCITY_VALID | C.ADSB_FLAGS_VALID_SQUAWK)
+            out.append(AdsbVehicle(own_icao, lat, lon, C.ADSB_ALTITUDE_TYPE_GEOMETRIC, alt,
+                                   math.degrees(s.course_rad) % 360.0, s.ground_speed_m_s, s.velocity_up_m_s, "",
+                                   C.ADSB_EMITTER_TYPE_UAV, 0, flags, self.options.squawk))
         return out
 
     def truth(self) -> np.ndarray:

@@ -500,3 +500,17 @@ def test_nav_controller_output_and_position_target_report_the_guided_point():
     assert (target.lat_deg, target.lon_deg) == pytest.approx((lat, lon), abs=1e-7)
     link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["AUTO"])
     assert not any(isinstance(r, PositionTargetGlobalInt) for r in link.run(3.0)[5:])
+
+
+def test_ownship_icao_parameter_and_optional_own_adsb_report():
+    import dataclasses
+    scenario = load_scenario(COPTER)
+    scenario = dataclasses.replace(scenario, ownship=dataclasses.replace(scenario.ownship, icao="C0FFEE"))
+    plain = Link(SimVehicle(scenario, SimOptions(start_now=True, epoch_unix_s=0.0)))
+    value, = plain.send(ParamSet(1, 1, "ADSB_ICAO_ID", 5.0))
+    assert value.param_value == 0xC0FFEE  # read-only
+    assert 0xC0FFEE not in {r.icao_address for r in plain.run(2.0) if isinstance(r, AdsbVehicle)}
+    own = Link(SimVehicle(scenario, SimOptions(start_now=True, epoch_unix_s=0.0, adsb_ownship=True)))
+    reports = [r for r in own.run(2.0) if isinstance(r, AdsbVehicle) and r.icao_address == 0xC0FFEE]
+    assert reports and reports[-1].emitter_type == C.ADSB_EMITTER_TYPE_UAV
+    assert reports[-1].horizontal_velocity_m_s == pytest.approx(10.0)
