@@ -55,7 +55,7 @@ from companion.core import frames
 from companion.core.resolvers import OwnshipKinematics, RouteTarget
 from companion.core.route import Routes
 from companion.daemon import wire
-from companion.daemon.traffic import TrafficSnapshot
+from companion.daemon.traffic import TrafficSnapshot, within_reach
 from companion.protocol import CommandInt, CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt, StatusText
 from companion.protocol import constants as C
 
@@ -277,6 +277,11 @@ class Guidance:
 
     # --- decisions ---------------------------------------------------------------------
 
+    @property
+    def threat(self) -> tuple | None:
+        """The track being avoided (AVOID only)."""
+        return self._threat if self.phase == Phase.AVOID else None
+
     def ready(self) -> bool:
         return bool(self.mission) and self.current_seq is not None and self.mode is not None
 
@@ -294,6 +299,8 @@ class Guidance:
         own = OwnshipKinematics(fix.position_ne_m, fix.alt_m,
                                 np.array([fix.velocity_north_m_s, fix.velocity_east_m_s]), fix.climb_m_s,
                                 fix.course_rad, cfg.speed_m_s, cfg.turn_rate_rad_s)
+        snapshot = within_reach(snapshot, fix.position_ne_m, fix.alt_m, cfg.speed_m_s, self.resolver.params)
+        self._last_snapshot = snapshot
         decision, self.resolver_state = self.resolver.decide(own, snapshot.traffic, route, self.resolver_state)
         self.last_decision = decision
         threat = snapshot.keys[decision.threat_index] if 0 <= decision.threat_index < len(snapshot.keys) else None
@@ -398,7 +405,7 @@ class Guidance:
     def _command(self, now: float, heading_rad: float, force: bool = False) -> list:
         cfg = self.config
         since = now - self._last_command_s
-        if since < cfg.min_command_interval_s:
+        if since < cfg.min_command_interval_s and not force:  # forced: new threat information (its report rate)
             return []
         changed = (self._last_command_heading is None
                    or abs(_wrap(heading_rad - self._last_command_heading)) > math.radians(cfg.heading_deadband_deg))

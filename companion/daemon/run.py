@@ -66,6 +66,7 @@ class Daemon:
         self.log = DecisionLog(self.decisions_path)
         self.stop = False
         self.latency_s: list[float] = []
+        self.max_turn_s = 0.0
 
     def say(self, text: str) -> None:
         if not self.quiet:
@@ -97,6 +98,9 @@ class Daemon:
                     if arrived:
                         self.latency_s.append(time.monotonic() - wall)
                 self._log_events(wall)
+                turn = time.monotonic() - wall
+                if turn > self.max_turn_s:
+                    self.max_turn_s = turn
                 if session.fatal:
                     self.say(f"error: {session.fatal}")
                     status = 3
@@ -132,6 +136,12 @@ class Daemon:
     def _finish(self) -> None:
         summary = self.session.summary()
         summary["link"] = self.link.decode_stats | {"sent": self.link.sent, "send_errors": self.link.send_errors}
+        summary["max_turn_ms"] = round(1e3 * self.max_turn_s, 3)
+        if self.latency_s:
+            lat = sorted(self.latency_s)
+            summary["turn_ms"] = {"n": len(lat), "p50": round(1e3 * lat[len(lat) // 2], 3),
+                                  "p99": round(1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))], 3),
+                                  "max": round(1e3 * lat[-1], 3)}
         self._log_events(time.monotonic())
         self.log.write({"event": "summary", "wall_s": round(time.time(), 3), **summary})
         self.log.close()

@@ -50,6 +50,9 @@ GLOBAL_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT})
 RELATIVE_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL_RELATIVE_ALT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                  C.MAV_FRAME_GLOBAL_TERRAIN_ALT, C.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
 AVOIDANCE_PARAMS = ("AVD_ENABLE", "AVD_F_ACTION")
+#: Decisions are at most this far apart in autopilot time (20 Hz), unless a report of the threat
+#: being avoided arrives (decided at once): a flood of traffic cannot make the daemon decide per message.
+MIN_DECISION_INTERVAL_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -119,6 +122,7 @@ class Session:
         self._dirty = False
         self._triggers: set = set()
         self._fix_new = False
+        self._last_decision_s = -math.inf
         self._pending_out: list = []
 
     # --- clocks ------------------------------------------------------------------------
@@ -155,6 +159,7 @@ class Session:
             self.counters["own_echo"] += 1
             return []
         if isinstance(rec, AdsbVehicle):
+            self.counters["adsb"] += 1
             if self.traffic is not None and self._boot_s is not None:
                 if self.traffic.ingest_adsb(rec, self.autopilot_time_s(wall_s)):
                     self._dirty = True
@@ -378,6 +383,7 @@ class Session:
         self.counters["autopilot_reboots"] += 1
         self._event(wall_s, "autopilot_rebooted", boot_s=boot_s)
         self._boot_s = None
+        self._last_decision_s = -math.inf
         if self.traffic is not None:
             self.traffic.clear()
         if self.guidance is not None:
@@ -444,6 +450,11 @@ class Session:
         now = self.autopilot_time_s(wall_s)
         if now is None:
             return []
+        threat = self.guidance.threat
+        forced = threat is not None and threat in self._triggers
+        if not forced and now - self._last_decision_s < MIN_DECISION_INTERVAL_S:
+            return []  # stays dirty: decided at a later turn
+        self._last_decision_s = now
         self._dirty = False
         triggers, self._triggers = frozenset(self._triggers), set()
         fix = self.fix

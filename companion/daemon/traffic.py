@@ -117,6 +117,9 @@ class TrafficTable:
         self._own_lat_deg: float | None = None
         self._own_lon_deg: float | None = None
         self._cos_lat = math.cos(origin.lat_rad)
+        self._farthest: Track | None = None
+        self._farthest_d2 = 0.0
+        self._last_expiry_s = -math.inf
 
     # --- input -------------------------------------------------------------------------
 
@@ -124,6 +127,7 @@ class TrafficTable:
         """Where we are, for "farthest first" when the table is full."""
         self._own_lat_deg, self._own_lon_deg = lat_deg, lon_deg
         self._cos_lat = math.cos(math.radians(lat_deg))
+        self._farthest = None
 
     def ingest_adsb(self, rec: AdsbVehicle, now_s: float) -> bool:
         """Take one ADSB_VEHICLE report; False (and a counted reason) when it is dropped."""
@@ -198,18 +202,27 @@ class TrafficTable:
             old.velocity_north_m_s, old.velocity_east_m_s, old.climb_m_s = vn, ve, climb
             old.observed_s, old.received_s = observed, now_s
             old.reports += 1
+            if old is self._farthest:
+                self._farthest = None
             if callsign:
                 old.callsign = callsign
             self.accepted += 1
             return True
         track = Track(key, lat, lon, alt, vn, ve, climb, observed, now_s, callsign)
-        if len(self.tracks) >= self.max_tracks:
+        if len(self.tracks) >= self.max_tracks and now_s - self._last_expiry_s > 0.5:
+            self._last_expiry_s = now_s
             self.expire(now_s)
         if len(self.tracks) >= self.max_tracks:
-            farthest = max(self.tracks.values(), key=self._distance2)
-            if self._distance2(track) >= self._distance2(farthest):
+            # The farthest track is cached until the table or the ownship changes, so that a flood of
+            # new far-away intruders costs O(1) each.
+            farthest = self._farthest
+            if farthest is None or farthest.key not in self.tracks:
+                farthest = self._farthest = max(self.tracks.values(), key=self._distance2)
+                self._farthest_d2 = self._distance2(farthest)
+            if self._distance2(track) >= self._farthest_d2:
                 return self._drop("table_full")
             del self.tracks[farthest.key]
+            self._farthest = None
             self.dropped["evicted_farther"] += 1
         self.tracks[key] = track
         self.accepted += 1
@@ -230,6 +243,8 @@ class TrafficTable:
         gone = [k for k, t in self.tracks.items() if t.observed_s < limit]
         for k in gone:
             del self.tracks[k]
+        if gone:
+            self._farthest = None
         self.expired += len(gone)
         return len(gone)
 
@@ -260,3 +275,31 @@ class TrafficTable:
     def counters(self) -> dict:
         return {"tracks": len(self.tracks), "accepted": self.accepted, "expired": self.expired,
                 "dropped": dict(self.dropped)}
+
+
+def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: float, speed_m_s: float,
+                 params) -> TrafficSnapshot:
+    """The tracks the resolver can be affected by, in the same order: within detection range and the
+    vertical band (as :func:`companion.core.resolvers.base.in_detection_range`), and able to come
+    within ``r1_m + margin_m`` of anywhere the ownship can be within ``lookahead_s`` (its speed times
+    the look-ahead, whatever its heading). A track outside all of that cannot shape a decision;
+    leaving it out keeps the resolver's cost independent of far-away traffic."""
+    tr = snapshot.traffic
+    if len(snapshot.keys) == 0:
+        return snapshot
+    rel = tr.position_ne_m - own_ne_m[None, :]
+    d2 = np.einsum("nk,nk->n", rel, rel)
+    keep = (d2 <= params.detection_range_m ** 2) & (np.abs(tr.alt_m - own_alt_m) <= params.vertical_separation_m)
+    v = tr.velocity_ne_m_s
+    vv = np.einsum("nk,nk->n", v, v)
+    t = np.clip(-np.einsum("nk,nk->n", rel, v) / np.where(vv > 1e-9, vv, 1.0), 0.0, params.lookahead_s)
+    closest = np.hypot(*(rel + v * t[:, None]).T)
+    keep &= closest <= speed_m_s * params.lookahead_s + params.r1_m + params.margin_m
+    if keep.all():
+        return snapshot
+    idx = np.flatnonzero(keep)
+    from companion.core.resolvers import Traffic as _Traffic
+
+    sub = _Traffic(tr.position_ne_m[idx], tr.alt_m[idx], tr.velocity_ne_m_s[idx], tr.climb_m_s[idx])
+    return TrafficSnapshot(snapshot.t_s, sub, tuple(snapshot.keys[i] for i in idx),
+                           tuple(snapshot.labels[i] for i in idx), snapshot.age_s[idx])

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from companion.core import frames
-from companion.core.resolvers import Decision, Traffic
+from companion.core.resolvers import Decision, ResolverParams, Traffic
 from companion.daemon.guidance import (VELOCITY_YAW_MASK, Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem)
 from companion.daemon.traffic import TrafficSnapshot
 from companion.daemon.wire import Collision
@@ -22,6 +22,7 @@ class ScriptedResolver:
     """Says what the test wants: ``avoiding`` with ``heading_rad``, threat in slot 0."""
 
     name = "scripted"
+    params = ResolverParams()
 
     def __init__(self):
         self.avoiding, self.heading_rad = False, 0.0

@@ -140,3 +140,17 @@ def test_global_position_from_another_system_is_cooperative_traffic():
 def test_empty_table_gives_empty_traffic():
     snap = TrafficTable(ORIGIN).snapshot(0.0)
     assert snap.traffic.position_ne_m.shape == (0, 2) and snap.traffic.alt_m.shape == (0,)
+
+
+def test_within_reach_keeps_what_can_matter_in_the_lookahead():
+    from companion.core.resolvers import ResolverParams
+    from companion.daemon.traffic import within_reach
+
+    table = TrafficTable(ORIGIN)
+    table.ingest_adsb(report(icao=1, north_m=1000, east_m=0, heading_deg=180, speed_m_s=20), 0.0)  # head-on
+    table.ingest_adsb(report(icao=2, north_m=1900, east_m=0, heading_deg=0, speed_m_s=20), 0.0)  # flying away
+    table.ingest_adsb(report(icao=3, north_m=500, east_m=0, alt_m=400.0), 0.0)  # far above
+    table.ingest_adsb(report(icao=4, north_m=-3000, east_m=0, heading_deg=0, speed_m_s=60), 0.0)  # beyond range
+    snap = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams())
+    assert snap.labels == ("000001",)
+    assert snap.traffic.position_ne_m.shape == (1, 2) and snap.age_s.shape == (1,)
