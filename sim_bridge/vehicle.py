@@ -669,8 +669,8 @@ class SimVehicle:
                 break
             self.boot_s = self._next_step_boot_s
             self._step()
+            out.extend(self._events())  # what happened in the step comes before the state after it
             out.extend(self._due_streams())
-            out.extend(self._events())
             self._next_step_boot_s = self.boot_s + self.step_s
         return out
 
