@@ -367,5 +367,7 @@ class Link:
 
 
 def open_link(connect: str, system_id: int = 1, component_id: int = 191, tlog_path: Path | None = None) -> Link:
-    endpoint = parse_connection(connect)
-    return Link(endpoint, system_id, component_id, Tlog(tlog_path) if tlog_path else None)
+    link = Link(parse_connection(connect), system_id, component_id)
+    if tlog_path is not None:  # only once the link is open: a bad connection leaves no empty log behind
+        link.tlog = Tlog(tlog_path)
+    return link

@@ -147,7 +147,7 @@ class Session:
         """React to one message; never raises on what it is sent."""
         try:
             return self._handle(inbound, wall_s)
-        except (ValueError, TypeError, OverflowError, ZeroDivisionError, KeyError, IndexError) as exc:
+        except Exception as exc:  # noqa: BLE001 - nothing a peer sends may stop the daemon; counted by kind
             self.counters["handler_errors"] += 1
             self.counters[f"handler_error:{type(exc).__name__}"] += 1
             return []
