@@ -10,6 +10,7 @@ import csv
 import math
 import os
 import re
+import select
 import socket
 import subprocess
 import sys
@@ -37,12 +38,13 @@ class SimProcess:
         cmd = [sys.executable, "-m", "sim_bridge.cli", str(scenario), *args]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        self.banner = self.proc.stdout.readline()  # printed once the sockets are open
+        self.stderr = ""
+        ready, _, _ = select.select([self.proc.stdout], [], [], timeout_s)
+        self.banner = self.proc.stdout.readline() if ready else ""  # printed once the sockets are open
         if not self.banner:
             self.stop()
-            raise RuntimeError(f"sim-bridge did not start: {self.stderr}")
+            raise RuntimeError(f"sim-bridge did not start within {timeout_s} s: {self.stderr}")
         self.ports = [int(p) for p in re.findall(r"(?:local port |tcpin:[\d.]+:)(\d+)", self.banner)]
-        self.stderr = ""
 
     def stop(self) -> str:
         if self.proc.stdout.closed:
