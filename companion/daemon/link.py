@@ -155,6 +155,7 @@ class Link:
         self.listener: socket.socket | None = None
         self.fd: int | None = None
         self._codecs: dict = {}
+        self._past_stats = {"received": 0, "malformed": 0, "unknown": 0}
         self._addr_by_system: dict[int, tuple] = {}
         self.target_system: int | None = None
         self.remote: tuple | None = None
@@ -200,7 +201,7 @@ class Link:
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         sock.setblocking(False)
         self.sock = sock
-        self._codecs.clear()
+        self._forget_codecs()
 
     def _open_serial(self) -> None:
         ep = self.endpoint
@@ -271,7 +272,7 @@ class Link:
                 codec = self._codecs.get(addr)
                 if codec is None:
                     if len(self._codecs) > 64:
-                        self._codecs.clear()
+                        self._forget_codecs()
                     codec = self._codecs[addr] = MavlinkCodec(self.encoder.system_id, self.encoder.component_id)
                 records = codec.feed(data, datagram=True)
                 if self.tlog is not None:
@@ -285,9 +286,11 @@ class Link:
                 sock, _ = self.listener.accept()
                 sock.setblocking(False)
                 self.sock = sock
-                self._codecs.clear()
+                self._forget_codecs()
             except (BlockingIOError, OSError):
                 return out
+        if self.sock is None and self.fd is None:
+            return out  # TCP not (re)connected yet
         chunks = []
         for _ in range(64):
             try:
@@ -318,13 +321,19 @@ class Link:
         if self.sock is not None:
             self.sock.close()
         self.sock = None
+        self._forget_codecs()
+
+    def _forget_codecs(self) -> None:
+        for codec in self._codecs.values():
+            for name in ("received", "malformed", "unknown"):
+                self._past_stats[name] += getattr(codec.stats, name)
         self._codecs.clear()
 
     @property
     def decode_stats(self) -> dict:
         codecs = list(self._codecs.values())
-        return {"received": sum(c.stats.received for c in codecs), "malformed": sum(c.stats.malformed for c in codecs),
-                "unknown": sum(c.stats.unknown for c in codecs)}
+        return {name: self._past_stats[name] + sum(getattr(c.stats, name) for c in codecs)
+                for name in ("received", "malformed", "unknown")}
 
     # --- sending -----------------------------------------------------------------------
 

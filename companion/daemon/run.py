@@ -67,6 +67,7 @@ class Daemon:
         self.stop = False
         self.latency_s: list[float] = []
         self.max_turn_s = 0.0
+        self.turn_errors = 0
 
     def say(self, text: str) -> None:
         if not self.quiet:
@@ -83,24 +84,14 @@ class Daemon:
         status = 0
         try:
             while not self.stop:
-                link.wait(TICK_S)
                 wall = time.monotonic()
-                out: list = []
-                arrived = link.receive(time.time())
-                for inbound in arrived:
-                    out += session.handle(inbound, wall)
-                if session.target is not None and link.target_system != session.target[0]:
-                    link.set_target(session.target[0])
-                out += session.tick(wall)
-                out += session.decide(wall)
-                if out:
-                    link.send(out, time.time())
-                    if arrived:
-                        self.latency_s.append(time.monotonic() - wall)
-                self._log_events(wall)
-                turn = time.monotonic() - wall
-                if turn > self.max_turn_s:
-                    self.max_turn_s = turn
+                try:
+                    self._turn(wall)
+                except Exception as exc:  # noqa: BLE001 - one bad turn must not end the daemon
+                    self.turn_errors += 1
+                    if self.turn_errors <= 5:
+                        self.say(f"error in a loop turn (continuing): {exc!r}")
+                    time.sleep(TICK_S)
                 if session.fatal:
                     self.say(f"error: {session.fatal}")
                     status = 3
@@ -112,6 +103,27 @@ class Daemon:
                 signal.signal(s, handler)
             self._finish()
         return status
+
+    def _turn(self, wall: float) -> None:
+        session, link = self.session, self.link
+        link.wait(TICK_S)
+        wall = time.monotonic()
+        out: list = []
+        arrived = link.receive(time.time())
+        for inbound in arrived:
+            out += session.handle(inbound, wall)
+        if session.target is not None and link.target_system != session.target[0]:
+            link.set_target(session.target[0])
+        out += session.tick(wall)
+        out += session.decide(wall)
+        if out:
+            link.send(out, time.time())
+            if arrived:
+                self.latency_s.append(time.monotonic() - wall)
+        self._log_events(wall)
+        turn = time.monotonic() - wall  # the work of this turn, not its wait
+        if turn > self.max_turn_s:
+            self.max_turn_s = turn
 
     def _on_signal(self, *_):
         self.stop = True
@@ -137,6 +149,7 @@ class Daemon:
         summary = self.session.summary()
         summary["link"] = self.link.decode_stats | {"sent": self.link.sent, "send_errors": self.link.send_errors}
         summary["max_turn_ms"] = round(1e3 * self.max_turn_s, 3)
+        summary["turn_errors"] = self.turn_errors
         if self.latency_s:
             lat = sorted(self.latency_s)
             summary["turn_ms"] = {"n": len(lat), "p50": round(1e3 * lat[len(lat) // 2], 3),
