@@ -514,3 +514,18 @@ def test_ownship_icao_parameter_and_optional_own_adsb_report():
     reports = [r for r in own.run(2.0) if isinstance(r, AdsbVehicle) and r.icao_address == 0xC0FFEE]
     assert reports and reports[-1].emitter_type == C.ADSB_EMITTER_TYPE_UAV
     assert reports[-1].horizontal_velocity_m_s == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("path", [COPTER, PLANE])
+def test_grounded_start_arm_and_mission_start_flies_the_route(path):
+    link = make(path, start_grounded=True)
+    assert len(link.vehicle.mission.items) == 2 + len(load_scenario(path).ownship.waypoints)  # home, takeoff, route
+    link.run(3.0)
+    assert link.vehicle.autopilot.state.alt_m == 0.0 and link.vehicle.t_s > 0  # the clock runs on the ground
+    link.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    ack, *_ = link.command(C.MAV_CMD_MISSION_START)
+    assert ack.result == C.MAV_RESULT_ACCEPTED
+    records = link.run(200.0)
+    reached = [r.seq for r in records if isinstance(r, MissionItemReached)]
+    assert reached[:2] == [1, 2]  # the takeoff, then the first waypoint
+    assert link.vehicle.autopilot.flying
