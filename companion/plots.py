@@ -82,28 +82,24 @@ def plot_evaluation(summaries: dict[str, dict], outcomes: dict[str, list], path:
         ax.set_ylabel(f"{metric.replace('_rate', '').upper()} [% of encounters]")
         ax.grid(True, axis="y", alpha=0.3)
         ax.legend()
-    ax = axes[1, 0]
-    for name in resolvers:
-        seps = np.sort([o.min_separation_m for o in outcomes[name] if o.min_separation_m is not None])
-        if len(seps):
-            ax.plot(seps, np.arange(1, len(seps) + 1) / len(seps), label=name)
-    ax.set_xscale("symlog", linthresh=10)
-    ax.set_xlabel("minimum horizontal separation to co-altitude traffic [m]")
-    ax.set_ylabel("fraction of encounters")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    ax = axes[1, 1]
-    for name in resolvers:
-        extra = np.sort([100 * o.extra_path for o in outcomes[name]])
-        if len(extra):
-            ax.plot(extra, np.arange(1, len(extra) + 1) / len(extra), label=name)
-    ax.set_xscale("symlog", linthresh=1)
-    ax.set_xlabel("extra path flown [% of route]")
-    ax.set_ylabel("fraction of encounters")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
+    _cdf(axes[1, 0], {n: [o.min_separation_m for o in outcomes[n] if o.min_separation_m is not None]
+                      for n in resolvers}, "minimum horizontal separation to co-altitude traffic [m]", 10)
+    _cdf(axes[1, 1], {n: [100 * o.extra_path for o in outcomes[n]] for n in resolvers},
+         "extra path flown [% of route]", 1)
     fig.suptitle(f"{sum(len(v) for v in outcomes.values()) // max(len(resolvers), 1)} encounters")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def _cdf(ax, values: dict[str, list], xlabel: str, linthresh: float) -> None:
+    """Empirical distribution functions, one line per resolver."""
+    for name, v in values.items():
+        if v:
+            ax.plot(np.sort(v), np.arange(1, len(v) + 1) / len(v), label=name)
+    ax.set_xscale("symlog", linthresh=linthresh)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("fraction of encounters")
+    ax.grid(True, alpha=0.3)
+    ax.legend()

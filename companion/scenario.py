@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
+from companion.core.resolvers.base import ResolverParams
 from companion.core.vehicle import CopterModel, PlaneModel, VehicleModel
 
 RESOLVER_MODES = ("cone", "paper", "none")
@@ -128,6 +129,12 @@ class Scenario:
     def route_length_m(self) -> float:
         points = [(self.ownship.north_m, self.ownship.east_m)] + [(w.north_m, w.east_m) for w in self.ownship.waypoints]
         return sum(math.dist(p, q) for p, q in zip(points, points[1:]))
+
+    def resolver_params(self) -> ResolverParams:
+        """The zone and resolver settings as the core's resolvers take them."""
+        z, r = self.zone, self.resolver
+        return ResolverParams(z.r1_m, z.r2_m, z.margin_m, r.detection_range_m, r.lookahead_s,
+                              r.vertical_separation_m, r.unsafe_check)
 
     def time_limit_s(self) -> float:
         if self.simulation.time_limit_s is not None:
@@ -302,16 +309,20 @@ def scenario_from_dict(data: Any, source: str, default_id: str = "scenario") -> 
     return Scenario(top["id"] or default_id, origin, ownship, tuple(intruders), zone, resolver, simulation)
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read one TOML scenario; its id is the file's stem unless it names one."""
+def read_toml(path: str | Path) -> dict:
+    """A TOML file's contents; an unreadable or malformed file is a :class:`ScenarioError`."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except OSError as exc:
         raise ScenarioError(str(path), "<file>", exc.strerror or str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(str(path), "<toml>", str(exc)) from None
-    return scenario_from_dict(data, str(path), default_id=path.stem)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read one TOML scenario; its id is the file's stem unless it names one."""
+    return scenario_from_dict(read_toml(path), str(path), default_id=Path(path).stem)
 
 
 def iter_encounters(path: str | Path) -> Iterator[Scenario]:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.core.resolvers import OwnshipKinematics, ResolverParams, RouteTarget, Traffic, make_resolver
+from companion.core.resolvers import OwnshipKinematics, RouteTarget, Traffic, make_resolver
 from companion.core.route import Routes
 from companion.core.vehicle import Setpoint, VehicleLimits, VehicleState, level_flight_state, step_arrays
 
@@ -43,12 +43,6 @@ class Trace:
     dt_s: float
 
 
-def resolver_params(scenario) -> ResolverParams:
-    z, r = scenario.zone, scenario.resolver
-    return ResolverParams(z.r1_m, z.r2_m, z.margin_m, r.detection_range_m, r.lookahead_s,
-                          r.vertical_separation_m, r.unsafe_check)
-
-
 def simulate(scenario, resolver_name: str | None = None) -> Trace:
     """Fly one scenario (a :class:`companion.scenario.Scenario`) with the named resolver."""
     return simulate_batch([scenario], resolver_name)[0]
@@ -63,7 +57,7 @@ def simulate_batch(scenarios, resolver_name: str | None = None, route_lookahead_
     groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(scenarios):
         name = resolver_name or s.resolver.mode
-        groups.setdefault((name, resolver_params(s), s.simulation.dt_s), []).append(i)
+        groups.setdefault((name, s.resolver_params(), s.simulation.dt_s), []).append(i)
     traces: list[Trace | None] = [None] * len(scenarios)
     for (name, params, dt), members in groups.items():
         resolver = make_resolver(name, params, **resolver_options)

@@ -140,20 +140,20 @@ class ConeResolver(BatchResolver):
         vn = np.concatenate([chord_speed * np.cos(chord), speed * np.cos(headings_rad)[:, None, :]], axis=1)
         ve = np.concatenate([chord_speed * np.sin(chord), speed * np.sin(headings_rad)[:, None, :]], axis=1)
         vn, ve = vn[:, None], ve[:, None]  # (E, 1, S, H)
-        rel_vn = vn - traffic.velocity_ne_m_s[..., 0, None, None]  # (E, N, S, H)
-        rel_ve = ve - traffic.velocity_ne_m_s[..., 1, None, None]
         piece_s = piece_s[:, None]  # (E, 1, 1, H)
-        # Where each segment starts, relative to each intruder: the pieces flown before it.
         steps = np.arange(pieces + 1)[None, None, :, None] * piece_s  # segment start times (E, 1, S, H)
-        before_n = np.concatenate([np.zeros_like(rel_vn[:, :, :1]), np.cumsum(rel_vn[:, :, :-1], axis=2)], axis=2)
-        before_e = np.concatenate([np.zeros_like(rel_ve[:, :, :1]), np.cumsum(rel_ve[:, :, :-1], axis=2)], axis=2)
+        # Where the ownship is at the start of each segment, from where it is now.
+        own_n = np.concatenate([np.zeros_like(vn[:, :, :1]), np.cumsum(vn[:, :, :-1], axis=2)], axis=2) * piece_s
+        own_e = np.concatenate([np.zeros_like(ve[:, :, :1]), np.cumsum(ve[:, :, :-1], axis=2)], axis=2) * piece_s
+        # In each zone's frame (u along the intruder's course, w across): the intruder moves along u only.
         rel = own.position_ne_m[:, None, :] - traffic.position_ne_m  # ownship seen from each intruder
-        start_n = rel[..., 0, None, None] + before_n * piece_s
-        start_e = rel[..., 1, None, None] + before_e * piece_s
-        pu = (start_n * ux + start_e * uy) * inv_a
-        pw = (start_e * ux - start_n * uy) * inv_b
-        vu = (rel_vn * ux + rel_ve * uy) * inv_a
-        vw = (rel_ve * ux - rel_vn * uy) * inv_b
+        rel_u = (rel[..., 0] * ux[..., 0, 0] + rel[..., 1] * uy[..., 0, 0])[..., None, None]
+        rel_w = (rel[..., 1] * ux[..., 0, 0] - rel[..., 0] * uy[..., 0, 0])[..., None, None]
+        speed_i = speed_i[..., None, None]
+        pu = (rel_u + own_n * ux + own_e * uy - speed_i * steps) * inv_a
+        pw = (rel_w + own_e * ux - own_n * uy) * inv_b
+        vu = (vn * ux + ve * uy - speed_i) * inv_a
+        vw = (ve * ux - vn * uy) * inv_b
         entry = unit_disc_entry_time(pu, pw, vu, vw)
         last = np.arange(pieces + 1)[None, None, :, None] == pieces  # the straight line runs on
         within = last | (entry < piece_s)
