@@ -16,13 +16,13 @@ import pytest
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
 from companion.daemon import wire
-from companion.daemon.config import load_config
+from companion.daemon.config import config_from_dict
 from companion.daemon.guidance import Phase
 from companion.daemon.session import Session
 from companion.protocol import CommandLong, Inbound
 from companion.protocol import constants as C
 from companion.protocol.memory import link_pair
-from companion.scenario import Intruder, load_scenario
+from companion.scenario import load_scenario, scenario_to_dict
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -33,12 +33,7 @@ class Loop:
 
     def __init__(self, scenario, resolver: str | None = None, step_s: float = 0.05):
         self.scenario = scenario
-        path = CONFIGS / "paper_case1_crossing.toml"
-        config = load_config(path)
-        config = dataclasses.replace(config, guidance=dataclasses.replace(config.guidance))
-        from companion.daemon.config import _from_scenario
-
-        config = _from_scenario(scenario, "test")
+        config = config_from_dict(scenario_to_dict(scenario), "test")  # a scenario stands in for VEHICLE.toml
         if resolver:
             config = config.with_resolver(resolver)
         self.vehicle = SimVehicle(scenario, SimOptions())
@@ -157,3 +152,16 @@ def test_copter_two_intruders_avoided_with_velocity_targets():
     names = loop.mode_names()
     assert names[0] == "AUTO" and names[-1] == "AUTO"
     assert names.count("GUIDED") == loop.session.guidance.guided_entries
+
+
+def test_plane_avoids_with_do_reposition_too():
+    loop = Loop(load_scenario(CONFIGS / "paper_case1_crossing.toml"), resolver="cone")
+    loop.session.guidance_config = dataclasses.replace(loop.session.guidance_config, plane_command="reposition")
+    loop.run(3.0)
+    loop.start()
+    assert loop.run(400.0, until=lambda l: l.reached())
+    assert not outcome(loop.scenario, loop.trace(), "cone").los
+    assert loop.mode_names() == ["AUTO", "GUIDED", "AUTO"]
+    assert any(type(r).__name__ == "CommandInt" and r.command == C.MAV_CMD_DO_REPOSITION for r in loop.sent)
+    assert not any(type(r).__name__ == "CommandInt" and r.command == C.MAV_CMD_GUIDED_CHANGE_HEADING
+                   for r in loop.sent)
