@@ -193,6 +193,11 @@ FIELD_TABLE: dict[str, dict[str, tuple[str, Scale]]] = {
         "callsign": ("callsign", TEXT),
         "tslc_s": ("tslc", Scale("s u8", limits=(0, 255))),
     },
+    "COLLISION": {
+        "time_to_minimum_delta_s": ("time_to_minimum_delta", NONE),
+        "altitude_minimum_delta_m": ("altitude_minimum_delta", NONE),
+        "horizontal_minimum_delta_m": ("horizontal_minimum_delta", NONE),
+    },
     "COMMAND_INT": {"x": ("x", FRAME_XY), "y": ("y", FRAME_XY)},
     "MISSION_ITEM_INT": {"x": ("x", FRAME_XY), "y": ("y", FRAME_XY)},
     "SET_POSITION_TARGET_GLOBAL_INT": {

@@ -230,6 +230,20 @@ class AdsbVehicle:
     squawk: int = 0
 
 
+@message("COLLISION")
+@dataclass(frozen=True, slots=True)
+class Collision:
+    """A threat a collision-avoidance component is acting on (threat level NONE: no longer)."""
+
+    src: int = 0  # MAV_COLLISION_SRC: 0 ADS-B, 1 MAVLink GPS_GLOBAL_INT
+    id: int = 0  # ICAO address or MAVLink system id
+    action: int = 0  # MAV_COLLISION_ACTION
+    threat_level: int = 0  # MAV_COLLISION_THREAT_LEVEL
+    time_to_minimum_delta_s: float = 0.0
+    altitude_minimum_delta_m: float = 0.0
+    horizontal_minimum_delta_m: float = 0.0
+
+
 # --- commands --------------------------------------------------------------------------
 
 @message("COMMAND_LONG")

@@ -154,3 +154,13 @@ def test_a_truncated_datagram_does_not_swallow_the_next():
     # a stream (TCP) keeps the partial packet instead
     stream = MavlinkCodec()
     assert stream.feed(good[:9]) == [] and stream.feed(good[9:])[0].record == CommandAck(command=5)
+
+
+def test_collision_record():
+    from companion.protocol import Collision
+    from companion.protocol import constants as C
+    record = Collision(C.MAV_COLLISION_SRC_ADSB, 0xABC123, C.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY,
+                       C.MAV_COLLISION_THREAT_LEVEL_HIGH, 12.5, -30.0, 85.0)
+    assert round_trip(record) == record
+    msg = mavlink.MAVLink(None).parse_buffer(MavlinkCodec(1, 191).encode(record))[0]
+    assert (msg.id, msg.time_to_minimum_delta, msg.horizontal_minimum_delta) == (0xABC123, 12.5, 85.0)
