@@ -59,9 +59,11 @@ def sitl(tmp_path):
         run.cleanup()
 
 
-@pytest.mark.parametrize("resolver", ["paper", "cone"])
-def test_paper_case1_avoided_back_in_auto_one_guided_entry(sitl, resolver):
-    run = sitl("paper_case1_crossing.toml", resolver=resolver)
+@pytest.mark.parametrize("scenario, resolver", [("paper_case1_crossing.toml", "paper"),
+                                                ("paper_case1_crossing.toml", "cone"),
+                                                ("paper_case2_tailchase.toml", "cone")])
+def test_paper_cases_avoided_back_in_auto_one_guided_entry(sitl, scenario, resolver):
+    run = sitl(scenario, resolver=resolver)
     run.start()
     assert run.run_to_end()
     run.stop()
