@@ -499,7 +499,6 @@ class SimVehicle:
     # --- guided targets ------------------------------------------------------------------
 
     def _position_target_global(self, rec: SetPositionTargetGlobalInt) -> None:
-        ap = self.autopilot
         mask = rec.type_mask
         alt = None if mask & C.POSITION_TARGET_TYPEMASK_Z_IGNORE else self._alt_local(rec.coordinate_frame, rec.alt_m)
         if alt is None and not mask & C.POSITION_TARGET_TYPEMASK_Z_IGNORE:
