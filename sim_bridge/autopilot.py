@@ -75,6 +75,8 @@ class GuidedTarget:
     yaw_rate_rad_s: float | None = None
     course_rad: float | None = None  # plane: GUIDED_CHANGE_HEADING
     alt_m: float | None = None  # plane: altitude from position targets
+    loiter_radius_m: float | None = None  # plane: DO_REPOSITION's radius (None: WP_LOITER_RAD)
+    clockwise: bool = True  # plane: DO_REPOSITION's loiter direction
 
 
 @dataclass
@@ -216,14 +218,15 @@ class Autopilot:
             self._maybe_auto_takeoff()
         return True
 
-    def reposition(self, north_m: float, east_m: float, alt_m: float) -> None:
-        """Fly to (copter) / loiter about (plane) a point, in GUIDED."""
+    def reposition(self, north_m: float, east_m: float, alt_m: float, loiter_radius_m: float | None = None,
+                   clockwise: bool = True) -> None:
+        """Fly to (copter) / loiter about (plane; radius and direction optional) a point, in GUIDED."""
         if not self.mode_is("GUIDED"):
             self.set_mode(self.modes["GUIDED"])
         if self.is_copter:
             self.guided = GuidedTarget(position=(north_m, east_m, alt_m))
         else:
-            self.guided = GuidedTarget(alt_m=alt_m)
+            self.guided = GuidedTarget(alt_m=alt_m, loiter_radius_m=loiter_radius_m, clockwise=clockwise)
             self.loiter_center = (north_m, east_m, alt_m)
 
     def set_guided_position(self, north_m: float | None, east_m: float | None, alt_m: float | None,
@@ -414,7 +417,8 @@ class Autopilot:
             if g.course_rad is not None:
                 return Setpoint(g.course_rad, self.model.speed_m_s, alt)
             center = self.loiter_center or (s.north_m, s.east_m, s.alt_m)
-            return self._circle((center[0], center[1], alt), self.limits.loiter_radius_m)
+            return self._circle((center[0], center[1], alt), g.loiter_radius_m or self.limits.loiter_radius_m,
+                                g.clockwise)
         if g.velocity is not None:
             if self.time_s - g.velocity_time_s > GUIDED_VELOCITY_TIMEOUT_S:
                 # ArduCopter brakes to a stop: hold the point where braking ends.

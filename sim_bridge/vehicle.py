@@ -482,7 +482,8 @@ class SimVehicle:
             return C.MAV_RESULT_DENIED
         if p[0] > 0 and math.isfinite(p[0]):
             ap.change_speed(min(max(p[0], ap.limits.min_speed_m_s), ap.limits.max_speed_m_s))
-        ap.reposition(north, east, alt)
+        radius = p[2] if math.isfinite(p[2]) and p[2] > 0 else None  # plane: loiter radius
+        ap.reposition(north, east, alt, radius, clockwise=p[3] != 1.0)  # plane: param4 1 = counter-clockwise
         return C.MAV_RESULT_ACCEPTED
 
     def _guided_mission_item(self, rec, sysid, compid, peer) -> list[Outbound]:

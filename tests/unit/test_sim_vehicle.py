@@ -529,3 +529,19 @@ def test_grounded_start_arm_and_mission_start_flies_the_route(path):
     reached = [r.seq for r in records if isinstance(r, MissionItemReached)]
     assert reached[:2] == [1, 2]  # the takeoff, then the first waypoint
     assert link.vehicle.autopilot.flying
+
+
+def test_plane_reposition_radius_and_direction():
+    link = make(PLANE, start_now=True)
+    lat, lon, _ = link.vehicle.to_geodetic(2000.0, 0.0, 0.0)
+    link.send(CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1,
+                         C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 300.0, 1.0, lat, lon, 120.0))
+    link.run(200.0)
+    samples = []
+    for _ in range(40):
+        link.run(1.0)
+        s = link.vehicle.autopilot.state
+        samples.append((math.hypot(s.north_m - 2000.0, s.east_m), math.atan2(s.east_m, s.north_m - 2000.0)))
+    assert all(250 < r < 350 for r, _ in samples)
+    turning = [(b - a + math.pi) % (2 * math.pi) - math.pi for (_, a), (_, b) in zip(samples, samples[1:])]
+    assert all(t < 0 for t in turning)  # counter-clockwise seen from above: bearing from the centre decreases
