@@ -23,7 +23,6 @@ MAVLink, so the same run can be pointed at a real ArduPilot SITL.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -35,17 +34,15 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
-from companion.protocol import (CommandAck, CommandLong, GlobalPositionInt, Heartbeat, MavlinkCodec, MissionCurrent,
-                                MissionItemReached)
+from companion.protocol import CommandAck, CommandLong, Heartbeat, MavlinkCodec, MissionCurrent, MissionItemReached
 from companion.protocol import constants as C
-from companion.scenario import RESOLVER_MODES, ScenarioError, load_scenario
+from companion.scenario import RESOLVER_MODES, load_scenario
 from companion.traces import read_trace
 
 OBSERVER_IDS = (255, 190)
@@ -373,19 +370,23 @@ def format_summary(s: dict) -> str:
             f"avoidance_s={s['avoidance_s']:.1f} mode_changes={s['mode_changes']} ({' -> '.join(s['modes'])})")
 
 
+def _interrupt(*_):
+    raise KeyboardInterrupt
+
+
 def cmd_sitl(args) -> int:
-    try:
-        run = SitlRun(args.scenario, args.speedup, args.resolver, args.log_dir, args.trace, seed=args.seed)
-    except ScenarioError:
-        raise
+    log_dir = args.log_dir or str(Path("out") / "sitl" / Path(args.scenario).stem)
+    run = SitlRun(args.scenario, args.speedup, args.resolver, log_dir, args.trace, seed=args.seed)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         run.start()
         reached = run.run_to_end()
     except SitlError as exc:
-        run.stop()
         print(f"companion: sitl: {exc}", file=sys.stderr)
         return 1
-    run.stop()
+    finally:  # also on Ctrl-C / SIGTERM: never leave the simulator or the daemon behind
+        run.stop()
+        signal.signal(signal.SIGTERM, previous)
     summary, trace, result = run.summary(reached)
     print(format_summary(summary))
     print(f"tlog: {', '.join(summary['tlog'])}\ndecisions: {', '.join(summary['decisions'])}")
@@ -399,8 +400,6 @@ def cmd_sitl(args) -> int:
         from companion.plots import plot_trajectory
 
         print(f"plot: {plot_trajectory(run.scenario, trace, run.resolver, args.plot, result)}")
-    if not args.log_dir:
-        print("(logs were in a temporary directory; give --log-dir DIR to keep them)")
     run.cleanup()
     return 0
 
@@ -414,6 +413,6 @@ def add_sitl_parser(sub) -> None:
     p.add_argument("--plot", metavar="OUT.png")
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--trace", metavar="DIR", help="write the ground truth to DIR/<scenario stem>.csv")
-    p.add_argument("--log-dir", metavar="DIR", help="keep the daemon's tlog and decision log in DIR")
+    p.add_argument("--log-dir", metavar="DIR", help="the daemon's tlog and decision log (default out/sitl/<scenario stem>)")
     p.add_argument("--seed", type=int, default=0, help="the simulator's sensor-noise seed")
     p.set_defaults(func=cmd_sitl)

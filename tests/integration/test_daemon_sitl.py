@@ -136,7 +136,7 @@ def test_daemon_rides_out_a_simulator_restart(sitl):
     run.start()
     run.pump(0.5)
     run.sim.stop()  # the autopilot goes away mid-flight ...
-    time.sleep(4.0)  # longer than the heartbeat timeout
+    run.pump(4.0)  # longer than the heartbeat timeout; our observer drains what the old simulator sent
     run.observer.started_boot_s = run.observer.complete_boot_s = None
     run.observer.mode = None
     run.observer.acks.clear()

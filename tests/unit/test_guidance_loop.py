@@ -7,11 +7,9 @@ through ``companion.protocol.memory``; one loop steps both on a shared clock.
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
