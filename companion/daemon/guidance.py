@@ -68,6 +68,9 @@ VELOCITY_YAW_MASK = (C.POSITION_TARGET_TYPEMASK_X_IGNORE | C.POSITION_TARGET_TYP
 ALTITUDE_ONLY_MASK = 0b110111111111 & ~C.POSITION_TARGET_TYPEMASK_Z_IGNORE
 HEADING_TYPE_COURSE_OVER_GROUND = 0
 ALTITUDE_GAIN_1_S = 0.5
+#: The resolver weighs at most this many tracks (the nearest of those within reach): its cost grows
+#: with the count, and a decision must stay within a few milliseconds whatever the sky holds.
+MAX_RESOLVER_TRACKS = 32
 #: Mission commands with a position that the navigator flies to.
 NAV_WITH_POSITION = frozenset({C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_SPLINE_WAYPOINT, C.MAV_CMD_NAV_LOITER_UNLIM,
                                C.MAV_CMD_NAV_LOITER_TURNS, C.MAV_CMD_NAV_LOITER_TIME, C.MAV_CMD_NAV_LOITER_TO_ALT,
@@ -299,7 +302,8 @@ class Guidance:
         own = OwnshipKinematics(fix.position_ne_m, fix.alt_m,
                                 np.array([fix.velocity_north_m_s, fix.velocity_east_m_s]), fix.climb_m_s,
                                 fix.course_rad, cfg.speed_m_s, cfg.turn_rate_rad_s)
-        snapshot = within_reach(snapshot, fix.position_ne_m, fix.alt_m, cfg.speed_m_s, self.resolver.params)
+        snapshot = within_reach(snapshot, fix.position_ne_m, fix.alt_m, cfg.speed_m_s, self.resolver.params,
+                                MAX_RESOLVER_TRACKS)
         self._last_snapshot = snapshot
         decision, self.resolver_state = self.resolver.decide(own, snapshot.traffic, route, self.resolver_state)
         self.last_decision = decision

@@ -50,9 +50,10 @@ GLOBAL_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT})
 RELATIVE_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL_RELATIVE_ALT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                  C.MAV_FRAME_GLOBAL_TERRAIN_ALT, C.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
 AVOIDANCE_PARAMS = ("AVD_ENABLE", "AVD_F_ACTION")
-#: Decisions are at most this far apart in autopilot time (20 Hz), unless a report of the threat
-#: being avoided arrives (decided at once): a flood of traffic cannot make the daemon decide per message.
-MIN_DECISION_INTERVAL_S = 0.05
+#: Decisions are at least this far apart in autopilot time (10 Hz, the position rate), unless a report
+#: of the threat being avoided arrives (decided at once): a flood of traffic cannot make the daemon
+#: decide per message.
+MIN_DECISION_INTERVAL_S = 0.1
 
 
 @dataclass(frozen=True)

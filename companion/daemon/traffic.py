@@ -278,12 +278,13 @@ class TrafficTable:
 
 
 def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: float, speed_m_s: float,
-                 params) -> TrafficSnapshot:
+                 params, max_tracks: int | None = None) -> TrafficSnapshot:
     """The tracks the resolver can be affected by, in the same order: within detection range and the
     vertical band (as :func:`companion.core.resolvers.base.in_detection_range`), and able to come
     within ``r1_m + margin_m`` of anywhere the ownship can be within ``lookahead_s`` (its speed times
     the look-ahead, whatever its heading). A track outside all of that cannot shape a decision;
-    leaving it out keeps the resolver's cost independent of far-away traffic."""
+    leaving it out keeps the resolver's cost independent of far-away traffic. With ``max_tracks``,
+    only that many of the nearest are kept (the resolver's cost grows with the tracks it weighs)."""
     tr = snapshot.traffic
     if len(snapshot.keys) == 0:
         return snapshot
@@ -295,9 +296,11 @@ def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: flo
     t = np.clip(-np.einsum("nk,nk->n", rel, v) / np.where(vv > 1e-9, vv, 1.0), 0.0, params.lookahead_s)
     closest = np.hypot(*(rel + v * t[:, None]).T)
     keep &= closest <= speed_m_s * params.lookahead_s + params.r1_m + params.margin_m
-    if keep.all():
-        return snapshot
     idx = np.flatnonzero(keep)
+    if max_tracks is not None and len(idx) > max_tracks:
+        idx = np.sort(idx[np.argsort(d2[idx], kind="stable")[:max_tracks]])
+    if len(idx) == len(snapshot.keys):
+        return snapshot
     from companion.core.resolvers import Traffic as _Traffic
 
     sub = _Traffic(tr.position_ne_m[idx], tr.alt_m[idx], tr.velocity_ne_m_s[idx], tr.climb_m_s[idx])

@@ -154,3 +154,14 @@ def test_within_reach_keeps_what_can_matter_in_the_lookahead():
     snap = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams())
     assert snap.labels == ("000001",)
     assert snap.traffic.position_ne_m.shape == (1, 2) and snap.age_s.shape == (1,)
+
+
+def test_within_reach_keeps_only_the_nearest_when_asked():
+    from companion.core.resolvers import ResolverParams
+    from companion.daemon.traffic import within_reach
+
+    table = TrafficTable(ORIGIN)
+    for i, d in enumerate([900, 300, 600, 1200]):
+        table.ingest_adsb(report(icao=i + 1, north_m=d, heading_deg=180, speed_m_s=10), 0.0)
+    snap = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams(), max_tracks=2)
+    assert sorted(snap.labels) == ["000002", "000003"]
