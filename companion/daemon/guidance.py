@@ -35,7 +35,8 @@ Phases.
   before AUTO is confirmed goes back to AVOID without another GUIDED entry.
 * **STOOD_DOWN**: someone else changed the mode while we were avoiding (a pilot, RTL,
   a failsafe, ArduPilot's own AVOID_ADSB), or the autopilot refused GUIDED/AUTO
-  ``mode_retries`` times. We send nothing but reports until the vehicle is back in AUTO.
+  ``mode_retries`` times. We send nothing but reports until the vehicle is in AUTO and the
+  resolver has been clear for ``clear_hold_s``; then MONITOR again.
 
 So one conflict costs exactly one entry into GUIDED and one return to AUTO. Each phase
 change is reported with a STATUSTEXT; a threat being acted on with COLLISION (247) at
@@ -238,10 +239,6 @@ class Guidance:
                 out += self._set_phase(Phase.MONITOR, now_s, f"DAA: clear, mission resumed at item {self.current_seq}")
             elif custom_mode != guided:
                 out += self._stand_down(now_s, f"mode changed to {self._mode_name(custom_mode)}")
-        elif self.phase == Phase.STOOD_DOWN:
-            if custom_mode == auto and previous != auto:
-                self.leg = None
-                out += self._set_phase(Phase.MONITOR, now_s, "DAA: AUTO again, monitoring")
         return out
 
     def on_ack(self, command: int, result: int, now_s: float) -> list:
@@ -326,6 +323,17 @@ class Guidance:
                 out += self._avoid(now, decision, threat, triggers, snapshot)
             elif self._mode_sent_s is not None and now - self._mode_sent_s > cfg.mode_timeout_s:
                 out += self._retry_mode(now, auto)
+        elif self.phase == Phase.STOOD_DOWN:
+            # Whoever took over keeps that conflict: we watch again once the vehicle is in AUTO and
+            # the resolver has been clear for clear_hold_s, so a handed-back AUTO is not snatched away.
+            if self.mode == auto and not decision.avoiding:
+                if self._clear_since_s is None:
+                    self._clear_since_s = now
+                if now - self._clear_since_s >= cfg.clear_hold_s:
+                    self.leg = None
+                    out += self._set_phase(Phase.MONITOR, now, "DAA: AUTO and clear, monitoring again")
+            else:
+                self._clear_since_s = None
 
         self._event(now, "decision", heading_deg=round(math.degrees(decision.heading_rad) % 360.0, 2),
                     route_deg=round(math.degrees(float(route.desired_heading_rad)) % 360.0, 2),
@@ -398,6 +406,7 @@ class Guidance:
 
     def _stand_down(self, now, why: str) -> list:
         self._mode_sent_s = None
+        self._clear_since_s = None
         out = self._set_phase(Phase.STOOD_DOWN, now, f"DAA: {why}, standing down", C.MAV_SEVERITY_WARNING)
         if self._threat is not None and self._last_snapshot is not None:
             out += self._collision(now, self._last_snapshot, self._threat, force=True, over=True)

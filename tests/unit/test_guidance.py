@@ -130,8 +130,12 @@ def test_someone_else_changing_the_mode_makes_it_stand_down(mode):
     assert g.phase == Phase.STOOD_DOWN
     assert any("standing down" in r.text for r in of(out, StatusText))
     assert [r for r in run(g, 1.5, 5.0) if not isinstance(r, StatusText)] == []
-    g.on_heartbeat(modes["AUTO"], True, 6.0)  # the pilot hands back
-    assert g.phase == Phase.MONITOR
+    g.on_heartbeat(modes["AUTO"], True, 6.0)  # the pilot hands back while the conflict lasts:
+    assert [r for r in run(g, 6.0, 9.0) if not isinstance(r, StatusText)] == []  # not snatched back
+    assert g.phase == Phase.STOOD_DOWN
+    resolver.avoiding = False
+    run(g, 9.0, 11.5)
+    assert g.phase == Phase.MONITOR  # AUTO and clear for clear_hold_s: watching again
 
 
 def test_auto_heartbeat_before_the_switch_lands_is_not_a_pilot():
