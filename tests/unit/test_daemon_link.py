@@ -47,3 +47,31 @@ def test_tlog_is_readable_by_pymavlink(tmp_path):
     while (msg := reader.recv_match()) is not None:
         seen.append((msg.get_type(), round(msg._timestamp)))
     assert seen == [("HEARTBEAT", 1000), ("STATUSTEXT", 1001), ("STATUSTEXT", 1001), ("COLLISION", 1002)]
+
+
+def test_serial_link_over_a_pseudo_terminal():
+    import os
+    import time
+
+    from companion.daemon.link import open_link
+
+    master, slave = os.openpty()
+    link = open_link(f"{os.ttyname(slave)},115200", 1, 191)
+    try:
+        link.send([Heartbeat(18, 8)])
+        codec = MavlinkCodec(1, 1)
+        got = codec.feed(os.read(master, 1024))
+        assert [(i.system_id, i.component_id, i.record.type) for i in got] == [(1, 191, 18)]
+        os.write(master, codec.encode(StatusText(6, "hi")) + codec.encode(Heartbeat(1, 3)))
+        records = []
+        for _ in range(50):
+            if link.wait(0.05):
+                records += link.receive()
+            if len(records) >= 2:
+                break
+            time.sleep(0.01)
+        assert [type(i.record).__name__ for i in records] == ["StatusText", "Heartbeat"]
+    finally:
+        link.close()
+        os.close(master)
+        os.close(slave)
