@@ -3,7 +3,7 @@ on one encounter set, all printed as a table (the figures docs/resolver.md quote
 
     python benchmarks/tune_cone.py [ENCOUNTERS.jsonl] [--workers N]
 
-Without a file it generates 700 encounters (seed 7). Takes a few minutes on two cores.
+Without a file it generates 700 encounters (seed 7). 2800 encounters take about 15 minutes on two cores.
 """
 
 from __future__ import annotations
@@ -23,24 +23,24 @@ from companion.scenario import load_encounters, scenario_from_dict
 
 # (label, lookahead_s, route_lookahead_m, resolver options)
 VARIANTS = [
-    ("default", 60.0, 400.0, {}),
-    ("lookahead 30 s", 30.0, 400.0, {}),
+    ("default (lookahead 90 s, exit inflation 0.05, step 5 deg)", 90.0, 400.0, {}),
     ("lookahead 45 s", 45.0, 400.0, {}),
-    ("lookahead 90 s", 90.0, 400.0, {}),
-    ("exit inflation 0", 60.0, 400.0, {"exit_inflation": 0.0}),
-    ("exit inflation 0.3", 60.0, 400.0, {"exit_inflation": 0.3}),
-    ("choice inflation 0", 60.0, 400.0, {"choice_inflation": 0.0}),
-    ("choice inflation 0.05", 60.0, 400.0, {"choice_inflation": 0.05}),
-    ("lookahead 90 s, choice inflation 0.05", 90.0, 400.0, {"choice_inflation": 0.05}),
-    ("lookahead 75 s", 75.0, 400.0, {}),
-    ("no settling", 60.0, 400.0, {"settle_deg": 0.0}),
-    ("no turn pricing (weight 0)", 60.0, 400.0, {"turn_weight": 0.0}),
-    ("heading step 5 deg", 60.0, 400.0, {"heading_step_deg": 5.0}),
-    ("heading step 2 deg", 60.0, 400.0, {"heading_step_deg": 2.0}),
-    ("side free (limit 0 deg)", 60.0, 400.0, {"progress_limit_deg": 0.0}),
-    ("side locked (limit 180 deg)", 60.0, 400.0, {"progress_limit_deg": 180.0}),
-    ("route lookahead 200 m", 60.0, 200.0, {}),
-    ("route lookahead 800 m", 60.0, 800.0, {}),
+    ("lookahead 60 s", 60.0, 400.0, {}),
+    ("lookahead 120 s", 120.0, 400.0, {}),
+    ("exit inflation 0", 90.0, 400.0, {"exit_inflation": 0.0}),
+    ("exit inflation 0.15", 90.0, 400.0, {"exit_inflation": 0.15}),
+    ("exit inflation 0.3", 90.0, 400.0, {"exit_inflation": 0.3}),
+    ("choice inflation 0 (exit 0.05)", 90.0, 400.0, {"choice_inflation": 0.0}),
+    ("turn as 1 chord", 90.0, 400.0, {"arc_pieces": 1}),
+    ("turn as 8 chords", 90.0, 400.0, {"arc_pieces": 8}),
+    ("no settling", 90.0, 400.0, {"settle_deg": 0.0}),
+    ("no turn pricing (weight 0)", 90.0, 400.0, {"turn_weight": 0.0}),
+    ("heading step 3 deg", 90.0, 400.0, {"heading_step_deg": 3.0}),
+    ("heading step 10 deg", 90.0, 400.0, {"heading_step_deg": 10.0}),
+    ("side free (limit 0 deg)", 90.0, 400.0, {"progress_limit_deg": 0.0}),
+    ("side locked (limit 180 deg)", 90.0, 400.0, {"progress_limit_deg": 180.0}),
+    ("route lookahead 200 m", 90.0, 200.0, {}),
+    ("route lookahead 800 m", 90.0, 800.0, {}),
 ]
 
 

@@ -101,7 +101,7 @@ class ZoneSettings:
 class ResolverSettings:
     mode: str = DEFAULT_RESOLVER
     detection_range_m: float = 2000.0
-    lookahead_s: float = 60.0
+    lookahead_s: float = 90.0
     vertical_separation_m: float = 100.0
     unsafe_check: bool = True  # paper mode only: sec. 4.2
 
@@ -224,7 +224,7 @@ ZONE_FIELDS = {
 RESOLVER_FIELDS = {
     "mode": Field("string", DEFAULT_RESOLVER, one_of(RESOLVER_MODES)),
     "detection_range_m": Field("number", 2000.0, positive),
-    "lookahead_s": Field("number", 60.0, positive),
+    "lookahead_s": Field("number", 90.0, positive),
     "vertical_separation_m": Field("number", 100.0, non_negative),
     "unsafe_check": Field("bool", True),
 }

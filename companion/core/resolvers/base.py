@@ -17,7 +17,7 @@ rather than kept, so a caller can snapshot, replay or batch it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -25,24 +25,27 @@ import numpy as np
 class Batch:
     """Row selection over the leading axis, for any dataclass of arrays."""
 
-    def take(self, rows):
-        """The batch of ``rows`` (an index array); itself when that is every row, as for one ownship."""
-        if len(rows) == self.size and rows[-1] == len(rows) - 1:
-            return self
-        return type(self)(*(np.asarray(getattr(self, f.name))[rows] for f in fields(self)))
+    def _values(self) -> list:
+        return [getattr(self, name) for name in self.__dataclass_fields__]
 
     @property
     def size(self) -> int:
-        return len(getattr(self, fields(self)[0].name))
+        return len(getattr(self, next(iter(self.__dataclass_fields__))))
+
+    def take(self, rows):
+        """The batch of ``rows`` (a sorted index array); itself when that is every row, as for one ownship."""
+        if len(rows) == self.size and rows[-1] == len(rows) - 1:
+            return self
+        return type(self)(*(None if v is None else np.asarray(v)[rows] for v in self._values()))
 
     def put(self, rows, other) -> "Batch":
         """A copy with ``rows`` replaced by ``other``'s rows (``other`` itself when that is every row)."""
         if len(rows) == self.size and rows[-1] == len(rows) - 1:
             return other
         values = []
-        for f in fields(self):
-            mine = np.array(getattr(self, f.name), copy=True)
-            mine[rows] = getattr(other, f.name)
+        for mine, theirs in zip(self._values(), other._values()):
+            mine = np.array(mine, copy=True)
+            mine[rows] = theirs
             values.append(mine)
         return type(self)(*values)
 
@@ -131,7 +134,7 @@ class ResolverParams:
     r2_m: float = 60.0
     margin_m: float = 20.0
     detection_range_m: float = 2000.0
-    lookahead_s: float = 60.0
+    lookahead_s: float = 90.0
     vertical_separation_m: float = 100.0
     unsafe_check: bool = True
 
@@ -166,7 +169,7 @@ class BatchResolver:
         """One ownship: ``own``/``route`` fields without the batch axis, ``traffic`` (N, ...).
 
         ``traffic.valid`` may be omitted (None): all N intruders are real."""
-        own_b = OwnshipKinematics.one(*(getattr(own, f.name) for f in fields(own)))
+        own_b = OwnshipKinematics.one(*own._values())
         valid = traffic.valid if traffic.valid is not None else np.ones(np.shape(traffic.alt_m), bool)
         traffic_b = Traffic.one(traffic.position_ne_m, traffic.alt_m, traffic.velocity_ne_m_s, traffic.climb_m_s,
                                 valid)

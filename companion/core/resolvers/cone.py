@@ -73,7 +73,7 @@ class ConeResolver(BatchResolver):
     name = "cone"
     state_type = ConeState
 
-    def __init__(self, params=None, heading_step_deg: float = 3.0, exit_inflation: float = 0.15,
+    def __init__(self, params=None, heading_step_deg: float = 5.0, exit_inflation: float = 0.05,
                  choice_inflation: float | None = None, turn_weight: float = 0.1, settle_deg: float = 5.0,
                  progress_limit_deg: float = 90.0, arc_pieces: int = 4):
         super().__init__(params)
