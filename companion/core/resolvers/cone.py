@@ -79,9 +79,12 @@ class ConeResolver(BatchResolver):
         super().__init__(params)
         count = int(round(180.0 / heading_step_deg))
         # Offsets from the route heading, clockwise positive; 0 and 180 deg are included.
-        self._offsets = np.arange(-count + 1, count + 1) * (math.pi / count)
-        self._side_of = np.sign(self._offsets) * (np.abs(self._offsets) < math.pi - 1e-9)
-        self._route_k = count - 1  # the fan's column of the route heading itself
+        offsets = np.arange(-count + 1, count + 1) * (math.pi / count)
+        side_of = np.sign(offsets) * (np.abs(offsets) < math.pi - 1e-9)
+        near = np.abs(offsets) <= math.radians(45.0) + 1e-9
+        # (offsets, their sides, the column of the route heading itself) of both fans.
+        self._whole = (offsets, side_of, count - 1)
+        self._inner = (offsets[near], side_of[near], int(np.flatnonzero(offsets[near] == 0.0)[0]))
         self._exit_inflation = exit_inflation
         self._arc_pieces = arc_pieces
         self._choice_inflation = exit_inflation if choice_inflation is None else choice_inflation
@@ -204,46 +207,64 @@ class ConeResolver(BatchResolver):
         route_f, inflation, axes = route_r.take(f), inflation[f], _rows_of(axes, f)
         route_heading = route_f.desired_heading_rad
 
-        # AVOID: the fan around the route heading, plus last cycle's command.
+        # AVOID: the fan around the route heading, plus last cycle's command; the inner fan
+        # (+-45 deg) first, the whole one only for rows whose answer is not in it.
         previous = np.where(old.avoiding, old.heading_rad, route_heading)
-        headings = np.concatenate([route_heading[:, None] + self._offsets, previous[:, None]], axis=1)
-        offsets = wrap_angle(headings - route_heading[:, None])
-        side_of = np.concatenate([np.broadcast_to(self._side_of, (len(rows), len(self._offsets))),
-                                  np.sign(offsets[:, -1:])], axis=1)
         choice = np.where(old.avoiding, 1.0 + self._choice_inflation, 1.0)
-        entry = np.where(threat_f[..., None], self.entry_times(own_f, traffic_f, headings, choice, axes), np.inf)
-        first_entry = entry.min(axis=1)  # (F, H)
-        free = first_entry >= lookahead
-        straight = entry[:, :, self._route_k] if self._choice_inflation == self._exit_inflation else None
+        inner = self._choose(self._inner, own_f, traffic_f, threat_f, route_heading, previous, old, choice, axes)
+        heading, chosen_side, found, straight = inner
+        if not found.all():
+            o = np.flatnonzero(~found)
+            whole = self._choose(self._whole, own_f.take(o), traffic_f.take(o), threat_f[o], route_heading[o],
+                                 previous[o], old.take(o), choice[o], _rows_of(axes, o))
+            heading[o], chosen_side[o] = whole[0], whole[1]
+        if self._choice_inflation != self._exit_inflation:
+            straight = None
         first_route = self.route_entry_times(own_f, traffic_f, route_f, inflation, axes, straight)
         first_route = np.where(threat_f, first_route, np.inf)
         # The conflict is over when the route is free and the ownship outside every zone.
         inside = (self.zone_depth(own_f, traffic_f, inflation, axes) <= 1.0) & threat_f
         still = ((first_route < lookahead) | inside).any(axis=1)
 
-        side = old.side[:, None]
-        allowed = free & ((side == 0) | (side_of == side) | (side_of == 0))
-        headway = (allowed & (np.abs(offsets) <= self._progress_limit_rad)).any(axis=1)
-        allowed = np.where(headway[:, None], allowed, free)
-        turn = np.abs(wrap_angle(headings - own_f.heading_rad[:, None]))
-        # Smaller deviation first, then less turning; right of the route on a tie.
-        cost = np.where(allowed, np.abs(offsets) + self._turn_weight * turn - 1e-6 * (side_of > 0), np.inf)
-        r = np.arange(len(rows))
-        k = np.argmin(cost, axis=1)
-        keep_previous = allowed[:, -1] & (cost[:, -1] < cost[r, k] + self._settle_rad)
-        k = np.where(keep_previous, headings.shape[1] - 1, k)
-        k = np.where(allowed.any(axis=1), k, np.argmax(first_entry, axis=1))
-
-        chosen_side = side_of[r, k].astype(int)
         changed = (chosen_side != 0) & (chosen_side != old.side)
         flips = old.side_flips + (changed & (old.side != 0))
         new_side = np.where(changed, chosen_side, old.side)
         new_side = np.where(new_side == 0, 1, new_side)
-        heading = np.where(still, wrap_angle(headings[r, k]), route_heading)
+        heading = np.where(still, heading, route_heading)
         blocking = np.where(still, cols[np.argmin(first_route, axis=1)], -1)
         out = out.put(rows, Decisions(heading, still, blocking, np.full((len(rows), 2), np.nan)))
         return out, new_state.put(rows, ConeState(still, np.where(still, new_side, 0), np.where(still, flips, 0),
                                                   np.where(still, heading, np.nan)))
+
+    def _choose(self, fan, own, traffic, threat, route_heading, previous, old, choice, axes):
+        """The heading to fly from one fan of offsets, per row.
+
+        Returns the heading, its side, whether the kept side had a free heading in this fan
+        (when it did, a wider fan cannot do better: cost grows with the offset faster than the
+        turn term can shrink), and the entry times along the route heading itself.
+        """
+        offsets_grid, side_grid, route_k = fan
+        headings = np.concatenate([route_heading[:, None] + offsets_grid, previous[:, None]], axis=1)
+        offsets = wrap_angle(headings - route_heading[:, None])
+        side_of = np.concatenate([np.broadcast_to(side_grid, (len(headings), len(offsets_grid))),
+                                  np.sign(offsets[:, -1:])], axis=1)
+        entry = np.where(threat[..., None], self.entry_times(own, traffic, headings, choice, axes), np.inf)
+        first_entry = entry.min(axis=1)  # (F, H)
+        free = first_entry >= self.params.lookahead_s
+        side = old.side[:, None]
+        allowed = free & ((side == 0) | (side_of == side) | (side_of == 0))
+        headway = (allowed & (np.abs(offsets) <= self._progress_limit_rad)).any(axis=1)
+        found = allowed[:, :-1].any(axis=1)  # on the grid: the previous command may lie outside it
+        allowed = np.where(headway[:, None], allowed, free)
+        turn = np.abs(wrap_angle(headings - own.heading_rad[:, None]))
+        # Smaller deviation first, then less turning; right of the route on a tie.
+        cost = np.where(allowed, np.abs(offsets) + self._turn_weight * turn - 1e-6 * (side_of > 0), np.inf)
+        r = np.arange(len(headings))
+        k = np.argmin(cost, axis=1)
+        keep_previous = allowed[:, -1] & (cost[:, -1] < cost[r, k] + self._settle_rad)
+        k = np.where(keep_previous, headings.shape[1] - 1, k)
+        k = np.where(allowed.any(axis=1), k, np.argmax(first_entry, axis=1))
+        return wrap_angle(headings[r, k]), side_of[r, k].astype(int), found, entry[:, :, route_k]
 
     def route_entry_times(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget,
                           inflation: np.ndarray, axes, straight: np.ndarray | None = None) -> np.ndarray:
