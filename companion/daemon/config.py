@@ -15,7 +15,6 @@ rest takes its defaults, which is what ``companion sitl`` does.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -25,7 +24,8 @@ from companion.core.vehicle import CopterModel, PlaneModel
 from companion.daemon.guidance import GuidanceConfig
 from companion.daemon.session import SessionConfig
 from companion.scenario import (ORIGIN_FIELDS, RESOLVER_FIELDS, VEHICLES, ZONE_FIELDS, Field, ScenarioError,
-                                _read_section, icao_address, non_negative, one_of, positive, scenario_from_dict)
+                                _read_section, icao_address, non_negative, one_of, positive, read_toml,
+                                scenario_from_dict)
 
 
 def _system_id(v):
@@ -74,6 +74,8 @@ TRAFFIC_FIELDS = {
 GUIDANCE_FIELDS = {
     "command_period_s": Field("number", 0.25, _at_least_2_hz),
     "clear_hold_s": Field("number", 2.0, non_negative),
+    "reentry_guard_s": Field("number", 15.0, non_negative),
+    "reentry_confirm_s": Field("number", 2.0, non_negative),
     "mode_timeout_s": Field("number", 2.0, positive),
     "mode_retries": Field("number", 3, _count),
     "plane_command": Field("string", "change_heading", one_of(("change_heading", "reposition"))),
@@ -117,6 +119,7 @@ def _guidance_config(vehicle: str, speed, turn_rate_deg_s, accel, climb, g: dict
                                                                                      climb)
     return GuidanceConfig(vehicle, speed, model.turn_rate_limit_rad_s(), climb,
                           command_period_s=g["command_period_s"], clear_hold_s=g["clear_hold_s"],
+                          reentry_guard_s=g["reentry_guard_s"], reentry_confirm_s=g["reentry_confirm_s"],
                           mode_timeout_s=g["mode_timeout_s"], mode_retries=int(g["mode_retries"]),
                           plane_command=g["plane_command"], reposition_distance_m=g["reposition_distance_m"])
 
@@ -162,20 +165,10 @@ def _from_scenario(scenario, source: str) -> DaemonConfig:
     session = SessionConfig(own_icao=int(own.icao, 16) if own.icao else None)
     guidance = _guidance_config(own.vehicle, own.speed_m_s, own.max_turn_rate_deg_s, own.max_accel_m_s2,
                                 own.max_climb_rate_m_s, guid)
-    z, r = scenario.zone, scenario.resolver
-    params = ResolverParams(z.r1_m, z.r2_m, z.margin_m, r.detection_range_m, r.lookahead_s, r.vertical_separation_m,
-                            r.unsafe_check)
     o = scenario.origin
-    return DaemonConfig(source, None, session, guidance, r.mode, params,
+    return DaemonConfig(source, None, session, guidance, scenario.resolver.mode, scenario.resolver_params(),
                         frames.Origin.from_degrees(o.lat_deg, o.lon_deg, o.alt_m), Path("logs"))
 
 
 def load_config(path: str | Path) -> DaemonConfig:
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ScenarioError(str(path), "<file>", exc.strerror or str(exc)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(path), "<toml>", str(exc)) from None
-    return config_from_dict(data, str(path))
+    return config_from_dict(read_toml(path), str(path))

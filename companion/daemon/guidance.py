@@ -31,8 +31,11 @@ Phases.
   horizontal part of SET_POSITION_TARGET_GLOBAL_INT). When the resolver has said
   "clear" for ``clear_hold_s`` without a break, REJOIN.
 * **REJOIN**: MISSION_SET_CURRENT to the item of the leg being flown, then DO_SET_MODE
-  AUTO (once); when the heartbeat shows AUTO, MONITOR again. A conflict that returns
-  before AUTO is confirmed goes back to AVOID without another GUIDED entry.
+  AUTO (once); when the heartbeat shows AUTO, MONITOR again. For ``reentry_guard_s`` after the
+  return, and on while the resolver keeps seeing a conflict, the vehicle is taken again only when
+  the route is blocked by the zone *without its margin*, for ``reentry_confirm_s``: the margin is
+  what noisy reports wander across, and a wander must not cost another GUIDED entry (flapping);
+  the protected zone itself is still defended. A conflict after that is acted on at once.
 * **STOOD_DOWN**: someone else changed the mode while we were avoiding (a pilot, RTL,
   a failsafe, ArduPilot's own AVOID_ADSB), or the autopilot refused GUIDED/AUTO
   ``mode_retries`` times. We send nothing but reports until the vehicle is in AUTO and the
@@ -46,6 +49,7 @@ decision and event is appended to :attr:`Guidance.events` for the decision log.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from enum import Enum
@@ -53,7 +57,7 @@ from enum import Enum
 import numpy as np
 
 from companion.core import frames
-from companion.core.resolvers import OwnshipKinematics, RouteTarget
+from companion.core.resolvers import BatchResolver, OwnshipKinematics, RouteTarget
 from companion.core.route import Routes
 from companion.daemon import wire
 from companion.daemon.traffic import TrafficSnapshot, within_reach
@@ -95,6 +99,8 @@ class GuidanceConfig:
     min_command_interval_s: float = 0.05
     heading_deadband_deg: float = 2.0
     clear_hold_s: float = 2.0
+    reentry_guard_s: float = 15.0
+    reentry_confirm_s: float = 2.0
     mode_timeout_s: float = 2.0
     mode_retries: int = 3
     collision_period_s: float = 1.0
@@ -199,6 +205,14 @@ class Guidance:
         self._leg_from_rejoin = False
         self._altitude_sent_for: int | None = None
         self._last_snapshot: TrafficSnapshot | None = None
+        self._auto_since_s = -math.inf  # when we last handed the vehicle back to AUTO
+        if isinstance(resolver, BatchResolver):  # the same resolver, zone without its margin
+            self._tight_resolver = type(resolver)(dataclasses.replace(resolver.params, margin_m=0.0))
+        else:
+            self._tight_resolver = resolver
+        self._tight_state = self._tight_resolver.initial_state()
+        self._avoiding_since_s: float | None = None
+        self._guard = False  # a return to AUTO is recent (see decide)
 
     # --- what the autopilot says ---------------------------------------------------------
 
@@ -236,6 +250,9 @@ class Guidance:
             if custom_mode == auto:
                 self._mode_sent_s = None
                 self.auto_returns += 1
+                self._auto_since_s = now_s
+                self._avoiding_since_s = None
+                self._guard = True
                 out += self._set_phase(Phase.MONITOR, now_s, f"DAA: clear, mission resumed at item {self.current_seq}")
             elif custom_mode != guided:
                 out += self._stand_down(now_s, f"mode changed to {self._mode_name(custom_mode)}")
@@ -309,19 +326,32 @@ class Guidance:
         auto = self.modes["AUTO"]
 
         if self.phase == Phase.MONITOR:
-            if decision.avoiding and self.mode == auto and self.armed and self.mission_active:
-                out += self._enter_avoid(now, decision, threat, snapshot)
+            # The guard lasts reentry_guard_s after a return to AUTO, and on for as long as the
+            # resolver keeps seeing (what it takes for) the same conflict.
+            if self._guard and not decision.avoiding and now - self._auto_since_s >= cfg.reentry_guard_s:
+                self._guard = False
+            recent = self._guard
+            conflict = decision.avoiding
+            if recent and conflict:
+                # Just after a return to AUTO the route must be blocked by the protected zone itself
+                # (no margin), for reentry_confirm_s, before we take the vehicle again: the margin is
+                # what noisy reports wander across, and one wander must not cost another GUIDED entry.
+                tight, self._tight_state = self._tight_resolver.decide(own, snapshot.traffic, route,
+                                                                        self._tight_state)
+                conflict = tight.avoiding
+            if conflict and self.mode == auto and self.armed and self.mission_active:
+                if self._avoiding_since_s is None:
+                    self._avoiding_since_s = now
+                if not recent or now - self._avoiding_since_s >= cfg.reentry_confirm_s:
+                    out += self._enter_avoid(now, decision, threat, snapshot)
+            else:
+                self._avoiding_since_s = None
         elif self.phase == Phase.AVOID:
             out += self._avoid(now, decision, threat, triggers, snapshot)
         elif self.phase == Phase.REJOIN:
-            if decision.avoiding:
-                self._clear_since_s = None
-                self._mode_sent_s = None
-                self.phase = Phase.AVOID
-                self._guided_seen = self.mode == self.modes["GUIDED"]
-                self._event(now, "conflict_again_before_auto")
-                out += self._avoid(now, decision, threat, triggers, snapshot)
-            elif self._mode_sent_s is not None and now - self._mode_sent_s > cfg.mode_timeout_s:
+            # AUTO is on its way: a conflict now is judged in MONITOR once it has landed (with the
+            # re-entry guard), never by switching back mid-way, which would be a flap of its own.
+            if self._mode_sent_s is not None and now - self._mode_sent_s > cfg.mode_timeout_s:
                 out += self._retry_mode(now, auto)
         elif self.phase == Phase.STOOD_DOWN:
             # Whoever took over keeps that conflict: we watch again once the vehicle is in AUTO and
@@ -496,11 +526,20 @@ class Guidance:
         leg, cfg = self.leg, self.config
         pos = fix.position_ne_m[None, :]
         radius = np.array([cfg.turn_radius_m])
+        routes, index = leg.routes, leg.index
         if self.phase != Phase.MONITOR:
-            leg.index = leg.routes.advance(pos, leg.index, radius)
-        desired = leg.routes.heading(pos, np.array([fix.course_rad]), leg.index, radius)
-        wp = leg.routes.waypoints_ne_m[0, int(leg.index[0])]
-        return RouteTarget(float(desired[0]), wp.copy(), float(leg.routes.next_heading(leg.index)[0]))
+            # Off the route: the leg being flown still says which item is next (a waypoint passed
+            # while avoiding is not flown back to), but the heading to judge is the one AUTO will fly
+            # once resumed, from here straight to that item. Judging the old leg instead would call a
+            # heading "clear" that AUTO then does not fly, and the conflict would come back.
+            leg.index = routes.advance(pos, leg.index, radius)
+            i = int(leg.index[0])
+            routes = Routes.from_lists([fix.position_ne_m], [routes.waypoints_ne_m[0, i:int(routes.count[0])]],
+                                       mode=routes.mode, lookahead_m=routes.lookahead_m)
+            index = np.zeros(1, int)
+        desired = routes.heading(pos, np.array([fix.course_rad]), index, radius)
+        wp = routes.waypoints_ne_m[0, int(index[0])]
+        return RouteTarget(float(desired[0]), wp.copy(), float(routes.next_heading(index)[0]))
 
     def _build_leg(self, fix: OwnshipFix) -> Leg | None:
         seq = self.current_seq

@@ -21,7 +21,8 @@ Velocity. Horizontal velocity comes from heading + horizontal speed when the rep
 has VALID_HEADING and VALID_VELOCITY; with only VALID_VELOCITY (a speed without a
 direction) the direction is taken from the last two positions of the track, when they
 are far enough apart in time, else the track is taken as still. Vertical velocity is
-used only with VERTICAL_VELOCITY_VALID (ADS-B positive up).
+used only with VERTICAL_VELOCITY_VALID (ADS-B positive up). Successive reports' velocities are
+smoothed (an exponential average, :data:`VELOCITY_SMOOTHING`); positions are taken as reported.
 
 Size. At most ``max_tracks`` tracks are kept; when a new one would exceed that, the
 farthest from the ownship (the new one included) is dropped. Ingest does dictionary
@@ -50,6 +51,11 @@ MAX_SPEED_M_S = 600.0
 ALT_RANGE_M = (-500.0, 20_000.0)
 #: Two positions this far apart in time give a velocity when the report has no heading.
 MIN_DIFF_DT_S = 0.3
+#: Each report moves the track's velocity this fraction of the way to the reported one (an exponential
+#: average: at 2 Hz a time constant of about 1 s, velocity noise divided by ~2), when the previous
+#: report is at most VELOCITY_SMOOTHING_GAP_S old; after a longer gap the report is taken as it is.
+VELOCITY_SMOOTHING = 0.4
+VELOCITY_SMOOTHING_GAP_S = 3.0
 _M_PER_DEG = 111_320.0
 
 
@@ -68,6 +74,7 @@ class Track:
     received_s: float
     callsign: str = ""
     reports: int = 1
+    velocity_known: bool = True  # False: no direction yet (taken as still)
 
     @property
     def label(self) -> str:
@@ -152,6 +159,7 @@ class TrafficTable:
         key = ("adsb", rec.icao_address)
         old = self.tracks.get(key)
         vn = ve = 0.0
+        known = False
         speed = rec.horizontal_velocity_m_s
         if flags & C.ADSB_FLAGS_VALID_VELOCITY and speed is not None:
             if not 0.0 <= speed <= MAX_SPEED_M_S:
@@ -160,18 +168,20 @@ class TrafficTable:
             if flags & C.ADSB_FLAGS_VALID_HEADING and heading is not None and math.isfinite(heading):
                 h = math.radians(heading)
                 vn, ve = speed * math.cos(h), speed * math.sin(h)
+                known = True
             elif old is not None and observed - old.observed_s >= MIN_DIFF_DT_S:
                 dn = (lat - old.lat_deg) * _M_PER_DEG
                 de = (lon - old.lon_deg) * _M_PER_DEG * self._cos_lat
                 d = math.hypot(dn, de)
                 if d > 1e-6:
                     vn, ve = speed * dn / d, speed * de / d
+                    known = True
         climb = 0.0
         if flags & C.ADSB_FLAGS_VERTICAL_VELOCITY_VALID:
             climb = rec.vertical_velocity_m_s
             if not abs(climb) <= MAX_SPEED_M_S:
                 return self._drop("bad_velocity")
-        return self._store(key, old, lat, lon, alt, vn, ve, climb, observed, now_s, rec.callsign)
+        return self._store(key, old, lat, lon, alt, vn, ve, climb, observed, now_s, rec.callsign, known)
 
     def ingest_position(self, system_id: int, rec: GlobalPositionInt, now_s: float) -> bool:
         """GLOBAL_POSITION_INT from another MAVLink system: cooperative traffic."""
@@ -194,21 +204,29 @@ class TrafficTable:
         self.dropped[reason] += 1
         return False
 
-    def _store(self, key, old, lat, lon, alt, vn, ve, climb, observed, now_s, callsign) -> bool:
+    def _store(self, key, old, lat, lon, alt, vn, ve, climb, observed, now_s, callsign, known=True) -> bool:
         if old is not None:
             if observed < old.observed_s:
                 return self._drop("out_of_order")
+            if known and old.velocity_known and observed - old.observed_s <= VELOCITY_SMOOTHING_GAP_S:
+                # A report's velocity is noisy (a few degrees of course make tens of metres a
+                # minute ahead): smooth it over the last reports; the position is taken as reported.
+                a = VELOCITY_SMOOTHING
+                vn = old.velocity_north_m_s + a * (vn - old.velocity_north_m_s)
+                ve = old.velocity_east_m_s + a * (ve - old.velocity_east_m_s)
+                climb = old.climb_m_s + a * (climb - old.climb_m_s)
             old.lat_deg, old.lon_deg, old.alt_amsl_m = lat, lon, alt
             old.velocity_north_m_s, old.velocity_east_m_s, old.climb_m_s = vn, ve, climb
             old.observed_s, old.received_s = observed, now_s
             old.reports += 1
+            old.velocity_known = known
             if old is self._farthest:
                 self._farthest = None
             if callsign:
                 old.callsign = callsign
             self.accepted += 1
             return True
-        track = Track(key, lat, lon, alt, vn, ve, climb, observed, now_s, callsign)
+        track = Track(key, lat, lon, alt, vn, ve, climb, observed, now_s, callsign, 1, known)
         if len(self.tracks) >= self.max_tracks and now_s - self._last_expiry_s > 0.5:
             self._last_expiry_s = now_s
             self.expire(now_s)

@@ -9,6 +9,7 @@ import socket
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 
@@ -93,12 +94,15 @@ def test_two_intruders_at_once(sitl):
     run.start()
     assert run.run_to_end()
     run.stop()
-    summary, _, _ = run.summary(True)
-    assert not summary["los"] and summary["reached"] and summary["min_separation_m"] > 100
-    assert summary["modes"][0] == "AUTO" and summary["modes"][-1] == "AUTO"
-    assert set_modes(run) == ["GUIDED", "AUTO"]
-    threats = {e["threat"] for e in decisions(run) if e.get("event") == "decision" and e.get("avoiding")}
-    assert threats == {"A00001", "A00002"}  # both shaped the manoeuvre
+    summary, trace, _ = run.summary(True)
+    assert not summary["los"] and summary["reached"]
+    assert summary["modes"] == ["AUTO", "GUIDED", "AUTO"]
+    assert set_modes(run) == ["GUIDED", "AUTO"]  # both handled in one manoeuvre
+    own, intruders = trace.own_nea_m, trace.intruder_nea_m
+    for j in range(2):  # clear of each of them, not just of the nearer
+        assert np.hypot(*(own[:, :2] - intruders[:, j, :2]).T).min() > 100.0
+    avoiding = [e for e in decisions(run) if e.get("event") == "decision" and e.get("avoiding")]
+    assert any(e["tracks"] == 2 for e in avoiding)  # with both weighed at once
 
 
 def test_pilot_mode_change_during_avoidance_stands_down(sitl):

@@ -151,7 +151,7 @@ def test_within_reach_keeps_what_can_matter_in_the_lookahead():
     table.ingest_adsb(report(icao=2, north_m=1900, east_m=0, heading_deg=0, speed_m_s=20), 0.0)  # flying away
     table.ingest_adsb(report(icao=3, north_m=500, east_m=0, alt_m=400.0), 0.0)  # far above
     table.ingest_adsb(report(icao=4, north_m=-3000, east_m=0, heading_deg=0, speed_m_s=60), 0.0)  # beyond range
-    snap = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams())
+    snap = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams(lookahead_s=60.0))
     assert snap.labels == ("000001",)
     assert snap.traffic.position_ne_m.shape == (1, 2) and snap.age_s.shape == (1,)
 
@@ -165,3 +165,13 @@ def test_within_reach_keeps_only_the_nearest_when_asked():
         table.ingest_adsb(report(icao=i + 1, north_m=d, heading_deg=180, speed_m_s=10), 0.0)
     snap = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams(), max_tracks=2)
     assert sorted(snap.labels) == ["000002", "000003"]
+
+
+def test_velocity_is_smoothed_over_successive_reports():
+    table = TrafficTable(ORIGIN)
+    table.ingest_adsb(report(heading_deg=270, speed_m_s=10), 0.0)
+    table.ingest_adsb(report(heading_deg=270, speed_m_s=20), 0.5)
+    v = table.snapshot(0.5).traffic.velocity_ne_m_s[0]
+    assert v[1] == pytest.approx(-14.0, abs=0.01)  # 40 % of the way from 10 to 20 m/s
+    table.ingest_adsb(report(heading_deg=270, speed_m_s=20), 10.0)  # after a long gap: as reported
+    assert table.snapshot(10.0).traffic.velocity_ne_m_s[0][1] == pytest.approx(-20.0, abs=0.01)
