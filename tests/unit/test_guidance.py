@@ -175,3 +175,41 @@ def test_copter_gets_velocity_and_yaw_targets():
     assert target.type_mask == VELOCITY_YAW_MASK
     assert target.velocity_north_m_s == pytest.approx(0.0, abs=1e-9) and target.velocity_east_m_s == pytest.approx(10.0)
     assert target.yaw_rad == pytest.approx(math.pi / 2)
+
+
+def _avoid_and_rejoin(g, resolver, modes):
+    resolver.avoiding = True
+    run(g, 0.0, 1.0)
+    g.on_heartbeat(modes["GUIDED"], True, 1.0)
+    resolver.avoiding = False
+    run(g, 1.0, 3.5)
+    g.on_heartbeat(modes["AUTO"], True, 3.5)
+    assert g.phase == Phase.MONITOR
+
+
+def test_a_short_blip_just_after_the_return_does_not_take_the_vehicle_again():
+    g, resolver, modes = make()
+    _avoid_and_rejoin(g, resolver, modes)
+    resolver.avoiding = True  # a noisy report or two: 1 s of "conflict"
+    out = run(g, 3.5, 4.5)
+    resolver.avoiding = False
+    out += run(g, 4.5, 6.0)
+    assert not of(out, CommandLong, C.MAV_CMD_DO_SET_MODE) and g.guided_entries == 1
+
+
+def test_a_lasting_conflict_after_the_return_is_still_avoided():
+    g, resolver, modes = make()
+    _avoid_and_rejoin(g, resolver, modes)
+    resolver.avoiding = True
+    out = run(g, 3.5, 6.5)
+    assert [r.param2 for r in of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)] == [modes["GUIDED"]]
+    assert g.phase == Phase.AVOID and g.guided_entries == 2
+
+
+def test_after_the_guard_a_new_conflict_is_acted_on_at_once():
+    g, resolver, modes = make()
+    _avoid_and_rejoin(g, resolver, modes)
+    run(g, 3.5, 3.5 + g.config.reentry_guard_s + 0.5)
+    resolver.avoiding = True
+    out = run(g, 20.0, 20.1)
+    assert of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)
