@@ -94,3 +94,13 @@ def test_garbage_values_never_raise():
     s.tick(0.2)
     s.decide(0.2)
     assert s.counters["bad_own_position"] == 2
+
+
+def test_other_systems_positions_are_traffic_and_our_own_echo_is_ignored():
+    s = make()
+    feed(s, hb(), 0.0)
+    feed(s, GlobalPositionInt(1_000, 52.0, 4.0, 100.0, 100.0), 0.0)
+    feed(s, GlobalPositionInt(0, 52.005, 4.0, 100.0, 100.0, -10.0), 0.1, src=(7, 1))
+    feed(s, Heartbeat(18, 8), 0.1, src=(1, 191))  # our own heartbeat, routed back to us
+    assert s.traffic.snapshot(1.1).labels == ("sys7",)
+    assert s.counters["own_echo"] == 1
