@@ -59,9 +59,9 @@ import numpy as np
 from companion.core import frames
 from companion.core.resolvers import BatchResolver, OwnshipKinematics, RouteTarget
 from companion.core.route import Routes
-from companion.daemon import wire
 from companion.daemon.traffic import TrafficSnapshot, within_reach
-from companion.protocol import CommandInt, CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt, StatusText
+from companion.protocol import (Collision, CommandInt, CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt,
+                                StatusText)
 from companion.protocol import constants as C
 
 #: Copter: use vx vy vz and yaw; ignore position, acceleration and yaw rate.
@@ -499,7 +499,7 @@ class Guidance:
             return []
         self._last_collision_s = now
         kind, ident = key
-        src = wire.MAV_COLLISION_SRC_ADSB if kind == "adsb" else wire.MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT
+        src = C.MAV_COLLISION_SRC_ADSB if kind == "adsb" else C.MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT
         tcpa = dz = dh = 0.0
         if key in snapshot.keys and self.last_fix is not None:
             j = snapshot.keys.index(key)
@@ -511,10 +511,10 @@ class Guidance:
             dh = float(np.hypot(*(p + v * tcpa)))
             dz = float(tr.alt_m[j] - fix.alt_m + (tr.climb_m_s[j] - fix.climb_m_s) * tcpa)
         if over:
-            return [wire.Collision(src, ident, wire.MAV_COLLISION_ACTION_NONE, wire.MAV_COLLISION_THREAT_LEVEL_NONE,
+            return [Collision(src, ident, C.MAV_COLLISION_ACTION_NONE, C.MAV_COLLISION_THREAT_LEVEL_NONE,
                                    tcpa, dz, dh)]
-        return [wire.Collision(src, ident, wire.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY,
-                               wire.MAV_COLLISION_THREAT_LEVEL_HIGH, tcpa, dz, dh)]
+        return [Collision(src, ident, C.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY, C.MAV_COLLISION_THREAT_LEVEL_HIGH,
+                          tcpa, dz, dh)]
 
     # --- route -------------------------------------------------------------------------
 

@@ -38,7 +38,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from companion.daemon import wire
 from companion.protocol import Inbound, MavlinkCodec
 
 DEFAULT_BAUD = 57600
@@ -339,7 +338,7 @@ class Link:
 
     def send(self, records, wall_s: float | None = None) -> None:
         for record in records:
-            data = wire.encode(self.encoder, record)
+            data = self.encoder.encode(record)
             if self.tlog is not None:
                 self.tlog.write_packet(data, wall_s)
             self._write(data)

@@ -36,7 +36,6 @@ from dataclasses import dataclass, field
 from companion.core import frames
 from companion.daemon.guidance import NAV_WITH_POSITION, Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem
 from companion.daemon.traffic import TrafficTable
-from companion.daemon.wire import MAV_TYPE_ONBOARD_CONTROLLER
 from companion.protocol import (AdsbVehicle, CommandAck, CommandLong, GlobalPositionInt, Heartbeat, HomePosition,
                                 Inbound, MissionAck, MissionCount, MissionCurrent, MissionItemInt,
                                 MissionRequestInt, MissionRequestList, ParamRequestRead, ParamValue, StatusText,
@@ -405,7 +404,7 @@ class Session:
         if wall_s >= self._next_heartbeat_wall:
             self._next_heartbeat_wall = wall_s + 1.0
             status = C.MAV_STATE_ACTIVE if self.alive else C.MAV_STATE_STANDBY
-            out.append(Heartbeat(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, status, 3))
+            out.append(Heartbeat(C.MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, status, 3))
         if self.target is None:
             return out
         if self.alive and self._last_heartbeat_wall is not None and \

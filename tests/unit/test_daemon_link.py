@@ -3,9 +3,8 @@
 import pytest
 from pymavlink import mavutil
 
-from companion.daemon import wire
 from companion.daemon.link import ConnectionStringError, Endpoint, Tlog, parse_connection, split_packets
-from companion.protocol import Heartbeat, MavlinkCodec, StatusText
+from companion.protocol import Collision, Heartbeat, MavlinkCodec, StatusText
 
 
 @pytest.mark.parametrize("text, endpoint", [
@@ -40,7 +39,7 @@ def test_tlog_is_readable_by_pymavlink(tmp_path):
     log = Tlog(path)
     log.write_packet(codec.encode(Heartbeat(18, 8)), 1000.0)
     log.write_received(codec.encode(StatusText(6, "a")) + codec.encode(StatusText(6, "b")), 1001.0)
-    log.write_packet(wire.encode(codec, wire.Collision(id=0xA1B2C3, threat_level=2)), 1002.0)
+    log.write_packet(codec.encode(Collision(id=0xA1B2C3, threat_level=2)), 1002.0)
     log.close()
     reader = mavutil.mavlink_connection(str(path))
     seen = []

@@ -11,8 +11,7 @@ from companion.core import frames
 from companion.core.resolvers import Decision, ResolverParams, Traffic
 from companion.daemon.guidance import (VELOCITY_YAW_MASK, Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem)
 from companion.daemon.traffic import TrafficSnapshot
-from companion.daemon.wire import Collision
-from companion.protocol import CommandInt, CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt, StatusText
+from companion.protocol import Collision, CommandInt, CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt, StatusText
 from companion.protocol import constants as C
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)

@@ -13,7 +13,6 @@ import numpy as np
 
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
-from companion.daemon import wire
 from companion.daemon.config import config_from_dict
 from companion.daemon.guidance import Phase
 from companion.daemon.session import Session
@@ -55,7 +54,7 @@ class Loop:
     def _to_vehicle(self, records):
         for r in records:
             self.sent.append(r)
-            self.daemon_end.send_bytes(wire.encode(self.daemon_end.codec, r))
+            self.daemon_end.send(r)
 
     def run(self, seconds: float, until=None):
         for _ in range(int(round(seconds / self.step_s))):
