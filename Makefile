@@ -14,14 +14,12 @@ $(STAMP): pyproject.toml
 
 run: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/companion simulate configs/paper_case1_crossing.toml --plot out/paper_case1.png --trace out/traces
-	@echo "plot: out/paper_case1.png  trace: out/traces/paper_case1_crossing.csv"
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/python benchmarks/bench_resolver.py
-	$(BIN)/python benchmarks/bench_evaluate.py
+	@for script in benchmarks/bench_*.py; do echo "== $$script"; $(BIN)/python $$script || exit 1; done
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
