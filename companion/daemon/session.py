@@ -123,6 +123,7 @@ class Session:
         self._triggers: set = set()
         self._fix_new = False
         self._last_decision_s = -math.inf
+        self._last_total: int | None = None
         self._pending_out: list = []
 
     # --- clocks ------------------------------------------------------------------------
@@ -255,8 +256,12 @@ class Session:
         return []
 
     def _mission_current(self, rec: MissionCurrent, wall_s: float) -> None:
-        if self.mission_items is not None and rec.total not in (65535, len(self.mission_items) - 1) \
-                and self._download is None:
+        # total (MAVLink 2 extension): items without home; 0 = not supported, UINT16_MAX = no mission.
+        # A mission upload shows as a change of total: read it again (once per change).
+        changed = rec.total != self._last_total
+        self._last_total = rec.total
+        if changed and self.mission_items is not None and rec.total not in (0, 65535) \
+                and rec.total != len(self.mission_items) - 1 and self._download is None:
             self._event(wall_s, "mission_changed", total=rec.total)
             self._begin_download(wall_s)
         if self.guidance is not None:

@@ -8,7 +8,8 @@ from companion.core import frames
 from companion.core.resolvers import make_resolver, ResolverParams
 from companion.daemon.guidance import GuidanceConfig
 from companion.daemon.session import Session, SessionConfig
-from companion.protocol import (CommandLong, GlobalPositionInt, Heartbeat, Inbound, MissionCount, MissionItemInt,
+from companion.protocol import (CommandLong, GlobalPositionInt, Heartbeat, Inbound, MissionCount, MissionCurrent,
+                                MissionItemInt,
                                 MissionRequestInt, MissionRequestList, ParamRequestRead, ParamValue, StatusText)
 from companion.protocol import constants as C
 
@@ -104,3 +105,16 @@ def test_other_systems_positions_are_traffic_and_our_own_echo_is_ignored():
     feed(s, Heartbeat(18, 8), 0.1, src=(1, 191))  # our own heartbeat, routed back to us
     assert s.traffic.snapshot(1.1).labels == ("sys7",)
     assert s.counters["own_echo"] == 1
+
+
+def test_a_changed_mission_is_read_again_once_and_total_0_means_not_supported():
+    s = make()
+    feed(s, hb(), 0.0)
+    s.tick(0.0)
+    feed(s, MissionCount(1, 191, 1), 0.1)
+    feed(s, MissionItemInt(1, 191, 0, C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0), 0.2)
+    assert len(s.mission_items) == 1
+    feed(s, MissionCurrent(0, 0, 0, 0), 0.3)  # old firmware: total not supported
+    assert not any(isinstance(r, MissionRequestList) for r in s.tick(0.4))
+    feed(s, MissionCurrent(1, 3, C.MISSION_STATE_ACTIVE, 1), 0.5)  # someone uploaded 3 items
+    assert any(isinstance(r, MissionRequestList) for r in s.tick(0.6))
