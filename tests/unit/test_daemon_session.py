@@ -9,8 +9,8 @@ from companion.core.resolvers import make_resolver, ResolverParams
 from companion.daemon.guidance import GuidanceConfig
 from companion.daemon.session import Session, SessionConfig
 from companion.protocol import (CommandLong, GlobalPositionInt, Heartbeat, Inbound, MissionCount, MissionCurrent,
-                                MissionItemInt,
-                                MissionRequestInt, MissionRequestList, ParamRequestRead, ParamValue, StatusText)
+                                MissionItemInt, MissionRequestInt, MissionRequestList, ParamRequestRead, ParamValue,
+                                StatusText)
 from companion.protocol import constants as C
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)
