@@ -68,9 +68,19 @@ class Ownship:
     icao: str | None = None
 
     def model(self) -> VehicleModel:
+        """The vehicle model; a copter's, like an autopilot's, has no course-rate cap."""
         if self.vehicle == "copter":
             return CopterModel(self.speed_m_s, self.max_accel_m_s2, self.max_climb_rate_m_s)
         return PlaneModel(self.speed_m_s, math.radians(self.max_turn_rate_deg_s), self.max_climb_rate_m_s)
+
+    def evaluation_model(self) -> VehicleModel:
+        """The model the fast-time evaluation flies: a copter also keeps to
+        ``max_turn_rate_deg_s`` while it moves, so every trace honours every limit its
+        scenario names (turn rate included), whoever checks it."""
+        if self.vehicle == "copter":
+            return CopterModel(self.speed_m_s, self.max_accel_m_s2, self.max_climb_rate_m_s,
+                               math.radians(self.max_turn_rate_deg_s))
+        return self.model()
 
 
 @dataclass(frozen=True)

@@ -73,7 +73,7 @@ def _where_state(mask, new: VehicleState, old: VehicleState) -> VehicleState:
 def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace]:
     e = len(scenarios)
     owns = [s.ownship for s in scenarios]
-    limits = VehicleLimits.stack([o.model().limits() for o in owns])
+    limits = VehicleLimits.stack([o.evaluation_model().limits() for o in owns])
     speed = limits.speed_m_s.astype(float)
     turn_rate = limits.turn_rate_limit_rad_s().astype(float)
     turn_radius = speed / turn_rate

@@ -67,13 +67,15 @@ class VehicleLimits:
 
     is_copter: bool | np.ndarray
     speed_m_s: float | np.ndarray
-    max_turn_rate_rad_s: float | np.ndarray  # planes
+    max_turn_rate_rad_s: float | np.ndarray  # planes; copters too where finite (a course-rate cap)
     max_accel_m_s2: float | np.ndarray  # copters
     max_climb_rate_m_s: float | np.ndarray
 
     def turn_rate_limit_rad_s(self):
-        # At full speed a copter turns as fast as its lateral acceleration allows.
-        return np.where(self.is_copter, self.max_accel_m_s2 / self.speed_m_s, self.max_turn_rate_rad_s)
+        # At full speed a copter turns as fast as its lateral acceleration allows, and no faster
+        # than its course-rate cap where it has one.
+        copter = np.minimum(self.max_accel_m_s2 / self.speed_m_s, self.max_turn_rate_rad_s)
+        return np.where(self.is_copter, copter, self.max_turn_rate_rad_s)
 
     @classmethod
     def stack(cls, limits: list["VehicleLimits"]) -> "VehicleLimits":
@@ -115,6 +117,15 @@ def step_arrays(state: VehicleState, setpoint: Setpoint, limits: VehicleLimits, 
     scale = np.where(over, max_dv / np.where(over, dv, 1.0), 1.0)
     vn = state.velocity_north_m_s + dvn * scale
     ve = state.velocity_east_m_s + dve * scale
+    # A course-rate cap (where finite) holds while moving; a copter nearly at rest turns freely.
+    course_before = np.arctan2(state.velocity_east_m_s, state.velocity_north_m_s)
+    swing = (np.arctan2(ve, vn) - course_before + np.pi) % (2.0 * np.pi) - np.pi
+    max_swing = np.minimum(limits.max_turn_rate_rad_s * dt_s, np.pi)
+    capped = (np.abs(swing) > max_swing) & (np.hypot(state.velocity_north_m_s, state.velocity_east_m_s) > 1.0)
+    capped_course = course_before + np.clip(swing, -max_swing, max_swing)
+    new_speed = np.hypot(vn, ve)
+    vn = np.where(capped, new_speed * np.cos(capped_course), vn)
+    ve = np.where(capped, new_speed * np.sin(capped_course), ve)
     copter_dn = 0.5 * (state.velocity_north_m_s + vn) * dt_s  # trapezoidal: exact for constant acceleration
     copter_de = 0.5 * (state.velocity_east_m_s + ve) * dt_s
     copter_h = np.where(np.hypot(vn, ve) > 1e-6, np.arctan2(ve, vn), state.heading_rad)
@@ -161,12 +172,14 @@ class CopterModel:
     speed_m_s: float
     max_accel_m_s2: float = 3.0
     max_climb_rate_m_s: float = 3.0
+    max_turn_rate_rad_s: float = float("inf")  # a course-rate cap while moving; none by default
 
     def limits(self) -> VehicleLimits:
-        return VehicleLimits(True, self.speed_m_s, 0.0, self.max_accel_m_s2, self.max_climb_rate_m_s)
+        return VehicleLimits(True, self.speed_m_s, self.max_turn_rate_rad_s, self.max_accel_m_s2,
+                             self.max_climb_rate_m_s)
 
     def turn_rate_limit_rad_s(self) -> float:
-        return self.max_accel_m_s2 / self.speed_m_s
+        return float(self.limits().turn_rate_limit_rad_s())
 
     def step(self, state: VehicleState, setpoint: Setpoint, dt_s: float) -> VehicleState:
         return _as_float_state(step_arrays(state, setpoint, self.limits(), dt_s))

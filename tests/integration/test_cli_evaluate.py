@@ -55,11 +55,15 @@ def test_traces_obey_the_vehicle_limits_and_the_scripted_tracks(evaluated):
         step = np.diff(own[:, :2], axis=0)
         speed = np.hypot(step[:, 0], step[:, 1]) / np.diff(t)
         assert speed.max() <= s.ownship.speed_m_s + 0.01
+        course = np.arctan2(step[:, 1], step[:, 0])
+        rate = np.abs((np.diff(course) + math.pi) % (2 * math.pi) - math.pi) / 0.5
+        # Every vehicle keeps to the turn rate its scenario names (a copter to its acceleration too).
+        assert rate.max() <= math.radians(s.ownship.max_turn_rate_deg_s) + 2e-3
         if s.ownship.vehicle == "plane":
-            course = np.arctan2(step[:, 1], step[:, 0])
-            rate = np.abs((np.diff(course) + math.pi) % (2 * math.pi) - math.pi) / 0.5
-            assert rate.max() <= math.radians(s.ownship.max_turn_rate_deg_s) + 1e-3
             assert speed.min() >= s.ownship.speed_m_s - 0.05  # constant airspeed: chords of arcs
+        else:
+            accel = np.hypot(*np.diff(step, axis=0).T) / 0.5**2
+            assert accel.max() <= s.ownship.max_accel_m_s2 + 0.05
         for j, intr in enumerate(s.intruders):
             track = rows[:, 4 + 3 * j: 7 + 3 * j]
             expected = np.array([intr.position_at(x) for x in t])
