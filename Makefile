@@ -13,7 +13,11 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/companion simulate configs/paper_case1_crossing.toml --plot out/paper_case1.png --trace out/traces
+	MPLBACKEND=Agg $(BIN)/companion sitl configs/default_mission.toml --speedup 10 \
+	    --plot out/sitl/default_mission.png --json out/sitl/default_mission.json --trace out/sitl/traces \
+	    --log-dir out/sitl/logs
+	@echo "summary: out/sitl/default_mission.json  plot: out/sitl/default_mission.png"
+	@echo "ground truth: out/sitl/traces/default_mission.csv  tlog and decision log: out/sitl/logs/"
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q
