@@ -124,7 +124,12 @@ class Autopilot:
         self._arrived_s: float | None = None
         self._jumps_done: dict[int, int] = {}  # DO_JUMP item seq -> jumps made
         self.nav_target: tuple[float, float, float] | None = None  # the point steered for in the last step
-        self.events: list[tuple[str, object]] = []  # ("reached", seq), ("text", message)
+        self.events: list[tuple[str, object]] = []  # ("reached", seq), ("text", message), ("warning", message)
+        # Flavour knobs (sim_bridge.flavour): ArduPilot's behaviour by default.
+        #: A copter's GUIDED velocity target stops after this long without a new one (s).
+        self.guided_velocity_timeout_s = GUIDED_VELOCITY_TIMEOUT_S
+        #: A plane switches to RTL at the end of its mission (ArduPlane) instead of loitering there (PX4).
+        self.plane_rtl_at_mission_end = True
 
     # --- queries ---------------------------------------------------------------------
 
@@ -143,6 +148,13 @@ class Autopilot:
         if self.speed_override_m_s is not None:
             return self.speed_override_m_s
         return self.limits.cruise_speed_m_s
+
+    def brake_point(self) -> tuple[float, float, float]:
+        """Where a copter braking now (at 0.8 x its acceleration) comes to rest, at its altitude."""
+        s = self.state
+        v = s.ground_speed_m_s
+        reach = v * v / (2.0 * 0.8 * self.max_accel_m_s2) / v if v > 1e-6 else 0.0
+        return (s.north_m + s.velocity_north_m_s * reach, s.east_m + s.velocity_east_m_s * reach, s.alt_m)
 
     # --- commands (return True if accepted) -------------------------------------------
 
@@ -420,12 +432,9 @@ class Autopilot:
             return self._circle((center[0], center[1], alt), g.loiter_radius_m or self.limits.loiter_radius_m,
                                 g.clockwise)
         if g.velocity is not None:
-            if self.time_s - g.velocity_time_s > GUIDED_VELOCITY_TIMEOUT_S:
+            if self.time_s - g.velocity_time_s > self.guided_velocity_timeout_s:
                 # ArduCopter brakes to a stop: hold the point where braking ends.
-                v = s.ground_speed_m_s
-                reach = v * v / (2.0 * 0.8 * self.max_accel_m_s2) / v if v > 1e-6 else 0.0
-                self.guided = GuidedTarget(position=(s.north_m + s.velocity_north_m_s * reach,
-                                                     s.east_m + s.velocity_east_m_s * reach, s.alt_m))
+                self.guided = GuidedTarget(position=self.brake_point())
                 return self._fly_to(self.guided.position, stop=True)
             vn, ve, vu = g.velocity
             if g.position is not None:  # position with velocity feed-forward: go for the position
@@ -490,7 +499,8 @@ class Autopilot:
             last = self.mission[self.current_seq] if self.current_seq < len(self.mission) else None
             self.loiter_center = self._item_point(last) if last else (self.state.north_m, self.state.east_m,
                                                                       self.state.alt_m)
-            if not self.is_copter and self.mode_is("AUTO"):  # ArduPlane goes home at the end of a mission
+            if not self.is_copter and self.mode_is("AUTO") and self.plane_rtl_at_mission_end:
+                # ArduPlane goes home at the end of a mission
                 self.mode = self.modes["RTL"]
                 self.events.append(("text", "Mission complete, changing mode to RTL"))
         else:

@@ -39,7 +39,7 @@ def _probability(text: str) -> float:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sim-bridge",
-        description="Run one scenario as a MAVLink 2 vehicle (ArduPilot semantics, system 1, component 1) "
+        description="Run one scenario as a MAVLink 2 vehicle (ArduPilot or PX4 semantics, system 1, component 1) "
                     "with its intruders sent as ADSB_VEHICLE.")
     p.add_argument("scenario", type=Path, help="scenario TOML file")
     p.add_argument("--out", action="append", metavar="CONN",
@@ -48,7 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speedup", type=_positive, default=1.0, metavar="K", help="run K times faster than real time")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the sensor model (default 0)")
     p.add_argument("--trace", type=Path, metavar="DIR", help="write the ground truth to DIR/<scenario stem>.csv")
-    p.add_argument("--autopilot", choices=["ardupilot"], default="ardupilot", help="autopilot semantics")
+    p.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot",
+                   help="autopilot semantics: modes, parameters, mission numbering, guided/offboard (default ardupilot)")
     start = p.add_mutually_exclusive_group()
     start.add_argument("--start-now", action="store_true",
                        help="start the scenario clock at once instead of holding at t = 0 "
@@ -89,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     sensor = SensorModel(args.adsb_position_sigma, args.adsb_velocity_sigma, args.adsb_dropout, args.adsb_latency)
     options = SimOptions(start_now=args.start_now, start_grounded=args.start_grounded, adsb_rate_hz=args.adsb_rate,
-                         sensor=sensor, seed=args.seed, adsb_ownship=args.adsb_ownship)
+                         sensor=sensor, seed=args.seed, adsb_ownship=args.adsb_ownship, autopilot=args.autopilot)
     vehicle = SimVehicle(scenario, options)
     links = []
     try:
@@ -103,7 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     trace = TraceWriter(args.trace / f"{args.scenario.stem}.csv", len(scenario.intruders)) if args.trace else None
     if not args.quiet:
         state = "started" if vehicle.started else "held at t = 0 (MAV_CMD_MISSION_START or SIM_START = 1 starts it)"
-        print(f"sim-bridge: {scenario.id}: {scenario.ownship.vehicle}, {len(scenario.intruders)} intruder(s), "
+        print(f"sim-bridge: {scenario.id}: {args.autopilot} {scenario.ownship.vehicle}, "
+              f"{len(scenario.intruders)} intruder(s), "
               f"speedup {args.speedup:g}, {state}; links: {', '.join(local_address(l) for l in links)}",
               flush=True)
     return Shell(vehicle, links, args.speedup, trace, args.duration, verbose=args.verbose).run()

@@ -3,7 +3,8 @@
 Theory of operation
 -------------------
 :class:`MissionServer` holds the mission as MISSION_ITEM_INT records (item 0
-is home, as on ArduPilot) and answers the protocol messages, returning the
+is home, as on ArduPilot, when a ``home_item`` is given; without one, as on
+PX4, every item is the client's) and answers the protocol messages, returning the
 records to send back to the client that spoke:
 
 * upload: MISSION_COUNT starts a transfer; the server asks for each item with
@@ -54,17 +55,19 @@ class MissionServer:
     Parameters
     ----------
     home_item:
-        A callable returning the current home as a MISSION_ITEM_INT (seq 0).
+        A callable returning the current home as a MISSION_ITEM_INT (seq 0), which
+        replaces whatever a client uploads as item 0 (ArduPilot); ``None``: the
+        mission has no home item (PX4).
     on_mission:
         Called with the full item list of a finished upload; returns
         ``MAV_MISSION_ACCEPTED`` or an error result.
     """
 
-    def __init__(self, home_item: Callable[[], MissionItemInt],
+    def __init__(self, home_item: Callable[[], MissionItemInt] | None,
                  on_mission: Callable[[list[MissionItemInt]], int]):
         self.home_item = home_item
         self.on_mission = on_mission
-        self.items: list[MissionItemInt] = [home_item()]
+        self.items: list[MissionItemInt] = self._empty()
         self.upload: _Upload | None = None
         self.ignored = 0  # protocol messages out of place
 
@@ -80,9 +83,9 @@ class MissionServer:
             return [(self._ack(sysid, compid, C.MAV_MISSION_NO_SPACE), peer)]
         if msg.count == 0:
             self.upload = None
-            result = self.on_mission([self.home_item()])
+            result = self.on_mission(self._empty())
             if result == C.MAV_MISSION_ACCEPTED:
-                self.items = [self.home_item()]
+                self.items = self._empty()
             return [(self._ack(sysid, compid, result), peer)]
         self.upload = _Upload(peer, sysid, compid, msg.count, [], now_s)
         return [(self._request(self.upload), peer)]
@@ -108,14 +111,14 @@ class MissionServer:
         if len(up.items) < up.count:
             return [(self._request(up), peer)]
         self.upload = None
-        items = [self.home_item()] + up.items[1:]
+        items = [self.home_item()] + up.items[1:] if self.home_item else list(up.items)
         result = self.on_mission(items)
         if result == C.MAV_MISSION_ACCEPTED:
             self.items = items
         return [(self._ack(sysid, compid, result), peer)]
 
     def _check(self, item: MissionItemInt) -> int | None:
-        if item.seq == 0:
+        if item.seq == 0 and self.home_item is not None:
             return None  # home: replaced by ours
         if item.frame in (C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                           C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_FRAME_GLOBAL_TERRAIN_ALT,
@@ -138,7 +141,7 @@ class MissionServer:
     def handle_request(self, msg: MissionRequestInt | MissionRequest, peer, sysid: int, compid: int):
         if msg.mission_type != C.MAV_MISSION_TYPE_MISSION or not 0 <= msg.seq < len(self.items):
             return [(self._ack(sysid, compid, C.MAV_MISSION_INVALID_SEQUENCE, msg.mission_type), peer)]
-        item = self.home_item() if msg.seq == 0 else self.items[msg.seq]
+        item = self.home_item() if msg.seq == 0 and self.home_item else self.items[msg.seq]
         item = replace(item, target_system=sysid, target_component=compid, seq=msg.seq)
         if isinstance(msg, MissionRequest):
             f = item
@@ -148,12 +151,16 @@ class MissionServer:
 
     def handle_clear(self, mission_type: int, peer, sysid: int, compid: int):
         if mission_type in (C.MAV_MISSION_TYPE_MISSION, C.MAV_MISSION_TYPE_ALL):
-            result = self.on_mission([self.home_item()])
+            result = self.on_mission(self._empty())
             if result == C.MAV_MISSION_ACCEPTED:
-                self.items = [self.home_item()]
+                self.items = self._empty()
                 self.upload = None
             return [(self._ack(sysid, compid, result, mission_type), peer)]
         return [(self._ack(sysid, compid, C.MAV_MISSION_ACCEPTED, mission_type), peer)]
+
+    def _empty(self) -> list[MissionItemInt]:
+        """The list of a cleared mission: just home, or nothing."""
+        return [self.home_item()] if self.home_item is not None else []
 
     def tick(self, now_s: float):
         """Repeat an unanswered request, or give the transfer up."""

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -48,16 +48,14 @@ from companion.protocol import (AdsbVehicle, Attitude, AutopilotVersion, Command
 from companion.protocol import constants as C
 from companion.scenario import Scenario
 from sim_bridge.autopilot import Autopilot, Limits, NavItem
+from sim_bridge.flavour import Target, make_flavour
 from sim_bridge.mission import MissionServer
-from sim_bridge.params import default_params
 from sim_bridge.traffic import SensorModel, Traffic
 
 SYSTEM_ID = 1
 COMPONENT_ID = 1
 #: Longest physics step (s); the scenario's dt_s is split into equal steps no longer than this.
 MAX_STEP_S = 0.1
-#: The flight software version reported in AUTOPILOT_VERSION: 4.5.0 official.
-FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255
 #: MAV_SYS_STATUS_SENSOR bits reported present, enabled and healthy: gyro, accel, mag, baro, GPS,
 #: attitude/yaw/altitude/position control, motor outputs, AHRS.
 SENSORS = 0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x400 | 0x800 | 0x1000 | 0x4000 | 0x8000 | 0x200000
@@ -84,6 +82,7 @@ class SimOptions:
     emitter_type: int = C.ADSB_EMITTER_TYPE_LIGHT
     squawk: int = 1200
     adsb_ownship: bool = False  # also report the ownship's own ADS-B Out (needs ownship.icao)
+    autopilot: str = "ardupilot"  # the flavour: "ardupilot" or "px4" (sim_bridge.flavour)
 
 
 @dataclass
@@ -115,8 +114,9 @@ class SimVehicle:
         self.trace_dt_s = scenario.simulation.dt_s
         self.steps_per_trace = k
         self.step_s = scenario.simulation.dt_s / k
-        self.params = default_params(own.vehicle, own.speed_m_s, own.max_accel_m_s2, options.adsb_rate_hz,
-                                     int(own.icao, 16) if own.icao else 0)
+        self.flavour = make_flavour(options.autopilot)
+        self.params = self.flavour.params(own.vehicle, own.speed_m_s, own.max_accel_m_s2, options.adsb_rate_hz,
+                                          int(own.icao, 16) if own.icao else 0)
         self.home = (own.north_m, own.east_m, 0.0)
         limits = self._limits()
         if options.start_grounded:
@@ -125,14 +125,14 @@ class SimVehicle:
             state = level_flight_state(own.north_m, own.east_m, own.alt_m, self._initial_heading(), own.speed_m_s)
         self.autopilot = Autopilot(own.vehicle, own.model(), state, self.home, limits, own.max_accel_m_s2,
                                    armed=not options.start_grounded, landed=options.start_grounded)
-        if options.start_grounded:
-            self.autopilot.mode = self.autopilot.modes["STABILIZE" if own.vehicle == "copter" else "MANUAL"]
-        self.mission = MissionServer(self._home_item, self._accept_mission)
+        self.mission = MissionServer(self._home_item if self.flavour.seq_offset == 0 else None, self._accept_mission)
         self.mission.items = self._scenario_mission()
         self._accept_mission(self.mission.items)
         self.autopilot.mission_started = not options.start_grounded
         self.traffic = Traffic(scenario.intruders, options.sensor, options.seed)
         self.started = options.start_now or options.start_grounded
+        self.boot_s = 0.0
+        self.flavour.configure(self)
         if self.started:
             self.params.set("SIM_START", 1)
         self.boot_s = 0.0
@@ -152,15 +152,7 @@ class SimVehicle:
     # --- set-up ------------------------------------------------------------------------
 
     def _limits(self) -> Limits:
-        own, p = self.scenario.ownship, self.params
-        if self.vehicle == "copter":
-            return Limits(cruise_speed_m_s=p.value("WPNAV_SPEED") / 100.0, wp_radius_m=p.value("WPNAV_RADIUS") / 100.0,
-                          loiter_radius_m=0.0, rtl_alt_m=p.value("RTL_ALT") / 100.0, takeoff_alt_m=10.0,
-                          min_speed_m_s=0.1, max_speed_m_s=own.speed_m_s)
-        return Limits(cruise_speed_m_s=p.value("AIRSPEED_CRUISE"), wp_radius_m=p.value("WP_RADIUS"),
-                      loiter_radius_m=abs(p.value("WP_LOITER_RAD")), rtl_alt_m=p.value("RTL_ALTITUDE"),
-                      takeoff_alt_m=p.value("TKOFF_ALT"), min_speed_m_s=p.value("AIRSPEED_MIN"),
-                      max_speed_m_s=p.value("AIRSPEED_MAX"))
+        return self.flavour.limits(self)
 
     def _initial_heading(self) -> float:
         own = self.scenario.ownship
@@ -203,7 +195,7 @@ class SimVehicle:
         return MissionItemInt(0, 0, 0, C.MAV_FRAME_GLOBAL, C.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, lat, lon, alt)
 
     def _scenario_mission(self) -> list[MissionItemInt]:
-        items = [self._home_item()]
+        items = [self._home_item()] if self.flavour.seq_offset == 0 else []
         wps = self.scenario.ownship.waypoints
         if self.options.start_grounded:
             items.append(MissionItemInt(seq=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
@@ -215,6 +207,12 @@ class SimVehicle:
         return items
 
     def _nav_item(self, item: MissionItemInt) -> NavItem:
+        """A client's item as the autopilot's (numbered from home = 0, DO_JUMP targets too)."""
+        offset = self.flavour.seq_offset
+        if offset:
+            item = replace(item, seq=item.seq + offset)
+            if item.command == C.MAV_CMD_DO_JUMP:
+                item = replace(item, param1=item.param1 + offset)
         if item.frame == C.MAV_FRAME_LOCAL_NED:
             return NavItem(item.seq, item.command, item.x, item.y, -item.z, True,
                            item.param1, item.param2, item.param3, item.param4)
@@ -227,8 +225,19 @@ class SimVehicle:
                        item.param1, item.param2, item.param3, item.param4)
 
     def _accept_mission(self, items: list[MissionItemInt]) -> int:
-        self.autopilot.set_mission([self._nav_item(i) for i in items])
+        nav = [self._nav_item(i) for i in items]
+        if self.flavour.seq_offset:  # the autopilot's item 0 is home; this flavour's clients do not see it
+            nav = [NavItem(0, C.MAV_CMD_NAV_WAYPOINT, *self.home)] + nav
+        self.autopilot.set_mission(nav)
         return C.MAV_MISSION_ACCEPTED
+
+    @property
+    def has_mission(self) -> bool:
+        """A mission with at least one item besides home."""
+        return len(self.autopilot.mission) > 1
+
+    def _wire_seq_ok(self, seq: int) -> bool:
+        return 0 <= seq < len(self.mission.items)
 
     # --- input ---------------------------------------------------------------------------
 
@@ -255,7 +264,8 @@ class SimVehicle:
                 return []
             return self._command(rec, sysid, compid, peer)
         if isinstance(rec, SetMode):
-            result = C.MAV_RESULT_ACCEPTED if self._set_mode(rec.custom_mode) else C.MAV_RESULT_DENIED
+            ok = self.flavour.set_mode_message(self, rec.base_mode, rec.custom_mode)
+            result = C.MAV_RESULT_ACCEPTED if ok else C.MAV_RESULT_DENIED
             return [Outbound(CommandAck(11, result, 0, 0, sysid, compid), peer)]
         if isinstance(rec, MissionCount):
             return self.mission.handle_count(rec, peer, sysid, compid, wall_s)
@@ -270,7 +280,7 @@ class SimVehicle:
         if isinstance(rec, MissionClearAll):
             return self.mission.handle_clear(rec.mission_type, peer, sysid, compid)
         if isinstance(rec, MissionSetCurrent):
-            if self.autopilot.set_current(rec.seq):
+            if self._wire_seq_ok(rec.seq) and self.autopilot.set_current(rec.seq + self.flavour.seq_offset):
                 return [Outbound(self._mission_current(), peer)]
             return []
         if isinstance(rec, MissionAck):
@@ -343,28 +353,22 @@ class SimVehicle:
                 return ok
             return denied
         if cmd == C.MAV_CMD_NAV_TAKEOFF:
-            alt = p[6]
-            if not math.isfinite(alt) or not 0.0 < alt <= 10_000.0:
-                return denied
-            if not ap.armed or not ap.landed:
-                return C.MAV_RESULT_FAILED
-            return ok if ap.takeoff(alt) else C.MAV_RESULT_FAILED
+            return self.flavour.takeoff(self, p)
         if cmd == C.MAV_CMD_DO_SET_MODE:
-            if not int(p[0]) & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                return denied
-            return ok if self._set_mode(int(p[1])) else denied
+            return self.flavour.do_set_mode(self, p)
         if cmd == C.MAV_CMD_DO_REPOSITION:
             return self._reposition(p, frame)
         if cmd == C.MAV_CMD_MISSION_START:
-            if len(self.mission.items) <= 1:
+            if not self.has_mission:
                 return C.MAV_RESULT_FAILED
             first = int(p[0]) if math.isfinite(p[0]) else 0
             if not 0 <= first < len(self.mission.items):
                 return denied
+            self.flavour.on_reposition(self)  # leaves offboard, if in it
             self.start()
             ap.start_mission()
             if first > 0:
-                ap.set_current(first)
+                ap.set_current(first + self.flavour.seq_offset)
             return ok
         if cmd == C.MAV_CMD_CONDITION_YAW:
             if self.vehicle != "copter":
@@ -406,14 +410,16 @@ class SimVehicle:
             ap.set_guided_position(None, None, alt, None, None, None)
             return ok
         if cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return ok if self._set_mode(ap.modes["RTL"]) else C.MAV_RESULT_FAILED
+            return ok if self.set_internal_mode(ap.modes["RTL"]) else C.MAV_RESULT_FAILED
         if cmd == C.MAV_CMD_NAV_LAND:
             if self.vehicle != "copter":
                 return C.MAV_RESULT_UNSUPPORTED
-            return ok if self._set_mode(ap.modes["LAND"]) else C.MAV_RESULT_FAILED
+            return ok if self.set_internal_mode(ap.modes["LAND"]) else C.MAV_RESULT_FAILED
         if cmd in (C.MAV_CMD_DO_SET_MISSION_CURRENT,):
             seq = int(p[0]) if math.isfinite(p[0]) else -1
-            if not ap.set_current(seq):
+            if not self._wire_seq_ok(seq) and not (seq == 0 and not self.mission.items):
+                return denied
+            if not ap.set_current(seq + self.flavour.seq_offset):
                 return denied
             extra.append(Outbound(self._mission_current(), peer))
             return ok
@@ -449,9 +455,10 @@ class SimVehicle:
             return ok
         return C.MAV_RESULT_UNSUPPORTED
 
-    def _set_mode(self, custom_mode: int) -> bool:
+    def set_internal_mode(self, custom_mode: int) -> bool:
+        """Switch the autopilot to one of its (ArduPilot-numbered) modes; AUTO needs a mission."""
         ap = self.autopilot
-        if custom_mode == ap.modes.get("AUTO") and len(self.mission.items) <= 1:
+        if custom_mode == ap.modes.get("AUTO") and not self.has_mission:
             return False
         was_auto = ap.mode_is("AUTO")
         if not ap.set_mode(custom_mode):
@@ -482,6 +489,7 @@ class SimVehicle:
             return C.MAV_RESULT_DENIED
         if p[0] > 0 and math.isfinite(p[0]):
             ap.change_speed(min(max(p[0], ap.limits.min_speed_m_s), ap.limits.max_speed_m_s))
+        self.flavour.on_reposition(self)
         radius = p[2] if math.isfinite(p[2]) and p[2] > 0 else None  # plane: loiter radius
         ap.reposition(north, east, alt, radius, clockwise=p[3] != 1.0)  # plane: param4 1 = counter-clockwise
         return C.MAV_RESULT_ACCEPTED
@@ -493,6 +501,7 @@ class SimVehicle:
         result = C.MAV_MISSION_ERROR
         if ap.mode_is("GUIDED") and ap.flying and alt is not None and -90 <= rec.x <= 90 and -180 <= rec.y <= 180:
             north, east, _ = self.to_local(rec.x, rec.y, 0.0)
+            self.flavour.on_reposition(self)
             ap.reposition(north, east, alt)
             result = C.MAV_MISSION_ACCEPTED
         return [Outbound(MissionAck(sysid, compid, result, 0), peer)]
@@ -550,35 +559,40 @@ class SimVehicle:
             return
         yaw = None if mask & C.POSITION_TARGET_TYPEMASK_YAW_IGNORE else yaw_rad
         rate = None if mask & C.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE else yaw_rate
-        if north is None and east is None and alt is None and velocity is None:
-            # Nothing to fly to (e.g. acceleration only): a yaw, if any, and keep the present target.
-            ap = self.autopilot
-            if yaw is not None and ap.is_copter and ap.mode_is("GUIDED") and ap.flying:
-                ap.condition_yaw(yaw, None)
-            else:
-                self.counters.ignored += 1
-            return
         if velocity is not None:
             own = self.scenario.ownship
             speed = math.hypot(velocity[0], velocity[1])
             if speed > own.speed_m_s:  # the model would clip it anyway; keep the direction
                 velocity = (velocity[0] * own.speed_m_s / speed, velocity[1] * own.speed_m_s / speed, velocity[2])
-        if not self.autopilot.set_guided_position(north, east, alt, velocity, yaw, rate):
+        if not self.flavour.setpoint(self, Target(north, east, alt, velocity, yaw, rate)):
             self.counters.ignored += 1
+
+    def fly_guided_target(self, target: Target) -> bool:
+        """Hand a target to the autopilot's GUIDED mode; False if it cannot take it now."""
+        ap = self.autopilot
+        if target.empty:
+            # Nothing to fly to (e.g. acceleration only): a yaw, if any, and keep the present target.
+            if target.yaw_rad is not None and ap.is_copter and ap.mode_is("GUIDED") and ap.flying:
+                ap.condition_yaw(target.yaw_rad, None)
+                return True
+            return False
+        return ap.set_guided_position(target.north_m, target.east_m, target.alt_m, target.velocity, target.yaw_rad,
+                                      target.yaw_rate_rad_s)
 
     # --- parameters ----------------------------------------------------------------------
 
     def _param_value(self, index: int) -> ParamValue:
         p = self.params.at(index)
-        return ParamValue(p.name, p.value, p.type, len(self.params), index)
+        return ParamValue(p.name, self.flavour.encode_param(p.value, p.type), p.type, len(self.params), index)
 
     def _param_set(self, rec: ParamSet, peer) -> list[Outbound]:
         p = self.params.get(rec.param_id)
         if p is None:
             return []
+        value = self.flavour.decode_param(rec.param_value, p.type)
         if p.name == "SIM_START" and self.started:
             pass  # a started scenario cannot be held again
-        elif self.params.set(p.name, rec.param_value):
+        elif value is not None and self.params.set(p.name, value):
             self._apply_param(p.name)
         return [Outbound(self._param_value(self.params.index(p.name)), None)]
 
@@ -641,11 +655,7 @@ class SimVehicle:
         return None
 
     def _autopilot_version(self) -> AutopilotVersion:
-        caps = (C.MAV_PROTOCOL_CAPABILITY_MISSION_INT | C.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | C.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                | C.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | C.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                | C.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
-        return AutopilotVersion(caps, FLIGHT_SW_VERSION, 0, 0, 0, tuple(b"simbrdg\x00"), (0,) * 8, (0,) * 8,
+        return AutopilotVersion(self.flavour.capabilities, self.flavour.flight_sw_version, 0, 0, 0, tuple(b"simbrdg\x00"), (0,) * 8, (0,) * 8,
                                 0x1209, 0x5741, 0x53494D0000000001)
 
     # --- time ----------------------------------------------------------------------------
@@ -656,6 +666,7 @@ class SimVehicle:
             self.started = True
             self.params.set("SIM_START", 1)
             self._record_trace()
+            self.flavour.on_start(self)
 
     def next_step_boot_s(self) -> float:
         return self._next_step_boot_s
@@ -668,6 +679,7 @@ class SimVehicle:
             if until_t_s is not None and self.t_s >= until_t_s - 1e-9:
                 break
             self.boot_s = self._next_step_boot_s
+            self.flavour.step(self)
             self._step()
             out.extend(self._events())  # what happened in the step comes before the state after it
             out.extend(self._due_streams())
@@ -696,10 +708,14 @@ class SimVehicle:
         out = []
         for kind, value in self.autopilot.events:
             if kind == "reached":
-                out.append(Outbound(MissionItemReached(value)))
-                out.append(Outbound(StatusText(C.MAV_SEVERITY_INFO, f"Reached command #{value}")))
+                seq = value - self.flavour.seq_offset
+                if seq >= 0:
+                    out.append(Outbound(MissionItemReached(seq)))
+                    out.append(Outbound(StatusText(C.MAV_SEVERITY_INFO, f"Reached command #{seq}")))
             elif kind == "text":
                 out.append(Outbound(StatusText(C.MAV_SEVERITY_INFO, str(value))))
+            elif kind == "warning":
+                out.append(Outbound(StatusText(C.MAV_SEVERITY_WARNING, str(value))))
         self.autopilot.events.clear()
         current = (self.autopilot.current_seq, self.autopilot.mission_complete, self.autopilot.mode)
         if current != self._last_mission_current:
@@ -757,15 +773,10 @@ class SimVehicle:
 
     def _heartbeat(self) -> Heartbeat:
         ap = self.autopilot
-        base = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | C.MAV_MODE_FLAG_STABILIZE_ENABLED
-        guided = {"AUTO", "RTL", "LOITER", "GUIDED", "CIRCLE", "POSHOLD", "BRAKE", "SMART_RTL", "TAKEOFF", "QRTL"}
-        if any(ap.mode_is(m) for m in guided):
-            base |= C.MAV_MODE_FLAG_GUIDED_ENABLED
-        if ap.armed:
-            base |= C.MAV_MODE_FLAG_SAFETY_ARMED
+        base, custom = self.flavour.heartbeat_modes(self)
         mav_type = C.MAV_TYPE_QUADROTOR if self.vehicle == "copter" else C.MAV_TYPE_FIXED_WING
         status = C.MAV_STATE_ACTIVE if ap.flying else C.MAV_STATE_STANDBY
-        return Heartbeat(mav_type, C.MAV_AUTOPILOT_ARDUPILOTMEGA, base, ap.mode, status, 3)
+        return Heartbeat(mav_type, self.flavour.mav_autopilot, base, custom, status, 3)
 
     def _sys_status(self) -> SysStatus:
         return SysStatus(SENSORS, SENSORS, SENSORS, 150, 12.6, 1.5 if self.autopilot.flying else 0.2, 95)
@@ -845,9 +856,10 @@ class SimVehicle:
 
     def _mission_current(self) -> MissionCurrent:
         ap = self.autopilot
-        n = len(self.mission.items)
+        n = len(ap.mission)  # home included
+        offset = self.flavour.seq_offset
         if n <= 1:
-            return MissionCurrent(0, 65535, C.MISSION_STATE_NO_MISSION, int(ap.mode_is("AUTO")))
+            return MissionCurrent(0, 65535 if offset == 0 else 0, C.MISSION_STATE_NO_MISSION, int(ap.mode_is("AUTO")))
         if ap.mission_complete:
             state = C.MISSION_STATE_COMPLETE
         elif ap.mode_is("AUTO") and ap.mission_started and self.started:
@@ -856,7 +868,7 @@ class SimVehicle:
             state = C.MISSION_STATE_PAUSED
         else:
             state = C.MISSION_STATE_NOT_STARTED
-        return MissionCurrent(ap.current_seq, n - 1, state, int(ap.mode_is("AUTO")))
+        return MissionCurrent(max(0, ap.current_seq - offset), n - 1, state, int(ap.mode_is("AUTO")))
 
     def _adsb(self) -> list[AdsbVehicle]:
         out = []

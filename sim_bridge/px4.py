@@ -1,0 +1,311 @@
+"""The PX4 flavour: PX4's modes, parameters, mission numbering and offboard rules. No I/O.
+
+Theory of operation
+-------------------
+The autopilot underneath is the same (:mod:`sim_bridge.autopilot`, ArduPilot
+mode numbers inside); this module shows it the way PX4 does.
+
+Modes. PX4's HEARTBEAT ``custom_mode`` is ``main << 16 | sub << 24``
+(:mod:`companion.protocol.px4`). The PX4 modes are flown by internal modes:
+
+=========  ===============================================================
+MISSION    AUTO
+HOLD       LOITER (copter hovers, plane circles); also GUIDED when it was
+           entered by DO_REPOSITION or a takeoff, which PX4 flies in Hold
+OFFBOARD   GUIDED, fed by the setpoint stream
+RTL, LAND  RTL, LAND (LAND: copter only)
+TAKEOFF    a copter climbing in GUIDED, a plane in TAKEOFF; Hold after it
+=========  ===============================================================
+
+The manual modes (MANUAL, STABILIZED, ACRO, ALTCTL, POSCTL) need an RC
+link, which the simulator does not have, so switching to them is
+TEMPORARILY_REJECTED, as PX4 does without manual control.
+
+Offboard. Every SET_POSITION_TARGET_* is kept with its arrival time (boot
+clock, i.e. simulated time), whatever the mode. DO_SET_MODE OFFBOARD is
+accepted only if the last one is younger than COM_OF_LOSS_T; the vehicle then
+flies it and every later one. When none has come for longer than
+COM_OF_LOSS_T the failsafe takes it out of offboard: COM_OBL_RC_ACT 3 ->
+Return, 4 -> Land (copter), anything else -> Hold (0 "Position mode", PX4's
+default, falls back to Hold without RC). A copter keeps its last velocity
+setpoint until then (no 3 s stop as in ArduCopter's GUIDED). A plane flies a
+position setpoint by circling it (NAV_LOITER_RAD) and a velocity setpoint as
+a course (atan2(vy, vx)) and climb rate, as PX4's fixed-wing offboard does.
+
+Mission. PX4 has no home item: the client's item 0 is the first one flown.
+The autopilot keeps home as its own item 0, so client seq k is internal k + 1
+(``seq_offset = 1``) in MISSION_CURRENT, MISSION_ITEM_REACHED,
+MISSION_SET_CURRENT, MISSION_START and DO_JUMP targets. Leaving MISSION keeps
+the current item; entering MISSION again resumes there (the vehicle flies
+from where it is to the current item), as PX4 does; a finished mission starts
+again from item 0. At the end of a mission PX4 stays in MISSION and loiters
+at the last waypoint (a plane does not RTL as ArduPlane does).
+
+Start. A held scenario shows HOLD; releasing it (MISSION_START, SIM_START = 1,
+or DO_SET_MODE MISSION, which is how MAVSDK's ``start_mission`` starts a PX4
+mission) switches to MISSION. ``--start-grounded`` starts disarmed in HOLD.
+
+Parameters are PX4's names and units; integers go bytewise (the int32's bits
+in the float), as PX4 sends them and MAVSDK expects from a PX4.
+"""
+
+from __future__ import annotations
+
+import math
+
+from companion.protocol import constants as C
+from companion.protocol import px4 as P
+from sim_bridge.autopilot import Limits
+from sim_bridge.flavour import BASE_CAPABILITIES, Flavour, Target
+from sim_bridge.params import Param, ParamTable
+
+#: PX4 v1.15.0 release, as AUTOPILOT_VERSION.flight_sw_version.
+PX4_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255
+#: COM_OBL_RC_ACT values (PX4 commander/failsafe): what an offboard loss switches to.
+OBL_ACT_RETURN, OBL_ACT_LAND = 3, 4
+#: Manual modes: they need an RC link, which the simulator does not have.
+MANUAL_MODES = ("MANUAL", "ALTCTL", "POSCTL", "ACRO", "STABILIZED")
+#: A made-up but non-zero sensor device id: MAVSDK's health checks read CAL_*0_ID != 0 as "calibrated".
+SIM_DEVICE_ID = 0x4A0A09
+
+
+def px4_params(vehicle: str, speed_m_s: float, max_accel_m_s2: float, adsb_rate_hz: float,
+               own_icao: int = 0) -> ParamTable:
+    """The PX4 parameters a scenario's vehicle starts with (PX4 names, units and defaults)."""
+    i32 = C.MAV_PARAM_TYPE_INT32
+    common = [
+        Param("MAV_SYS_ID", 1, i32, 1, 255, read_only=True, doc="this vehicle's MAVLink system id"),
+        Param("ADSB_ICAO_ID", own_icao, i32, read_only=True, doc="the ownship's ICAO address (0: none)"),
+        Param("SIM_START", 0, i32, 0, 1, doc="0 while held at t = 0; set 1 to start the scenario clock"),
+        Param("SIM_ADSB_RATE", adsb_rate_hz, minimum=0.1, maximum=50.0, doc="ADSB_VEHICLE rate per intruder (Hz)"),
+        Param("SYS_HITL", 0, i32, read_only=True, doc="0: not hardware-in-the-loop"),
+        Param("CAL_ACC0_ID", SIM_DEVICE_ID, i32, read_only=True, doc="accelerometer device id (calibrated)"),
+        Param("CAL_GYRO0_ID", SIM_DEVICE_ID, i32, read_only=True, doc="gyro device id (calibrated)"),
+        Param("CAL_MAG0_ID", SIM_DEVICE_ID, i32, read_only=True, doc="magnetometer device id (calibrated)"),
+        Param("COM_OF_LOSS_T", 1.0, minimum=0.0, maximum=60.0, doc="offboard setpoint loss timeout (s)"),
+        Param("COM_OBL_RC_ACT", 0, i32, 0, 7, doc="offboard loss action: 3 Return, 4 Land, others Hold"),
+        Param("MIS_TAKEOFF_ALT", 2.5 if vehicle == "copter" else 50.0, minimum=0.0, maximum=10_000.0,
+              doc="takeoff altitude above home (m)"),
+        Param("RTL_RETURN_ALT", 60.0, minimum=0.0, maximum=10_000.0, doc="RTL altitude above home (m)"),
+        Param("NAV_ACC_RAD", 10.0, minimum=0.05, maximum=200.0, doc="waypoint acceptance radius (m)"),
+    ]
+    if vehicle == "copter":
+        return ParamTable(common + [
+            Param("MPC_XY_CRUISE", speed_m_s, minimum=0.1, maximum=speed_m_s,
+                  doc="mission/hold horizontal speed (m/s), at most the scenario's speed"),
+            Param("MPC_XY_VEL_MAX", speed_m_s, read_only=True, doc="maximum horizontal speed (m/s)"),
+            Param("MPC_ACC_HOR", max_accel_m_s2, read_only=True, doc="horizontal acceleration (m/s/s)"),
+        ])
+    return ParamTable(common + [
+        Param("FW_AIRSPD_TRIM", speed_m_s, minimum=0.7 * speed_m_s, maximum=speed_m_s,
+              doc="cruise airspeed (m/s), at most the scenario's speed"),
+        Param("FW_AIRSPD_MIN", 0.7 * speed_m_s, read_only=True, doc="minimum airspeed (m/s)"),
+        Param("FW_AIRSPD_MAX", speed_m_s, read_only=True, doc="maximum airspeed (m/s): the scenario's speed"),
+        Param("NAV_LOITER_RAD", 80.0, minimum=25.0, maximum=1000.0, doc="loiter radius (m)"),
+    ])
+
+
+class Px4Flavour(Flavour):
+    name = "px4"
+    mav_autopilot = P.MAV_AUTOPILOT_PX4
+    seq_offset = 1
+    capabilities = BASE_CAPABILITIES | P.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    flight_sw_version = PX4_SW_VERSION
+
+    def __init__(self):
+        self.offboard = False  # in OFFBOARD (the autopilot flies it in GUIDED)
+        self.setpoint_boot_s: float | None = None  # when the last setpoint arrived (boot clock)
+        self.last_target: Target | None = None
+        self._held_in_hold = False  # showing HOLD only because the scenario is held
+
+    # --- set-up -------------------------------------------------------------------------
+
+    def params(self, vehicle, speed_m_s, max_accel_m_s2, adsb_rate_hz, own_icao) -> ParamTable:
+        return px4_params(vehicle, speed_m_s, max_accel_m_s2, adsb_rate_hz, own_icao)
+
+    def limits(self, sim) -> Limits:
+        own, p = sim.scenario.ownship, sim.params
+        common = dict(wp_radius_m=p.value("NAV_ACC_RAD"), rtl_alt_m=p.value("RTL_RETURN_ALT"),
+                      takeoff_alt_m=p.value("MIS_TAKEOFF_ALT"))
+        if sim.vehicle == "copter":
+            return Limits(cruise_speed_m_s=p.value("MPC_XY_CRUISE"), loiter_radius_m=0.0, min_speed_m_s=0.1,
+                          max_speed_m_s=own.speed_m_s, **common)
+        return Limits(cruise_speed_m_s=p.value("FW_AIRSPD_TRIM"), loiter_radius_m=p.value("NAV_LOITER_RAD"),
+                      min_speed_m_s=p.value("FW_AIRSPD_MIN"), max_speed_m_s=p.value("FW_AIRSPD_MAX"), **common)
+
+    def configure(self, sim) -> None:
+        ap = sim.autopilot
+        ap.guided_velocity_timeout_s = math.inf  # offboard: the failsafe ends a stale stream, not a 3 s stop
+        ap.plane_rtl_at_mission_end = False  # PX4: "Mission finished, loitering"
+        if sim.options.start_grounded or not sim.started:
+            ap.set_mode(ap.modes["LOITER"])
+            self._held_in_hold = not sim.started
+
+    # --- identity -----------------------------------------------------------------------
+
+    def mode_label(self, sim) -> str:
+        ap = sim.autopilot
+        if ap.mode_is("GUIDED"):
+            if self.offboard:
+                return "OFFBOARD"
+            return "TAKEOFF" if ap.taking_off_to_m is not None else "HOLD"
+        for internal, label in (("AUTO", "MISSION"), ("RTL", "RTL"), ("LAND", "LAND"), ("TAKEOFF", "TAKEOFF")):
+            if ap.mode_is(internal):
+                return label
+        return "HOLD"  # LOITER, and any internal hold-like mode
+
+    def heartbeat_modes(self, sim) -> tuple[int, int]:
+        label = self.mode_label(sim)
+        base = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | C.MAV_MODE_FLAG_STABILIZE_ENABLED \
+            | C.MAV_MODE_FLAG_GUIDED_ENABLED | C.MAV_MODE_FLAG_AUTO_ENABLED
+        if sim.autopilot.armed:
+            base |= C.MAV_MODE_FLAG_SAFETY_ARMED
+        return base, P.custom_mode(*P.MODES[label])
+
+    # --- parameters ---------------------------------------------------------------------
+
+    def encode_param(self, value: float, param_type: int) -> float:
+        if param_type == C.MAV_PARAM_TYPE_REAL32:
+            return value
+        return P.int_to_bytewise(int(value))
+
+    def decode_param(self, value: float, param_type: int) -> float | None:
+        if param_type == C.MAV_PARAM_TYPE_REAL32:
+            return value
+        if P.looks_cast(value):  # a client that casts (a pymavlink script): be lenient
+            return float(value)
+        number = P.bytewise_to_int(value)
+        return None if number is None else float(number)
+
+    # --- modes --------------------------------------------------------------------------
+
+    def do_set_mode(self, sim, p) -> int:
+        if not int(p[0]) & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or not (math.isfinite(p[1]) and math.isfinite(p[2])):
+            return C.MAV_RESULT_DENIED
+        name = P.mode_name(int(p[1]), int(p[2]))
+        if name is None:
+            return C.MAV_RESULT_DENIED
+        return self.switch(sim, name)
+
+    def set_mode_message(self, sim, base_mode, custom_mode) -> bool:
+        name = P.mode_name(*P.split_custom_mode(custom_mode))
+        return name is not None and self.switch(sim, name) == C.MAV_RESULT_ACCEPTED
+
+    def switch(self, sim, name: str) -> int:
+        """Switch to the PX4 mode ``name``; MAV_RESULT as PX4's commander answers DO_SET_MODE."""
+        ap = sim.autopilot
+        rejected = C.MAV_RESULT_TEMPORARILY_REJECTED
+        if name in MANUAL_MODES or name == "READY":
+            return rejected  # no manual control (no RC) in the simulator
+        if name == self.mode_label(sim):
+            return C.MAV_RESULT_ACCEPTED
+        if name == "OFFBOARD":
+            if not self.offboard_signal(sim):
+                return rejected
+            if not ap.set_mode(ap.modes["GUIDED"]):
+                return rejected
+            self.offboard = True
+            if self.last_target is not None:
+                self._fly(sim, self.last_target)
+            return C.MAV_RESULT_ACCEPTED
+        if name == "TAKEOFF":
+            return self._takeoff(sim, math.nan)
+        internal = {"MISSION": "AUTO", "HOLD": "LOITER", "RTL": "RTL", "LAND": "LAND"}[name]
+        if internal not in ap.modes:
+            return rejected  # e.g. LAND for a plane: no landing approach simulated
+        if not sim.set_internal_mode(ap.modes[internal]):
+            return rejected  # MISSION without a mission
+        self.offboard = False
+        self._held_in_hold = False
+        if name == "HOLD":
+            self._brake(ap)
+        if name == "MISSION":
+            sim.start()  # MAVSDK's start_mission against PX4 is this mode switch
+        return C.MAV_RESULT_ACCEPTED
+
+    @staticmethod
+    def _brake(ap) -> None:
+        """PX4's Hold: a copter stops and holds where braking ends (not where Hold was entered)."""
+        if ap.is_copter and ap.flying:
+            ap.loiter_center = ap.brake_point()
+
+    def on_reposition(self, sim) -> None:
+        self.offboard = False  # DO_REPOSITION flies in Hold; MISSION_START in Mission
+        self._held_in_hold = False
+
+    def takeoff(self, sim, p) -> int:
+        return self._takeoff(sim, p[6])
+
+    def _takeoff(self, sim, alt: float) -> int:
+        """NAV_TAKEOFF (param7 NaN: MIS_TAKEOFF_ALT) from the ground in any mode: TAKEOFF, then HOLD."""
+        ap = sim.autopilot
+        if math.isnan(alt):
+            alt = sim.params.value("MIS_TAKEOFF_ALT")
+        if not math.isfinite(alt) or not 0.0 < alt <= 10_000.0:
+            return C.MAV_RESULT_DENIED
+        if not ap.armed or not ap.landed:
+            return C.MAV_RESULT_TEMPORARILY_REJECTED
+        self.offboard = False
+        if ap.is_copter:
+            ap.set_mode(ap.modes["GUIDED"])
+        return C.MAV_RESULT_ACCEPTED if ap.takeoff(alt) else C.MAV_RESULT_FAILED
+
+    # --- offboard -----------------------------------------------------------------------
+
+    def offboard_signal(self, sim) -> bool:
+        """A setpoint came within COM_OF_LOSS_T (simulated time)."""
+        return self.setpoint_boot_s is not None and sim.boot_s - self.setpoint_boot_s <= sim.params.value(
+            "COM_OF_LOSS_T")
+
+    def setpoint(self, sim, target: Target) -> bool:
+        self.setpoint_boot_s = sim.boot_s
+        self.last_target = target
+        if self.offboard and sim.autopilot.mode_is("GUIDED"):
+            self._fly(sim, target)
+        return True  # kept for a later switch to offboard, as PX4 does
+
+    def _fly(self, sim, target: Target) -> None:
+        ap = sim.autopilot
+        if ap.is_copter:
+            sim.fly_guided_target(target)
+            return
+        if not ap.flying:
+            return
+        s = ap.state
+        if target.north_m is not None and target.east_m is not None:  # circle the point
+            ap.reposition(target.north_m, target.east_m, s.alt_m if target.alt_m is None else target.alt_m)
+        elif target.velocity is not None and math.hypot(*target.velocity[:2]) > 0.1:
+            ap.change_heading(math.atan2(target.velocity[1], target.velocity[0]))
+            climb = target.velocity[2]
+            ap.guided.alt_m = target.alt_m if target.alt_m is not None else s.alt_m + climb * 2.0
+        elif target.alt_m is not None:
+            ap.set_guided_position(None, None, target.alt_m, None, None, None)
+
+    def step(self, sim) -> None:
+        ap = sim.autopilot
+        if self.offboard and not ap.mode_is("GUIDED"):
+            self.offboard = False  # the autopilot left it (e.g. landed and disarmed)
+        if self.offboard and not self.offboard_signal(sim):
+            self.offboard = False
+            action = int(sim.params.value("COM_OBL_RC_ACT"))
+            if action == OBL_ACT_RETURN:
+                target, label = "RTL", "Return"
+            elif action == OBL_ACT_LAND and "LAND" in ap.modes:
+                target, label = "LAND", "Land"
+            else:
+                target, label = "LOITER", "Hold"
+            ap.set_mode(ap.modes[target])
+            if target == "LOITER":
+                self._brake(ap)
+            ap.events.append(("warning", f"Failsafe activated: no offboard signal, {label}"))
+
+    # --- start --------------------------------------------------------------------------
+
+    def on_start(self, sim) -> None:
+        ap = sim.autopilot
+        if self._held_in_hold and ap.mode_is("LOITER") and sim.has_mission:
+            sim.set_internal_mode(ap.modes["AUTO"])
+        self._held_in_hold = False
+
+
+__all__ = ["Px4Flavour", "px4_params", "PX4_SW_VERSION"]

@@ -1,0 +1,198 @@
+"""sim-bridge --autopilot px4 driven by MAVSDK 4 (the native binding) over loopback UDP.
+
+Each test starts its own simulator (``--speedup`` keeps it to seconds of wall
+time) and one or two MAVSDK ground stations listening on free ports.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+import pytest
+
+from tests.integration.test_sim_bridge import COPTER, SimProcess, free_udp_port
+
+mavsdk = pytest.importorskip("mavsdk.asyncio")
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
+from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan  # noqa: E402
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
+from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
+
+ORIGIN = (52.0705, 4.3007)
+M_PER_DEG_LAT = 111_250.0
+
+
+def run(coro, timeout_s: float = 30.0):
+    return asyncio.run(asyncio.wait_for(coro, timeout_s))
+
+
+async def first(gen, cond=lambda x: True, timeout_s: float = 10.0):
+    async def scan():
+        async for item in gen:
+            if cond(item):
+                return item
+    return await asyncio.wait_for(scan(), timeout_s)
+
+
+async def ground_station(port: int):
+    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    await m.add_any_connection(f"udpin://127.0.0.1:{port}")
+    return m
+
+
+class Px4Session:
+    """A PX4-flavoured simulator and ``stations`` MAVSDK ground stations, each on its own link."""
+
+    def __init__(self, *sim_args: str, stations: int = 1):
+        self.ports = [free_udp_port() for _ in range(stations)]
+        outs = [a for p in self.ports for a in ("--out", f"udpout:127.0.0.1:{p}")]
+        self.sim_args = ("--autopilot", "px4", *outs, *sim_args)
+
+    async def __aenter__(self):
+        self.stations = [await ground_station(p) for p in self.ports]
+        self.sim = SimProcess(COPTER, *self.sim_args)
+        self.systems = []
+        for m in self.stations:
+            system = await m.first_autopilot(timeout_s=10.0)
+            assert system is not None, "MAVSDK found no autopilot"
+            self.systems.append(system)
+        self.system = self.systems[0]
+        return self
+
+    async def __aexit__(self, *exc):
+        self.sim.stop()
+        for m in self.stations:
+            if m is not None:
+                m.destroy()
+
+
+def mission_item(lat, lon, alt, speed=10.0):
+    return MissionItem(lat, lon, alt, speed, True, math.nan, math.nan, MissionItem.CameraAction.NONE, math.nan, 1.0,
+                       2.0, math.nan, math.nan, MissionItem.VehicleAction.NONE)
+
+
+def test_px4_held_shows_hold_reads_px4_params_and_start_mission_flies():
+    async def body():
+        async with Px4Session("--speedup", "10") as s:
+            telemetry, params, mission = TelemetryAsync(s.system), ParamAsync(s.system), MissionAsync(s.system)
+            assert (await first(telemetry.subscribe_flight_mode())).name == "HOLD"
+            assert await telemetry.armed()
+            assert await params.get_param_float("MIS_TAKEOFF_ALT") == pytest.approx(2.5)
+            assert await params.get_param_float("COM_OF_LOSS_T") == pytest.approx(1.0)
+            assert await params.get_param_int("COM_OBL_RC_ACT") == 0  # bytewise int32, as PX4 sends it
+            assert await params.get_param_int("CAL_GYRO0_ID") != 0
+            await params.set_param_float("MIS_TAKEOFF_ALT", 5.0)
+            assert await params.get_param_float("MIS_TAKEOFF_ALT") == pytest.approx(5.0)
+            p0 = await first(telemetry.subscribe_position())
+            await mission.start_mission()  # against PX4: DO_SET_MODE AUTO.MISSION, which releases the hold
+            assert (await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "MISSION")).name
+            await first(telemetry.subscribe_position(), lambda p: p.latitude_deg > p0.latitude_deg + 2e-4)
+    run(body())
+
+
+def test_px4_offboard_follows_velocity_and_yaw_and_is_left_when_the_stream_stops():
+    speedup = 5.0
+
+    async def body():
+        async with Px4Session("--speedup", str(speedup), "--start-now", stations=2) as s:
+            controller, observer = s.systems
+            offboard = OffboardAsync(controller)
+            telemetry = TelemetryAsync(observer)
+            assert (await first(telemetry.subscribe_flight_mode())).name == "MISSION"
+            await offboard.set_velocity_ned(VelocityNedYaw(0.0, 5.0, 0.0, 90.0))
+            await offboard.start()  # MAVSDK streams the setpoint at 20 Hz (wall) from here on
+            await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "OFFBOARD", 5)
+            v = await first(telemetry.subscribe_velocity_ned(),
+                            lambda v: abs(v.east_m_s - 5.0) < 0.2 and abs(v.north_m_s) < 0.2, 10)
+            assert abs(v.down_m_s) < 0.3
+            heading = await first(telemetry.subscribe_heading(), lambda h: abs(h.heading_deg - 90.0) < 2.0, 10)
+            assert heading is not None
+            # Streaming keeps it in offboard (several COM_OF_LOSS_T of simulated time).
+            await asyncio.sleep(4.0 / speedup)
+            assert (await first(telemetry.subscribe_flight_mode())).name == "OFFBOARD"
+            # The companion goes away: the stream stops, and the failsafe takes the vehicle to Hold.
+            offboard.destroy()
+            s.stations[0].destroy()
+            s.stations[0] = None
+            stopped = time.monotonic()
+            await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "HOLD", 5)
+            lost_after_s = (time.monotonic() - stopped) * speedup  # simulated seconds
+            assert lost_after_s < 1.0 + 1.5  # COM_OF_LOSS_T, plus a heartbeat period and some slack
+            still = await first(telemetry.subscribe_velocity_ned(),
+                                lambda v: math.hypot(v.north_m_s, v.east_m_s) < 0.3, 10)
+            assert still is not None  # Hold brakes the copter to a stop
+    run(body(), 45)
+
+
+def test_px4_mission_upload_start_and_progress_flies_item_0_too():
+    async def body():
+        async with Px4Session("--speedup", "20") as s:
+            mission, telemetry = MissionAsync(s.system), TelemetryAsync(s.system)
+            d = 80.0 / M_PER_DEG_LAT
+            plan = MissionPlan([mission_item(ORIGIN[0] + d, ORIGIN[1], 40.0),
+                                mission_item(ORIGIN[0] + d, ORIGIN[1] + 0.0012, 45.0),
+                                mission_item(ORIGIN[0], ORIGIN[1] + 0.0012, 50.0)])
+            await mission.upload_mission(plan)
+            downloaded = await mission.download_mission()  # no home item on PX4: the plan comes back as sent
+            assert len(downloaded.mission_items) == 3
+            assert downloaded.mission_items[0].latitude_deg == pytest.approx(ORIGIN[0] + d, abs=1e-6)
+            await mission.start_mission()
+            progress = []
+
+            async def follow():
+                async for p in mission.subscribe_mission_progress():
+                    progress.append((p.current, p.total))
+                    if p.total and p.current == p.total:
+                        return
+            await asyncio.wait_for(follow(), 25)
+            assert progress[-1] == (3, 3)
+            currents = [c for c, _ in progress]
+            assert currents == sorted(currents) and {1, 2} <= set(currents)
+            assert await mission.is_mission_finished()
+            assert (await first(telemetry.subscribe_flight_mode())).name == "MISSION"  # PX4 loiters in MISSION
+            end = await first(telemetry.subscribe_position())
+            assert abs(end.longitude_deg - (ORIGIN[1] + 0.0012)) < 1e-4
+            assert abs(end.latitude_deg - ORIGIN[0]) < 1e-4
+    run(body(), 45)
+
+
+def test_px4_hold_then_back_to_mission_resumes_at_the_current_item():
+    async def body():
+        async with Px4Session("--speedup", "20") as s:
+            mission, telemetry, action = MissionAsync(s.system), TelemetryAsync(s.system), ActionAsync(s.system)
+            d = 150.0 / M_PER_DEG_LAT
+            plan = MissionPlan([mission_item(ORIGIN[0] + d, ORIGIN[1], 50.0),
+                                mission_item(ORIGIN[0] + d, ORIGIN[1] + 0.002, 50.0),
+                                mission_item(ORIGIN[0] + 2 * d, ORIGIN[1] + 0.002, 50.0)])
+            await mission.upload_mission(plan)
+            await mission.start_mission()
+            await first(mission.subscribe_mission_progress(), lambda p: p.current == 1, 15)
+            await asyncio.sleep(0.2)  # on the way to item 1
+            await action.hold()
+            assert (await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "HOLD", 5)).name
+            await first(telemetry.subscribe_velocity_ned(), lambda v: math.hypot(v.north_m_s, v.east_m_s) < 0.3, 10)
+            held = await first(telemetry.subscribe_position())
+            await asyncio.sleep(0.5)  # 10 s simulated: it stays put and the current item stays 1
+            here = await first(telemetry.subscribe_position())
+            assert abs(here.longitude_deg - held.longitude_deg) < 2e-5
+            assert ORIGIN[1] + 1e-4 < here.longitude_deg < ORIGIN[1] + 0.0019  # stopped between items 0 and 1
+            await mission.start_mission()  # back to MISSION: resumes at item 1, not item 0
+            assert (await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "MISSION", 5)).name
+            # On towards item 1 (east), not back to item 0 (west).
+            await first(telemetry.subscribe_position(), lambda p: p.longitude_deg > here.longitude_deg + 2e-4, 5)
+            progress = []
+
+            async def follow():
+                async for p in mission.subscribe_mission_progress():
+                    progress.append(p.current)
+                    if p.current == p.total == 3:
+                        return
+            await asyncio.wait_for(follow(), 25)
+            assert 0 not in progress
+            end = await first(telemetry.subscribe_position())
+            assert abs(end.latitude_deg - (ORIGIN[0] + 2 * d)) < 1e-4
+    run(body(), 45)
