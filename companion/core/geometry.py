@@ -213,6 +213,28 @@ def unit_disc_entry_time(pu, pw, vu, vw) -> np.ndarray:
     return np.where(outside_hit, t_in, np.where(inside_staying, 0.0, np.inf))
 
 
+def closest_reachable_m(relative_ne_m, intruder_velocity_ne_m_s, own_speed_m_s, horizon_s) -> np.ndarray:
+    """How close an ownship flying anywhere at ``own_speed_m_s`` can come to each intruder within
+    ``horizon_s``: ``min over t in [0, T] of |r0 + v t| - w t`` (negative: it can reach it).
+
+    ``relative_ne_m`` is the intruder seen from the ownship, (..., 2). The function of t is convex
+    (a norm minus a line), so its minimum on the interval is at the stationary point clamped to
+    it: ``(B + C t)^2 = w^2 |r0 + v t|^2`` with ``B = r0.v``, ``C = |v|^2``.
+    """
+    r = np.asarray(relative_ne_m, dtype=float)
+    v = np.asarray(intruder_velocity_ne_m_s, dtype=float)
+    w = np.asarray(own_speed_m_s, dtype=float)
+    a = (r * r).sum(-1)
+    b = (r * v).sum(-1)
+    c = (v * v).sum(-1)
+    spread = c - w * w
+    faster = spread > 0  # otherwise the distance can shrink at least as fast as it grows: t = T
+    u = w * np.sqrt(np.maximum(a * c - b * b, 0.0) / np.where(faster, spread, 1.0))
+    t = np.where(faster, (u - b) / np.where(c > 0, c, 1.0), horizon_s)
+    t = np.clip(t, 0.0, horizon_s)
+    return np.sqrt(np.maximum(a + 2.0 * b * t + c * t * t, 0.0)) - w * t
+
+
 def vertical_threat(own_alt_m, intruder_alt_m, vertical_separation_m, own_climb_m_s=0.0,
                     intruder_climb_m_s=0.0, horizon_s=0.0) -> np.ndarray:
     """Whether intruders come within ``vertical_separation_m`` vertically in [0, horizon_s].

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.core.geometry import (blocked_cone, bearing, contact_points, ellipse_zones, ray_entry_time,
+from companion.core.geometry import (blocked_cone, bearing, closest_reachable_m, contact_points, ellipse_zones, ray_entry_time,
                                      unit_vector, vertical_threat, wrap_angle, zone_distance_sq)
 
 coord = st.floats(-5000, 5000)
@@ -144,3 +144,13 @@ def test_wrap_angle_range_and_bearing(a):
 def test_stationary_intruder_zone_lies_north_south():
     zones = ellipse_zones([[0.0, 0.0]], [[0.0, 0.0]], 120.0, 60.0, 0.0)
     np.testing.assert_allclose(zones.axis_along_ne, [[1.0, 0.0]])
+
+
+@settings(max_examples=300, deadline=None)
+@given(coord, coord, st.floats(-60, 60), st.floats(-60, 60), st.floats(0.5, 40), st.floats(1, 200))
+def test_closest_reachable_is_the_minimum_over_the_horizon(rn, re, vn, ve, w, horizon):
+    got = closest_reachable_m(np.array([rn, re]), np.array([vn, ve]), w, horizon)
+    t = np.linspace(0, horizon, 20001)
+    sampled = np.hypot(rn + vn * t, re + ve * t) - w * t
+    assert got <= sampled.min() + 1e-6
+    assert got >= sampled.min() - 1e-3 * (1 + abs(sampled.min()))

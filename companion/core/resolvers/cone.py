@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.core.geometry import unit_disc_entry_time, vertical_threat, wrap_angle
+from companion.core.geometry import closest_reachable_m, unit_disc_entry_time, vertical_threat, wrap_angle
 from companion.core.resolvers.base import Batch, BatchResolver, Decisions, OwnshipKinematics, RouteTarget, Traffic
 
 
@@ -93,17 +93,19 @@ class ConeResolver(BatchResolver):
         self._progress_limit_rad = math.radians(progress_limit_deg)
 
     def threats(self, own: OwnshipKinematics, traffic: Traffic) -> np.ndarray:
-        """(E, N): intruders that could enter a zone around the ownship within the lookahead."""
+        """(E, N): intruders seen that the ownship could bring inside a zone within the lookahead.
+
+        Wherever it flew at its speed (turns ignored, so this is a superset), could it come within
+        the zone's largest semi-axis, inflated as far as avoidance ever inflates it?
+        """
         p = self.params
         rel = traffic.position_ne_m - own.position_ne_m[:, None, :]
-        vel = traffic.velocity_ne_m_s
-        dist2 = np.einsum("enk,enk->en", rel, rel)
-        int_speed = np.sqrt(np.einsum("enk,enk->en", vel, vel))
-        reach = np.minimum((own.speed_m_s[:, None] + int_speed) * p.lookahead_s + (p.r1_m + p.margin_m),
-                           p.detection_range_m)
+        seen = np.einsum("enk,enk->en", rel, rel) <= p.detection_range_m ** 2
+        reach = (p.r1_m + p.margin_m) * (1.0 + max(self._exit_inflation, self._choice_inflation, 0.0))
+        near = closest_reachable_m(rel, traffic.velocity_ne_m_s, own.speed_m_s[:, None], p.lookahead_s) <= reach
         vertical = vertical_threat(own.alt_m[:, None], traffic.alt_m, p.vertical_separation_m,
                                    own.climb_m_s[:, None], traffic.climb_m_s, p.lookahead_s)
-        return (dist2 <= reach * reach) & vertical & traffic.valid
+        return seen & near & vertical & traffic.valid
 
     @staticmethod
     def zone_axes(traffic: Traffic) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
