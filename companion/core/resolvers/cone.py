@@ -13,8 +13,9 @@ zone, so this is the paper's blocked-cone idea made exact and moving.
 * A heading is *blocked* when it enters any zone within ``lookahead_s``.
   The turn to reach it is part of the path: a rate-limited arc, flown as a few
   chords, then the straight line.
-* MONITOR: the route heading is free -> fly the route. This is checked first,
-  on the route heading alone, so monitoring costs one heading, not the fan.
+* MONITOR: the route is free -> fly it. The route is its heading up to the
+  next waypoint, then the next leg; it is checked first and alone, so
+  monitoring costs one heading (two near a waypoint), not the fan.
 * AVOID: the route heading is blocked -> fly the free heading closest to it on
   one side. The side is chosen once per conflict (the smaller deviation, right
   on a tie, as the rules of the air) and kept; both sides are looked at again
@@ -23,8 +24,11 @@ zone, so this is the paper's blocked-cone idea made exact and moving.
   last avoidance heading is kept while it is free unless one ``settle_deg``
   closer to the route's has come free: the command moves in a few steps
   instead of dithering along the cone edge.
-* While avoiding, the zones are inflated by ``exit_inflation``, so a conflict
-  ends only with room to spare: no chatter between AVOID and MONITOR.
+* While avoiding, the zones are inflated by ``exit_inflation``, and the conflict
+  ends only when the route is free of them and the ownship outside all of
+  them: room to spare, no chatter between AVOID and MONITOR.
+* The fan is searched within +-45 deg first; the whole fan only for rows whose
+  kept side has nothing free there (the answer cannot lie further out).
 * When nothing is free (boxed in), fly the heading whose first entry is latest.
 * Leaving AVOID hands back to the route follower, which rejoins the leg.
 
