@@ -111,6 +111,10 @@ class Flavour:
     def takeoff(self, sim: "SimVehicle", params) -> int:
         raise NotImplementedError
 
+    def reposition_refusal(self, sim: "SimVehicle", flags: int) -> int | None:
+        """The MAV_RESULT refusing a DO_REPOSITION with these flags now, or None to fly it."""
+        return None
+
     def on_reposition(self, sim: "SimVehicle") -> None:
         """A DO_REPOSITION (or guided MISSION_ITEM) is about to be flown."""
 
@@ -188,6 +192,12 @@ class ArduPilotFlavour(Flavour):
         if not ap.armed or not ap.landed:
             return C.MAV_RESULT_FAILED
         return C.MAV_RESULT_ACCEPTED if ap.takeoff(alt) else C.MAV_RESULT_FAILED
+
+    def reposition_refusal(self, sim, flags: int) -> int | None:
+        if not sim.autopilot.mode_is("GUIDED") and not flags & C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+            # ArduCopter says DENIED, ArduPlane FAILED
+            return C.MAV_RESULT_DENIED if sim.vehicle == "copter" else C.MAV_RESULT_FAILED
+        return None
 
     def setpoint(self, sim, target: Target) -> bool:
         """ArduPilot: used in GUIDED only (copter: all of it; plane: the altitude)."""

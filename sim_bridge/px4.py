@@ -180,16 +180,33 @@ class Px4Flavour(Flavour):
     # --- modes --------------------------------------------------------------------------
 
     def do_set_mode(self, sim, p) -> int:
-        if not int(p[0]) & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or not (math.isfinite(p[1]) and math.isfinite(p[2])):
+        """As PX4's commander decodes it: param1 base mode, param2 main mode, param3 sub mode."""
+        if not all(math.isfinite(v) for v in p[:3]):
             return C.MAV_RESULT_DENIED
-        name = P.mode_name(int(p[1]), int(p[2]))
-        if name is None:
-            return C.MAV_RESULT_DENIED
-        return self.switch(sim, name)
+        return self._set_mode(sim, int(p[0]) & 0xFF, int(p[1]) & 0xFF, int(p[2]) & 0xFF)
 
     def set_mode_message(self, sim, base_mode, custom_mode) -> bool:
-        name = P.mode_name(*P.split_custom_mode(custom_mode))
-        return name is not None and self.switch(sim, name) == C.MAV_RESULT_ACCEPTED
+        main, sub = P.split_custom_mode(custom_mode)  # PX4 turns SET_MODE into DO_SET_MODE
+        return self._set_mode(sim, base_mode, main, sub) == C.MAV_RESULT_ACCEPTED
+
+    def _set_mode(self, sim, base_mode: int, main: int, sub: int) -> int:
+        """PX4 (Commander::handle_command, DO_SET_MODE): AUTO without a sub mode is MISSION; an unknown AUTO
+        sub mode is rejected; an unknown main mode changes nothing and is acked ACCEPTED; without
+        CUSTOM_MODE_ENABLED the base mode's AUTO flag means MISSION and MANUAL_INPUT a manual mode."""
+        if base_mode & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            if main == P.MAIN_MODE_AUTO and sub == 0:
+                sub = P.SUB_MODE_AUTO_MISSION
+            name = P.mode_name(main, sub)
+            if name is None:
+                known_main = any(m == main for m, _ in P.MODES.values())
+                return C.MAV_RESULT_TEMPORARILY_REJECTED if known_main else C.MAV_RESULT_ACCEPTED
+        elif base_mode & C.MAV_MODE_FLAG_AUTO_ENABLED:
+            name = "MISSION"
+        elif base_mode & C.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED:
+            name = "MANUAL"
+        else:
+            return C.MAV_RESULT_ACCEPTED
+        return self.switch(sim, name)
 
     def switch(self, sim, name: str) -> int:
         """Switch to the PX4 mode ``name``; MAV_RESULT as PX4's commander answers DO_SET_MODE."""
@@ -228,6 +245,12 @@ class Px4Flavour(Flavour):
         """PX4's Hold: a copter stops and holds where braking ends (not where Hold was entered)."""
         if ap.is_copter and ap.flying:
             ap.loiter_center = ap.brake_point()
+
+    def reposition_refusal(self, sim, flags: int) -> int | None:
+        """PX4 flies DO_REPOSITION in Hold and needs the CHANGE_MODE flag (and no other) for it."""
+        if flags != C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+            return C.MAV_RESULT_UNSUPPORTED
+        return None
 
     def on_reposition(self, sim) -> None:
         self.offboard = False  # DO_REPOSITION flies in Hold; MISSION_START in Mission

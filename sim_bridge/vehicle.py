@@ -472,9 +472,9 @@ class SimVehicle:
         lat, lon, z = p[4], p[5], p[6]
         if not ap.flying:
             return C.MAV_RESULT_FAILED
-        if not ap.mode_is("GUIDED") and not int(p[1]) & C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
-            # ArduCopter says DENIED, ArduPlane FAILED
-            return C.MAV_RESULT_DENIED if self.vehicle == "copter" else C.MAV_RESULT_FAILED
+        refusal = self.flavour.reposition_refusal(self, int(p[1]) if math.isfinite(p[1]) else 0)
+        if refusal is not None:
+            return refusal
         s = ap.state
         if math.isnan(lat) or math.isnan(lon) or (lat == 0 and lon == 0):
             north, east = s.north_m, s.east_m

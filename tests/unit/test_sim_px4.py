@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from companion.protocol import (CommandAck, Heartbeat, MissionAck, MissionCount, MissionCurrent, MissionItemInt,
+from companion.protocol import (CommandAck, CommandInt, Heartbeat, MissionAck, MissionCount, MissionCurrent, MissionItemInt,
                                 MissionItemReached, MissionRequestInt, MissionRequestList, MissionSetCurrent,
                                 ParamRequestRead, ParamSet, ParamValue, SetMode, SetPositionTargetGlobalInt,
                                 SetPositionTargetLocalNed, StatusText)
@@ -74,8 +74,12 @@ def test_manual_modes_are_rejected_without_rc_and_unknown_modes_denied():
     link = px4(start_now=True)
     for name in ("POSCTL", "ALTCTL", "MANUAL", "STABILIZED", "ACRO"):
         assert set_mode(link, name) == C.MAV_RESULT_TEMPORARILY_REJECTED
-    assert link.command(C.MAV_CMD_DO_SET_MODE, 1, 9, 0)[0].result == C.MAV_RESULT_DENIED
-    assert link.command(C.MAV_CMD_DO_SET_MODE, 1, 4, 9)[0].result == C.MAV_RESULT_DENIED
+    # As PX4's commander: an unknown AUTO sub mode is rejected, an unknown main mode changes nothing.
+    assert link.command(C.MAV_CMD_DO_SET_MODE, 1, 4, 9)[0].result == C.MAV_RESULT_TEMPORARILY_REJECTED
+    assert link.command(C.MAV_CMD_DO_SET_MODE, 1, 9, 0)[0].result == C.MAV_RESULT_ACCEPTED
+    assert mode(link) == "MISSION"
+    assert set_mode(link, "HOLD") == C.MAV_RESULT_ACCEPTED
+    assert link.command(C.MAV_CMD_DO_SET_MODE, 1, 4, 0)[0].result == C.MAV_RESULT_ACCEPTED  # AUTO alone: MISSION
     assert mode(link) == "MISSION"
     assert set_mode(link, "RTL") == C.MAV_RESULT_ACCEPTED and mode(link) == "RTL"
     assert set_mode(link, "LAND") == C.MAV_RESULT_ACCEPTED and mode(link) == "LAND"
@@ -282,3 +286,18 @@ def test_ardupilot_flavour_is_unchanged():
     [p] = link.send(ParamRequestRead(1, 1, "SIM_START", -1))
     assert p.param_value == 0.0 and isinstance(p, ParamValue)
     assert isinstance(link.command(C.MAV_CMD_DO_SET_MODE, 1, 4)[0], CommandAck)
+
+
+def test_reposition_needs_the_change_mode_flag_and_flies_in_hold():
+    link = px4(start_now=True)
+    lat, lon, _ = link.vehicle.to_geodetic(50.0, 100.0, 0.0)
+    no_flag = CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0,
+                         math.nan, lat, lon, 30.0)
+    assert link.send(no_flag)[0].result == C.MAV_RESULT_UNSUPPORTED and mode(link) == "MISSION"
+    flagged = CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1,
+                         C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, lat, lon, 30.0)
+    assert link.send(flagged)[0].result == C.MAV_RESULT_ACCEPTED and mode(link) == "HOLD"
+    link.run(40.0)
+    s = link.vehicle.autopilot.state
+    assert math.hypot(s.north_m - 50.0, s.east_m - 100.0) < 1.0 and s.alt_m == pytest.approx(30.0, abs=0.5)
+    assert mode(link) == "HOLD"
