@@ -68,6 +68,8 @@ class Flavour:
     seq_offset = 0
     capabilities = BASE_CAPABILITIES
     flight_sw_version = 0
+    #: Bits added to SYS_STATUS.onboard_control_sensors_health only.
+    sys_status_extra_health = 0
 
     # --- set-up -------------------------------------------------------------------------
 

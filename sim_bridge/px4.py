@@ -111,6 +111,9 @@ class Px4Flavour(Flavour):
     seq_offset = 1
     capabilities = BASE_CAPABILITIES | P.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     flight_sw_version = PX4_SW_VERSION
+    #: MAV_SYS_STATUS_PREARM_CHECK: PX4 sets it in the health field (only) when it could arm; MAVSDK's
+    #: ``health.is_armable`` reads it.
+    sys_status_extra_health = P.MAV_SYS_STATUS_PREARM_CHECK
 
     def __init__(self):
         self.offboard = False  # in OFFBOARD (the autopilot flies it in GUIDED)

@@ -779,7 +779,8 @@ class SimVehicle:
         return Heartbeat(mav_type, self.flavour.mav_autopilot, base, custom, status, 3)
 
     def _sys_status(self) -> SysStatus:
-        return SysStatus(SENSORS, SENSORS, SENSORS, 150, 12.6, 1.5 if self.autopilot.flying else 0.2, 95)
+        health = SENSORS | self.flavour.sys_status_extra_health
+        return SysStatus(SENSORS, SENSORS, health, 150, 12.6, 1.5 if self.autopilot.flying else 0.2, 95)
 
     def _system_time(self) -> SystemTime:
         return SystemTime(int((self._epoch + self.boot_s) * 1e6), self.time_boot_ms)

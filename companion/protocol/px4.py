@@ -18,6 +18,8 @@ from pymavlink.dialects.v20 import ardupilotmega as _m
 
 MAV_AUTOPILOT_PX4 = _m.MAV_AUTOPILOT_PX4  # 12
 MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE = _m.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+#: SYS_STATUS sensor bit PX4 sets in ``health`` (only) when the vehicle could arm in its mode.
+MAV_SYS_STATUS_PREARM_CHECK = _m.MAV_SYS_STATUS_PREARM_CHECK
 
 # PX4_CUSTOM_MAIN_MODE
 MAIN_MODE_MANUAL = 1

@@ -79,14 +79,21 @@ def test_px4_held_shows_hold_reads_px4_params_and_start_mission_flies():
     async def body():
         async with Px4Session("--speedup", "10") as s:
             telemetry, params, mission = TelemetryAsync(s.system), ParamAsync(s.system), MissionAsync(s.system)
+            action = ActionAsync(s.system)
             assert (await first(telemetry.subscribe_flight_mode())).name == "HOLD"
             assert await telemetry.armed()
-            assert await params.get_param_float("MIS_TAKEOFF_ALT") == pytest.approx(2.5)
+            health = await first(telemetry.subscribe_health(), lambda h: h.is_armable)
+            assert health.is_gyrometer_calibration_ok and health.is_global_position_ok
+            # The parameters MAVSDK's Action plugin reads and writes on a PX4.
+            assert await action.get_takeoff_altitude() == pytest.approx(2.5)
+            assert await action.get_return_to_launch_altitude() == pytest.approx(60.0)
+            await action.set_takeoff_altitude(8.0)
+            assert await action.get_takeoff_altitude() == pytest.approx(8.0)
             assert await params.get_param_float("COM_OF_LOSS_T") == pytest.approx(1.0)
             assert await params.get_param_int("COM_OBL_RC_ACT") == 0  # bytewise int32, as PX4 sends it
             assert await params.get_param_int("CAL_GYRO0_ID") != 0
-            await params.set_param_float("MIS_TAKEOFF_ALT", 5.0)
-            assert await params.get_param_float("MIS_TAKEOFF_ALT") == pytest.approx(5.0)
+            await params.set_param_int("COM_OBL_RC_ACT", 5)
+            assert await params.get_param_int("COM_OBL_RC_ACT") == 5
             p0 = await first(telemetry.subscribe_position())
             await mission.start_mission()  # against PX4: DO_SET_MODE AUTO.MISSION, which releases the hold
             assert (await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "MISSION")).name
