@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from tests.integration.test_sim_bridge import COPTER, SimProcess, free_udp_port
+from tests.integration.test_sim_bridge import COPTER, PLANE, SimProcess, free_udp_port
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
@@ -47,14 +47,15 @@ async def ground_station(port: int):
 class Px4Session:
     """A PX4-flavoured simulator and ``stations`` MAVSDK ground stations, each on its own link."""
 
-    def __init__(self, *sim_args: str, stations: int = 1):
+    def __init__(self, *sim_args: str, stations: int = 1, scenario=COPTER):
+        self.scenario = scenario
         self.ports = [free_udp_port() for _ in range(stations)]
         outs = [a for p in self.ports for a in ("--out", f"udpout:127.0.0.1:{p}")]
         self.sim_args = ("--autopilot", "px4", *outs, *sim_args)
 
     async def __aenter__(self):
         self.stations = [await ground_station(p) for p in self.ports]
-        self.sim = SimProcess(COPTER, *self.sim_args)
+        self.sim = SimProcess(self.scenario, *self.sim_args)
         self.systems = []
         for m in self.stations:
             system = await m.first_autopilot(timeout_s=10.0)
@@ -203,3 +204,19 @@ def test_px4_hold_then_back_to_mission_resumes_at_the_current_item():
             end = await first(telemetry.subscribe_position())
             assert abs(end.latitude_deg - (ORIGIN[0] + 2 * d)) < 1e-4
     run(body(), 45)
+
+
+def test_px4_plane_offboard_velocity_is_a_course_and_offboard_stop_holds():
+    async def body():
+        async with Px4Session("--speedup", "8", "--start-now", scenario=PLANE) as s:
+            offboard, telemetry = OffboardAsync(s.system), TelemetryAsync(s.system)
+            await offboard.set_velocity_ned(VelocityNedYaw(0.0, -22.0, 0.0, 270.0))  # west
+            await offboard.start()
+            await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "OFFBOARD", 5)
+            v = await first(telemetry.subscribe_velocity_ned(),
+                            lambda v: v.east_m_s < -21.0 and abs(v.north_m_s) < 1.0, 15)
+            assert abs(v.down_m_s) < 0.5
+            await offboard.stop()  # MAVSDK switches a PX4 to Hold
+            assert (await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "HOLD", 5)).name
+            assert not await offboard.is_active()
+    run(body(), 40)
