@@ -1,7 +1,7 @@
 """Design study for the ``cone`` resolver: each design constant varied alone around the default,
 on one encounter set, all printed as a table (the figures docs/resolver.md quotes).
 
-    python benchmarks/tune_cone.py [ENCOUNTERS.jsonl] [--workers N]
+    python benchmarks/tune_cone.py [ENCOUNTERS.jsonl ...] [--workers N]
 
 Without a file it generates 700 encounters (seed 7). 2800 encounters take about 15 minutes on two cores.
 """
@@ -53,11 +53,11 @@ def run(job):
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("encounters", nargs="?")
+    parser.add_argument("encounters", nargs="*", help="encounter sets, flown together")
     parser.add_argument("--workers", type=int, default=os.cpu_count())
     args = parser.parse_args()
     if args.encounters:
-        scenarios = load_encounters(args.encounters)
+        scenarios = [s for path in args.encounters for s in load_encounters(path)]
     else:
         scenarios = [scenario_from_dict(e, "generated") for e in generate(700, seed=7)]
     chunks = [scenarios[i:i + 64] for i in range(0, len(scenarios), 64)]
