@@ -220,3 +220,26 @@ def test_px4_plane_offboard_velocity_is_a_course_and_offboard_stop_holds():
             assert (await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "HOLD", 5)).name
             assert not await offboard.is_active()
     run(body(), 40)
+
+
+def test_px4_grounded_arm_takeoff_goto_and_land():
+    async def body():
+        async with Px4Session("--speedup", "10", "--start-grounded") as s:
+            action, telemetry = ActionAsync(s.system), TelemetryAsync(s.system)
+            assert (await first(telemetry.subscribe_flight_mode())).name == "HOLD"
+            assert not await telemetry.armed()
+            await action.arm()
+            await action.set_takeoff_altitude(15.0)  # MIS_TAKEOFF_ALT: PX4's takeoff has no altitude of its own
+            await action.takeoff()
+            await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "TAKEOFF", 5)
+            up = await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 14.0, 15)
+            await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "HOLD", 5)  # after the takeoff
+            assert abs(up.latitude_deg - ORIGIN[0]) < 1e-5
+            await action.goto_location(ORIGIN[0] + 0.001, ORIGIN[1], up.absolute_altitude_m, 0.0)  # Hold + reposition
+            await first(telemetry.subscribe_position(), lambda p: p.latitude_deg > ORIGIN[0] + 0.00095, 20)
+            assert (await first(telemetry.subscribe_flight_mode())).name == "HOLD"
+            await action.land()
+            await first(telemetry.subscribe_armed(), lambda armed: not armed, 30)
+            down = await first(telemetry.subscribe_position())
+            assert down.relative_altitude_m < 0.5
+    run(body(), 60)
