@@ -243,3 +243,33 @@ def test_px4_grounded_arm_takeoff_goto_and_land():
             down = await first(telemetry.subscribe_position())
             assert down.relative_altitude_m < 0.5
     run(body(), 60)
+
+
+def test_px4_resume_at_a_chosen_item_with_set_current_mission_item():
+    async def body():
+        async with Px4Session("--speedup", "20") as s:
+            mission, telemetry, action = MissionAsync(s.system), TelemetryAsync(s.system), ActionAsync(s.system)
+            d = 150.0 / M_PER_DEG_LAT
+            plan = MissionPlan([mission_item(ORIGIN[0] + d, ORIGIN[1], 50.0),
+                                mission_item(ORIGIN[0] + d, ORIGIN[1] + 0.002, 50.0),
+                                mission_item(ORIGIN[0] + 2 * d, ORIGIN[1] + 0.002, 50.0)])
+            await mission.upload_mission(plan)
+            await mission.start_mission()
+            await first(mission.subscribe_mission_progress(), lambda p: p.current == 1, 15)
+            await action.hold()
+            # MAVSDK maps plan index 2 to its MAVLink seq (its DO_CHANGE_SPEED items sit in between).
+            await mission.set_current_mission_item(2)
+            assert (await first(telemetry.subscribe_flight_mode())).name == "HOLD"
+            await mission.start_mission()
+            progress = []
+
+            async def follow():
+                async for p in mission.subscribe_mission_progress():
+                    progress.append(p.current)
+                    if p.current == 3:
+                        return
+            await asyncio.wait_for(follow(), 25)
+            assert progress[0] == 2  # item 1 skipped
+            end = await first(telemetry.subscribe_position())
+            assert abs(end.latitude_deg - (ORIGIN[0] + 2 * d)) < 1e-4
+    run(body(), 45)
