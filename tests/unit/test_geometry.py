@@ -153,4 +153,6 @@ def test_closest_reachable_is_the_minimum_over_the_horizon(rn, re, vn, ve, w, ho
     t = np.linspace(0, horizon, 20001)
     sampled = np.hypot(rn + vn * t, re + ve * t) - w * t
     assert got <= sampled.min() + 1e-6
-    assert got >= sampled.min() - 1e-3 * (1 + abs(sampled.min()))
+    # Between samples the function moves at most |v| + w per second: that bounds the sampling error.
+    step = t[1] - t[0]
+    assert got >= sampled.min() - (math.hypot(vn, ve) + w) * step - 1e-6
