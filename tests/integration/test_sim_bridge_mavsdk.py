@@ -14,28 +14,13 @@ import pytest
 from tests.integration.test_sim_bridge import COPTER, SimProcess, free_udp_port
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
+from tests.integration.mavsdk_helpers import M_PER_DEG_LAT, ORIGIN, first, mission_item, run  # noqa: E402
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
-from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan  # noqa: E402
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionPlan  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 from mavsdk.asyncio.plugins.transponder import TransponderAsync  # noqa: E402
-
-ORIGIN = (52.0705, 4.3007)
-M_PER_DEG_LAT = 111_250.0
-
-
-def run(coro, timeout_s: float = 30.0):
-    return asyncio.run(asyncio.wait_for(coro, timeout_s))
-
-
-async def first(gen, cond=lambda x: True, timeout_s: float = 10.0):
-    async def scan():
-        async for item in gen:
-            if cond(item):
-                return item
-    return await asyncio.wait_for(scan(), timeout_s)
-
 
 class Session:
     """A simulator process and a MAVSDK ground station connected to it."""
@@ -55,11 +40,6 @@ class Session:
     async def __aexit__(self, *exc):
         self.sim.stop()
         self.mavsdk.destroy()
-
-
-def mission_item(lat, lon, alt, speed=10.0):
-    return MissionItem(lat, lon, alt, speed, True, math.nan, math.nan, MissionItem.CameraAction.NONE, math.nan, 1.0,
-                       2.0, math.nan, math.nan, MissionItem.VehicleAction.NONE)
 
 
 def test_mavsdk_streams_position_and_sees_every_intruder():

@@ -15,28 +15,13 @@ import pytest
 from tests.integration.test_sim_bridge import COPTER, PLANE, SimProcess, free_udp_port
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
+from tests.integration.mavsdk_helpers import M_PER_DEG_LAT, ORIGIN, first, mission_item, run  # noqa: E402
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
-from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan  # noqa: E402
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionPlan  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
-
-ORIGIN = (52.0705, 4.3007)
-M_PER_DEG_LAT = 111_250.0
-
-
-def run(coro, timeout_s: float = 30.0):
-    return asyncio.run(asyncio.wait_for(coro, timeout_s))
-
-
-async def first(gen, cond=lambda x: True, timeout_s: float = 10.0):
-    async def scan():
-        async for item in gen:
-            if cond(item):
-                return item
-    return await asyncio.wait_for(scan(), timeout_s)
-
 
 async def ground_station(port: int):
     m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
@@ -69,11 +54,6 @@ class Px4Session:
         for m in self.stations:
             if m is not None:
                 m.destroy()
-
-
-def mission_item(lat, lon, alt, speed=10.0):
-    return MissionItem(lat, lon, alt, speed, True, math.nan, math.nan, MissionItem.CameraAction.NONE, math.nan, 1.0,
-                       2.0, math.nan, math.nan, MissionItem.VehicleAction.NONE)
 
 
 def test_px4_held_shows_hold_reads_px4_params_and_start_mission_flies():

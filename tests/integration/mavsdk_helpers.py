@@ -1,0 +1,29 @@
+"""What the MAVSDK tests share: running a coroutine with a deadline, waiting for the first
+matching item of a telemetry stream, a mission item, and the scenarios' origin."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+from mavsdk.asyncio.plugins.mission import MissionItem
+
+ORIGIN = (52.0705, 4.3007)
+M_PER_DEG_LAT = 111_250.0
+
+
+def run(coro, timeout_s: float = 30.0):
+    return asyncio.run(asyncio.wait_for(coro, timeout_s))
+
+
+async def first(gen, cond=lambda x: True, timeout_s: float = 10.0):
+    async def scan():
+        async for item in gen:
+            if cond(item):
+                return item
+    return await asyncio.wait_for(scan(), timeout_s)
+
+
+def mission_item(lat, lon, alt, speed=10.0):
+    return MissionItem(lat, lon, alt, speed, True, math.nan, math.nan, MissionItem.CameraAction.NONE, math.nan, 1.0,
+                       2.0, math.nan, math.nan, MissionItem.VehicleAction.NONE)
