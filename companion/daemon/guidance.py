@@ -233,7 +233,7 @@ class Guidance:
                 self.leg = None  # rebuilt at the next decision, from the previous item
 
     def on_heartbeat(self, custom_mode: int, armed: bool, now_s: float) -> list:
-        previous, self.mode, self.armed = self.mode, custom_mode, armed
+        self.mode, self.armed = custom_mode, armed
         guided, auto = self.modes["GUIDED"], self.modes["AUTO"]
         out: list = []
         if self.phase == Phase.AVOID:
