@@ -2,7 +2,7 @@
 
     python benchmarks/bench_evaluate.py [--n N] [--resolver NAME ...]
 
-Generates N mixed encounters (seed 3; 3 km routes, about 150 s of flight each),
+Generates N mixed encounters (default 1024, seed 3; 3 km routes, about 150 s of flight each),
 flies them on one worker process and prints encounters per second and
 simulated seconds per wall second, for each resolver.
 """
@@ -22,7 +22,7 @@ from companion.scenario import scenario_from_dict
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--n", type=int, default=350)
+    parser.add_argument("--n", type=int, default=1024)
     parser.add_argument("--resolver", nargs="*", default=["cone", "paper", "none"])
     args = parser.parse_args()
     scenarios = [scenario_from_dict(e, "generated") for e in generate(args.n, seed=3)]

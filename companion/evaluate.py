@@ -23,7 +23,7 @@ from companion.traces import write_trace
 
 #: Encounters flown in lockstep per batch: large enough to amortise numpy's per-call
 #: cost, small enough to keep every worker busy and the progress bar moving.
-BATCH = 64
+BATCH = 256
 
 
 def run_batch(job: tuple) -> list[Outcome]:
