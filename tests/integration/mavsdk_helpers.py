@@ -1,5 +1,6 @@
 """What the MAVSDK tests share: running a coroutine with a deadline, waiting for the first
-matching item of a telemetry stream, a mission item, and the scenarios' origin."""
+matching item of a telemetry stream, following mission progress to its end, a mission item,
+and the scenarios' origin."""
 
 from __future__ import annotations
 
@@ -27,3 +28,16 @@ async def first(gen, cond=lambda x: True, timeout_s: float = 10.0):
 def mission_item(lat, lon, alt, speed=10.0):
     return MissionItem(lat, lon, alt, speed, True, math.nan, math.nan, MissionItem.CameraAction.NONE, math.nan, 1.0,
                        2.0, math.nan, math.nan, MissionItem.VehicleAction.NONE)
+
+
+async def mission_progress_to_end(mission, timeout_s: float = 25.0) -> list[tuple[int, int]]:
+    """Every (current, total) the mission plugin reports until current reaches total."""
+    progress = []
+
+    async def follow():
+        async for p in mission.subscribe_mission_progress():
+            progress.append((p.current, p.total))
+            if p.total and p.current == p.total:
+                return
+    await asyncio.wait_for(follow(), timeout_s)
+    return progress

@@ -14,7 +14,8 @@ import pytest
 from tests.integration.test_sim_bridge import COPTER, SimProcess, free_udp_port
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
-from tests.integration.mavsdk_helpers import M_PER_DEG_LAT, ORIGIN, first, mission_item, run  # noqa: E402
+from tests.integration.mavsdk_helpers import (M_PER_DEG_LAT, ORIGIN, first, mission_item,  # noqa: E402
+                                              mission_progress_to_end, run)
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionPlan  # noqa: E402
@@ -115,13 +116,7 @@ def test_mavsdk_uploads_a_mission_starts_it_and_follows_progress():
                                 mission_item(ORIGIN[0], ORIGIN[1] + 0.0012, 50.0)])
             await mission.upload_mission(plan)
             await mission.start_mission()
-            progress = []
-            async def follow():
-                async for p in mission.subscribe_mission_progress():
-                    progress.append((p.current, p.total))
-                    if p.total and p.current == p.total:
-                        return
-            await asyncio.wait_for(follow(), 25)
+            progress = await mission_progress_to_end(mission, 25)
             assert progress[-1] == (3, 3)
             currents = [c for c, _ in progress]
             assert currents == sorted(currents) and len(set(currents)) >= 2

@@ -15,7 +15,8 @@ import pytest
 from tests.integration.test_sim_bridge import COPTER, PLANE, SimProcess, free_udp_port
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
-from tests.integration.mavsdk_helpers import M_PER_DEG_LAT, ORIGIN, first, mission_item, run  # noqa: E402
+from tests.integration.mavsdk_helpers import (M_PER_DEG_LAT, ORIGIN, first, mission_item,  # noqa: E402
+                                              mission_progress_to_end, run)
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionPlan  # noqa: E402
@@ -129,14 +130,7 @@ def test_px4_mission_upload_start_and_progress_flies_item_0_too():
             assert len(downloaded.mission_items) == 3
             assert downloaded.mission_items[0].latitude_deg == pytest.approx(ORIGIN[0] + d, abs=1e-6)
             await mission.start_mission()
-            progress = []
-
-            async def follow():
-                async for p in mission.subscribe_mission_progress():
-                    progress.append((p.current, p.total))
-                    if p.total and p.current == p.total:
-                        return
-            await asyncio.wait_for(follow(), 25)
+            progress = await mission_progress_to_end(mission, 25)
             assert progress[-1] == (3, 3)
             currents = [c for c, _ in progress]
             assert currents == sorted(currents) and {1, 2} <= set(currents)
@@ -148,17 +142,25 @@ def test_px4_mission_upload_start_and_progress_flies_item_0_too():
     run(body(), 45)
 
 
+RESUME_LEG_DEG = 150.0 / M_PER_DEG_LAT  # the resume tests' leg, in degrees of latitude
+
+
+async def start_resume_mission(mission) -> None:
+    """Upload and start the three-leg mission of the resume tests; return once on the way to item 1."""
+    d = RESUME_LEG_DEG
+    plan = MissionPlan([mission_item(ORIGIN[0] + d, ORIGIN[1], 50.0),
+                        mission_item(ORIGIN[0] + d, ORIGIN[1] + 0.002, 50.0),
+                        mission_item(ORIGIN[0] + 2 * d, ORIGIN[1] + 0.002, 50.0)])
+    await mission.upload_mission(plan)
+    await mission.start_mission()
+    await first(mission.subscribe_mission_progress(), lambda p: p.current == 1, 15)
+
+
 def test_px4_hold_then_back_to_mission_resumes_at_the_current_item():
     async def body():
         async with Px4Session("--speedup", "20") as s:
             mission, telemetry, action = MissionAsync(s.system), TelemetryAsync(s.system), ActionAsync(s.system)
-            d = 150.0 / M_PER_DEG_LAT
-            plan = MissionPlan([mission_item(ORIGIN[0] + d, ORIGIN[1], 50.0),
-                                mission_item(ORIGIN[0] + d, ORIGIN[1] + 0.002, 50.0),
-                                mission_item(ORIGIN[0] + 2 * d, ORIGIN[1] + 0.002, 50.0)])
-            await mission.upload_mission(plan)
-            await mission.start_mission()
-            await first(mission.subscribe_mission_progress(), lambda p: p.current == 1, 15)
+            await start_resume_mission(mission)
             await asyncio.sleep(0.2)  # on the way to item 1
             await action.hold()
             assert (await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "HOLD", 5)).name
@@ -182,7 +184,7 @@ def test_px4_hold_then_back_to_mission_resumes_at_the_current_item():
             await asyncio.wait_for(follow(), 25)
             assert 0 not in progress
             end = await first(telemetry.subscribe_position())
-            assert abs(end.latitude_deg - (ORIGIN[0] + 2 * d)) < 1e-4
+            assert abs(end.latitude_deg - (ORIGIN[0] + 2 * RESUME_LEG_DEG)) < 1e-4
     run(body(), 45)
 
 
@@ -229,13 +231,7 @@ def test_px4_resume_at_a_chosen_item_with_set_current_mission_item():
     async def body():
         async with Px4Session("--speedup", "20") as s:
             mission, telemetry, action = MissionAsync(s.system), TelemetryAsync(s.system), ActionAsync(s.system)
-            d = 150.0 / M_PER_DEG_LAT
-            plan = MissionPlan([mission_item(ORIGIN[0] + d, ORIGIN[1], 50.0),
-                                mission_item(ORIGIN[0] + d, ORIGIN[1] + 0.002, 50.0),
-                                mission_item(ORIGIN[0] + 2 * d, ORIGIN[1] + 0.002, 50.0)])
-            await mission.upload_mission(plan)
-            await mission.start_mission()
-            await first(mission.subscribe_mission_progress(), lambda p: p.current == 1, 15)
+            await start_resume_mission(mission)
             await action.hold()
             # MAVSDK maps plan index 2 to its MAVLink seq (its DO_CHANGE_SPEED items sit in between).
             await mission.set_current_mission_item(2)
@@ -251,5 +247,5 @@ def test_px4_resume_at_a_chosen_item_with_set_current_mission_item():
             await asyncio.wait_for(follow(), 25)
             assert progress[0] == 2  # item 1 skipped
             end = await first(telemetry.subscribe_position())
-            assert abs(end.latitude_deg - (ORIGIN[0] + 2 * d)) < 1e-4
+            assert abs(end.latitude_deg - (ORIGIN[0] + 2 * RESUME_LEG_DEG)) < 1e-4
     run(body(), 45)
