@@ -23,8 +23,15 @@ waypoints each has); one route is a batch of one.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+
+
+def pad_to_longest(rows) -> np.ndarray:
+    """Rows of unequal length as one array, each padded by repeating its last element."""
+    width = max(len(r) for r in rows)
+    return np.array([list(r) + [r[-1]] * (width - len(r)) for r in rows], dtype=float)
 
 
 @dataclass(frozen=True)
@@ -38,9 +45,8 @@ class Routes:
 
     @classmethod
     def from_lists(cls, starts, waypoint_lists, **kwargs) -> "Routes":
-        width = max(len(w) for w in waypoint_lists)
-        padded = np.array([list(w) + [w[-1]] * (width - len(w)) for w in waypoint_lists], dtype=float)
-        return cls(np.asarray(starts, dtype=float).reshape(-1, 2), padded.reshape(len(waypoint_lists), width, 2),
+        padded = pad_to_longest(waypoint_lists)
+        return cls(np.asarray(starts, dtype=float).reshape(-1, 2), padded.reshape(len(waypoint_lists), -1, 2),
                    np.array([len(w) for w in waypoint_lists]), **kwargs)
 
     def _leg(self, index):
@@ -60,12 +66,16 @@ class Routes:
         near = np.hypot(*(position_ne_m - end).T) <= np.maximum(self.acceptance_m, anticipation)
         return np.where((index < self.count - 1) & (near | beyond), index + 1, index)
 
+    @cached_property
+    def _next_headings(self) -> np.ndarray:
+        """(E, W) the course of the leg after each waypoint; NaN after each route's last."""
+        legs = np.diff(self.waypoints_ne_m, axis=1, append=self.waypoints_ne_m[:, -1:])
+        courses = np.arctan2(legs[..., 1], legs[..., 0])
+        return np.where(np.arange(courses.shape[1]) < (self.count - 1)[:, None], courses, np.nan)
+
     def next_heading(self, index: np.ndarray) -> np.ndarray:
         """The course of the leg after ``waypoints[index]``; NaN after the last waypoint."""
-        rows = np.arange(len(index))
-        nxt = np.minimum(index + 1, self.waypoints_ne_m.shape[1] - 1)
-        leg = self.waypoints_ne_m[rows, nxt] - self.waypoints_ne_m[rows, index]
-        return np.where(index < self.count - 1, np.arctan2(leg[:, 1], leg[:, 0]), np.nan)
+        return self._next_headings[np.arange(len(index)), index]
 
     def target_point(self, position_ne_m: np.ndarray, index: np.ndarray) -> np.ndarray:
         start, end = self._leg(index)

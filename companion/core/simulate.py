@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.core.resolvers import OwnshipKinematics, RouteTarget, Traffic, make_resolver
-from companion.core.route import Routes
+from companion.core.route import Routes, pad_to_longest
 from companion.core.vehicle import Setpoint, VehicleLimits, VehicleState, level_flight_state, step_arrays
 
 REACHED_M = 30.0
@@ -80,9 +80,7 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
     routes = Routes.from_lists([(o.north_m, o.east_m) for o in owns],
                                [[(w.north_m, w.east_m) for w in o.waypoints] for o in owns],
                                mode="direct" if resolver.name == "paper" else "leg", lookahead_m=route_lookahead_m)
-    wp_alt = np.array([[w.alt_m for w in o.waypoints] + [o.waypoints[-1].alt_m] * (routes.waypoints_ne_m.shape[1]
-                                                                                   - len(o.waypoints))
-                       for o in owns])
+    wp_alt = pad_to_longest([[w.alt_m for w in o.waypoints] for o in owns])
     final = np.array([[o.waypoints[-1].north_m, o.waypoints[-1].east_m, o.waypoints[-1].alt_m] for o in owns])
     limit_steps = np.array([int(math.ceil(s.time_limit_s() / dt)) + 1 for s in scenarios])
     steps = int(limit_steps.max())
