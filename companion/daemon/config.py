@@ -23,6 +23,7 @@ from companion.core.resolvers import ResolverParams, make_resolver
 from companion.core.vehicle import CopterModel, PlaneModel
 from companion.daemon.guidance import GuidanceConfig
 from companion.daemon.session import SessionConfig
+from companion.protocol.modes import AUTOPILOTS
 from companion.scenario import (ORIGIN_FIELDS, RESOLVER_FIELDS, VEHICLES, ZONE_FIELDS, Field, ScenarioError,
                                 _read_section, icao_address, non_negative, one_of, positive, read_toml,
                                 scenario_from_dict)
@@ -50,6 +51,7 @@ def _at_least_2_hz(v):
 
 LINK_FIELDS = {
     "connect": Field("string", None),
+    "autopilot": Field("string", "ardupilot", one_of(AUTOPILOTS)),
     "system_id": Field("number", 1, _system_id),
     "component_id": Field("number", 191, _system_id),
     "autopilot_system_id": Field("number", 0, _system_id_or_zero),
@@ -113,15 +115,24 @@ class DaemonConfig:
     def with_resolver(self, name: str) -> "DaemonConfig":
         return replace(self, resolver_name=name)
 
+    @property
+    def autopilot(self) -> str:
+        return self.guidance.autopilot
 
-def _guidance_config(vehicle: str, speed, turn_rate_deg_s, accel, climb, g: dict) -> GuidanceConfig:
+    def with_autopilot(self, name: str) -> "DaemonConfig":
+        return replace(self, guidance=replace(self.guidance, autopilot=name))
+
+
+def _guidance_config(vehicle: str, speed, turn_rate_deg_s, accel, climb, g: dict,
+                     autopilot: str = "ardupilot") -> GuidanceConfig:
     model = CopterModel(speed, accel, climb) if vehicle == "copter" else PlaneModel(speed, math.radians(turn_rate_deg_s),
                                                                                      climb)
     return GuidanceConfig(vehicle, speed, model.turn_rate_limit_rad_s(), climb,
                           command_period_s=g["command_period_s"], clear_hold_s=g["clear_hold_s"],
                           reentry_guard_s=g["reentry_guard_s"], reentry_confirm_s=g["reentry_confirm_s"],
                           mode_timeout_s=g["mode_timeout_s"], mode_retries=int(g["mode_retries"]),
-                          plane_command=g["plane_command"], reposition_distance_m=g["reposition_distance_m"])
+                          plane_command=g["plane_command"], reposition_distance_m=g["reposition_distance_m"],
+                          autopilot=autopilot)
 
 
 def _defaults(spec: dict) -> dict:
@@ -152,7 +163,7 @@ def config_from_dict(data, source: str) -> DaemonConfig:
                             int(veh["icao"], 16) if veh["icao"] else None, traffic["stale_s"],
                             int(traffic["max_tracks"]), traffic["cooperative"])
     guidance = _guidance_config(veh["type"], veh["speed_m_s"], veh["max_turn_rate_deg_s"], veh["max_accel_m_s2"],
-                                veh["max_climb_rate_m_s"], guid)
+                                veh["max_climb_rate_m_s"], guid, link["autopilot"])
     params = ResolverParams(zone["r1_m"], zone["r2_m"], zone["margin_m"], res["detection_range_m"],
                             res["lookahead_s"], res["vertical_separation_m"], res["unsafe_check"])
     return DaemonConfig(source, link["connect"], session, guidance, res["mode"], params, origin, Path(logs["dir"]),

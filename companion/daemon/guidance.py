@@ -41,6 +41,12 @@ Phases.
   ``mode_retries`` times. We send nothing but reports until the vehicle is in AUTO and the
   resolver has been clear for ``clear_hold_s``; then MONITOR again.
 
+PX4 (``autopilot = "px4"``). GUIDED is OFFBOARD and AUTO is MISSION (DO_SET_MODE with the main
+mode in param2 and the sub mode in param3); every vehicle is steered with the copter's velocity
+and yaw setpoint (PX4 flies a fixed-wing's velocity setpoint as a course and a climb rate), and
+mission item 0 is the first item to fly rather than home. The link streams the setpoint, since
+PX4 leaves OFFBOARD when setpoints stop for longer than COM_OF_LOSS_T.
+
 So one conflict costs exactly one entry into GUIDED and one return to AUTO. Each phase
 change is reported with a STATUSTEXT; a threat being acted on with COLLISION (247) at
 ``collision_period_s`` and once more with threat level NONE when it is over. Every
@@ -63,6 +69,7 @@ from companion.daemon.traffic import TrafficSnapshot, within_reach
 from companion.protocol import (Collision, CommandInt, CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt,
                                 StatusText)
 from companion.protocol import constants as C
+from companion.protocol import modes
 
 #: Copter: use vx vy vz and yaw; ignore position, acceleration and yaw rate.
 VELOCITY_YAW_MASK = (C.POSITION_TARGET_TYPEMASK_X_IGNORE | C.POSITION_TARGET_TYPEMASK_Y_IGNORE
@@ -107,6 +114,7 @@ class GuidanceConfig:
     plane_command: str = "change_heading"  # or "reposition"
     reposition_distance_m: float | None = None  # None: 30 s of flight, at least 400 m
     route_lookahead_m: float = 400.0
+    autopilot: str = "ardupilot"  # or "px4"
 
     @property
     def turn_radius_m(self) -> float:
@@ -175,7 +183,10 @@ class Guidance:
         self.resolver_state = resolver.initial_state()
         self.origin = origin
         self.target_system, self.target_component = target_system, target_component
-        self.modes = C.mode_table(config.vehicle)
+        self.px4 = config.autopilot == "px4"
+        self.modes = modes.daa_modes(config.autopilot, config.vehicle)
+        # ArduPilot's mission item 0 is home; PX4's is the first item to fly.
+        self.first_item_seq = 0 if self.px4 else 1
         self.phase = Phase.MONITOR
         self.mode: int | None = None
         self.armed = False
@@ -459,7 +470,7 @@ class Guidance:
         fix = self.last_fix
         target_alt = self._target_alt_m(fix)
         out: list = []
-        if cfg.vehicle == "copter":
+        if cfg.vehicle == "copter" or self.px4:  # PX4 offboard: a velocity is a course for a plane too
             climb = max(-cfg.max_climb_rate_m_s, min(cfg.max_climb_rate_m_s, ALTITUDE_GAIN_1_S * (target_alt - fix.alt_m)))
             out.append(SetPositionTargetGlobalInt(
                 int(now * 1000) & 0xFFFFFFFF, self.target_system, self.target_component, C.MAV_FRAME_GLOBAL_INT,
@@ -492,7 +503,7 @@ class Guidance:
     def _set_mode(self, custom_mode: int) -> CommandLong:
         self._event(None, "set_mode", mode=self._mode_name(custom_mode))
         return CommandLong(self.target_system, self.target_component, C.MAV_CMD_DO_SET_MODE, 0,
-                           float(C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(custom_mode))
+                           *modes.set_mode_params(self.config.autopilot, custom_mode))
 
     def _collision(self, now, snapshot: TrafficSnapshot, key, force=False, over=False) -> list:
         if key is None or (not force and now - self._last_collision_s < self.config.collision_period_s):
@@ -543,7 +554,7 @@ class Guidance:
 
     def _build_leg(self, fix: OwnshipFix) -> Leg | None:
         seq = self.current_seq
-        ahead = [i for i in self.mission if i.seq >= max(seq, 1)]
+        ahead = [i for i in self.mission if i.seq >= max(seq, self.first_item_seq)]
         if not ahead:
             return None
         before = [i for i in self.mission if i.seq < ahead[0].seq]
@@ -581,7 +592,7 @@ class Guidance:
         return StatusText(severity, text[:50])
 
     def _mode_name(self, custom_mode) -> str:
-        return C.mode_name(self.config.vehicle, custom_mode) or str(custom_mode)
+        return modes.mode_name(self.config.autopilot, self.config.vehicle, custom_mode) or str(custom_mode)
 
     @staticmethod
     def _label(key, snapshot: TrafficSnapshot) -> str:

@@ -24,6 +24,7 @@ from pathlib import Path
 from companion.daemon.config import DaemonConfig, load_config
 from companion.daemon.link import ConnectionStringError, Link, open_link
 from companion.daemon.session import Session
+from companion.protocol.modes import AUTOPILOTS
 from companion.scenario import RESOLVER_MODES
 
 TICK_S = 0.02
@@ -61,7 +62,15 @@ class Daemon:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.tlog_path = log_dir / f"daemon-{stamp}.tlog" if config.tlog else None
         self.decisions_path = log_dir / f"daemon-{stamp}.jsonl" if config.decisions else None
-        self.link: Link = open_link(connect, config.session.system_id, config.session.component_id, self.tlog_path)
+        if config.autopilot == "px4":
+            from companion.daemon.mavsdk_link import MavsdkLink  # MAVSDK's native library: loaded only for PX4
+
+            self.tlog_path = None  # MAVSDK hands out no raw packets
+            self.link = MavsdkLink(connect, config.guidance.vehicle, config.session.system_id,
+                                   config.session.component_id)
+        else:
+            self.link: Link = open_link(connect, config.session.system_id, config.session.component_id,
+                                        self.tlog_path)
         self.session = Session(config.session, config.guidance, config.make_resolver(), config.origin)
         self.log = DecisionLog(self.decisions_path)
         self.stop = False
@@ -171,6 +180,8 @@ def cmd_run(args) -> int:
     config = load_config(args.config)
     if args.resolver:
         config = config.with_resolver(args.resolver)
+    if args.autopilot:
+        config = config.with_autopilot(args.autopilot)
     connect = args.connect or config.connect
     if not connect:
         print(f"companion: {args.config}: link.connect: missing (give --connect CONN)", file=sys.stderr)
@@ -191,9 +202,13 @@ def add_run_parser(sub) -> None:
     p.add_argument("--config", required=True, metavar="VEHICLE.toml",
                    help="vehicle config (docs/config.md), or a scenario TOML")
     p.add_argument("--connect", metavar="CONN",
-                   help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or DEVICE,BAUD "
+                   help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or DEVICE,BAUD; with "
+                        "--autopilot px4 also MAVSDK's URLs (udpin://0.0.0.0:14540, serial:///dev/ttyACM0:921600) "
                         "(default: the config's link.connect)")
     p.add_argument("--resolver", choices=RESOLVER_MODES, help="override the config's resolver")
+    p.add_argument("--autopilot", choices=AUTOPILOTS,
+                   help="ardupilot: pymavlink; px4: MAVSDK, offboard (default: the config's link.autopilot; "
+                        "docs/px4.md)")
     p.add_argument("--log-dir", metavar="DIR", help="where the tlog and the decision log go (default: logs.dir)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of wall time")
     p.add_argument("--quiet", action="store_true")

@@ -105,6 +105,8 @@ class Session:
         self.target: tuple[int, int] | None = None
         self.autopilot_type: int | None = None
         self.vehicle = guidance_config.vehicle
+        # ArduPilot counts home as mission item 0 and has its own ADS-B avoidance to check; PX4 neither.
+        self.px4 = guidance_config.autopilot == "px4"
         self.params: dict[str, float | None] = {}
         self.mission_items: list[MissionItemInt] | None = None
         self.home_alt_amsl_m: float | None = None
@@ -261,7 +263,7 @@ class Session:
         changed = rec.total != self._last_total
         self._last_total = rec.total
         if changed and self.mission_items is not None and rec.total not in (0, 65535) \
-                and rec.total != len(self.mission_items) - 1 and self._download is None:
+                and rec.total != len(self.mission_items) - (0 if self.px4 else 1) and self._download is None:
             self._event(wall_s, "mission_changed", total=rec.total)
             self._begin_download(wall_s)
         if self.guidance is not None:
@@ -304,7 +306,7 @@ class Session:
                                                        float(us)))
             for m, us in wanted.items()}
         self._param_requests = {name: _Request(lambda name=name: ParamRequestRead(sys, comp, name, -1))
-                                for name in AVOIDANCE_PARAMS}
+                                for name in ([] if self.px4 else AVOIDANCE_PARAMS)}
         self.params = {}
         self._begin_download(wall_s)
 
@@ -345,10 +347,11 @@ class Session:
             return
         items = []
         home_alt = self.home_alt_amsl_m
-        if home_alt is None and self.mission_items and self.mission_items[0].frame in GLOBAL_ALT_FRAMES:
+        if home_alt is None and not self.px4 and self.mission_items and \
+                self.mission_items[0].frame in GLOBAL_ALT_FRAMES:
             home_alt = self.mission_items[0].z
         for it in self.mission_items:
-            has_pos = it.seq == 0 or it.command in NAV_WITH_POSITION
+            has_pos = (it.seq == 0 and not self.px4) or it.command in NAV_WITH_POSITION
             if not has_pos or it.frame not in GLOBAL_ALT_FRAMES | RELATIVE_ALT_FRAMES or (it.x == 0 and it.y == 0):
                 continue
             if it.frame in GLOBAL_ALT_FRAMES:

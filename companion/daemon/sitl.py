@@ -42,10 +42,14 @@ from companion.core.metrics import outcome
 from companion.core.simulate import Trace
 from companion.protocol import CommandAck, CommandLong, Heartbeat, MavlinkCodec, MissionCurrent, MissionItemReached
 from companion.protocol import constants as C
+from companion.protocol import modes, px4
 from companion.scenario import RESOLVER_MODES, load_scenario
 from companion.traces import read_trace
 
 OBSERVER_IDS = (255, 190)
+#: MAVSDK's offboard stream is 20 Hz of wall time; at x10 that is 2 setpoints per simulated second, twice
+#: what the simulated PX4's COM_OF_LOSS_T (1 s) needs.
+MAX_PX4_SPEEDUP = 10.0
 _PORT_RE = re.compile(r"local port (\d+)")
 
 
@@ -103,8 +107,9 @@ class _Process:
 class Observer:
     """Our ground station on the simulator's second link: modes, mission progress, commands."""
 
-    def __init__(self, port: int, vehicle: str):
+    def __init__(self, port: int, vehicle: str, autopilot: str = "ardupilot"):
         self.vehicle = vehicle
+        self.autopilot = autopilot
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
@@ -135,7 +140,12 @@ class Observer:
         self.send(CommandLong(1, 1, command, 0, *p))
 
     def set_mode(self, name: str) -> None:
-        self.command(C.MAV_CMD_DO_SET_MODE, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, C.mode_table(self.vehicle)[name])
+        """``name``: the autopilot's own mode name (ArduPilot's LOITER, PX4's HOLD, ...)."""
+        custom = px4.custom_mode(*px4.MODES[name]) if self.autopilot == "px4" else C.mode_table(self.vehicle)[name]
+        self.command(C.MAV_CMD_DO_SET_MODE, *modes.set_mode_params(self.autopilot, custom))
+
+    def mode_name(self, custom_mode: int) -> str:
+        return modes.mode_name(self.autopilot, self.vehicle, custom_mode) or str(custom_mode)
 
     def poll(self) -> None:
         now = time.monotonic()
@@ -194,7 +204,8 @@ class SitlRun:
 
     def __init__(self, scenario_path: str | Path, speedup: float = 10.0, resolver: str | None = None,
                  log_dir: str | Path | None = None, trace_dir: str | Path | None = None, seed: int = 0,
-                 sim_args: list[str] | None = None, sim_port: int | None = None, quiet: bool = True):
+                 sim_args: list[str] | None = None, sim_port: int | None = None, quiet: bool = True,
+                 autopilot: str = "ardupilot"):
         self.scenario_path = Path(scenario_path)
         self.scenario = load_scenario(self.scenario_path)
         self.speedup = speedup
@@ -206,6 +217,7 @@ class SitlRun:
         self.sim_args = sim_args or []
         self.sim_port = sim_port
         self.quiet = quiet
+        self.autopilot = autopilot
         self.sim: _Process | None = None
         self.daemon: _Process | None = None
         self.observer: Observer | None = None
@@ -219,7 +231,7 @@ class SitlRun:
         argv = _python_module("sim_bridge.cli") + [
             str(self.scenario_path), "--out", f"udpin:127.0.0.1:{port}", "--out", "udpin:127.0.0.1:0",
             "--speedup", f"{self.speedup:g}", "--seed", str(self.seed), "--trace", str(self.trace_dir),
-            "--duration", f"{self.time_limit_s + 60:g}", *self.sim_args]
+            "--duration", f"{self.time_limit_s + 60:g}", "--autopilot", self.autopilot, *self.sim_args]
         if start_now:
             argv.append("--start-now")
         self.sim = _Process("sim-bridge", argv, self.env)
@@ -230,14 +242,14 @@ class SitlRun:
         self.daemon_port, observer_port = ports
         self.sim_port = self.daemon_port
         if self.observer is None:
-            self.observer = Observer(observer_port, self.scenario.ownship.vehicle)
+            self.observer = Observer(observer_port, self.scenario.ownship.vehicle, self.autopilot)
         else:
             self.observer.set_remote(observer_port)
 
     def start_daemon(self) -> None:
         argv = _python_module("companion.cli") + [
             "run", "--config", str(self.scenario_path), "--connect", f"udpout:127.0.0.1:{self.daemon_port}",
-            "--log-dir", str(self.log_dir), "--resolver", self.resolver,
+            "--log-dir", str(self.log_dir), "--resolver", self.resolver, "--autopilot", self.autopilot,
             "--duration", f"{self.time_limit_s / self.speedup + 120:g}"]
         self.daemon = _Process("daemon", argv, self.env)
 
@@ -307,7 +319,7 @@ class SitlRun:
         obs = self.observer
         start = obs.started_boot_s or 0.0
         end = obs.complete_boot_s if obs.complete_boot_s is not None else obs.boot_s
-        guided = C.mode_table(self.scenario.ownship.vehicle)["GUIDED"]
+        guided = modes.daa_modes(self.autopilot, self.scenario.ownship.vehicle)["GUIDED"]
         out, since = [], None
         for t, mode in obs.modes + [(end, None)]:
             if mode == guided and since is None:
@@ -325,7 +337,7 @@ class SitlRun:
     def mode_sequence(self) -> list[str]:
         obs = self.observer
         end = obs.complete_boot_s if obs.complete_boot_s is not None else math.inf
-        return [C.mode_name(self.scenario.ownship.vehicle, m) or str(m) for t, m in obs.modes[:1] + [
+        return [obs.mode_name(m) for t, m in obs.modes[:1] + [
             (t, m) for t, m in obs.modes[1:] if t < end]]
 
     def trace(self, reached: bool) -> Trace:
@@ -350,7 +362,8 @@ class SitlRun:
         trace = self.trace(reached)
         result = outcome(self.scenario, trace, self.resolver)
         summary = {
-            "scenario": self.scenario.id, "resolver": self.resolver, "speedup": self.speedup,
+            "scenario": self.scenario.id, "resolver": self.resolver, "autopilot": self.autopilot,
+            "speedup": self.speedup,
             "min_separation_m": None if result.min_separation_m is None else round(result.min_separation_m, 1),
             "los": result.los, "nmac": result.nmac, "reached": result.reached,
             "extra_path": round(result.extra_path, 4), "avoidance_s": round(result.avoidance_s, 1),
@@ -365,7 +378,7 @@ class SitlRun:
 
 def format_summary(s: dict) -> str:
     sep = "n/a" if s["min_separation_m"] is None else f"{s['min_separation_m']:.1f}"
-    return (f"{s['scenario']} [{s['resolver']}, sitl x{s['speedup']:g}] min_separation_m={sep} los={s['los']} "
+    return (f"{s['scenario']} [{s['resolver']}, {s['autopilot']}, sitl x{s['speedup']:g}] min_separation_m={sep} los={s['los']} "
             f"nmac={s['nmac']} reached={s['reached']} extra_path={100 * s['extra_path']:.2f}% "
             f"avoidance_s={s['avoidance_s']:.1f} mode_changes={s['mode_changes']} ({' -> '.join(s['modes'])})")
 
@@ -376,7 +389,13 @@ def _interrupt(*_):
 
 def cmd_sitl(args) -> int:
     log_dir = args.log_dir or str(Path("out") / "sitl" / Path(args.scenario).stem)
-    run = SitlRun(args.scenario, args.speedup, args.resolver, log_dir, args.trace, seed=args.seed)
+    if args.autopilot == "px4" and args.speedup > MAX_PX4_SPEEDUP:
+        print(f"companion: sitl: --speedup {args.speedup:g}: at most {MAX_PX4_SPEEDUP:g} with --autopilot px4 (MAVSDK "
+              f"streams offboard setpoints at 20 Hz of wall time, and the simulated PX4 leaves OFFBOARD after "
+              f"COM_OF_LOSS_T = 1 s of simulated time without one)", file=sys.stderr)
+        return 2
+    run = SitlRun(args.scenario, args.speedup, args.resolver, log_dir, args.trace, seed=args.seed,
+                  autopilot=args.autopilot)
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         run.start()
@@ -415,4 +434,6 @@ def add_sitl_parser(sub) -> None:
     p.add_argument("--trace", metavar="DIR", help="write the ground truth to DIR/<scenario stem>.csv")
     p.add_argument("--log-dir", metavar="DIR", help="the daemon's tlog and decision log (default out/sitl/<scenario stem>)")
     p.add_argument("--seed", type=int, default=0, help="the simulator's sensor-noise seed")
+    p.add_argument("--autopilot", choices=modes.AUTOPILOTS, default="ardupilot",
+                   help="the simulator's flavour and the daemon's backend (px4: MAVSDK offboard; docs/px4.md)")
     p.set_defaults(func=cmd_sitl)

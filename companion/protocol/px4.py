@@ -74,6 +74,15 @@ def mode_name(main_mode: int, sub_mode: int = 0) -> str | None:
     return None
 
 
+#: What the daemon calls its two modes (ArduPilot's names) on a PX4: GUIDED is OFFBOARD, AUTO is MISSION.
+DAA_MODES = {"GUIDED": custom_mode(MAIN_MODE_OFFBOARD), "AUTO": custom_mode(MAIN_MODE_AUTO, SUB_MODE_AUTO_MISSION)}
+
+
+def custom_mode_name(value: int) -> str | None:
+    """The PX4 mode name of a HEARTBEAT custom_mode."""
+    return mode_name(*split_custom_mode(value))
+
+
 def int_to_bytewise(value: int) -> float:
     """An int32 parameter as PX4 puts it in PARAM_VALUE.param_value (its bits, read as a float)."""
     return struct.unpack("<f", struct.pack("<i", int(value)))[0]
@@ -97,4 +106,4 @@ def looks_cast(value: float) -> bool:
 
 
 __all__ = [n for n in dir() if n.isupper() or n in ("custom_mode", "split_custom_mode", "mode_name", "int_to_bytewise",
-                                                    "bytewise_to_int", "looks_cast")]
+                                                    "bytewise_to_int", "looks_cast", "custom_mode_name")]

@@ -1,0 +1,109 @@
+"""MAVSDK's plugin objects -> the protocol records the daemon works with. Pure, no mavsdk import.
+
+Theory of operation
+-------------------
+The PX4 backend (:mod:`companion.daemon.mavsdk_link`) reads the vehicle through MAVSDK's
+telemetry, transponder and mission_raw plugins, which hand out decoded objects (degrees,
+metres, m/s; ``mission_raw`` items keep MAVLink's degE7 integers). These functions turn them
+into the same records a MAVLink link decodes (:class:`Heartbeat`, :class:`GlobalPositionInt`,
+:class:`AdsbVehicle`, :class:`MissionItemInt`, ...), so that the session, the traffic table
+and guidance cannot tell the two backends apart. The objects are read by attribute name only
+(duck typing), so this module and its tests need no MAVSDK.
+
+What MAVSDK drops, and how it is filled in:
+
+* HEARTBEAT: MAVSDK gives the flight mode by name (``FlightMode``) and the armed state; the
+  record carries PX4's custom mode for that name, MAV_AUTOPILOT_PX4 and the configured
+  vehicle's MAV_TYPE.
+* GLOBAL_POSITION_INT: position, velocity and heading come as three streams without a
+  timestamp; the record takes the autopilot's clock from the latest ATTITUDE (``EulerAngle.
+  timestamp_us`` is its ``time_boot_ms``).
+* ADSB_VEHICLE: MAVSDK passes no validity flags. A value is taken as valid when it is finite;
+  the traffic table then applies its usual range checks.
+* MISSION_CURRENT: from ``MissionProgress`` (current, total) and the flight mode: COMPLETE when
+  current reaches total, ACTIVE while in MISSION, PAUSED otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+
+from companion.protocol import constants as C
+from companion.protocol import px4
+from companion.protocol.records import AdsbVehicle, Attitude, GlobalPositionInt, Heartbeat, HomePosition, \
+    MissionCurrent, MissionItemInt
+
+#: MAVSDK ``FlightMode`` names that differ from PX4's own (see px4.MODES).
+_FLIGHT_MODE_ALIASES = {"RETURN_TO_LAUNCH": "RTL"}
+_GLOBAL_INT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL_INT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                C.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
+_MAV_TYPES = {"plane": C.MAV_TYPE_FIXED_WING, "copter": C.MAV_TYPE_QUADROTOR}
+
+
+def flight_mode_custom_mode(name: str) -> int:
+    """PX4's HEARTBEAT custom_mode for a MAVSDK ``FlightMode`` name; 0 for UNKNOWN or one PX4 lacks."""
+    pair = px4.MODES.get(_FLIGHT_MODE_ALIASES.get(name, name))
+    return px4.custom_mode(*pair) if pair else 0
+
+
+def heartbeat(flight_mode_name: str, armed: bool, vehicle: str) -> Heartbeat:
+    base = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (C.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    return Heartbeat(_MAV_TYPES[vehicle], px4.MAV_AUTOPILOT_PX4, base, flight_mode_custom_mode(flight_mode_name),
+                     C.MAV_STATE_ACTIVE)
+
+
+def attitude(euler) -> Attitude:
+    """telemetry.EulerAngle (degrees; ``timestamp_us`` is ATTITUDE's time_boot_ms) as ATTITUDE."""
+    return Attitude((int(euler.timestamp_us) // 1000) & 0xFFFFFFFF, math.radians(euler.roll_deg),
+                    math.radians(euler.pitch_deg), math.radians(euler.yaw_deg))
+
+
+def global_position(time_boot_ms: int, position, velocity_ned, heading_deg: float | None) -> GlobalPositionInt:
+    """``position``: telemetry.Position; ``velocity_ned``: telemetry.VelocityNed (or None: still)."""
+    vn = ve = vd = 0.0
+    if velocity_ned is not None:
+        vn, ve, vd = velocity_ned.north_m_s, velocity_ned.east_m_s, velocity_ned.down_m_s
+    heading = heading_deg if heading_deg is not None and math.isfinite(heading_deg) else None
+    return GlobalPositionInt(int(time_boot_ms) & 0xFFFFFFFF, position.latitude_deg, position.longitude_deg,
+                             position.absolute_altitude_m, position.relative_altitude_m, vn, ve, vd, heading)
+
+
+def home_position(home) -> HomePosition:
+    return HomePosition(home.latitude_deg, home.longitude_deg, home.absolute_altitude_m)
+
+
+def adsb_vehicle(vehicle) -> AdsbVehicle:
+    """transponder.AdsbVehicle as the ADSB_VEHICLE record, flags rebuilt from finiteness."""
+    def finite(x) -> bool:
+        return x is not None and math.isfinite(x)
+
+    lat, lon, alt = vehicle.latitude_deg, vehicle.longitude_deg, vehicle.absolute_altitude_m
+    heading, speed, climb = vehicle.heading_deg, vehicle.horizontal_velocity_m_s, vehicle.vertical_velocity_m_s
+    flags = ((C.ADSB_FLAGS_VALID_COORDS if finite(lat) and finite(lon) else 0)
+             | (C.ADSB_FLAGS_VALID_ALTITUDE if finite(alt) else 0)
+             | (C.ADSB_FLAGS_VALID_HEADING if finite(heading) else 0)
+             | (C.ADSB_FLAGS_VALID_VELOCITY if finite(speed) else 0)
+             | (C.ADSB_FLAGS_VERTICAL_VELOCITY_VALID if finite(climb) else 0)
+             | (C.ADSB_FLAGS_VALID_CALLSIGN if vehicle.callsign else 0))
+    return AdsbVehicle(int(vehicle.icao_address), lat, lon, int(vehicle.altitude_type), alt, heading, speed,
+                       climb if finite(climb) else 0.0, str(vehicle.callsign or "").strip(),
+                       int(vehicle.emitter_type), float(vehicle.tslc_s), flags, int(vehicle.squawk))
+
+
+def mission_item(item) -> MissionItemInt:
+    """A mission_raw.MissionItem (x/y in degE7 in the *_INT frames) as the MISSION_ITEM_INT record."""
+    frame = int(item.frame)
+    scale = 1e-7 if frame in _GLOBAL_INT_FRAMES else 1.0
+    return MissionItemInt(0, 0, int(item.seq), frame, int(item.command), int(item.current), int(item.autocontinue),
+                          item.param1, item.param2, item.param3, item.param4, item.x * scale, item.y * scale, item.z,
+                          int(item.mission_type))
+
+
+def mission_current(current: int, total: int, in_mission: bool) -> MissionCurrent:
+    if total and current >= total:
+        state = C.MISSION_STATE_COMPLETE
+    elif total == 0:
+        state = C.MISSION_STATE_NO_MISSION
+    else:
+        state = C.MISSION_STATE_ACTIVE if in_mission else C.MISSION_STATE_PAUSED
+    return MissionCurrent(min(max(current, 0), 0xFFFF), total, state)
