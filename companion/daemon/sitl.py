@@ -18,7 +18,9 @@ The summary is computed from the simulator's ground truth (``--trace``) with
 vehicle spent in GUIDED, and ``mode_changes`` counts the mode changes the observer saw
 between the start and the end of the mission. Nothing here depends on how the daemon
 works inside: it is driven only through its command line and observed only through
-MAVLink, so the same run can be pointed at a real ArduPilot SITL.
+MAVLink, so the same run can be pointed at a real ArduPilot SITL. ``--autopilot px4`` runs the
+simulator's PX4 flavour and the daemon's MAVSDK backend (docs/px4.md); the observer then reads
+PX4's modes.
 """
 
 from __future__ import annotations
@@ -266,6 +268,11 @@ class SitlRun:
                 raise SitlError("the simulator did not accept MAV_CMD_MISSION_START")
             self.observer.command(C.MAV_CMD_MISSION_START)
             self.pump(0.3)
+        # A held PX4 shows HOLD until the start switches it to MISSION: the run's modes begin in the mission.
+        auto = modes.daa_modes(self.autopilot, self.scenario.ownship.vehicle)["AUTO"]
+        obs = self.observer
+        self.wait(lambda: any(m == auto for _, m in obs.modes), timeout_s, "the mission to start")
+        obs.modes = obs.modes[next(i for i, (_, m) in enumerate(obs.modes) if m == auto):]
 
     def pump(self, seconds: float) -> None:
         end = time.monotonic() + seconds

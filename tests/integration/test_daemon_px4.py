@@ -1,0 +1,83 @@
+"""The PX4 loop over loopback UDP: `sim-bridge --autopilot px4` and `companion run --autopilot px4` (MAVSDK,
+offboard) as their own processes, driven by SitlRun as `companion sitl --autopilot px4` does, and checked from
+the simulator's ground truth, the observer's view of the modes and the daemon's decision log.
+
+x10 is the fastest the PX4 path is run at: MAVSDK streams setpoints at 20 Hz of wall time, and the simulated
+PX4 leaves OFFBOARD after COM_OF_LOSS_T (1 s) of simulated time without one."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+
+import pytest
+
+from companion.daemon.sitl import SitlRun
+
+pytest.importorskip("mavsdk.asyncio")
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+SPEEDUP = 10.0
+
+
+def decisions(run: SitlRun):
+    return [json.loads(line) for p in run.files(".jsonl") for line in p.read_text().splitlines()]
+
+
+def phases(run: SitlRun):
+    return [e["phase"] for e in decisions(run) if e.get("event") == "phase"]
+
+
+@pytest.fixture
+def px4_sitl(tmp_path):
+    runs = []
+
+    def make(name, **kw):
+        run = SitlRun(CONFIGS / name, SPEEDUP, log_dir=tmp_path / "logs", trace_dir=tmp_path / "trace",
+                      autopilot="px4", **kw)
+        runs.append(run)
+        return run
+
+    yield make
+    for run in runs:
+        run.stop()
+        run.cleanup()
+
+
+@pytest.mark.parametrize("scenario, resolver", [("paper_case1_crossing.toml", "paper"),
+                                                ("sitl_copter_crossing.toml", "cone")])
+def test_px4_avoids_in_offboard_and_resumes_the_mission(px4_sitl, scenario, resolver):
+    run = px4_sitl(scenario, resolver=resolver)
+    run.start()
+    assert run.run_to_end()
+    run.stop()
+    summary, _, _ = run.summary(True)
+    assert not summary["los"] and not summary["nmac"] and summary["reached"]
+    assert summary["modes"] == ["MISSION", "OFFBOARD", "MISSION"]  # one entry, one return: no flapping
+    assert summary["avoidance_s"] > 5.0
+    assert phases(run) == ["AVOID", "REJOIN", "MONITOR"]
+    final = [e for e in decisions(run) if e.get("event") == "summary"][-1]
+    assert (final["guided_entries"], final["auto_returns"]) == (1, 1)
+    assert not final["link"]["send_errors"]
+
+
+def test_px4_offboard_stream_stops_vehicle_holds_daemon_stands_down_and_reports(px4_sitl):
+    run = px4_sitl("sitl_copter_crossing.toml")
+    run.start()
+    run.wait(lambda: run.observer.mode_name(run.observer.mode) == "OFFBOARD", 30.0, "the daemon to take OFFBOARD")
+    # The companion freezes: nothing of it runs, MAVSDK's 20 Hz setpoint stream included.
+    os.killpg(run.daemon.proc.pid, signal.SIGSTOP)
+    try:
+        run.wait(lambda: run.observer.mode_name(run.observer.mode) == "HOLD", 10.0, "PX4's offboard failsafe")
+    finally:
+        os.killpg(run.daemon.proc.pid, signal.SIGCONT)
+    run.daemon.wait_line("standing down", 10.0)  # it notices the mode change and says so
+    run.pump(2.0)  # 20 s of simulated time: it must not take the vehicle back from whoever has it now
+    assert run.observer.mode_name(run.observer.mode) == "HOLD"
+    run.stop()
+    events = decisions(run)
+    stand_down = [e for e in events if e.get("event") == "phase" and e["phase"] == "STOOD_DOWN"]
+    assert len(stand_down) == 1 and "HOLD" in stand_down[0]["text"]
+    assert [e["phase"] for e in events if e.get("event") == "phase"] == ["AVOID", "STOOD_DOWN"]
