@@ -120,13 +120,22 @@ class MavsdkLink:
         return {"received": self.counters["received"], "malformed": 0, "unknown": 0,
                 "mavsdk": dict(self.counters)}
 
-    def close(self) -> None:
+    def close(self, drain_s: float = 3.0) -> None:
+        """Carry out what was sent (a hand-back at exit, say) for at most ``drain_s``, then disconnect."""
         self._closing = True
         if self._loop.is_running():
-            self._loop.call_soon_threadsafe(self._stop.set)
-        self._thread.join(5.0)
+            asyncio.run_coroutine_threadsafe(self._drain_and_stop(drain_s), self._loop)
+        self._thread.join(drain_s + 5.0)
 
     # --- MAVSDK's side (the link's thread) ---------------------------------------------
+
+    async def _drain_and_stop(self, drain_s: float) -> None:
+        if self._sysid is not None:
+            try:
+                await asyncio.wait_for(self._outbox.join(), drain_s)
+            except asyncio.TimeoutError:
+                self.counters["unsent_at_close"] += self._outbox.qsize()
+        self._stop.set()
 
     def _run(self) -> None:
         asyncio.set_event_loop(self._loop)
@@ -263,6 +272,7 @@ class MavsdkLink:
                 except Exception as exc:  # noqa: BLE001 - MAVSDK's errors become acks or counts, never a crash
                     self.send_errors += 1
                     self.counters[f"send_error:{type(exc).__name__}"] += 1
+            self._outbox.task_done()
 
     async def _carry_out(self, record) -> None:
         if isinstance(record, SetPositionTargetGlobalInt):
