@@ -7,23 +7,17 @@ PX4 leaves OFFBOARD after COM_OF_LOSS_T (1 s) of simulated time without one."""
 
 from __future__ import annotations
 
-import json
 import os
 import signal
-from pathlib import Path
 
 import pytest
 
 from companion.daemon.sitl import SitlRun
+from tests.integration.test_daemon_sitl import decisions, sitl  # noqa: F401,F811 - sitl is the fixture
 
 pytest.importorskip("mavsdk.asyncio")
 
-CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 SPEEDUP = 10.0
-
-
-def decisions(run: SitlRun):
-    return [json.loads(line) for p in run.files(".jsonl") for line in p.read_text().splitlines()]
 
 
 def phases(run: SitlRun):
@@ -31,19 +25,8 @@ def phases(run: SitlRun):
 
 
 @pytest.fixture
-def px4_sitl(tmp_path):
-    runs = []
-
-    def make(name, **kw):
-        run = SitlRun(CONFIGS / name, SPEEDUP, log_dir=tmp_path / "logs", trace_dir=tmp_path / "trace",
-                      autopilot="px4", **kw)
-        runs.append(run)
-        return run
-
-    yield make
-    for run in runs:
-        run.stop()
-        run.cleanup()
+def px4_sitl(sitl):
+    return lambda name, **kw: sitl(name, speedup=SPEEDUP, autopilot="px4", **kw)
 
 
 @pytest.mark.parametrize("scenario, resolver", [("paper_case1_crossing.toml", "paper"),
