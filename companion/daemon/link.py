@@ -38,7 +38,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from companion.protocol import Inbound, MavlinkCodec
+from companion.protocol import CodecStats, Inbound, MavlinkCodec
 
 DEFAULT_BAUD = 57600
 MAX_DATAGRAMS_PER_READ = 512
@@ -154,7 +154,7 @@ class Link:
         self.listener: socket.socket | None = None
         self.fd: int | None = None
         self._codecs: dict = {}
-        self._past_stats = {"received": 0, "malformed": 0, "unknown": 0}
+        self._past_stats = CodecStats().as_dict()
         self._addr_by_system: dict[int, tuple] = {}
         self.target_system: int | None = None
         self.remote: tuple | None = None
@@ -324,15 +324,16 @@ class Link:
 
     def _forget_codecs(self) -> None:
         for codec in self._codecs.values():
-            for name in ("received", "malformed", "unknown"):
-                self._past_stats[name] += getattr(codec.stats, name)
+            _add_stats(self._past_stats, codec.stats)
         self._codecs.clear()
 
     @property
     def decode_stats(self) -> dict:
-        codecs = list(self._codecs.values())
-        return {name: self._past_stats[name] + sum(getattr(c.stats, name) for c in codecs)
-                for name in ("received", "malformed", "unknown")}
+        """Every codec counter (:class:`~companion.protocol.CodecStats`), summed over peers past and present."""
+        totals = dict(self._past_stats)
+        for codec in self._codecs.values():
+            _add_stats(totals, codec.stats)
+        return totals
 
     # --- sending -----------------------------------------------------------------------
 
@@ -372,6 +373,11 @@ class Link:
             os.close(self.fd)
         if self.tlog is not None:
             self.tlog.close()
+
+
+def _add_stats(totals: dict, stats: CodecStats) -> None:
+    for name, value in stats.as_dict().items():
+        totals[name] += value
 
 
 def open_link(connect: str, system_id: int = 1, component_id: int = 191, tlog_path: Path | None = None) -> Link:

@@ -7,10 +7,9 @@ nearly I/O-free: ``parse_buffer`` turns bytes into messages and ``pack`` turns a
 message into bytes. The codec keeps one parser state, so give each byte stream
 (a TCP connection, a UDP peer) its own codec. :meth:`MavlinkCodec.feed`
 returns :class:`Inbound` items (the sender's system/component and the record)
-and never raises: bytes that are not MAVLink, bad CRCs and payloads that do not
-unpack are counted in ``stats.malformed``; valid messages that have no record
-type here are counted in ``stats.unknown`` (by name in ``stats.unknown_by_name``)
-and dropped. :meth:`MavlinkCodec.encode` packs a record with this codec's own
+and never raises; everything it drops is counted in ``stats`` under its reason
+(:class:`CodecStats`). MAVLink 1 and 2 frames may be mixed in one stream.
+:meth:`MavlinkCodec.encode` packs a record with this codec's own
 system/component id and sequence number. Both directions go through
 :data:`companion.protocol.fields.FIELD_TABLE`.
 """
@@ -19,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -44,12 +43,74 @@ class Inbound:
     record: Any
 
 
+#: Why a frame is dropped: one counter each in :class:`CodecStats`.
+FRAME_DROP_REASONS = ("bad_crc", "truncated", "bad_length", "unknown_id", "bad_flags", "bad_signature", "bad_record",
+                      "bad_frame", "parser_error")
+#: pymavlink's BAD_DATA reasons (the start of its MAVError text) -> ours; the rest are ``bad_frame``.
+_BAD_DATA_REASONS = (("invalid MAVLink CRC", "bad_crc"), ("invalid incompat_flags", "bad_flags"),
+                     ("Invalid signature", "bad_signature"), ("invalid MAVLink message length", "bad_length"),
+                     ("Unable to unpack MAVLink payload", "bad_length"), ("Bad message of type", "bad_length"),
+                     ("Unable to instantiate", "bad_record"))
+
+
 @dataclass
 class CodecStats:
+    """What :meth:`MavlinkCodec.feed` made of its input.
+
+    Bytes that are not MAVLink (before a magic byte 0xFD/0xFE) are counted in bytes
+    (``garbage_bytes``) and in runs (``garbage_runs``: each unbroken run within one feed
+    call); they are not frames. Everything from a magic byte on is a frame, cut where
+    pymavlink's parser cuts it (the length byte says where it ends), and each frame is
+    counted exactly once: ``received`` (a record), ``unknown`` (a message of the dialect
+    without a record type here) or one reason of :data:`FRAME_DROP_REASONS`:
+
+    ``bad_crc``        the checksum (with the message's CRC_EXTRA) does not match
+    ``truncated``      a datagram ended inside the frame (a stream waits for the rest instead)
+    ``bad_length``     the CRC holds but the payload is empty or longer than the message's
+    ``unknown_id``     no such message id in the dialect: its CRC_EXTRA is unknown, so the
+                       CRC cannot be checked (a flipped id byte lands here, not in bad_crc)
+    ``bad_flags``      MAVLink 2 incompat_flags other than "signed"
+    ``bad_signature``  a signed frame whose signature is refused
+    ``bad_record``     the payload unpacks but does not make a record
+    ``bad_frame``      any other reason pymavlink gives
+    ``parser_error``   pymavlink raised: whatever it held is dropped with a fresh parser
+
+    Every byte fed is in exactly one of ``garbage_bytes``, ``frame_bytes`` (frames with an
+    outcome) or the parser's buffer (:meth:`MavlinkCodec.pending_bytes`, always 0 after a
+    datagram), which is what the fuzz test checks.
+    """
+
+    bytes_in: int = 0
     received: int = 0  # decoded into records
-    malformed: int = 0  # not MAVLink, bad CRC, bad payload
     unknown: int = 0  # valid MAVLink without a record type here
     unknown_by_name: Counter = field(default_factory=Counter)
+    garbage_bytes: int = 0
+    garbage_runs: int = 0
+    frame_bytes: int = 0
+    bad_crc: int = 0
+    truncated: int = 0
+    bad_length: int = 0
+    unknown_id: int = 0
+    bad_flags: int = 0
+    bad_signature: int = 0
+    bad_record: int = 0
+    bad_frame: int = 0
+    parser_error: int = 0
+
+    @property
+    def dropped_frames(self) -> int:
+        return sum(getattr(self, reason) for reason in FRAME_DROP_REASONS)
+
+    @property
+    def malformed(self) -> int:
+        """Dropped frames plus runs of garbage: every piece of input that made no message."""
+        return self.dropped_frames + self.garbage_runs
+
+    def as_dict(self) -> dict:
+        """The counters by name (``malformed`` included), e.g. for a log record."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "unknown_by_name"}
+        out["malformed"] = self.malformed
+        return out
 
 
 class _MessageSpec:
@@ -137,22 +198,33 @@ class MavlinkCodec:
         """All complete messages in ``data`` (plus what earlier calls left over).
 
         With ``datagram=True`` (UDP) ``data`` is a whole datagram: a packet cut
-        short at its end is counted as malformed and forgotten, so that it
+        short at its end is counted as ``truncated`` and forgotten, so that it
         cannot swallow the next datagram.
         """
         out: list[Inbound] = []
-        try:
-            messages = self._mav.parse_buffer(bytes(data)) or []
-        except Exception:  # pymavlink raises on some garbage even when robust
-            self.stats.malformed += 1
-            self._mav = self._fresh_parser()
-            return out
-        for msg in messages:
-            self._accept(msg, out)
+        stats = self.stats
+        stats.bytes_in += len(data)
+        chunk = bytes(data)
+        while True:
+            held = self._mav.buf_len() + len(chunk)
+            try:
+                msg = self._mav.parse_char(chunk)
+            except Exception:  # noqa: BLE001 - pymavlink raises on some input even when robust
+                self._drop("parser_error", held)
+                self._mav = self._fresh_parser()
+                break
+            chunk = b""
+            if msg is None:
+                break
+            self._accept(msg, held - self._mav.buf_len(), out)
         if datagram and self._mav.buf_len() > 0:
-            self.stats.malformed += 1
+            self._drop("truncated", self._mav.buf_len())
             self._mav = self._fresh_parser()
         return out
+
+    def pending_bytes(self) -> int:
+        """Bytes held for a frame not complete yet (a stream's next feed may finish it)."""
+        return self._mav.buf_len()
 
     def _fresh_parser(self):
         mav = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
@@ -160,22 +232,42 @@ class MavlinkCodec:
         mav.seq = self._mav.seq
         return mav
 
-    def _accept(self, msg, out: list[Inbound]) -> None:
+    def _drop(self, reason: str, nbytes: int) -> None:
+        setattr(self.stats, reason, getattr(self.stats, reason) + 1)
+        self.stats.frame_bytes += nbytes
+
+    def _accept(self, msg, nbytes: int, out: list[Inbound]) -> None:
         name = msg.get_type()
         if name == "BAD_DATA":
-            self.stats.malformed += 1
+            reason = msg.reason
+            if reason == "Bad prefix":
+                self.stats.garbage_runs += 1
+                self.stats.garbage_bytes += nbytes
+                return
+            self._drop(next((ours for theirs, ours in _BAD_DATA_REASONS if reason.startswith(theirs)), "bad_frame"),
+                       nbytes)
+            return
+        if name.startswith("UNKNOWN_"):
+            self._drop("unknown_id", nbytes)
+            return
+        # pymavlink pads a short payload with zeros (MAVLink 2 trims trailing zeros) and silently cuts a long
+        # one; a long or empty payload was not packed from this message's definition.
+        if not 0 < msg.get_header().mlen <= msg.unpacker.size:
+            self._drop("bad_length", nbytes)
             return
         spec = _SPECS.get(name)
         if spec is None:
             self.stats.unknown += 1
             self.stats.unknown_by_name[name] += 1
+            self.stats.frame_bytes += nbytes
             return
         try:
             record = spec.decode(msg)
-        except Exception:
-            self.stats.malformed += 1
+        except Exception:  # noqa: BLE001 - a payload we cannot convert is dropped, counted
+            self._drop("bad_record", nbytes)
             return
         self.stats.received += 1
+        self.stats.frame_bytes += nbytes
         out.append(Inbound(msg.get_srcSystem(), msg.get_srcComponent(), record))
 
     def encode(self, record) -> bytes:

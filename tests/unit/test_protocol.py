@@ -9,6 +9,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.protocol import (RECORD_TYPES, AdsbVehicle, CommandAck, CommandInt, GlobalPositionInt,
                                 MavlinkCodec, MissionItemInt, ParamValue, message_id)
 from companion.protocol.fields import FIELD_TABLE, CDEG_U16, DEG_E7
+from tests.fuzzing import build_frame
 
 
 def round_trip(record, src=(1, 1)):
@@ -88,6 +89,59 @@ def test_garbage_is_counted_as_malformed():
     corrupted[-1] ^= 0xFF  # CRC
     assert codec.feed(bytes(corrupted)) == []
     assert codec.feed(good)[0].record == CommandAck(command=1)
+
+
+def _reasons(codec):
+    return {k: v for k, v in codec.stats.as_dict().items() if v and k not in ("bytes_in", "frame_bytes", "malformed")}
+
+
+def _ack_frame(payload=mavlink.MAVLink_command_ack_message.unpacker.pack(1, 0, 0, 0, 0, 0),
+               msg_id=mavlink.MAVLINK_MSG_ID_COMMAND_ACK, **kw):
+    """A COMMAND_ACK frame built byte by byte (the CRC right unless asked otherwise)."""
+    return build_frame(msg_id, payload, **kw)
+
+
+@pytest.mark.parametrize("make, reason", [
+    (lambda: b"hello, not mavlink", "garbage_runs"),
+    (lambda: _ack_frame()[:-1] + bytes([_ack_frame()[-1] ^ 1]), "bad_crc"),
+    (lambda: _ack_frame()[:8], "truncated"),
+    (lambda: _ack_frame(payload=bytes(20)), "bad_length"),  # COMMAND_ACK carries at most 10 bytes
+    (lambda: _ack_frame(payload=b""), "bad_length"),
+    (lambda: _ack_frame(msg_id=4242), "unknown_id"),
+    (lambda: _ack_frame(incompat_flags=0x02), "bad_flags"),
+], ids=["garbage", "bad_crc", "truncated", "too_long", "empty", "unknown_id", "bad_flags"])
+def test_each_kind_of_bad_input_has_its_own_counter(make, reason):
+    codec = MavlinkCodec()
+    data = make()
+    assert codec.feed(data, datagram=True) == []
+    expected = {reason: 1, "garbage_bytes": len(data)} if reason == "garbage_runs" else {reason: 1}
+    assert _reasons(codec) == expected
+    assert codec.stats.garbage_bytes + codec.stats.frame_bytes == codec.stats.bytes_in == len(data)
+
+
+def test_garbage_is_counted_in_bytes_and_runs():
+    good = MavlinkCodec(1, 1).encode(CommandAck(command=2))
+    codec = MavlinkCodec()
+    got = codec.feed(b"abc" + good + b"defgh" + good, datagram=True)
+    assert [i.record.command for i in got] == [2, 2]
+    assert (codec.stats.garbage_runs, codec.stats.garbage_bytes, codec.stats.received) == (2, 8, 2)
+
+
+def test_mavlink1_and_mavlink2_frames_mixed_in_one_stream_both_decode():
+    mav = mavlink.MAVLink(None, 3, 4)
+    v1 = mavlink.MAVLink_command_ack_message(11, 0, 0, 0, 0, 0).pack(mav, force_mavlink1=True)
+    v2 = mavlink.MAVLink_command_ack_message(22, 0, 0, 0, 0, 0).pack(mav)
+    adsb_v1 = mavlink.MAVLink_adsb_vehicle_message(7, 520000000, 0, 0, 0, 0, 0, 0, b"", 0, 0, 0, 0).pack(
+        mav, force_mavlink1=True)
+    assert v1[0] == 0xFE and v2[0] == 0xFD
+    stream = v1 + v2 + v1 + v2
+    codec = MavlinkCodec()
+    got = []
+    for i in range(0, len(stream), 7):  # cut anywhere, as a serial port would
+        got += codec.feed(stream[i:i + 7])
+    assert [i.record.command for i in got] == [11, 22, 11, 22]
+    assert (got[0].system_id, got[0].component_id) == (3, 4)
+    assert codec.stats.malformed == 0 and codec.feed(adsb_v1)[0].record.lat_deg == pytest.approx(52.0)
 
 
 def test_valid_messages_without_a_record_are_counted_as_unknown():
