@@ -6,8 +6,20 @@ Each track is keyed by where it came from: ``("adsb", icao)`` for an ADSB_VEHICL
 report, ``("mavlink", system_id)`` for GLOBAL_POSITION_INT from another MAVLink system
 (cooperative traffic). :meth:`TrafficTable.ingest_adsb` keeps a report only when its
 flags say the position (VALID_COORDS) and altitude (VALID_ALTITUDE) are valid, its
-values are finite and in range, and it is not our own ICAO address; every dropped
-report is counted under its reason in :attr:`TrafficTable.dropped`.
+values are finite and in range, it is not our own ICAO address, its age (``tslc``) is
+neither negative nor beyond ``stale_s``, and it does not jump from its track; every
+dropped report is counted under exactly one reason in :attr:`TrafficTable.dropped`
+(``accepted + sum(dropped.values())`` is the number of reports given).
+
+Jumps. A report whose position is farther from its track's last one than
+:data:`MAX_SPEED_M_S` allows in the time between them (plus :data:`JUMP_SLACK_M` of
+position noise) is dropped as ``jump``: one garbled or spoofed report must not move a
+threat kilometres away. It is kept aside, though: when :data:`JUMP_CONFIRM_REPORTS`
+reports in a row agree with each other (each within reach of the one before) the track
+is taken to have really moved (or its old position to have been the wrong one) and
+starts again at the new position (counted in :attr:`TrafficTable.relocated`); and a
+track whose last observation is older than ``stale_s`` is not compared at all. So a
+real track is never frozen for longer than one report or ``stale_s``.
 
 Time. The caller passes ``now_s`` (any monotonic clock, seconds). A report's
 observation time is ``now_s - tslc_s`` (ADS-B "time since last communication"), so a
@@ -56,6 +68,11 @@ MIN_DIFF_DT_S = 0.3
 #: report is at most VELOCITY_SMOOTHING_GAP_S old; after a longer gap the report is taken as it is.
 VELOCITY_SMOOTHING = 0.4
 VELOCITY_SMOOTHING_GAP_S = 3.0
+#: Position noise allowed on top of MAX_SPEED_M_S between two reports (m): ADS-B positions are good to ~100 m
+#: at NACp 7, and a report's time (tslc) to a second.
+JUMP_SLACK_M = 250.0
+#: Consecutive reports that must agree with each other before a track that jumped is believed to be there.
+JUMP_CONFIRM_REPORTS = 2
 _M_PER_DEG = 111_320.0
 
 
@@ -75,6 +92,7 @@ class Track:
     callsign: str = ""
     reports: int = 1
     velocity_known: bool = True  # False: no direction yet (taken as still)
+    jumped: tuple | None = None  # (lat_deg, lon_deg, alt_m, observed_s, reports) of reports that jumped away
 
     @property
     def label(self) -> str:
@@ -121,6 +139,8 @@ class TrafficTable:
         self.accepted = 0
         self.dropped: Counter = Counter()
         self.expired = 0
+        self.evicted = 0  # tracks dropped for a nearer new one (the report itself was accepted)
+        self.relocated = 0  # tracks started again where consistent reports said they had jumped to
         self._own_lat_deg: float | None = None
         self._own_lon_deg: float | None = None
         self._cos_lat = math.cos(origin.lat_rad)
@@ -139,6 +159,9 @@ class TrafficTable:
     def ingest_adsb(self, rec: AdsbVehicle, now_s: float) -> bool:
         """Take one ADSB_VEHICLE report; False (and a counted reason) when it is dropped."""
         flags = rec.flags
+        if not _finite(rec.lat_deg, rec.lon_deg, rec.altitude_m, rec.heading_deg, rec.horizontal_velocity_m_s,
+                       rec.vertical_velocity_m_s, rec.tslc_s):
+            return self._drop("not_finite")
         if not flags & C.ADSB_FLAGS_VALID_COORDS:
             return self._drop("no_valid_coords")
         if not flags & C.ADSB_FLAGS_VALID_ALTITUDE:
@@ -148,14 +171,18 @@ class TrafficTable:
         if self.own_icao is not None and rec.icao_address == self.own_icao:
             return self._drop("own_icao")
         lat, lon, alt = rec.lat_deg, rec.lon_deg, rec.altitude_m
-        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):  # also False for NaN
+        if lat == 0.0 and lon == 0.0:  # what a transponder without a fix sends
+            return self._drop("no_position")
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
             return self._drop("bad_position")
         if not ALT_RANGE_M[0] <= alt <= ALT_RANGE_M[1]:
             return self._drop("bad_altitude")
-        tslc = rec.tslc_s if rec.tslc_s is not None and rec.tslc_s >= 0 else 0.0
-        observed = now_s - tslc
-        if now_s - observed > self.stale_s:
+        tslc = rec.tslc_s if rec.tslc_s is not None else 0.0
+        if tslc < 0:
+            return self._drop("future")
+        if tslc > self.stale_s:
             return self._drop("stale")
+        observed = now_s - tslc
         key = ("adsb", rec.icao_address)
         old = self.tracks.get(key)
         vn = ve = 0.0
@@ -165,7 +192,9 @@ class TrafficTable:
             if not 0.0 <= speed <= MAX_SPEED_M_S:
                 return self._drop("bad_velocity")
             heading = rec.heading_deg
-            if flags & C.ADSB_FLAGS_VALID_HEADING and heading is not None and math.isfinite(heading):
+            if flags & C.ADSB_FLAGS_VALID_HEADING and heading is not None:
+                if not 0.0 <= heading <= 360.0:
+                    return self._drop("bad_heading")
                 h = math.radians(heading)
                 vn, ve = speed * math.cos(h), speed * math.sin(h)
                 known = True
@@ -188,6 +217,8 @@ class TrafficTable:
         if not self.cooperative or system_id in self.ignore_systems:
             return False
         lat, lon, alt = rec.lat_deg, rec.lon_deg, rec.alt_m
+        if not _finite(lat, lon, alt, rec.velocity_north_m_s, rec.velocity_east_m_s, rec.velocity_down_m_s):
+            return self._drop("not_finite")
         if lat == 0.0 and lon == 0.0:
             return self._drop("no_position")
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
@@ -208,7 +239,19 @@ class TrafficTable:
         if old is not None:
             if observed < old.observed_s:
                 return self._drop("out_of_order")
-            if known and old.velocity_known and observed - old.observed_s <= VELOCITY_SMOOTHING_GAP_S:
+            relocated = False
+            if observed - old.observed_s <= self.stale_s and self._too_far(old.lat_deg, old.lon_deg, old.alt_amsl_m,
+                                                                          old.observed_s, lat, lon, alt, observed):
+                j = old.jumped
+                agreed = 1 if j is None or self._too_far(*j[:4], lat, lon, alt, observed) else j[4] + 1
+                if agreed < JUMP_CONFIRM_REPORTS:
+                    old.jumped = (lat, lon, alt, observed, agreed)
+                    return self._drop("jump")
+                relocated = True
+                self.relocated += 1
+            old.jumped = None
+            if known and old.velocity_known and not relocated and \
+                    observed - old.observed_s <= VELOCITY_SMOOTHING_GAP_S:
                 # A report's velocity is noisy (a few degrees of course make tens of metres a
                 # minute ahead): smooth it over the last reports; the position is taken as reported.
                 a = VELOCITY_SMOOTHING
@@ -241,10 +284,17 @@ class TrafficTable:
                 return self._drop("table_full")
             del self.tracks[farthest.key]
             self._farthest = None
-            self.dropped["evicted_farther"] += 1
+            self.evicted += 1
         self.tracks[key] = track
         self.accepted += 1
         return True
+
+    def _too_far(self, lat0, lon0, alt0, t0, lat, lon, alt, t) -> bool:
+        """Whether (lat, lon, alt) at t is beyond reach of (lat0, lon0, alt0) at t0 at MAX_SPEED_M_S."""
+        dn = (lat - lat0) * _M_PER_DEG
+        de = ((lon - lon0 + 180.0) % 360.0 - 180.0) * _M_PER_DEG * self._cos_lat  # across the antimeridian too
+        reach = MAX_SPEED_M_S * (t - t0) + JUMP_SLACK_M
+        return dn * dn + de * de + (alt - alt0) ** 2 > reach * reach
 
     def _distance2(self, track: Track) -> float:
         if self._own_lat_deg is None:
@@ -292,7 +342,12 @@ class TrafficTable:
 
     def counters(self) -> dict:
         return {"tracks": len(self.tracks), "accepted": self.accepted, "expired": self.expired,
-                "dropped": dict(self.dropped)}
+                "evicted": self.evicted, "relocated": self.relocated, "dropped": dict(self.dropped)}
+
+
+def _finite(*values) -> bool:
+    """No NaN or infinity among ``values`` (``None``, "not known", is fine)."""
+    return all(v is None or math.isfinite(v) for v in values)
 
 
 def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: float, speed_m_s: float,

@@ -1,5 +1,6 @@
 """The daemon's traffic table: validity flags, own ICAO, ageing by tslc, expiry, size bound, projection."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -110,19 +111,82 @@ def test_bounded_size_drops_the_farthest_first():
     assert table.ingest_adsb(report(icao=10, north_m=500), 0.0)  # nearer: the 3000 m one goes
     assert sorted(k[1] for k in table.tracks) == [1, 3, 10]
     assert not table.ingest_adsb(report(icao=11, north_m=9000), 0.0)  # farther than all: not taken
-    assert table.dropped["table_full"] == 1 and table.dropped["evicted_farther"] == 1
+    assert table.dropped["table_full"] == 1 and table.evicted == 1
 
 
-@pytest.mark.parametrize("field, value, reason", [("lat_deg", float("nan"), "bad_position"),
-                                                  ("lat_deg", 95.0, "bad_position"),
-                                                  ("altitude_m", 1e6, "bad_altitude"),
-                                                  ("horizontal_velocity_m_s", 900.0, "bad_velocity")])
+NAN, INF = float("nan"), float("inf")
+
+
+@pytest.mark.parametrize("field, value, reason", [
+    ("lat_deg", NAN, "not_finite"), ("lon_deg", INF, "not_finite"), ("altitude_m", NAN, "not_finite"),
+    ("heading_deg", NAN, "not_finite"), ("horizontal_velocity_m_s", -INF, "not_finite"),
+    ("vertical_velocity_m_s", NAN, "not_finite"), ("tslc_s", INF, "not_finite"),
+    ("lat_deg", 95.0, "bad_position"), ("lon_deg", -180.5, "bad_position"),
+    ("altitude_m", 1e6, "bad_altitude"), ("altitude_m", -1000.0, "bad_altitude"),
+    ("horizontal_velocity_m_s", 900.0, "bad_velocity"), ("vertical_velocity_m_s", -700.0, "bad_velocity"),
+    ("heading_deg", 400.0, "bad_heading"), ("heading_deg", -1.0, "bad_heading"),
+    ("tslc_s", -1.0, "future"), ("tslc_s", 6.0, "stale"), ("icao_address", 0, "icao_zero"),
+    ("flags", VALID & ~C.ADSB_FLAGS_VALID_COORDS, "no_valid_coords"),
+    ("flags", VALID & ~C.ADSB_FLAGS_VALID_ALTITUDE, "no_valid_altitude")])
 def test_absurd_values_are_counted_and_dropped(field, value, reason):
-    import dataclasses
-
     table = TrafficTable(ORIGIN)
     assert not table.ingest_adsb(dataclasses.replace(report(), **{field: value}), 0.0)
-    assert table.dropped[reason] == 1
+    assert table.dropped == {reason: 1} and len(table) == 0
+
+
+def test_a_transponder_without_a_fix_reports_no_position():
+    table = TrafficTable(ORIGIN)
+    assert not table.ingest_adsb(dataclasses.replace(report(), lat_deg=0.0, lon_deg=0.0), 0.0)
+    assert table.dropped == {"no_position": 1}
+
+
+def test_a_report_that_jumps_kilometres_is_dropped_and_the_track_stays():
+    table = TrafficTable(ORIGIN)
+    assert table.ingest_adsb(report(north_m=1000), 10.0)
+    assert not table.ingest_adsb(report(north_m=9000), 10.5)  # 8 km in 0.5 s
+    assert table.ingest_adsb(report(north_m=995), 11.0)  # the real track goes on
+    assert not table.ingest_adsb(report(north_m=-7000), 11.5)  # a second, different jump: not confirmed
+    assert table.dropped == {"jump": 2} and table.relocated == 0
+    assert table.snapshot(11.5).traffic.position_ne_m[0, 0] == pytest.approx(995.0, abs=0.5)
+
+
+def test_a_track_that_really_moved_is_followed_after_two_consistent_reports():
+    table = TrafficTable(ORIGIN)
+    table.ingest_adsb(report(north_m=1000), 10.0)
+    assert not table.ingest_adsb(report(north_m=9000), 10.5)
+    assert table.ingest_adsb(report(north_m=8995), 11.0)  # agrees with the jumped-to position
+    assert table.dropped == {"jump": 1} and table.relocated == 1 and table.accepted == 2
+    assert table.snapshot(11.0).traffic.position_ne_m[0, 0] == pytest.approx(8995.0, abs=0.5)
+
+
+def test_a_jump_after_the_track_went_stale_is_a_new_start():
+    table = TrafficTable(ORIGIN, stale_s=5.0)
+    table.ingest_adsb(report(north_m=1000), 10.0)
+    assert table.ingest_adsb(report(north_m=9000), 16.0)  # the old observation would have expired
+    assert not table.dropped and table.relocated == 0
+
+
+def test_speed_within_reach_and_the_antimeridian_are_not_jumps():
+    table = TrafficTable(ORIGIN)
+    table.ingest_adsb(report(north_m=1000), 10.0)
+    assert table.ingest_adsb(report(north_m=1000 + 590 * 5), 15.0)  # 590 m/s for 5 s: fast, possible
+    near = frames.Origin.from_degrees(0.0, 179.9999, 0.0)
+    table = TrafficTable(near)
+    west = AdsbVehicle(icao_address=5, lat_deg=1.0, lon_deg=179.9999, altitude_m=100.0, flags=VALID)
+    east = dataclasses.replace(west, lon_deg=-179.9999)
+    assert table.ingest_adsb(west, 0.0) and table.ingest_adsb(east, 1.0)
+
+
+def test_every_report_is_accepted_or_dropped_for_one_reason():
+    table = TrafficTable(ORIGIN, max_tracks=3)
+    lat, lon, _ = geo(0.0, 0.0)
+    table.set_ownship(lat, lon)
+    given = [report(icao=i % 7 + 1, north_m=500 + 700 * (i % 5), tslc_s=i % 3) for i in range(40)]
+    given += [dataclasses.replace(report(), altitude_m=NAN), report(icao=1, north_m=50_000), report(icao=0)]
+    for i, rec in enumerate(given):
+        table.ingest_adsb(rec, 100.0 + 0.1 * i)
+    assert table.accepted + sum(table.dropped.values()) == len(given)
+    assert len(table) <= 3
 
 
 def test_global_position_from_another_system_is_cooperative_traffic():
