@@ -1,0 +1,89 @@
+"""Random and mutated frames into the codec, and what decodes on into the traffic table and the session:
+nothing raises, and every frame and every ADS-B report is counted exactly once (tests/fuzzing.py)."""
+
+import math
+import random
+
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from companion.core import frames
+from companion.core.resolvers import ResolverParams, make_resolver
+from companion.daemon.guidance import GuidanceConfig
+from companion.daemon.session import Session, SessionConfig
+from companion.daemon.traffic import TrafficTable
+from companion.protocol import GlobalPositionInt, Heartbeat, Inbound, MavlinkCodec
+from companion.protocol import constants as C
+from tests.fuzzing import FrameFuzzer, Ledger, adsb_records
+
+ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)
+CASES_PER_EXAMPLE = 60
+FUZZ = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def autopilot_says(session: Session, wall_s: float) -> int:
+    """The autopilot's heartbeat and position (so that traffic is taken and decisions made); how many records."""
+    session.handle(Inbound(1, 1, Heartbeat(C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                           C.MAV_MODE_FLAG_SAFETY_ARMED, C.PLANE_MODES["AUTO"], 4)), wall_s)
+    session.handle(Inbound(1, 1, GlobalPositionInt(int(1000 * (1000 + wall_s)), 52.0, 4.0, 100.0, 100.0, 20.0)),
+                   wall_s)
+    return 2
+
+
+@FUZZ
+@given(st.randoms(use_true_random=False))
+def test_mutated_frames_are_each_counted_once_and_never_raise(rng):
+    fuzzer, ledger = FrameFuzzer(rng), Ledger()
+    for _ in range(CASES_PER_EXAMPLE):
+        ledger.feed(fuzzer.case())
+    assert ledger.errors == []
+    assert ledger.balanced()
+    # the codec still decodes a good frame afterwards
+    good, outcome = fuzzer.frame()
+    assert ledger.codec.feed(good, datagram=True) or outcome == "unknown"
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.binary(max_size=600), st.booleans())
+def test_random_bytes_are_all_accounted_for(data, datagram):
+    codec = MavlinkCodec()
+    codec.feed(data, datagram=datagram)
+    s = codec.stats
+    assert s.bytes_in == len(data) == s.garbage_bytes + s.frame_bytes + codec.pending_bytes()
+    assert not datagram or codec.pending_bytes() == 0
+
+
+@FUZZ
+@given(st.randoms(use_true_random=False))
+def test_whatever_decodes_goes_through_the_traffic_table_and_the_session_without_harm(rng):
+    fuzzer, ledger = FrameFuzzer(rng), Ledger()
+    table = TrafficTable(ORIGIN, max_tracks=50)
+    table.set_ownship(52.0, 4.0)
+    session = Session(SessionConfig(max_tracks=50), GuidanceConfig("plane", 20.0, math.radians(15.0)),
+                      make_resolver("cone", ResolverParams()), ORIGIN)
+    reports = handled = 0
+    wall = 0.0
+    for i in range(CASES_PER_EXAMPLE):
+        if i % 20 == 0:
+            handled += autopilot_says(session, wall)
+        inbound = ledger.feed(fuzzer.case())
+        wall += 0.02
+        for rec in adsb_records(inbound):
+            table.ingest_adsb(rec, wall)
+            reports += 1
+        for item in inbound:
+            session.handle(item, wall)
+            handled += 1
+        session.tick(wall)
+        session.decide(wall)
+    assert ledger.errors == []
+    assert table.accepted + sum(table.dropped.values()) == reports
+    assert len(table) <= 50
+    assert session.counters["received"] == handled
+    assert session.counters["handler_errors"] == 0, dict(session.counters)
+
+
+def test_the_fuzzer_is_reproducible_and_reaches_every_mutation():
+    a, b = FrameFuzzer(random.Random(7)), FrameFuzzer(random.Random(7))
+    cases = [a.case() for _ in range(500)]
+    assert cases == [b.case() for _ in range(500)]
+    assert {c.kind for c in cases} == set(FrameFuzzer.WEIGHTS)
