@@ -14,6 +14,7 @@ one outcome.
 
 from __future__ import annotations
 
+import math
 import random
 import struct
 from collections import Counter
@@ -21,7 +22,11 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.protocol import AdsbVehicle, MavlinkCodec, RECORD_TYPES
+from companion.core import frames
+from companion.core.resolvers import ResolverParams, make_resolver
+from companion.daemon.guidance import GuidanceConfig
+from companion.daemon.session import Session, SessionConfig
+from companion.protocol import AdsbVehicle, GlobalPositionInt, Heartbeat, Inbound, MavlinkCodec, RECORD_TYPES
 from companion.protocol import constants as C
 from companion.protocol.codec import FRAME_DROP_REASONS, CodecStats
 
@@ -208,7 +213,7 @@ class Ledger:
         self.exact = 0  # cases with an exact outcome
         self.frames_sent = 0  # frames in those cases
         self.errors: list[str] = []
-        self.records: list = []
+        self.error_count = 0
 
     def feed(self, case: Case) -> list:
         stats = self.codec.stats
@@ -218,18 +223,22 @@ class Ledger:
         grew = outcomes(stats) - before
         self.cases[case.kind] += 1
         if stats.garbage_bytes + stats.frame_bytes - bytes_before != len(case.data) or self.codec.pending_bytes():
-            self.errors.append(f"{case.kind}: bytes not accounted for in {case.data.hex()}")
+            self._error(f"{case.kind}: bytes not accounted for in {case.data.hex()}")
         if not grew:
-            self.errors.append(f"{case.kind}: no outcome for {case.data.hex()}")
+            self._error(f"{case.kind}: no outcome for {case.data.hex()}")
         if case.expected is not None:
             self.exact += 1
             self.frames_sent += sum(case.expected.values())
             if grew != case.expected:
-                self.errors.append(f"{case.kind}: expected {dict(case.expected)}, got {dict(grew)} "
-                                   f"for {case.data.hex()}")
+                self._error(f"{case.kind}: expected {dict(case.expected)}, got {dict(grew)} for {case.data.hex()}")
         if len(inbound) != grew["received"]:
-            self.errors.append(f"{case.kind}: {len(inbound)} records for {grew['received']} received")
+            self._error(f"{case.kind}: {len(inbound)} records for {grew['received']} received")
         return inbound
+
+    def _error(self, text: str) -> None:
+        self.error_count += 1
+        if len(self.errors) < self.MAX_ERRORS_KEPT:
+            self.errors.append(text)
 
     def totals(self) -> dict:
         s = self.codec.stats
@@ -239,8 +248,24 @@ class Ledger:
     def balanced(self) -> bool:
         """Totals add up: every byte is garbage or in a frame; every frame has one outcome."""
         s = self.codec.stats
-        return not self.errors and s.bytes_in == s.garbage_bytes + s.frame_bytes + self.codec.pending_bytes()
+        return not self.error_count and s.bytes_in == s.garbage_bytes + s.frame_bytes + self.codec.pending_bytes()
 
 
 def adsb_records(inbound) -> list[AdsbVehicle]:
     return [i.record for i in inbound if isinstance(i.record, AdsbVehicle)]
+
+
+def fuzz_session(origin: frames.Origin, max_tracks: int = 100) -> Session:
+    """A plane's session, for records that come out of the fuzzer."""
+    return Session(SessionConfig(max_tracks=max_tracks), GuidanceConfig("plane", 20.0, math.radians(15.0)),
+                   make_resolver("cone", ResolverParams()), origin)
+
+
+def autopilot_says(session: Session, wall_s: float) -> int:
+    """The autopilot's heartbeat and position, at (52, 4), so that traffic is taken and decisions are made; how many
+    records that was."""
+    session.handle(Inbound(1, 1, Heartbeat(C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                           C.MAV_MODE_FLAG_SAFETY_ARMED, C.PLANE_MODES["AUTO"], 4)), wall_s)
+    session.handle(Inbound(1, 1, GlobalPositionInt(int(1000 * (1000 + wall_s)), 52.0, 4.0, 100.0, 100.0, 20.0)),
+                   wall_s)
+    return 2

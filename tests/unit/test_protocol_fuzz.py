@@ -1,32 +1,18 @@
 """Random and mutated frames into the codec, and what decodes on into the traffic table and the session:
 nothing raises, and every frame and every ADS-B report is counted exactly once (tests/fuzzing.py)."""
 
-import math
 import random
 
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from companion.core import frames
-from companion.core.resolvers import ResolverParams, make_resolver
-from companion.daemon.guidance import GuidanceConfig
-from companion.daemon.session import Session, SessionConfig
 from companion.daemon.traffic import TrafficTable
-from companion.protocol import GlobalPositionInt, Heartbeat, Inbound, MavlinkCodec
-from companion.protocol import constants as C
-from tests.fuzzing import FrameFuzzer, Ledger, adsb_records
+from companion.protocol import MavlinkCodec
+from tests.fuzzing import FrameFuzzer, Ledger, adsb_records, autopilot_says, fuzz_session
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)
 CASES_PER_EXAMPLE = 60
 FUZZ = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-
-
-def autopilot_says(session: Session, wall_s: float) -> int:
-    """The autopilot's heartbeat and position (so that traffic is taken and decisions made); how many records."""
-    session.handle(Inbound(1, 1, Heartbeat(C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                           C.MAV_MODE_FLAG_SAFETY_ARMED, C.PLANE_MODES["AUTO"], 4)), wall_s)
-    session.handle(Inbound(1, 1, GlobalPositionInt(int(1000 * (1000 + wall_s)), 52.0, 4.0, 100.0, 100.0, 20.0)),
-                   wall_s)
-    return 2
 
 
 @FUZZ
@@ -58,8 +44,7 @@ def test_whatever_decodes_goes_through_the_traffic_table_and_the_session_without
     fuzzer, ledger = FrameFuzzer(rng), Ledger()
     table = TrafficTable(ORIGIN, max_tracks=50)
     table.set_ownship(52.0, 4.0)
-    session = Session(SessionConfig(max_tracks=50), GuidanceConfig("plane", 20.0, math.radians(15.0)),
-                      make_resolver("cone", ResolverParams()), ORIGIN)
+    session = fuzz_session(ORIGIN, max_tracks=50)
     reports = handled = 0
     wall = 0.0
     for i in range(CASES_PER_EXAMPLE):
