@@ -10,6 +10,12 @@ returned. Draining before deciding is what keeps the latency low under a flood: 
 decision per batch, not one per message. Events go to the JSON-lines decision log, the
 important ones also to stdout. SIGINT and SIGTERM end the loop at the next turn; the
 logs are flushed and a summary printed. Nothing received can stop the loop.
+
+Counters. Every ``COUNTERS_PERIOD_S`` of wall time, and once at exit, the decision log gets
+a ``counters`` record: every codec counter (``codec``: frames by outcome, garbage bytes and
+runs), the traffic table's (``traffic``: accepted, each drop reason) and the session's
+(``session``). Every ``STATUS_PERIOD_S`` the autopilot (and so the ground station) gets a
+STATUSTEXT summary of them, ``DAA: rx R drop D trk T`` (:func:`status_summary`).
 """
 
 from __future__ import annotations
@@ -24,6 +30,8 @@ from pathlib import Path
 from companion.daemon.config import DaemonConfig, load_config
 from companion.daemon.link import ConnectionStringError, Link, open_link
 from companion.daemon.session import Session
+from companion.protocol import StatusText
+from companion.protocol import constants as C
 from companion.scenario import RESOLVER_MODES
 
 TICK_S = 0.02
@@ -31,6 +39,19 @@ TICK_S = 0.02
 LOUD_EVENTS = {"autopilot_found", "autopilot_silent", "autopilot_back", "autopilot_rebooted", "mission", "phase",
                "ardupilot_avoidance", "vehicle_type_mismatch", "mission_download_failed", "fallback_reposition",
                "mode_refused"}
+COUNTERS_PERIOD_S = 10.0
+STATUS_PERIOD_S = 30.0
+#: Session counters that are input dropped as bad (the rest count what was received or done).
+SESSION_DROPS = ("handler_errors", "bad_own_position")
+
+
+def status_summary(counters: dict) -> str:
+    """A ``counters`` record in a STATUSTEXT's 50 characters: messages received (valid MAVLink), input dropped
+    (codec: frames and garbage runs; traffic: reports; session: bad own positions and handler errors), tracks."""
+    codec, traffic = counters["codec"], counters["traffic"] or {}
+    dropped = codec["malformed"] + sum((traffic.get("dropped") or {}).values()) + \
+        sum(counters["session"].get(name, 0) for name in SESSION_DROPS)
+    return f"DAA: rx {codec['received'] + codec['unknown']} drop {dropped} trk {traffic.get('tracks', 0)}"[:50]
 
 
 class DecisionLog:
@@ -68,6 +89,8 @@ class Daemon:
         self.latency_s: list[float] = []
         self.max_turn_s = 0.0
         self.turn_errors = 0
+        self._next_counters_wall = time.monotonic() + COUNTERS_PERIOD_S
+        self._next_status_wall = time.monotonic() + STATUS_PERIOD_S
 
     def say(self, text: str) -> None:
         if not self.quiet:
@@ -116,6 +139,7 @@ class Daemon:
             link.set_target(session.target[0])
         out += session.tick(wall)
         out += session.decide(wall)
+        out += self._periodic(wall)
         if out:
             link.send(out, time.time())
             if arrived:
@@ -124,6 +148,21 @@ class Daemon:
         turn = time.monotonic() - wall  # the work of this turn, not its wait
         if turn > self.max_turn_s:
             self.max_turn_s = turn
+
+    def _counters(self) -> dict:
+        s = self.session
+        return {"event": "counters", "wall_s": round(time.time(), 3), "codec": self.link.decode_stats,
+                "traffic": s.traffic.counters() if s.traffic is not None else None, "session": dict(s.counters)}
+
+    def _periodic(self, wall: float) -> list:
+        """The ``counters`` record when it is due, and the STATUSTEXT to send when that is."""
+        if wall >= self._next_counters_wall:
+            self._next_counters_wall = wall + COUNTERS_PERIOD_S
+            self.log.write(self._counters())
+        if wall < self._next_status_wall:
+            return []
+        self._next_status_wall = wall + STATUS_PERIOD_S
+        return [StatusText(C.MAV_SEVERITY_INFO, status_summary(self._counters()))]
 
     def _on_signal(self, *_):
         self.stop = True
@@ -156,6 +195,7 @@ class Daemon:
                                   "p99": round(1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))], 3),
                                   "max": round(1e3 * lat[-1], 3)}
         self._log_events(time.monotonic())
+        self.log.write(self._counters())
         self.log.write({"event": "summary", "wall_s": round(time.time(), 3), **summary})
         self.log.close()
         self.link.close()
