@@ -26,7 +26,8 @@ from companion.core import frames
 from companion.core.resolvers import ResolverParams, make_resolver
 from companion.daemon.guidance import GuidanceConfig
 from companion.daemon.session import Session, SessionConfig
-from companion.protocol import AdsbVehicle, GlobalPositionInt, Heartbeat, Inbound, MavlinkCodec, RECORD_TYPES
+from companion.protocol import (AdsbVehicle, GlobalPositionInt, Heartbeat, Inbound, MavlinkCodec, MissionCount,
+                                MissionCurrent, MissionItemInt, RECORD_TYPES)
 from companion.protocol import constants as C
 from companion.protocol.codec import FRAME_DROP_REASONS, CodecStats
 
@@ -262,10 +263,15 @@ def fuzz_session(origin: frames.Origin, max_tracks: int = 100) -> Session:
 
 
 def autopilot_says(session: Session, wall_s: float) -> int:
-    """The autopilot's heartbeat and position, at (52, 4), so that traffic is taken and decisions are made; how many
-    records that was."""
-    session.handle(Inbound(1, 1, Heartbeat(C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                           C.MAV_MODE_FLAG_SAFETY_ARMED, C.PLANE_MODES["AUTO"], 4)), wall_s)
-    session.handle(Inbound(1, 1, GlobalPositionInt(int(1000 * (1000 + wall_s)), 52.0, 4.0, 100.0, 100.0, 20.0)),
-                   wall_s)
-    return 2
+    """The autopilot's heartbeat, position (at 52 N 4 E, flying north) and mission state, so that traffic is taken
+    and the resolver decides; the first time also the mission (to 52.9 N). How many records that was."""
+    said = [Heartbeat(C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA, C.MAV_MODE_FLAG_SAFETY_ARMED,
+                      C.PLANE_MODES["AUTO"], 4),
+            GlobalPositionInt(int(1000 * (1000 + wall_s)), 52.0, 4.0, 100.0, 100.0, 20.0)]
+    if session.mission_items is None:
+        said += [MissionCount(255, 191, 2), MissionItemInt(255, 191, 0, C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0),
+                 MissionItemInt(255, 191, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.9, y=4.0, z=100.0)]
+    said.append(MissionCurrent(1, 1, C.MISSION_STATE_ACTIVE))
+    for rec in said:
+        session.handle(Inbound(1, 1, rec), wall_s)
+    return len(said)

@@ -8,9 +8,8 @@ import numpy as np
 from companion.core import frames
 from companion.daemon.session import MIN_DECISION_INTERVAL_S
 from companion.daemon.traffic import TrafficTable
-from companion.protocol import AdsbVehicle, GlobalPositionInt, Heartbeat, Inbound
-from companion.protocol import constants as C
-from tests.fuzzing import ADSB_FLAGS, fuzz_session
+from companion.protocol import AdsbVehicle, Inbound
+from tests.fuzzing import ADSB_FLAGS, autopilot_says, fuzz_session
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)
 N = 10_000
@@ -57,12 +56,8 @@ def test_under_a_flood_the_session_decides_every_min_interval_no_more_no_less():
     step_s = 2e-4  # 5,000 reports a second
     wall, decisions, decided_at = 0.0, 0, []
     for i, rec in enumerate(reports):
-        if i % 500 == 0:  # the autopilot: heartbeat and position at 10 Hz (every 500 reports = 0.1 s)
-            session.handle(Inbound(1, 1, Heartbeat(C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                                   C.MAV_MODE_FLAG_SAFETY_ARMED, C.PLANE_MODES["AUTO"], 4)), wall)
-            lat, lon, _ = frames.local_to_geodetic(0.0, 0.0, 100.0, ORIGIN)
-            session.handle(Inbound(1, 1, GlobalPositionInt(int(1e6 + 1000 * wall), math.degrees(float(lat)),
-                                                           math.degrees(float(lon)), 100.0, 100.0, 20.0)), wall)
+        if i % 500 == 0:  # the autopilot's heartbeat, position and mission state at 10 Hz (500 reports = 0.1 s)
+            autopilot_says(session, wall)
         session.handle(Inbound(7, 1, rec), wall)
         session.tick(wall)
         session.decide(wall)  # asked after every message, as if each came in a loop turn of its own
@@ -70,7 +65,7 @@ def test_under_a_flood_the_session_decides_every_min_interval_no_more_no_less():
             decisions = session.counters["decisions"]
             decided_at.append(session.autopilot_time_s(wall))
         wall += step_s
-    assert session.guidance.threat is None  # nothing forces a decision out of turn
+    assert session.guidance.ready() and session.guidance.threat is None  # the resolver ran; nothing forced a turn
     gaps = [b - a for a, b in zip(decided_at, decided_at[1:])]
     assert min(gaps) >= MIN_DECISION_INTERVAL_S - 1e-9
     assert max(gaps) <= MIN_DECISION_INTERVAL_S + step_s + 1e-9
