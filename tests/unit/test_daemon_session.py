@@ -118,3 +118,11 @@ def test_a_changed_mission_is_read_again_once_and_total_0_means_not_supported():
     assert not any(isinstance(r, MissionRequestList) for r in s.tick(0.4))
     feed(s, MissionCurrent(1, 3, C.MISSION_STATE_ACTIVE, 1), 0.5)  # someone uploaded 3 items
     assert any(isinstance(r, MissionRequestList) for r in s.tick(0.6))
+
+
+def test_adsb_before_the_autopilot_is_known_is_counted_not_taken():
+    from companion.protocol import AdsbVehicle
+
+    s = make()
+    feed(s, AdsbVehicle(icao_address=0xABCDEF, lat_deg=52.0, lon_deg=4.01, flags=0x3), 0.0, src=(9, 1))
+    assert s.counters["adsb"] == 1 and s.counters["adsb_before_autopilot"] == 1 and s.traffic is None

@@ -239,3 +239,15 @@ def test_velocity_is_smoothed_over_successive_reports():
     assert v[1] == pytest.approx(-14.0, abs=0.01)  # 40 % of the way from 10 to 20 m/s
     table.ingest_adsb(report(heading_deg=270, speed_m_s=20), 10.0)  # after a long gap: as reported
     assert table.snapshot(10.0).traffic.velocity_ne_m_s[0][1] == pytest.approx(-20.0, abs=0.01)
+
+
+@pytest.mark.parametrize("changes, reason", [
+    ({"lat_deg": NAN}, "not_finite"), ({"velocity_down_m_s": INF}, "not_finite"),
+    ({"lat_deg": 0.0, "lon_deg": 0.0}, "no_position"), ({"lon_deg": 200.0}, "bad_position"),
+    ({"alt_m": 30_000.0}, "bad_altitude"), ({"velocity_north_m_s": 700.0}, "bad_velocity")])
+def test_bad_cooperative_positions_are_counted_and_dropped(changes, reason):
+    lat, lon, alt = geo(200.0, 300.0, 80.0)
+    rec = GlobalPositionInt(0, lat, lon, alt, 80.0, 5.0, 0.0, -1.0, 0.0)
+    table = TrafficTable(ORIGIN)
+    assert not table.ingest_position(7, dataclasses.replace(rec, **changes), 0.0)
+    assert table.dropped == {reason: 1}
