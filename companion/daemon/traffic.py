@@ -37,7 +37,8 @@ used only with VERTICAL_VELOCITY_VALID (ADS-B positive up). Successive reports' 
 smoothed (an exponential average, :data:`VELOCITY_SMOOTHING`); positions are taken as reported.
 
 Size. At most ``max_tracks`` tracks are kept; when a new one would exceed that, the
-farthest from the ownship (the new one included) is dropped. Ingest does dictionary
+farthest from the ownship (the new one included) is dropped (an old track: counted in
+:attr:`TrafficTable.evicted`; the new one: ``table_full``). Ingest does dictionary
 work only; the geodetic -> local conversion is done once per snapshot for all tracks
 (vectorised), which is what lets the table take tens of thousands of reports a second.
 """
@@ -293,7 +294,7 @@ class TrafficTable:
         """Whether (lat, lon, alt) at t is beyond reach of (lat0, lon0, alt0) at t0 at MAX_SPEED_M_S."""
         dn = (lat - lat0) * _M_PER_DEG
         de = ((lon - lon0 + 180.0) % 360.0 - 180.0) * _M_PER_DEG * self._cos_lat  # across the antimeridian too
-        reach = MAX_SPEED_M_S * (t - t0) + JUMP_SLACK_M
+        reach = MAX_SPEED_M_S * abs(t - t0) + JUMP_SLACK_M  # abs: a kept-aside jump may be the newer one
         return dn * dn + de * de + (alt - alt0) ** 2 > reach * reach
 
     def _distance2(self, track: Track) -> float:
