@@ -1,10 +1,10 @@
-"""A MAVLink 2 codec: bytes in -> typed records out, record in -> bytes out. No I/O.
+"""A MAVLink codec: bytes in -> typed records out, record in -> bytes out. No I/O.
 
 Theory of operation
 -------------------
 :class:`MavlinkCodec` wraps pymavlink's generated ``MAVLink`` class, which is
-nearly I/O-free: ``parse_buffer`` turns bytes into messages and ``pack`` turns a
-message into bytes. The codec keeps one parser state, so give each byte stream
+nearly I/O-free: ``parse_char`` turns bytes into messages (MAVLink 1 or 2, one a
+call) and ``pack`` turns a message into (MAVLink 2) bytes. The codec keeps one parser state, so give each byte stream
 (a TCP connection, a UDP peer) its own codec. :meth:`MavlinkCodec.feed`
 returns :class:`Inbound` items (the sender's system/component and the record)
 and never raises; everything it drops is counted in ``stats`` under its reason
