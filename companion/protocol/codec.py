@@ -13,6 +13,12 @@ type here are counted in ``stats.unknown`` (by name in ``stats.unknown_by_name``
 and dropped. :meth:`MavlinkCodec.encode` packs a record with this codec's own
 system/component id and sequence number. Both directions go through
 :data:`companion.protocol.fields.FIELD_TABLE`.
+
+Given a :class:`~companion.protocol.signing.Signing` (shared by every codec of one
+link), the codec signs what it encodes and checks every frame it decodes: unsigned
+frames (but for the ids the signing state allows), bad signatures and replayed or old
+timestamps are dropped and counted in ``stats.unsigned``, ``stats.bad_signature`` and
+``stats.replayed``; allowed unsigned frames are counted in ``stats.unsigned_accepted``.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.protocol.fields import field_map
 from companion.protocol.records import RECORD_TYPES, record_fields
+from companion.protocol.signing import REFUSED, Signing
 
 _INT_RANGES = {
     "int8_t": (-2**7, 2**7 - 1), "uint8_t": (0, 2**8 - 1),
@@ -50,6 +57,10 @@ class CodecStats:
     malformed: int = 0  # not MAVLink, bad CRC, bad payload
     unknown: int = 0  # valid MAVLink without a record type here
     unknown_by_name: Counter = field(default_factory=Counter)
+    unsigned: int = 0  # on a signed link: no signature, dropped
+    bad_signature: int = 0  # signed with another key, or altered
+    replayed: int = 0  # a timestamp not newer than its stream's, or than the persisted one
+    unsigned_accepted: int = 0  # unsigned, of an id the link accepts unsigned
 
 
 class _MessageSpec:
@@ -125,13 +136,24 @@ class MavlinkCodec:
     ----------
     system_id, component_id:
         Written into every packet :meth:`encode` produces.
+    signing:
+        The link's signing state, or None for an unsigned link.
     """
 
-    def __init__(self, system_id: int = 255, component_id: int = 190):
+    def __init__(self, system_id: int = 255, component_id: int = 190, signing: Signing | None = None):
         self.system_id, self.component_id = system_id, component_id
         self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._mav.robust_parsing = True
         self.stats = CodecStats()
+        self.signing = signing
+        # Signed packets get a packer of their own: with the key set on the parser, pymavlink would
+        # check incoming signatures itself, without saying why it refused one.
+        self._signer = None
+        if signing is not None:
+            self._signer = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+            self._signer.signing.secret_key = signing.key
+            self._signer.signing.link_id = signing.link_id
+            self._signer.signing.sign_outgoing = True
 
     def feed(self, data: bytes, datagram: bool = False) -> list[Inbound]:
         """All complete messages in ``data`` (plus what earlier calls left over).
@@ -165,6 +187,12 @@ class MavlinkCodec:
         if name == "BAD_DATA":
             self.stats.malformed += 1
             return
+        if self.signing is not None:
+            verdict = self.signing.check(msg.get_msgbuf())
+            if verdict is not None:
+                setattr(self.stats, verdict, getattr(self.stats, verdict) + 1)
+                if verdict in REFUSED:
+                    return
         spec = _SPECS.get(name)
         if spec is None:
             self.stats.unknown += 1
@@ -184,6 +212,9 @@ class MavlinkCodec:
         if spec is None:
             raise TypeError(f"no MAVLink message for {type(record).__name__}")
         msg = spec.msg_cls(**spec.encode_kwargs(record))
-        data = msg.pack(self._mav)
-        self._mav.seq = (self._mav.seq + 1) % 256
+        mav = self._mav if self._signer is None else self._signer
+        if self._signer is not None:
+            mav.signing.timestamp = self.signing.next_timestamp()
+        data = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
         return data
