@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from companion.protocol.signing import Signing, key_from_passphrase, load_key_file
 from companion.scenario import ScenarioError, load_scenario
 from sim_bridge.links import ConnectionStringError, open_link, parse_connection
 from sim_bridge.shell import Shell, TraceWriter, local_address
@@ -13,6 +14,8 @@ from sim_bridge.traffic import SensorModel
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
 DEFAULT_OUT = "udpout:127.0.0.1:14550"
+#: What ArduPilot takes unsigned on a signed port (GCS_Signing.cpp): the radios' own reports.
+UNSIGNED_ACCEPTED_IDS = (109, 166)  # RADIO_STATUS, RADIO
 
 
 def _positive(text: str) -> float:
@@ -68,6 +71,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="age of the state an ADS-B report carries (s)")
     p.add_argument("--adsb-ownship", action="store_true",
                    help="also send the ownship's own ADS-B Out as ADSB_VEHICLE (needs ownship.icao in the scenario)")
+    signing = p.add_mutually_exclusive_group()
+    signing.add_argument("--signing-key-file", type=Path, metavar="PATH",
+                         help="MAVLink 2 signing with this key (32 raw bytes or 64 hex digits): everything sent is "
+                              "signed, unsigned and badly signed messages are ignored (but RADIO_STATUS, RADIO)")
+    signing.add_argument("--signing-passphrase", metavar="TEXT",
+                         help="as --signing-key-file, the key being SHA-256 of TEXT (MAVProxy's `signing setup TEXT`)")
     p.add_argument("--quiet", action="store_true", help="no start-up line")
     p.add_argument("--verbose", action="store_true", help="print every message received (but heartbeats) to stderr")
     return p
@@ -88,6 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.adsb_rate > 50:
         print("sim-bridge: --adsb-rate must be at most 50 Hz", file=sys.stderr)
         return 2
+    try:
+        signing = _signing(args)
+    except ValueError as exc:
+        print(f"sim-bridge: {exc}", file=sys.stderr)
+        return 2
     sensor = SensorModel(args.adsb_position_sigma, args.adsb_velocity_sigma, args.adsb_dropout, args.adsb_latency)
     options = SimOptions(start_now=args.start_now, start_grounded=args.start_grounded, adsb_rate_hz=args.adsb_rate,
                          sensor=sensor, seed=args.seed, adsb_ownship=args.adsb_ownship, autopilot=args.autopilot)
@@ -95,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     links = []
     try:
         for endpoint in endpoints:
-            links.append(open_link(endpoint))
+            links.append(open_link(endpoint, signing))
     except OSError as exc:
         print(f"sim-bridge: cannot open {endpoint}: {exc.strerror or exc}", file=sys.stderr)
         for link in links:
@@ -106,9 +120,27 @@ def main(argv: list[str] | None = None) -> int:
         state = "started" if vehicle.started else "held at t = 0 (MAV_CMD_MISSION_START or SIM_START = 1 starts it)"
         print(f"sim-bridge: {scenario.id}: {args.autopilot} {scenario.ownship.vehicle}, "
               f"{len(scenario.intruders)} intruder(s), "
-              f"speedup {args.speedup:g}, {state}; links: {', '.join(local_address(l) for l in links)}",
+              f"speedup {args.speedup:g}, {state}{'; signed' if signing else ''}; "
+              f"links: {', '.join(local_address(l) for l in links)}",
               flush=True)
     return Shell(vehicle, links, args.speedup, trace, args.duration, verbose=args.verbose).run()
+
+
+def _signing(args) -> Signing | None:
+    """The signing state the flags ask for; ValueError naming the flag (never the key) if they are bad."""
+    if args.signing_passphrase is not None:
+        try:
+            key = key_from_passphrase(args.signing_passphrase)
+        except ValueError as exc:
+            raise ValueError(f"--signing-passphrase: {exc}, got <hidden>") from None
+    elif args.signing_key_file is not None:
+        try:
+            key = load_key_file(args.signing_key_file)
+        except ValueError as exc:
+            raise ValueError(f"--signing-key-file: {exc}, got {str(args.signing_key_file)!r}") from None
+    else:
+        return None
+    return Signing(key, allow_unsigned=UNSIGNED_ACCEPTED_IDS)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,10 @@ talks to every address it has heard from; ``tcpin:HOST:PORT`` accepts any
 number of TCP clients; ``tcp:HOST:PORT`` connects out (and reconnects). Each
 remote end is a *peer* with its own :class:`MavlinkCodec`, so byte streams
 never mix and every peer sees its own sequence numbers. Links are non-blocking
-and driven by one ``selectors`` loop in :mod:`sim_bridge.shell`.
+and driven by one ``selectors`` loop in :mod:`sim_bridge.shell`. With
+``--signing-*`` every peer's codec shares one
+:class:`~companion.protocol.signing.Signing`, as ArduPilot shares one key and one
+set of signing streams across its ports.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import socket
 from dataclasses import dataclass, field
 
 from companion.protocol import MavlinkCodec
+from companion.protocol.signing import Signing
 
 SYSTEM_ID, COMPONENT_ID = 1, 1
 SCHEMES = ("udpout", "udpin", "udp", "tcpin", "tcp")
@@ -61,9 +65,13 @@ class Peer:
     link: "Link"
     address: tuple
     sock: socket.socket | None = None  # TCP only
-    codec: MavlinkCodec = field(default_factory=lambda: MavlinkCodec(SYSTEM_ID, COMPONENT_ID))
+    codec: MavlinkCodec | None = None  # None: a new one, with the link's signing
     out_buffer: bytearray = field(default_factory=bytearray)
     last_heard: int = 0  # the link's receive counter when this peer last sent something
+
+    def __post_init__(self):
+        if self.codec is None:
+            self.codec = MavlinkCodec(SYSTEM_ID, COMPONENT_ID, self.link.signing)
 
     def __repr__(self) -> str:
         return f"Peer({self.link.endpoint}, {self.address})"
@@ -74,8 +82,9 @@ class Link:
 
     MAX_TCP_BUFFER = 1 << 20
 
-    def __init__(self, endpoint: Endpoint):
+    def __init__(self, endpoint: Endpoint, signing: Signing | None = None):
         self.endpoint = endpoint
+        self.signing = signing
         self.peers: list[Peer] = []
         self.send_errors = 0
 
@@ -87,8 +96,8 @@ class UdpLink(Link):
     #: A udpin link keeps this many peers; a new one replaces the one silent longest.
     MAX_PEERS = 16
 
-    def __init__(self, endpoint: Endpoint):
-        super().__init__(endpoint)
+    def __init__(self, endpoint: Endpoint, signing: Signing | None = None):
+        super().__init__(endpoint, signing)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         if endpoint.scheme == "udpin":
@@ -144,8 +153,8 @@ class UdpLink(Link):
 
 
 class TcpServerLink(Link):
-    def __init__(self, endpoint: Endpoint):
-        super().__init__(endpoint)
+    def __init__(self, endpoint: Endpoint, signing: Signing | None = None):
+        super().__init__(endpoint, signing)
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.server.bind((endpoint.host, endpoint.port))
@@ -229,8 +238,8 @@ class TcpServerLink(Link):
 class TcpClientLink(Link):
     """``tcp:HOST:PORT``: connect out, reconnect when the server goes away."""
 
-    def __init__(self, endpoint: Endpoint):
-        super().__init__(endpoint)
+    def __init__(self, endpoint: Endpoint, signing: Signing | None = None):
+        super().__init__(endpoint, signing)
         self.sock: socket.socket | None = None
         self.on_drop = None
         self.on_new_socket = None
@@ -278,9 +287,9 @@ class TcpClientLink(Link):
             self.sock.close()
 
 
-def open_link(endpoint: Endpoint) -> Link:
+def open_link(endpoint: Endpoint, signing: Signing | None = None) -> Link:
     if endpoint.scheme in ("udpin", "udpout"):
-        return UdpLink(endpoint)
+        return UdpLink(endpoint, signing)
     if endpoint.scheme == "tcpin":
-        return TcpServerLink(endpoint)
-    return TcpClientLink(endpoint)
+        return TcpServerLink(endpoint, signing)
+    return TcpClientLink(endpoint, signing)

@@ -147,8 +147,13 @@ class Shell:
         malformed = sum(p.codec.stats.malformed for p in peers)
         unknown = sum(p.codec.stats.unknown for p in peers)
         received = sum(p.codec.stats.received for p in peers)
+        signing = ""
+        if any(link.signing is not None for link in self.links):
+            signing = "".join(f", {sum(getattr(p.codec.stats, name) for p in peers)} {name.replace('_', ' ')}"
+                              for name in ("unsigned", "bad_signature", "replayed"))
         print(f"sim-bridge: stopped at t = {self.vehicle.t_s:.1f} s; received {received} messages, "
-              f"dropped {malformed} malformed, {unknown} unknown, {self.handler_errors} failed", file=self.log)
+              f"dropped {malformed} malformed, {unknown} unknown{signing}, {self.handler_errors} failed",
+              file=self.log)
 
 
 def local_address(link: Link) -> str:

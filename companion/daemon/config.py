@@ -3,7 +3,8 @@
 Theory of operation
 -------------------
 A vehicle config has the sections ``[link]``, ``[vehicle]``, ``[zone]``, ``[resolver]``,
-``[traffic]``, ``[guidance]``, ``[logs]`` and an optional ``[origin]``; every key carries
+``[traffic]``, ``[guidance]``, ``[logs]`` and the optional ``[origin]`` and ``[signing]``
+(MAVLink 2 signing: the key, read and checked here, is never shown); every key carries
 its unit in its name and is documented in docs/config.md. Each section is checked
 against a field table with the helpers of :mod:`companion.scenario` (the same
 :class:`~companion.scenario.ScenarioError`: one line naming the file, the key, the value
@@ -15,7 +16,7 @@ rest takes its defaults, which is what ``companion sitl`` does.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from companion.core import frames
@@ -23,6 +24,7 @@ from companion.core.resolvers import ResolverParams, make_resolver
 from companion.core.vehicle import CopterModel, PlaneModel
 from companion.daemon.guidance import GuidanceConfig
 from companion.daemon.session import SessionConfig
+from companion.protocol.signing import key_from_passphrase, load_key_file
 from companion.scenario import (ORIGIN_FIELDS, RESOLVER_FIELDS, VEHICLES, ZONE_FIELDS, Field, ScenarioError,
                                 _read_section, icao_address, non_negative, one_of, positive, read_toml,
                                 scenario_from_dict)
@@ -87,11 +89,25 @@ LOGS_FIELDS = {
     "tlog": Field("bool", True),
     "decisions": Field("bool", True),
 }
+SIGNING_FIELDS = {
+    "key_file": Field("string", None),
+    "passphrase": Field("string", None),
+    "state_file": Field("string", None, lambda v: None if v else "must not be empty"),
+    "accept_unsigned_adsb": Field("bool", False),
+}
 VEHICLE_TOP_FIELDS = {
     "link": Field("table", None), "vehicle": Field("table"), "zone": Field("table", None),
     "resolver": Field("table", None), "traffic": Field("table", None), "guidance": Field("table", None),
-    "logs": Field("table", None), "origin": Field("table", None),
+    "logs": Field("table", None), "origin": Field("table", None), "signing": Field("table", None),
 }
+
+
+@dataclass(frozen=True)
+class SigningConfig:
+    key: bytes = field(repr=False)
+    key_source: str  # what the start-up line says: the key file's path, or "passphrase"
+    state_file: Path | None = None  # None: signing-state.json in the log directory
+    accept_unsigned_adsb: bool = False
 
 
 @dataclass(frozen=True)
@@ -106,6 +122,7 @@ class DaemonConfig:
     log_dir: Path
     tlog: bool = True
     decisions: bool = True
+    signing: SigningConfig | None = None
 
     def make_resolver(self):
         return make_resolver(self.resolver_name, self.resolver_params)
@@ -122,6 +139,33 @@ def _guidance_config(vehicle: str, speed, turn_rate_deg_s, accel, climb, g: dict
                           reentry_guard_s=g["reentry_guard_s"], reentry_confirm_s=g["reentry_confirm_s"],
                           mode_timeout_s=g["mode_timeout_s"], mode_retries=int(g["mode_retries"]),
                           plane_command=g["plane_command"], reposition_distance_m=g["reposition_distance_m"])
+
+
+def read_key_file(path: str, source: str, key: str) -> bytes:
+    """The signing key in a key file; a :class:`ScenarioError` (never showing the key) if there is none."""
+    try:
+        return load_key_file(path)
+    except ValueError as exc:
+        raise ScenarioError(source, key, f"{exc}, got {path!r}") from None
+
+
+def _signing_config(raw, source: str) -> SigningConfig | None:
+    # checked before the table so that a passphrase of the wrong type is not echoed either
+    if isinstance(raw, dict) and "passphrase" in raw and not (isinstance(raw["passphrase"], str) and raw["passphrase"]):
+        raise ScenarioError(source, "signing.passphrase", "must be a non-empty string, got <hidden>")
+    sig = _read_section(raw, SIGNING_FIELDS, source, "signing")
+    if sig["key_file"] is not None and sig["passphrase"] is not None:
+        raise ScenarioError(source, "signing.passphrase", "give key_file or passphrase, not both, got <hidden>")
+    if sig["key_file"] is not None:
+        key, key_source = read_key_file(sig["key_file"], source, "signing.key_file"), sig["key_file"]
+    elif sig["passphrase"] is not None:
+        key, key_source = key_from_passphrase(sig["passphrase"]), "passphrase"
+    elif sig["state_file"] is not None or sig["accept_unsigned_adsb"]:
+        raise ScenarioError(source, "signing", "key_file or passphrase missing (without one the link is unsigned)")
+    else:
+        return None
+    state = Path(sig["state_file"]) if sig["state_file"] is not None else None
+    return SigningConfig(key, key_source, state, sig["accept_unsigned_adsb"])
 
 
 def _defaults(spec: dict) -> dict:
@@ -142,6 +186,7 @@ def config_from_dict(data, source: str) -> DaemonConfig:
     traffic = _read_section(top["traffic"] or {}, TRAFFIC_FIELDS, source, "traffic")
     guid = _read_section(top["guidance"] or {}, GUIDANCE_FIELDS, source, "guidance")
     logs = _read_section(top["logs"] or {}, LOGS_FIELDS, source, "logs")
+    signing = _signing_config(top["signing"], source) if top["signing"] is not None else None
     origin = None
     if top["origin"] is not None:
         o = _read_section(top["origin"], ORIGIN_FIELDS, source, "origin")
@@ -156,7 +201,7 @@ def config_from_dict(data, source: str) -> DaemonConfig:
     params = ResolverParams(zone["r1_m"], zone["r2_m"], zone["margin_m"], res["detection_range_m"],
                             res["lookahead_s"], res["vertical_separation_m"], res["unsafe_check"])
     return DaemonConfig(source, link["connect"], session, guidance, res["mode"], params, origin, Path(logs["dir"]),
-                        logs["tlog"], logs["decisions"])
+                        logs["tlog"], logs["decisions"], signing)
 
 
 def _from_scenario(scenario, source: str) -> DaemonConfig:

@@ -18,7 +18,9 @@ it receives. We know whom we are sending to: on UDP every sender's address is
 remembered by its MAVLink system id, and records go to the autopilot's address (set
 with :meth:`Link.set_target`), not to whoever spoke last. Every UDP datagram is
 decoded on its own (a packet cut short at its end is malformed, never joined to the
-next datagram), with one parser per peer.
+next datagram), with one parser per peer. On a signed link every parser shares the
+link's :class:`~companion.protocol.signing.Signing`, so timestamps are one per stream
+whatever address a peer speaks from.
 
 The tlog (:class:`Tlog`) is the format of MAVProxy and mavlogdump.py: each packet
 received or sent, prefixed with the wall time in microseconds as a big-endian uint64.
@@ -39,9 +41,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from companion.protocol import Inbound, MavlinkCodec
+from companion.protocol.signing import Signing
 
 DEFAULT_BAUD = 57600
 MAX_DATAGRAMS_PER_READ = 512
+DECODE_STATS = ("received", "malformed", "unknown", "unsigned", "bad_signature", "replayed", "unsigned_accepted")
 UDP_RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024
 
 
@@ -145,16 +149,18 @@ def split_packets(data: bytes) -> tuple[list[bytes], bytes]:
 class Link:
     """One connection to the autopilot (see the module docstring)."""
 
-    def __init__(self, endpoint: Endpoint, system_id: int = 1, component_id: int = 191, tlog: Tlog | None = None):
+    def __init__(self, endpoint: Endpoint, system_id: int = 1, component_id: int = 191, tlog: Tlog | None = None,
+                 signing: Signing | None = None):
         self.endpoint = endpoint
-        self.encoder = MavlinkCodec(system_id, component_id)
+        self.signing = signing
+        self.encoder = MavlinkCodec(system_id, component_id, signing)
         self.tlog = tlog
         self.datagram = endpoint.scheme in ("udpin", "udpout")
         self.sock: socket.socket | None = None
         self.listener: socket.socket | None = None
         self.fd: int | None = None
         self._codecs: dict = {}
-        self._past_stats = {"received": 0, "malformed": 0, "unknown": 0}
+        self._past_stats = dict.fromkeys(DECODE_STATS, 0)
         self._addr_by_system: dict[int, tuple] = {}
         self.target_system: int | None = None
         self.remote: tuple | None = None
@@ -272,7 +278,7 @@ class Link:
                 if codec is None:
                     if len(self._codecs) > 64:
                         self._forget_codecs()
-                    codec = self._codecs[addr] = MavlinkCodec(self.encoder.system_id, self.encoder.component_id)
+                    codec = self._codecs[addr] = MavlinkCodec(self.encoder.system_id, self.encoder.component_id, self.signing)
                 records = codec.feed(data, datagram=True)
                 if self.tlog is not None:
                     self.tlog.write_received(data, wall)
@@ -309,7 +315,7 @@ class Link:
                     self._drop_stream()
                 break
             chunks.append(data)
-        codec = self._codecs.setdefault("stream", MavlinkCodec(self.encoder.system_id, self.encoder.component_id))
+        codec = self._codecs.setdefault("stream", MavlinkCodec(self.encoder.system_id, self.encoder.component_id, self.signing))
         for data in chunks:
             if self.tlog is not None:
                 self.tlog.write_received(data, wall, stream=True)
@@ -324,7 +330,7 @@ class Link:
 
     def _forget_codecs(self) -> None:
         for codec in self._codecs.values():
-            for name in ("received", "malformed", "unknown"):
+            for name in DECODE_STATS:
                 self._past_stats[name] += getattr(codec.stats, name)
         self._codecs.clear()
 
@@ -332,7 +338,7 @@ class Link:
     def decode_stats(self) -> dict:
         codecs = list(self._codecs.values())
         return {name: self._past_stats[name] + sum(getattr(c.stats, name) for c in codecs)
-                for name in ("received", "malformed", "unknown")}
+                for name in DECODE_STATS}
 
     # --- sending -----------------------------------------------------------------------
 
@@ -374,8 +380,9 @@ class Link:
             self.tlog.close()
 
 
-def open_link(connect: str, system_id: int = 1, component_id: int = 191, tlog_path: Path | None = None) -> Link:
-    link = Link(parse_connection(connect), system_id, component_id)
+def open_link(connect: str, system_id: int = 1, component_id: int = 191, tlog_path: Path | None = None,
+              signing: Signing | None = None) -> Link:
+    link = Link(parse_connection(connect), system_id, component_id, signing=signing)
     if tlog_path is not None:  # only once the link is open: a bad connection leaves no empty log behind
         link.tlog = Tlog(tlog_path)
     return link

@@ -10,6 +10,11 @@ returned. Draining before deciding is what keeps the latency low under a flood: 
 decision per batch, not one per message. Events go to the JSON-lines decision log, the
 important ones also to stdout. SIGINT and SIGTERM end the loop at the next turn; the
 logs are flushed and a summary printed. Nothing received can stop the loop.
+
+On a signed link (``[signing]`` in the config, or ``--signing-key-file``) the signing
+timestamp goes to its state file every ``STATE_PERIOD_S`` and on exit
+(:mod:`companion.daemon.signing`), and whenever frames were dropped for their signature
+since the last write a ``signing_dropped`` event gives the link's counts so far.
 """
 
 from __future__ import annotations
@@ -21,16 +26,20 @@ import sys
 import time
 from pathlib import Path
 
-from companion.daemon.config import DaemonConfig, load_config
+from dataclasses import replace
+
+from companion.daemon.config import DaemonConfig, SigningConfig, load_config, read_key_file
 from companion.daemon.link import ConnectionStringError, Link, open_link
 from companion.daemon.session import Session
+from companion.daemon.signing import SigningState
 from companion.scenario import RESOLVER_MODES
 
 TICK_S = 0.02
 #: Events worth a line on stdout (the rest go to the decision log only).
 LOUD_EVENTS = {"autopilot_found", "autopilot_silent", "autopilot_back", "autopilot_rebooted", "mission", "phase",
                "ardupilot_avoidance", "vehicle_type_mismatch", "mission_download_failed", "fallback_reposition",
-               "mode_refused"}
+               "mode_refused", "signing_dropped"}
+SIGNING_DROPS = ("unsigned", "bad_signature", "replayed")
 
 
 class DecisionLog:
@@ -61,7 +70,10 @@ class Daemon:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.tlog_path = log_dir / f"daemon-{stamp}.tlog" if config.tlog else None
         self.decisions_path = log_dir / f"daemon-{stamp}.jsonl" if config.decisions else None
-        self.link: Link = open_link(connect, config.session.system_id, config.session.component_id, self.tlog_path)
+        self.signing = SigningState(config.signing, log_dir, config.source) if config.signing is not None else None
+        self.link: Link = open_link(connect, config.session.system_id, config.session.component_id, self.tlog_path,
+                                    self.signing.signing if self.signing is not None else None)
+        self._signing_drops = dict.fromkeys(SIGNING_DROPS, 0)
         self.session = Session(config.session, config.guidance, config.make_resolver(), config.origin)
         self.log = DecisionLog(self.decisions_path)
         self.stop = False
@@ -80,6 +92,9 @@ class Daemon:
         self.say(f"daemon {self.config.session.system_id}/{self.config.session.component_id} on "
                  f"{link.endpoint}{port}, resolver {self.config.resolver_name}, vehicle {self.config.guidance.vehicle}; "
                  f"tlog {self.tlog_path}, decisions {self.decisions_path}")
+        if self.signing is not None:
+            self.say(f"signed link: key from {self.signing.key_source}, timestamps in {self.signing.path}, "
+                     f"unsigned ADSB_VEHICLE {'accepted' if self.signing.accept_unsigned_adsb else 'dropped'}")
         start = time.monotonic()
         status = 0
         try:
@@ -121,9 +136,20 @@ class Daemon:
             if arrived:
                 self.latency_s.append(time.monotonic() - wall)
         self._log_events(wall)
+        if self.signing is not None and self.signing.due(wall):
+            self._save_signing()
         turn = time.monotonic() - wall  # the work of this turn, not its wait
         if turn > self.max_turn_s:
             self.max_turn_s = turn
+
+    def _save_signing(self) -> None:
+        if not self.signing.save() and self.signing.write_errors == 1:
+            self.say(f"cannot write the signing state file {self.signing.path} (continuing; counted)")
+        stats = self.link.decode_stats
+        drops = {name: stats[name] for name in SIGNING_DROPS}
+        if drops != self._signing_drops:
+            self._signing_drops = drops
+            self.session.events.append({"event": "signing_dropped", **drops})
 
     def _on_signal(self, *_):
         self.stop = True
@@ -150,6 +176,10 @@ class Daemon:
         summary["link"] = self.link.decode_stats | {"sent": self.link.sent, "send_errors": self.link.send_errors}
         summary["max_turn_ms"] = round(1e3 * self.max_turn_s, 3)
         summary["turn_errors"] = self.turn_errors
+        if self.signing is not None:
+            self._save_signing()
+            summary["signing"] = {"timestamp_10us": self.signing.signing.timestamp, "state_file": str(self.signing.path),
+                                  "state_write_errors": self.signing.write_errors}
         if self.latency_s:
             lat = sorted(self.latency_s)
             summary["turn_ms"] = {"n": len(lat), "p50": round(1e3 * lat[len(lat) // 2], 3),
@@ -161,16 +191,28 @@ class Daemon:
         self.link.close()
         traffic = summary["traffic"] or {}
         self.say(f"stopped; received {summary['link']['received']} messages ({summary['link']['malformed']} malformed, "
-                 f"{summary['link']['unknown']} unknown), sent {summary['link']['sent']}; "
+                 f"{summary['link']['unknown']} unknown{self._signing_text(summary['link'])}), "
+                 f"sent {summary['link']['sent']}; "
                  f"{summary['conflicts']} conflict(s), {summary['guided_entries']} GUIDED entr(y/ies), "
                  f"{summary['auto_returns']} return(s) to AUTO; traffic accepted {traffic.get('accepted', 0)}, "
                  f"dropped {sum((traffic.get('dropped') or {}).values())}")
+
+    def _signing_text(self, link: dict) -> str:
+        if self.signing is None:
+            return ""
+        return (f", {link['unsigned']} unsigned, {link['bad_signature']} badly signed, {link['replayed']} replayed "
+                f"dropped; {link['unsigned_accepted']} unsigned accepted")
 
 
 def cmd_run(args) -> int:
     config = load_config(args.config)
     if args.resolver:
         config = config.with_resolver(args.resolver)
+    if args.signing_key_file:
+        key = read_key_file(args.signing_key_file, "<command line>", "--signing-key-file")
+        signing = replace(config.signing, key=key, key_source=args.signing_key_file) if config.signing else \
+            SigningConfig(key, args.signing_key_file)
+        config = replace(config, signing=signing)
     connect = args.connect or config.connect
     if not connect:
         print(f"companion: {args.config}: link.connect: missing (give --connect CONN)", file=sys.stderr)
@@ -196,6 +238,8 @@ def add_run_parser(sub) -> None:
     p.add_argument("--resolver", choices=RESOLVER_MODES, help="override the config's resolver")
     p.add_argument("--log-dir", metavar="DIR", help="where the tlog and the decision log go (default: logs.dir)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of wall time")
+    p.add_argument("--signing-key-file", metavar="PATH",
+                   help="sign the link with this key (32 raw bytes or 64 hex digits); overrides the config's key")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_run)
 

@@ -19,6 +19,11 @@ vehicle spent in GUIDED, and ``mode_changes`` counts the mode changes the observ
 between the start and the end of the mission. Nothing here depends on how the daemon
 works inside: it is driven only through its command line and observed only through
 MAVLink, so the same run can be pointed at a real ArduPilot SITL.
+
+With a signing key (``--signing-key-file`` or ``--signing-passphrase``) the key is written
+to a key file in the run's temporary directory (mode 0600, so no passphrase is on a child's
+command line) and given to both processes; the observer signs with it too, since the
+simulator, like ArduPilot with signing on, ignores unsigned commands.
 """
 
 from __future__ import annotations
@@ -40,9 +45,11 @@ import numpy as np
 
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
+from companion.daemon.config import read_key_file
 from companion.protocol import CommandAck, CommandLong, Heartbeat, MavlinkCodec, MissionCurrent, MissionItemReached
 from companion.protocol import constants as C
-from companion.scenario import RESOLVER_MODES, load_scenario
+from companion.protocol.signing import Signing, key_from_passphrase
+from companion.scenario import RESOLVER_MODES, ScenarioError, load_scenario
 from companion.traces import read_trace
 
 OBSERVER_IDS = (255, 190)
@@ -103,14 +110,14 @@ class _Process:
 class Observer:
     """Our ground station on the simulator's second link: modes, mission progress, commands."""
 
-    def __init__(self, port: int, vehicle: str):
+    def __init__(self, port: int, vehicle: str, signing: Signing | None = None):
         self.vehicle = vehicle
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
         self.remote = ("127.0.0.1", port)
-        self.codec = MavlinkCodec(*OBSERVER_IDS)
-        self.decoder = MavlinkCodec(*OBSERVER_IDS)
+        self.codec = MavlinkCodec(*OBSERVER_IDS, signing)
+        self.decoder = MavlinkCodec(*OBSERVER_IDS, signing)
         self.boot_s = 0.0
         self.mode: int | None = None
         self.modes: list[tuple[float, int]] = []  # (boot s, custom mode) at each change
@@ -194,7 +201,8 @@ class SitlRun:
 
     def __init__(self, scenario_path: str | Path, speedup: float = 10.0, resolver: str | None = None,
                  log_dir: str | Path | None = None, trace_dir: str | Path | None = None, seed: int = 0,
-                 sim_args: list[str] | None = None, sim_port: int | None = None, quiet: bool = True):
+                 sim_args: list[str] | None = None, sim_port: int | None = None, quiet: bool = True,
+                 signing_key: bytes | None = None):
         self.scenario_path = Path(scenario_path)
         self.scenario = load_scenario(self.scenario_path)
         self.speedup = speedup
@@ -211,6 +219,13 @@ class SitlRun:
         self.observer: Observer | None = None
         self.time_limit_s = self.scenario.time_limit_s()
         self.env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.signing_key = signing_key
+        self.key_args: list[str] = []
+        if signing_key is not None:
+            key_file = Path(self._tmp.name) / "signing.key"
+            key_file.touch(mode=0o600)
+            key_file.write_text(signing_key.hex() + "\n")
+            self.key_args = ["--signing-key-file", str(key_file)]
 
     # --- processes ---------------------------------------------------------------------
 
@@ -219,7 +234,7 @@ class SitlRun:
         argv = _python_module("sim_bridge.cli") + [
             str(self.scenario_path), "--out", f"udpin:127.0.0.1:{port}", "--out", "udpin:127.0.0.1:0",
             "--speedup", f"{self.speedup:g}", "--seed", str(self.seed), "--trace", str(self.trace_dir),
-            "--duration", f"{self.time_limit_s + 60:g}", *self.sim_args]
+            "--duration", f"{self.time_limit_s + 60:g}", *self.key_args, *self.sim_args]
         if start_now:
             argv.append("--start-now")
         self.sim = _Process("sim-bridge", argv, self.env)
@@ -230,7 +245,8 @@ class SitlRun:
         self.daemon_port, observer_port = ports
         self.sim_port = self.daemon_port
         if self.observer is None:
-            self.observer = Observer(observer_port, self.scenario.ownship.vehicle)
+            signing = Signing(self.signing_key) if self.signing_key is not None else None
+            self.observer = Observer(observer_port, self.scenario.ownship.vehicle, signing)
         else:
             self.observer.set_remote(observer_port)
 
@@ -238,7 +254,7 @@ class SitlRun:
         argv = _python_module("companion.cli") + [
             "run", "--config", str(self.scenario_path), "--connect", f"udpout:127.0.0.1:{self.daemon_port}",
             "--log-dir", str(self.log_dir), "--resolver", self.resolver,
-            "--duration", f"{self.time_limit_s / self.speedup + 120:g}"]
+            "--duration", f"{self.time_limit_s / self.speedup + 120:g}", *self.key_args]
         self.daemon = _Process("daemon", argv, self.env)
 
     def start(self, timeout_s: float = 30.0) -> None:
@@ -376,7 +392,8 @@ def _interrupt(*_):
 
 def cmd_sitl(args) -> int:
     log_dir = args.log_dir or str(Path("out") / "sitl" / Path(args.scenario).stem)
-    run = SitlRun(args.scenario, args.speedup, args.resolver, log_dir, args.trace, seed=args.seed)
+    run = SitlRun(args.scenario, args.speedup, args.resolver, log_dir, args.trace, seed=args.seed,
+                  signing_key=_signing_key(args))
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         run.start()
@@ -404,6 +421,18 @@ def cmd_sitl(args) -> int:
     return 0
 
 
+def _signing_key(args) -> bytes | None:
+    """The key the flags give; a ScenarioError naming the flag (never the key) if they are bad."""
+    if args.signing_passphrase is not None:
+        try:
+            return key_from_passphrase(args.signing_passphrase)
+        except ValueError as exc:
+            raise ScenarioError("<command line>", "--signing-passphrase", f"{exc}, got <hidden>") from None
+    if args.signing_key_file is not None:
+        return read_key_file(args.signing_key_file, "<command line>", "--signing-key-file")
+    return None
+
+
 def add_sitl_parser(sub) -> None:
     p = sub.add_parser("sitl", help="fly a scenario through sim-bridge and the daemon over loopback UDP")
     p.add_argument("scenario", help="a TOML scenario")
@@ -415,4 +444,8 @@ def add_sitl_parser(sub) -> None:
     p.add_argument("--trace", metavar="DIR", help="write the ground truth to DIR/<scenario stem>.csv")
     p.add_argument("--log-dir", metavar="DIR", help="the daemon's tlog and decision log (default out/sitl/<scenario stem>)")
     p.add_argument("--seed", type=int, default=0, help="the simulator's sensor-noise seed")
+    signing = p.add_mutually_exclusive_group()
+    signing.add_argument("--signing-key-file", metavar="PATH",
+                         help="sign the simulator's and the daemon's link with this key (32 raw bytes or 64 hex digits)")
+    signing.add_argument("--signing-passphrase", metavar="TEXT", help="... with SHA-256 of TEXT as the key")
     p.set_defaults(func=cmd_sitl)

@@ -1,4 +1,4 @@
-"""MAVLink 2 message signing: keys, timestamps, and the check of a received frame. No I/O.
+"""MAVLink 2 message signing: keys, timestamps, and the check of a received frame.
 
 Theory of operation
 -------------------
@@ -17,6 +17,9 @@ pymavlink's own check records a stream's timestamp first, so one forged frame wi
 timestamp would silence that stream; that is why the codec checks frames here and not with
 pymavlink's ``signing.secret_key``. A stream not heard before is accepted if its timestamp is at
 most a minute behind ours, as the MAVLink signing spec says.
+
+The one piece of I/O here is :func:`load_key_file`, so that the daemon, sim-bridge and
+``companion sitl`` read key files alike; each says in its own words what is wrong.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import time
+from pathlib import Path
 
 SIGNING_EPOCH_UNIX_S = 1420070400  # 2015-01-01T00:00:00Z
 TIMESTAMP_UNITS_PER_S = 100_000  # 10 us
@@ -63,6 +67,15 @@ def key_from_file_bytes(data: bytes) -> bytes:
         except (UnicodeDecodeError, ValueError):
             pass
     raise ValueError(f"must hold {KEY_BYTES} raw bytes or {2 * KEY_BYTES} hex digits, holds {len(data)} bytes")
+
+
+def load_key_file(path: str | Path) -> bytes:
+    """The key in a key file; ValueError with the reason (never the file's bytes) if there is none."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise ValueError(f"cannot read the key file: {exc.strerror or exc}") from None
+    return key_from_file_bytes(data)
 
 
 class Signing:
