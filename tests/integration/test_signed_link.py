@@ -1,0 +1,191 @@
+"""Signed links over loopback UDP: sim-bridge and `companion run` sharing a key, a spoofer that has none.
+
+The spoofer floods both the daemon's and the simulator's port with what would hurt if believed
+(the autopilot's HEARTBEAT in another mode, its GLOBAL_POSITION_INT and MISSION_CURRENT, COMMAND_LONGs,
+an ADS-B intruder sitting on the route), unsigned and signed with a wrong key, and replays signed frames
+it captured from the simulator. The flight must come out as without it, the counters showing why."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from companion.core import frames
+from companion.daemon.sitl import SitlRun
+from companion.protocol import (AdsbVehicle, CommandLong, GlobalPositionInt, Heartbeat, MavlinkCodec,
+                                MissionCurrent)
+from companion.protocol import constants as C
+from companion.protocol.signing import Signing, key_from_passphrase
+from tests.integration.test_sim_bridge import SimProcess
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+KEY = key_from_passphrase("integration key")
+WRONG_KEY = key_from_passphrase("not the key")
+FAKE_ICAO = 0xBADBAD
+
+
+class Spoofer:
+    """A process without the key, on its own socket: floods two ports until stopped."""
+
+    def __init__(self, targets: list[int], capture_port: int, origin):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.targets = [("127.0.0.1", p) for p in targets]
+        self.capture = ("127.0.0.1", capture_port)
+        self.unsigned = MavlinkCodec(1, 1)  # as the autopilot
+        self.gcs = MavlinkCodec(255, 190)  # as the observer's ground station
+        self.wrong = MavlinkCodec(1, 1, Signing(WRONG_KEY))
+        lat, lon, _ = frames.local_to_geodetic(1500.0, 0.0, 120.0, origin)
+        self.fake = AdsbVehicle(FAKE_ICAO, math.degrees(float(lat)), math.degrees(float(lon)), 1, 120.0 + origin.alt_m,
+                                180.0, 20.0, 0.0, "FAKE", 1, 0.0, 0x1F, 1200)
+        self.captured: list[bytes] = []
+        self.sent = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _frames(self) -> list[bytes]:
+        plane = C.PLANE_MODES
+        spoofs = [Heartbeat(C.MAV_TYPE_FIXED_WING, 3, C.MAV_MODE_FLAG_SAFETY_ARMED, plane["LOITER"], 4, 3),
+                  GlobalPositionInt(1000, 10.0, 10.0, 500.0, 500.0),
+                  MissionCurrent(0, 9, 1, 0)]
+        out = [self.unsigned.encode(r) for r in spoofs] + [self.wrong.encode(r) for r in spoofs]
+        out.append(self.unsigned.encode(self.fake))
+        out.append(self.gcs.encode(CommandLong(1, 1, C.MAV_CMD_DO_SET_MODE, 0, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                               plane["RTL"])))
+        out.append(self.gcs.encode(CommandLong(1, 191, C.MAV_CMD_DO_SET_MODE, 0, 1.0, plane["MANUAL"])))
+        return out + self.captured[-3:]
+
+    def _run(self) -> None:
+        # an unsigned heartbeat makes us a peer of the simulator's second link: it streams to us, signed
+        self.sock.sendto(self.gcs.encode(Heartbeat(C.MAV_TYPE_GCS, 8, 0, 0, 4, 3)), self.capture)
+        while not self.stop.is_set():
+            while True:
+                try:
+                    data, _ = self.sock.recvfrom(65535)
+                except (BlockingIOError, OSError):
+                    break
+                if data[0] == 0xFD and data[2] & 1 and len(self.captured) < 50:
+                    self.captured.append(data)
+            for frame in self._frames():
+                for target in self.targets:
+                    self.sock.sendto(frame, target)
+                    self.sent += 1
+            self.stop.wait(0.02)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join(2.0)
+        self.sock.close()
+
+
+def decisions(run: SitlRun) -> list[dict]:
+    return [json.loads(line) for p in run.files(".jsonl") for line in p.read_text().splitlines()]
+
+
+def test_signed_sitl_avoids_and_ignores_an_unsigned_flood(tmp_path):
+    run = SitlRun(CONFIGS / "paper_case1_crossing.toml", 20.0, "cone", tmp_path / "logs", tmp_path / "trace",
+                  signing_key=KEY)
+    try:
+        run.start_sim()
+        run.start_daemon()
+        daemon_port = int(re.search(r"local port (\d+)", run.daemon.wait_line("local port", 15.0)).group(1))
+        with Spoofer([daemon_port, run.daemon_port], run.observer.remote[1], _origin(run)) as spoofer:
+            run.daemon.wait_line("[mission]", 30.0)
+            run.wait(lambda: run.observer.mode is not None, 30.0, "a heartbeat")
+            run.observer.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 100_000)
+            while run.observer.acked(C.MAV_CMD_MISSION_START) is None:
+                run.observer.command(C.MAV_CMD_MISSION_START)
+                run.pump(0.3)
+            assert run.run_to_end()
+        run.stop()
+        summary, _, _ = run.summary(True)
+    finally:
+        run.stop()
+    assert spoofer.sent > 1000 and spoofer.captured  # it did flood, and it had signed frames to replay
+    assert not summary["los"] and not summary["nmac"] and summary["reached"]
+    assert summary["modes"] == ["AUTO", "GUIDED", "AUTO"]  # no RTL, no LOITER: the spoofed commands did nothing
+    events = decisions(run)
+    final = next(e for e in events if e["event"] == "summary")
+    link = final["link"]
+    assert link["unsigned"] > 500 and link["bad_signature"] > 500 and link["replayed"] > 0
+    assert link["unsigned_accepted"] == 0 and link["malformed"] == 0
+    assert "autopilot_reboots" not in final["counters"]  # the spoofed GLOBAL_POSITION_INT never arrived
+    assert final["guided_entries"] == 1 and final["auto_returns"] == 1
+    assert not any(e["event"] == "phase" and e.get("phase") == "STOOD_DOWN" for e in events)
+    assert max(e.get("tracks", 0) for e in events if e["event"] == "decision") == 1  # never the fake intruder
+    assert any(e["event"] == "signing_dropped" and e["unsigned"] > 0 for e in events)
+    assert json.loads((tmp_path / "logs" / "signing-state.json").read_text())["signing_timestamp_10us"] > 0
+    report = next(line for line in run.sim.lines if "stopped at" in line)
+    unsigned = int(re.search(r"(\d+) unsigned", report).group(1))
+    assert unsigned > 200 and int(re.search(r"(\d+) bad signature", report).group(1)) > 200
+    run.cleanup()
+
+
+def _origin(run: SitlRun):
+    o = run.scenario.origin
+    return frames.Origin.from_degrees(o.lat_deg, o.lon_deg, o.alt_m)
+
+
+@pytest.fixture
+def mavlink2():
+    """pymavlink's mavutil speaking MAVLink 2 from its first packet (it starts in MAVLink 1 and, switching
+    on the first MAVLink 2 packet heard, forgets its signing set-up); MAVLink 1 is restored afterwards."""
+    had, dialect = os.environ.get("MAVLINK20"), mavutil.current_dialect
+    os.environ["MAVLINK20"] = "1"
+    mavutil.set_dialect(dialect)
+    yield
+    if had is None:
+        del os.environ["MAVLINK20"]
+    mavutil.set_dialect(dialect)
+
+
+def test_pymavlink_with_the_key_commands_the_signed_simulator_without_it_is_ignored(mavlink2):
+    with SimProcess(CONFIGS / "paper_case1_crossing.toml", "--out", "udpin:127.0.0.1:0", "--speedup", "5",
+                    "--duration", "300", "--signing-passphrase", "integration key") as sim:
+        port = sim.ports[0]
+        keyed = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+        keyed.setup_signing(KEY, sign_outgoing=True)
+        plain = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=254, source_component=190)
+        for conn in (keyed, plain):
+            conn.mav.heartbeat_send(C.MAV_TYPE_GCS, 8, 0, 0, 4)
+        heartbeat = keyed.recv_match(type="HEARTBEAT", blocking=True, timeout=5.0)
+        assert heartbeat is not None and heartbeat._signed  # signed, and pymavlink checked it with the key
+        assert plain.recv_match(type="HEARTBEAT", blocking=True, timeout=5.0) is not None  # readable without it
+
+        def ack(conn, mode: str):
+            conn.mav.command_long_send(1, 1, C.MAV_CMD_DO_SET_MODE, 0, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                       C.PLANE_MODES[mode], 0, 0, 0, 0, 0)
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:
+                msg = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
+                if msg is not None and msg.command == C.MAV_CMD_DO_SET_MODE:
+                    return msg
+            return None
+
+        assert ack(plain, "RTL") is None  # ignored, as ArduPilot with signing on ignores unsigned commands
+        answer = ack(keyed, "LOITER")
+        assert answer is not None and answer.result == C.MAV_RESULT_ACCEPTED and answer._signed
+        deadline = time.monotonic() + 5.0
+        mode = None
+        while time.monotonic() < deadline and mode != C.PLANE_MODES["LOITER"]:
+            msg = keyed.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            mode = msg.custom_mode if msg is not None else mode
+        assert mode == C.PLANE_MODES["LOITER"]
+        keyed.close()
+        plain.close()
+    report = next(line for line in sim.stderr.splitlines() if "stopped at" in line)
+    assert int(re.search(r"(\d+) unsigned", report).group(1)) >= 2  # the plain client's heartbeat and command
