@@ -278,7 +278,8 @@ class Link:
                 if codec is None:
                     if len(self._codecs) > 64:
                         self._forget_codecs()
-                    codec = self._codecs[addr] = MavlinkCodec(self.encoder.system_id, self.encoder.component_id, self.signing)
+                    codec = self._codecs[addr] = MavlinkCodec(self.encoder.system_id, self.encoder.component_id,
+                                                              self.signing)
                 records = codec.feed(data, datagram=True)
                 if self.tlog is not None:
                     self.tlog.write_received(data, wall)
@@ -315,7 +316,8 @@ class Link:
                     self._drop_stream()
                 break
             chunks.append(data)
-        codec = self._codecs.setdefault("stream", MavlinkCodec(self.encoder.system_id, self.encoder.component_id, self.signing))
+        codec = self._codecs.setdefault("stream", MavlinkCodec(self.encoder.system_id, self.encoder.component_id,
+                                                               self.signing))
         for data in chunks:
             if self.tlog is not None:
                 self.tlog.write_received(data, wall, stream=True)

@@ -24,9 +24,8 @@ import json
 import signal
 import sys
 import time
-from pathlib import Path
-
 from dataclasses import replace
+from pathlib import Path
 
 from companion.daemon.config import DaemonConfig, SigningConfig, load_config, read_key_file
 from companion.daemon.link import ConnectionStringError, Link, open_link
@@ -178,8 +177,8 @@ class Daemon:
         summary["turn_errors"] = self.turn_errors
         if self.signing is not None:
             self._save_signing()
-            summary["signing"] = {"timestamp_10us": self.signing.signing.timestamp, "state_file": str(self.signing.path),
-                                  "state_write_errors": self.signing.write_errors}
+            summary["signing"] = {"timestamp_10us": self.signing.signing.timestamp,
+                                  "state_file": str(self.signing.path), "state_write_errors": self.signing.write_errors}
         if self.latency_s:
             lat = sorted(self.latency_s)
             summary["turn_ms"] = {"n": len(lat), "p50": round(1e3 * lat[len(lat) // 2], 3),

@@ -446,6 +446,7 @@ def add_sitl_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="the simulator's sensor-noise seed")
     signing = p.add_mutually_exclusive_group()
     signing.add_argument("--signing-key-file", metavar="PATH",
-                         help="sign the simulator's and the daemon's link with this key (32 raw bytes or 64 hex digits)")
+                         help="sign the simulator's and the daemon's link with this key "
+                              "(32 raw bytes or 64 hex digits)")
     signing.add_argument("--signing-passphrase", metavar="TEXT", help="... with SHA-256 of TEXT as the key")
     p.set_defaults(func=cmd_sitl)

@@ -212,8 +212,9 @@ class MavlinkCodec:
         if spec is None:
             raise TypeError(f"no MAVLink message for {type(record).__name__}")
         msg = spec.msg_cls(**spec.encode_kwargs(record))
-        mav = self._mav if self._signer is None else self._signer
+        mav = self._mav
         if self._signer is not None:
+            mav = self._signer
             mav.signing.timestamp = self.signing.next_timestamp()
         data = msg.pack(mav)
         mav.seq = (mav.seq + 1) % 256
