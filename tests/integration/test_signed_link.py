@@ -189,3 +189,47 @@ def test_pymavlink_with_the_key_commands_the_signed_simulator_without_it_is_igno
         plain.close()
     report = next(line for line in sim.stderr.splitlines() if "stopped at" in line)
     assert int(re.search(r"(\d+) unsigned", report).group(1)) >= 2  # the plain client's heartbeat and command
+
+
+def run_daemon(config: Path, log_dir: Path, frames_to_send: list[bytes], duration_s: float = 1.5) -> dict:
+    """`companion run`'s Daemon in this process on udpin:127.0.0.1:0, sent ``frames_to_send`` (0.05 s
+    apart) by a thread; the summary of its decision log."""
+    from companion.daemon.config import load_config
+    from companion.daemon.run import Daemon
+
+    daemon = Daemon(load_config(config), "udpin:127.0.0.1:0", log_dir, quiet=True)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def send():
+        for frame in frames_to_send:
+            sock.sendto(frame, ("127.0.0.1", daemon.link.local_port))
+            time.sleep(0.05)
+
+    sender = threading.Thread(target=send, daemon=True)
+    sender.start()
+    try:
+        daemon.run(duration_s)
+    finally:
+        sender.join(5.0)
+        sock.close()
+    events = [json.loads(line) for p in log_dir.glob("*.jsonl") for line in p.read_text().splitlines()]
+    return next(e for e in events if e["event"] == "summary")
+
+
+def test_daemon_restart_refuses_frames_captured_before_it(tmp_path):
+    state = tmp_path / "state" / "signing.json"
+    config = tmp_path / "vehicle.toml"
+    config.write_text(f'[vehicle]\nspeed_m_s = 20.0\n[logs]\ntlog = false\n'
+                      f'[signing]\npassphrase = "integration key"\nstate_file = "{state}"\n')
+    autopilot = MavlinkCodec(1, 1, Signing(KEY))
+    beat = Heartbeat(C.MAV_TYPE_FIXED_WING, 3, C.MAV_MODE_FLAG_SAFETY_ARMED, C.PLANE_MODES["AUTO"], 4, 3)
+    captured = [autopilot.encode(beat) for _ in range(10)]
+    first = run_daemon(config, tmp_path / "run1", captured + [MavlinkCodec(1, 1).encode(beat)])
+    assert first["link"]["received"] == 10 and first["link"]["unsigned"] == 1 and first["link"]["replayed"] == 0
+    stored = json.loads(state.read_text())["signing_timestamp_10us"]
+    assert stored == first["signing"]["timestamp_10us"] and stored >= int.from_bytes(captured[-1][-12:-6], "little")
+    # restarted: the frames captured in the first run are refused, the autopilot's new ones taken
+    fresh = [autopilot.encode(beat) for _ in range(5)]
+    second = run_daemon(config, tmp_path / "run2", captured + fresh)
+    assert second["link"]["replayed"] == 10 and second["link"]["received"] == 5
+    assert json.loads(state.read_text())["signing_timestamp_10us"] > stored
