@@ -154,7 +154,7 @@ def mavlink2():
 
 
 def test_pymavlink_with_the_key_commands_the_signed_simulator_without_it_is_ignored(mavlink2):
-    with SimProcess(CONFIGS / "paper_case1_crossing.toml", "--out", "udpin:127.0.0.1:0", "--speedup", "5",
+    with SimProcess(CONFIGS / "paper_case1_crossing.toml", "--out", "udpin:127.0.0.1:0", "--speedup", "1",
                     "--duration", "300", "--signing-passphrase", "integration key") as sim:
         port = sim.ports[0]
         keyed = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
@@ -167,6 +167,8 @@ def test_pymavlink_with_the_key_commands_the_signed_simulator_without_it_is_igno
         assert plain.recv_match(type="HEARTBEAT", blocking=True, timeout=5.0) is not None  # readable without it
 
         def ack(conn, mode: str):
+            while conn.recv_msg() is not None:  # what queued up meanwhile: the ack is looked for behind it
+                pass
             conn.mav.command_long_send(1, 1, C.MAV_CMD_DO_SET_MODE, 0, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                        C.PLANE_MODES[mode], 0, 0, 0, 0, 0)
             deadline = time.monotonic() + 2.0
