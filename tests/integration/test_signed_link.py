@@ -100,21 +100,15 @@ def test_signed_sitl_avoids_and_ignores_an_unsigned_flood(tmp_path):
     run = SitlRun(CONFIGS / "paper_case1_crossing.toml", 20.0, "cone", tmp_path / "logs", tmp_path / "trace",
                   signing_key=KEY)
     try:
-        run.start_sim()
-        run.start_daemon()
-        daemon_port = int(re.search(r"local port (\d+)", run.daemon.wait_line("local port", 15.0)).group(1))
+        run.start()  # the mission started: the flood runs through the whole flight, the conflict included
+        daemon_port = int(re.search(r"local port (\d+)", run.daemon.wait_line("local port", 1.0)).group(1))
         with Spoofer([daemon_port, run.daemon_port], run.observer.remote[1], _origin(run)) as spoofer:
-            run.daemon.wait_line("[mission]", 30.0)
-            run.wait(lambda: run.observer.mode is not None, 30.0, "a heartbeat")
-            run.observer.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 100_000)
-            while run.observer.acked(C.MAV_CMD_MISSION_START) is None:
-                run.observer.command(C.MAV_CMD_MISSION_START)
-                run.pump(0.3)
             assert run.run_to_end()
         run.stop()
         summary, _, _ = run.summary(True)
     finally:
         run.stop()
+        run.cleanup()
     assert spoofer.sent > 1000 and spoofer.captured  # it did flood, and it had signed frames to replay
     assert not summary["los"] and not summary["nmac"] and summary["reached"]
     assert summary["modes"] == ["AUTO", "GUIDED", "AUTO"]  # no RTL, no LOITER: the spoofed commands did nothing
@@ -132,7 +126,6 @@ def test_signed_sitl_avoids_and_ignores_an_unsigned_flood(tmp_path):
     report = next(line for line in run.sim.lines if "stopped at" in line)
     unsigned = int(re.search(r"(\d+) unsigned", report).group(1))
     assert unsigned > 200 and int(re.search(r"(\d+) bad signature", report).group(1)) > 200
-    run.cleanup()
 
 
 def _origin(run: SitlRun):
