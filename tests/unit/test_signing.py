@@ -289,3 +289,14 @@ def test_sim_bridge_bad_signing_flags_exit_2(tmp_path, capsys):
                                *flags])
         err = capsys.readouterr().err
         assert status == 2 and words in err and err.count("\n") == 1 and "kkkk" not in err
+
+
+def test_companion_sitl_bad_signing_flags_exit_2_before_starting_anything(tmp_path, capsys):
+    scenario = str(CONFIGS / "paper_case1_crossing.toml")
+    (tmp_path / "short.key").write_bytes(b"k" * 31)
+    for flags, words in ((["--signing-passphrase", ""], "--signing-passphrase: must not be empty, got <hidden>"),
+                         (["--signing-key-file", str(tmp_path / "short.key")], "holds 31 bytes")):
+        assert cli.main(["sitl", scenario, "--log-dir", str(tmp_path / "logs"), *flags]) == 2
+        err = capsys.readouterr().err
+        assert words in err and err.count("\n") == 1 and "kkkk" not in err
+    assert not (tmp_path / "logs").exists()
