@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from sim_bridge.links import Link, TcpClientLink, TcpServerLink, UdpLink, open_link
+from companion.protocol.signing import REFUSED
 from companion.traces import trace_header
 from sim_bridge.vehicle import Outbound, SimVehicle
 
@@ -150,7 +151,7 @@ class Shell:
         signing = ""
         if any(link.signing is not None for link in self.links):
             signing = "".join(f", {sum(getattr(p.codec.stats, name) for p in peers)} {name.replace('_', ' ')}"
-                              for name in ("unsigned", "bad_signature", "replayed"))
+                              for name in REFUSED)
         print(f"sim-bridge: stopped at t = {self.vehicle.t_s:.1f} s; received {received} messages, "
               f"dropped {malformed} malformed, {unknown} unknown{signing}, {self.handler_errors} failed",
               file=self.log)

@@ -31,6 +31,7 @@ from companion.daemon.config import DaemonConfig, SigningConfig, load_config, re
 from companion.daemon.link import ConnectionStringError, Link, open_link
 from companion.daemon.session import Session
 from companion.daemon.signing import SigningState
+from companion.protocol.signing import REFUSED
 from companion.scenario import RESOLVER_MODES
 
 TICK_S = 0.02
@@ -38,7 +39,6 @@ TICK_S = 0.02
 LOUD_EVENTS = {"autopilot_found", "autopilot_silent", "autopilot_back", "autopilot_rebooted", "mission", "phase",
                "ardupilot_avoidance", "vehicle_type_mismatch", "mission_download_failed", "fallback_reposition",
                "mode_refused", "signing_dropped"}
-SIGNING_DROPS = ("unsigned", "bad_signature", "replayed")
 
 
 class DecisionLog:
@@ -72,7 +72,7 @@ class Daemon:
         self.signing = SigningState(config.signing, log_dir, config.source) if config.signing is not None else None
         self.link: Link = open_link(connect, config.session.system_id, config.session.component_id, self.tlog_path,
                                     self.signing.signing if self.signing is not None else None)
-        self._signing_drops = dict.fromkeys(SIGNING_DROPS, 0)
+        self._signing_drops = dict.fromkeys(REFUSED, 0)
         self.session = Session(config.session, config.guidance, config.make_resolver(), config.origin)
         self.log = DecisionLog(self.decisions_path)
         self.stop = False
@@ -145,7 +145,7 @@ class Daemon:
         if not self.signing.save() and self.signing.write_errors == 1:
             self.say(f"cannot write the signing state file {self.signing.path} (continuing; counted)")
         stats = self.link.decode_stats
-        drops = {name: stats[name] for name in SIGNING_DROPS}
+        drops = {name: stats[name] for name in REFUSED}
         if drops != self._signing_drops:
             self._signing_drops = drops
             self.session.events.append({"event": "signing_dropped", **drops})

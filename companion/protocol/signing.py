@@ -40,8 +40,8 @@ UNSIGNED = "unsigned"
 UNSIGNED_ACCEPTED = "unsigned_accepted"
 BAD_SIGNATURE = "bad_signature"
 REPLAYED = "replayed"
-#: Verdicts that drop the frame.
-REFUSED = frozenset({UNSIGNED, BAD_SIGNATURE, REPLAYED})
+#: Verdicts that drop the frame (also the names of their counters in the codec's stats).
+REFUSED = (UNSIGNED, BAD_SIGNATURE, REPLAYED)
 
 
 def timestamp_from_unix(unix_s: float) -> int:
