@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from sim_bridge.links import Link, TcpClientLink, TcpServerLink, UdpLink, open_link
+from companion.protocol.signing import REFUSED
 from companion.traces import trace_header
 from sim_bridge.vehicle import Outbound, SimVehicle
 
@@ -147,8 +148,13 @@ class Shell:
         malformed = sum(p.codec.stats.malformed for p in peers)
         unknown = sum(p.codec.stats.unknown for p in peers)
         received = sum(p.codec.stats.received for p in peers)
+        signing = ""
+        if any(link.signing is not None for link in self.links):
+            signing = "".join(f", {sum(getattr(p.codec.stats, name) for p in peers)} {name.replace('_', ' ')}"
+                              for name in REFUSED)
         print(f"sim-bridge: stopped at t = {self.vehicle.t_s:.1f} s; received {received} messages, "
-              f"dropped {malformed} malformed, {unknown} unknown, {self.handler_errors} failed", file=self.log)
+              f"dropped {malformed} malformed, {unknown} unknown{signing}, {self.handler_errors} failed",
+              file=self.log)
 
 
 def local_address(link: Link) -> str:

@@ -12,6 +12,12 @@ and never raises; everything it drops is counted in ``stats`` under its reason
 :meth:`MavlinkCodec.encode` packs a record with this codec's own
 system/component id and sequence number. Both directions go through
 :data:`companion.protocol.fields.FIELD_TABLE`.
+
+Given a :class:`~companion.protocol.signing.Signing` (shared by every codec of one
+link), the codec signs what it encodes and checks every frame it decodes: unsigned
+frames (but for the ids the signing state allows), bad signatures and replayed or old
+timestamps are dropped and counted in ``stats.unsigned``, ``stats.bad_signature`` and
+``stats.replayed``; allowed unsigned frames are counted in ``stats.unsigned_accepted``.
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.protocol.fields import field_map
 from companion.protocol.records import RECORD_TYPES, record_fields
+from companion.protocol.signing import REFUSED, Signing
 
 _INT_RANGES = {
     "int8_t": (-2**7, 2**7 - 1), "uint8_t": (0, 2**8 - 1),
@@ -44,8 +51,8 @@ class Inbound:
 
 
 #: Why a frame is dropped: one counter each in :class:`CodecStats`.
-FRAME_DROP_REASONS = ("bad_crc", "truncated", "bad_length", "unknown_id", "bad_flags", "bad_signature", "bad_record",
-                      "bad_frame", "parser_error")
+FRAME_DROP_REASONS = ("bad_crc", "truncated", "bad_length", "unknown_id", "bad_flags", "bad_signature", "unsigned",
+                      "replayed", "bad_record", "bad_frame", "parser_error")
 #: pymavlink's BAD_DATA reasons (the start of its MAVError text) -> ours; the rest are ``bad_frame``.
 _BAD_DATA_REASONS = (("invalid MAVLink CRC", "bad_crc"), ("invalid incompat_flags", "bad_flags"),
                      ("Invalid signature", "bad_signature"), ("invalid MAVLink message length", "bad_length"),
@@ -70,7 +77,9 @@ class CodecStats:
     ``unknown_id``     no such message id in the dialect: its CRC_EXTRA is unknown, so the
                        CRC cannot be checked (a flipped id byte lands here, not in bad_crc)
     ``bad_flags``      MAVLink 2 incompat_flags other than "signed"
-    ``bad_signature``  a signed frame whose signature is refused
+    ``bad_signature``  a signed frame whose signature is refused (signed with another key, or altered)
+    ``unsigned``       on a signed link: no signature (and not an id the link takes unsigned)
+    ``replayed``       on a signed link: a timestamp not newer than its stream's, or than the persisted one
     ``bad_record``     the payload unpacks but does not make a record
     ``bad_frame``      any other reason pymavlink gives
     ``parser_error``   pymavlink raised: whatever it held is dropped with a fresh parser
@@ -93,9 +102,12 @@ class CodecStats:
     unknown_id: int = 0
     bad_flags: int = 0
     bad_signature: int = 0
+    unsigned: int = 0
+    replayed: int = 0
     bad_record: int = 0
     bad_frame: int = 0
     parser_error: int = 0
+    unsigned_accepted: int = 0  # on a signed link, unsigned but of an id the link takes unsigned: not a drop
 
     @property
     def dropped_frames(self) -> int:
@@ -186,13 +198,24 @@ class MavlinkCodec:
     ----------
     system_id, component_id:
         Written into every packet :meth:`encode` produces.
+    signing:
+        The link's signing state, or None for an unsigned link.
     """
 
-    def __init__(self, system_id: int = 255, component_id: int = 190):
+    def __init__(self, system_id: int = 255, component_id: int = 190, signing: Signing | None = None):
         self.system_id, self.component_id = system_id, component_id
         self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._mav.robust_parsing = True
         self.stats = CodecStats()
+        self.signing = signing
+        # Signed packets get a packer of their own: with the key set on the parser, pymavlink would
+        # check incoming signatures itself, without saying why it refused one.
+        self._signer = None
+        if signing is not None:
+            self._signer = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+            self._signer.signing.secret_key = signing.key
+            self._signer.signing.link_id = signing.link_id
+            self._signer.signing.sign_outgoing = True
 
     def feed(self, data: bytes, datagram: bool = False) -> list[Inbound]:
         """All complete messages in ``data`` (plus what earlier calls left over).
@@ -255,6 +278,13 @@ class MavlinkCodec:
         if not 0 < msg.get_header().mlen <= msg.unpacker.size:
             self._drop("bad_length", nbytes)
             return
+        if self.signing is not None:
+            verdict = self.signing.check(msg.get_msgbuf())
+            if verdict in REFUSED:
+                self._drop(verdict, nbytes)
+                return
+            if verdict is not None:
+                setattr(self.stats, verdict, getattr(self.stats, verdict) + 1)
         spec = _SPECS.get(name)
         if spec is None:
             self.stats.unknown += 1
@@ -276,6 +306,10 @@ class MavlinkCodec:
         if spec is None:
             raise TypeError(f"no MAVLink message for {type(record).__name__}")
         msg = spec.msg_cls(**spec.encode_kwargs(record))
-        data = msg.pack(self._mav)
-        self._mav.seq = (self._mav.seq + 1) % 256
+        mav = self._mav
+        if self._signer is not None:
+            mav = self._signer
+            mav.signing.timestamp = self.signing.next_timestamp()
+        data = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
         return data
