@@ -55,9 +55,11 @@ SESSION_DROPS = ("handler_errors", "bad_own_position")
 
 def status_summary(counters: dict) -> str:
     """A ``counters`` record in a STATUSTEXT's 50 characters: messages received (valid MAVLink), input dropped
-    (codec: frames and garbage runs; traffic: reports; session: bad own positions and handler errors), tracks."""
+    (codec: frames and garbage runs, signature refusals; traffic: reports; session: bad own positions and handler
+    errors), tracks."""
     codec, traffic = counters["codec"], counters["traffic"] or {}
-    dropped = codec["malformed"] + sum((traffic.get("dropped") or {}).values()) + \
+    dropped = codec["malformed"] + sum(codec.get(name, 0) for name in REFUSED) + \
+        sum((traffic.get("dropped") or {}).values()) + \
         sum(counters["session"].get(name, 0) for name in SESSION_DROPS)
     return f"DAA: rx {codec['received'] + codec['unknown']} drop {dropped} trk {traffic.get('tracks', 0)}"[:50]
 

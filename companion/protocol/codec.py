@@ -114,9 +114,15 @@ class CodecStats:
         return sum(getattr(self, reason) for reason in FRAME_DROP_REASONS)
 
     @property
+    def refused(self) -> int:
+        """Frames dropped for their signature (well formed, but not trusted)."""
+        return sum(getattr(self, reason) for reason in REFUSED)
+
+    @property
     def malformed(self) -> int:
-        """Dropped frames plus runs of garbage: every piece of input that made no message."""
-        return self.dropped_frames + self.garbage_runs
+        """Dropped frames but those refused for their signature, plus runs of garbage: input that was not
+        well-formed MAVLink of this dialect."""
+        return self.dropped_frames - self.refused + self.garbage_runs
 
     def as_dict(self) -> dict:
         """The counters by name (``malformed`` included), e.g. for a log record."""
