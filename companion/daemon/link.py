@@ -16,7 +16,12 @@ A :class:`Link` hands out decoded :class:`~companion.protocol.Inbound` records
 (:meth:`Link.receive`) and sends records (:meth:`Link.send`); it never raises on what
 it receives. We know whom we are sending to: on UDP every sender's address is
 remembered by its MAVLink system id, and records go to the autopilot's address (set
-with :meth:`Link.set_target`), not to whoever spoke last. Every UDP datagram is
+with :meth:`Link.set_target`), not to whoever spoke last. Once the autopilot has an
+address, messages claiming its system id from any other address are dropped and counted
+(``other_address``) until that address has been silent for ``ADDRESS_HOLD_S``: on an
+unsigned UDP link a stranger can otherwise both speak for the autopilot and, by doing so,
+redirect our commands to itself; an autopilot that restarts on a new port is followed
+after the hold. Every UDP datagram is
 decoded on its own (a packet cut short at its end is malformed, never joined to the
 next datagram), with one parser per peer. On a signed link every parser shares the
 link's :class:`~companion.protocol.signing.Signing`, so timestamps are one per stream
@@ -31,6 +36,7 @@ not MAVLink are not logged (they are counted by the codec).
 from __future__ import annotations
 
 import errno
+import math
 import os
 import select
 import socket
@@ -46,6 +52,8 @@ from companion.protocol.signing import Signing
 DEFAULT_BAUD = 57600
 MAX_DATAGRAMS_PER_READ = 512
 UDP_RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024
+#: How long the autopilot's UDP address must be silent before another address may speak for it (s, wall).
+ADDRESS_HOLD_S = 3.0
 
 
 class ConnectionStringError(ValueError):
@@ -161,6 +169,8 @@ class Link:
         self._codecs: dict = {}
         self._past_stats = CodecStats().as_dict()
         self._addr_by_system: dict[int, tuple] = {}
+        self._heard_wall_by_system: dict[int, float] = {}  # when each system's address last spoke
+        self.other_address = 0
         self.target_system: int | None = None
         self.remote: tuple | None = None
         self.sent = 0
@@ -283,8 +293,12 @@ class Link:
                 if self.tlog is not None:
                     self.tlog.write_received(data, wall)
                 for inbound in records:
+                    if inbound.system_id == self.target_system and not self._from_target(addr, wall):
+                        self.other_address += 1
+                        continue
                     self._addr_by_system[inbound.system_id] = addr
-                out += records
+                    self._heard_wall_by_system[inbound.system_id] = wall
+                    out.append(inbound)
             return out
         if ep.scheme == "tcpin" and self.sock is None:
             try:
@@ -323,6 +337,12 @@ class Link:
             out += codec.feed(data)
         return out
 
+    def _from_target(self, addr, wall: float) -> bool:
+        """Whether a message claiming the autopilot's system id may be believed to come from it."""
+        known = self._addr_by_system.get(self.target_system)
+        heard = self._heard_wall_by_system.get(self.target_system, -math.inf)
+        return known is None or addr == known or wall - heard >= ADDRESS_HOLD_S
+
     def _drop_stream(self) -> None:
         if self.sock is not None:
             self.sock.close()
@@ -337,7 +357,7 @@ class Link:
     @property
     def decode_stats(self) -> dict:
         """Every codec counter (:class:`~companion.protocol.CodecStats`), summed over peers past and present."""
-        totals = dict(self._past_stats)
+        totals = dict(self._past_stats, other_address=self.other_address)
         for codec in self._codecs.values():
             _add_stats(totals, codec.stats)
         return totals

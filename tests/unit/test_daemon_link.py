@@ -74,3 +74,46 @@ def test_serial_link_over_a_pseudo_terminal():
         link.close()
         os.close(master)
         os.close(slave)
+
+
+def test_udp_link_keeps_to_the_autopilots_address_until_it_falls_silent():
+    import socket
+    import time
+
+    from companion.daemon.link import ADDRESS_HOLD_S, open_link
+
+    link = open_link("udpin:127.0.0.1:0")
+    autopilot, stranger = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    for s in (autopilot, stranger):
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(1.0)
+    heartbeat = MavlinkCodec(1, 1).encode(Heartbeat(2, 3, 0, 3, 4))
+    here = ("127.0.0.1", link.local_port)
+
+    def receive(wall_s):
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            link.wait(0.05)
+            got = link.receive(wall_s)
+            if got or link.other_address:
+                return got
+        return []
+
+    try:
+        autopilot.sendto(heartbeat, here)
+        assert len(receive(100.0)) == 1
+        link.set_target(1)
+        stranger.sendto(heartbeat, here)  # claims to be system 1 from elsewhere
+        assert receive(101.0) == [] and link.decode_stats["other_address"] == 1
+        link.send([StatusText(6, "to the autopilot")])
+        assert autopilot.recvfrom(1024)[0] and link.other_address == 1
+        stranger.settimeout(0.2)
+        with pytest.raises(socket.timeout):
+            stranger.recvfrom(1024)  # our commands did not follow the stranger
+        # the autopilot restarted on a new port: followed once its old address has been silent for the hold
+        stranger.sendto(heartbeat, here)
+        assert len(receive(101.0 + ADDRESS_HOLD_S + 0.1)) == 1
+    finally:
+        link.close()
+        autopilot.close()
+        stranger.close()
