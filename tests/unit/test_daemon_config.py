@@ -40,6 +40,14 @@ def test_scenario_can_stand_in_for_a_vehicle_config():
     ({"vehicle": {"speed_m_s": 20.0}, "zone": {"r1_m": 50.0, "r2_m": 60.0}}, "zone.r2_m", "must not exceed r1_m"),
     ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"ardupilot_avoidance": "maybe"}}, "guidance.ardupilot_avoidance",
      "must be one of"),
+    ({"vehicle": {"speed_kt": 40.0}}, "vehicle.speed_kt", "unknown key (known: type, speed_m_s"),  # a wrong unit
+    ({"vehicle": {"speed_m_s": "20 m/s"}}, "vehicle.speed_m_s", "must be a finite number, got '20 m/s'"),
+    ({"vehicle": {"speed_m_s": float("nan")}}, "vehicle.speed_m_s", "must be a finite number, got nan"),
+    ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"clear_hold_s": True}}, "guidance.clear_hold_s",
+     "must be a finite number, got True"),
+    ({"vehicle": {"speed_m_s": 20.0}, "traffic": {"max_tracks": 0}}, "traffic.max_tracks", "integer >= 1"),
+    ({"vehicle": {"speed_m_s": 20.0}, "link": {"autopilot": "inav"}}, "link.autopilot", "must be one of"),
+    ({"vehicle": {"speed_m_s": 20.0}, "radio": {}}, "radio", "unknown key"),
 ])
 def test_bad_config_stops_with_one_line(data, key, words):
     with pytest.raises(ScenarioError, match=r"^v\.toml: ") as err:
@@ -53,3 +61,15 @@ def test_unreadable_file(tmp_path):
     bad.write_text("[vehicle\nspeed_m_s = 1")
     with pytest.raises(ScenarioError, match="<toml>"):
         load_config(bad)
+
+
+def test_companion_run_with_a_bad_config_exits_2_with_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "v.toml"
+    bad.write_text("[vehicle]\ntype = 'plane'\nspeed_m_s = -5\n")
+    done = subprocess.run([sys.executable, "-m", "companion.cli", "run", "--config", str(bad), "--connect",
+                           "udpin:127.0.0.1:0"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.strip().splitlines() == [f"companion: {bad}: vehicle.speed_m_s: must be > 0, got -5"]
