@@ -30,6 +30,7 @@ def px4_sitl(sitl):
 
 
 @pytest.mark.parametrize("scenario, resolver", [("paper_case1_crossing.toml", "paper"),
+                                                ("sitl_two_intruders.toml", "cone"),
                                                 ("sitl_copter_crossing.toml", "cone")])
 def test_px4_avoids_in_offboard_and_resumes_the_mission(px4_sitl, scenario, resolver):
     run = px4_sitl(scenario, resolver=resolver)
