@@ -21,7 +21,7 @@ from pathlib import Path
 from companion.core import frames
 from companion.core.resolvers import ResolverParams, make_resolver
 from companion.core.vehicle import CopterModel, PlaneModel
-from companion.daemon.guidance import GuidanceConfig
+from companion.daemon.guidance import ON_EXIT, GuidanceConfig
 from companion.daemon.session import SessionConfig
 from companion.scenario import (ORIGIN_FIELDS, RESOLVER_FIELDS, VEHICLES, ZONE_FIELDS, Field, ScenarioError,
                                 _read_section, icao_address, non_negative, one_of, positive, read_toml,
@@ -81,6 +81,7 @@ GUIDANCE_FIELDS = {
     "plane_command": Field("string", "change_heading", one_of(("change_heading", "reposition"))),
     "reposition_distance_m": Field("number", None, positive),
     "ardupilot_avoidance": Field("string", "warn", one_of(("warn", "refuse", "ignore"))),
+    "on_exit": Field("string", "hold", one_of(ON_EXIT)),
 }
 LOGS_FIELDS = {
     "dir": Field("string", "logs"),
@@ -121,7 +122,8 @@ def _guidance_config(vehicle: str, speed, turn_rate_deg_s, accel, climb, g: dict
                           command_period_s=g["command_period_s"], clear_hold_s=g["clear_hold_s"],
                           reentry_guard_s=g["reentry_guard_s"], reentry_confirm_s=g["reentry_confirm_s"],
                           mode_timeout_s=g["mode_timeout_s"], mode_retries=int(g["mode_retries"]),
-                          plane_command=g["plane_command"], reposition_distance_m=g["reposition_distance_m"])
+                          plane_command=g["plane_command"], reposition_distance_m=g["reposition_distance_m"],
+                          on_exit=g["on_exit"])
 
 
 def _defaults(spec: dict) -> dict:

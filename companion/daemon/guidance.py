@@ -41,6 +41,18 @@ Phases.
   ``mode_retries`` times. We send nothing but reports until the vehicle is in AUTO and the
   resolver has been clear for ``clear_hold_s``; then MONITOR again.
 
+Refusals. A mode change answered DENIED, TEMPORARILY_REJECTED or FAILED is sent again after
+:data:`RETRY_BACKOFF_S`, doubling each time (0.5, 1, 2 s); one neither answered nor seen in the
+heartbeat after ``mode_timeout_s`` is sent again too; the ``mode_retries``-th failure stands down.
+A plane's heading command (GUIDED_CHANGE_HEADING or DO_REPOSITION) refused in GUIDED pauses the
+commands for the same backoff, and ``mode_retries`` refusals in a row stand down. A heading
+command without an ack is not a refusal: the next one follows within ``command_period_s`` anyway.
+
+Silence and exit. While the autopilot is silent nothing is decided (the session does not call
+:meth:`Guidance.decide`); when it is back, :meth:`Guidance.stale` forgets the mission state and
+the resolver's memory, so an avoidance in progress is judged again from scratch on a fresh fix.
+:meth:`Guidance.hand_back` gives a vehicle we hold in GUIDED back as ``on_exit`` says.
+
 So one conflict costs exactly one entry into GUIDED and one return to AUTO. Each phase
 change is reported with a STATUSTEXT; a threat being acted on with COLLISION (247) at
 ``collision_period_s`` and once more with threat level NONE when it is over. Every
@@ -80,6 +92,11 @@ MAX_RESOLVER_TRACKS = 32
 NAV_WITH_POSITION = frozenset({C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_SPLINE_WAYPOINT, C.MAV_CMD_NAV_LOITER_UNLIM,
                                C.MAV_CMD_NAV_LOITER_TURNS, C.MAV_CMD_NAV_LOITER_TIME, C.MAV_CMD_NAV_LOITER_TO_ALT,
                                C.MAV_CMD_NAV_LAND})
+#: The first wait before a refused command is sent again; it doubles with each refusal.
+RETRY_BACKOFF_S = 0.5
+REFUSED = frozenset({C.MAV_RESULT_DENIED, C.MAV_RESULT_TEMPORARILY_REJECTED, C.MAV_RESULT_FAILED})
+HEADING_COMMANDS = frozenset({C.MAV_CMD_GUIDED_CHANGE_HEADING, C.MAV_CMD_DO_REPOSITION})
+ON_EXIT = ("hold", "mission", "none")
 
 
 class Phase(str, Enum):
@@ -107,6 +124,7 @@ class GuidanceConfig:
     plane_command: str = "change_heading"  # or "reposition"
     reposition_distance_m: float | None = None  # None: 30 s of flight, at least 400 m
     route_lookahead_m: float = 400.0
+    on_exit: str = "hold"  # one of ON_EXIT (see hand_back)
 
     @property
     def turn_radius_m(self) -> float:
@@ -195,8 +213,13 @@ class Guidance:
         self._threat: tuple | None = None
         self._threat_label = ""
         self._phase_since_s = 0.0
-        self._mode_sent_s: float | None = None
+        self._mode_sent_s: float | None = None  # a mode change is outstanding; sent again at _mode_retry_s
+        self._mode_retry_s = math.inf
+        self._mode_refused = False  # the outstanding mode change has been refused
         self._mode_tries = 0
+        self._command_refusals = 0
+        self._command_hold_s = -math.inf  # no heading command before this (after a refusal)
+        self._command_since_refusal = False
         self._guided_seen = False
         self._clear_since_s: float | None = None
         self._last_command_s = -math.inf
@@ -260,15 +283,41 @@ class Guidance:
 
     def on_ack(self, command: int, result: int, now_s: float) -> list:
         out: list = []
-        if command == C.MAV_CMD_GUIDED_CHANGE_HEADING and result in (C.MAV_RESULT_UNSUPPORTED, C.MAV_RESULT_DENIED):
+        if command == C.MAV_CMD_GUIDED_CHANGE_HEADING and result == C.MAV_RESULT_UNSUPPORTED:
             if self.plane_command != "reposition":
                 self.plane_command = "reposition"
                 self._event(now_s, "fallback_reposition", result=result)
                 out.append(self._text("DAA: no GUIDED_CHANGE_HEADING, using DO_REPOSITION", C.MAV_SEVERITY_WARNING))
                 self._last_command_s = -math.inf
+        elif command in HEADING_COMMANDS and self.phase == Phase.AVOID:
+            out += self._heading_ack(result, now_s)
         elif command == C.MAV_CMD_DO_SET_MODE and result != C.MAV_RESULT_ACCEPTED:
-            self._event(now_s, "mode_refused", result=result, phase=self.phase.value)
+            self._event(now_s, "mode_refused", result=result, phase=self.phase.value, attempt=self._mode_tries)
+            if result in REFUSED and self._mode_sent_s is not None and not self._mode_refused:
+                self._mode_refused = True  # a duplicate or late ack is not another refusal
+                wanted = self.modes["GUIDED"] if self.phase == Phase.AVOID else self.modes["AUTO"]
+                if self._mode_tries >= self.config.mode_retries:
+                    out += self._stand_down(now_s, f"{self._mode_name(wanted)} refused ({_result_name(result)})")
+                else:
+                    self._mode_retry_s = now_s + _backoff_s(self._mode_tries)
         return out
+
+    def _heading_ack(self, result: int, now_s: float) -> list:
+        if result == C.MAV_RESULT_ACCEPTED:
+            self._command_refusals = 0
+            return []
+        # Commands sent before GUIDED landed are refused by design (ArduPlane: FAILED outside GUIDED),
+        # and the acks of commands already in flight repeat the refusal just counted.
+        if result not in REFUSED or not self._command_since_refusal:
+            return []
+        self._command_since_refusal = False
+        self._command_refusals += 1
+        self._event(now_s, "command_refused", result=result, attempt=self._command_refusals)
+        if self._command_refusals >= self.config.mode_retries:
+            return self._stand_down(now_s, f"heading refused ({_result_name(result)})")
+        self._command_hold_s = now_s + _backoff_s(self._command_refusals)
+        self._last_command_s = -math.inf  # the first command after the pause goes at once
+        return []
 
     def link_lost(self, now_s: float) -> list:
         """The autopilot went silent: nothing is commanded until it is back (see :meth:`link_back`)."""
@@ -276,10 +325,49 @@ class Guidance:
         return []
 
     def stale(self) -> None:
-        """The link was silent: the mission state must be heard again before anything is started."""
+        """The link was silent: the mission state must be heard again before anything is started, and
+        an avoidance in progress is judged again from scratch (what the resolver remembered, the
+        clear-hold timer and the last command are from before the silence)."""
         self.current_seq = None
         self.mission_active = False
         self.leg = None
+        self.resolver_state = self.resolver.initial_state()
+        self._tight_state = self._tight_resolver.initial_state()
+        self._clear_since_s = None
+        self._avoiding_since_s = None
+        self._last_command_s = -math.inf
+        self._last_command_heading = None
+        if self._mode_sent_s is not None:
+            self._mode_retry_s = -math.inf  # the mode change may have been lost with the link: again at once
+
+    def hand_back(self, now_s: float) -> tuple[list, int | None]:
+        """The daemon is stopping: if we hold the vehicle (AVOID, REJOIN), give it back as ``on_exit``
+        says: "mission" (MISSION_SET_CURRENT to the leg flown, then AUTO), "hold" (LOITER: nothing
+        watches the conflict any more, and the mission may lead straight back into it) or "none".
+        Returns the records and the mode asked for (None: nothing to hand back)."""
+        policy = self.config.on_exit
+        if self.phase not in (Phase.AVOID, Phase.REJOIN):
+            self._event(now_s, "hand_back", phase=self.phase.value, on_exit=policy, mode=None)
+            return [], None
+        threat, mode, seq = self._threat, None, self._leg_seq()
+        if policy == "mission":
+            mode, text = self.modes["AUTO"], f"DAA: exiting, AUTO at item {seq}"
+        elif policy == "hold":
+            mode, text = self.modes["LOITER"], "DAA: exiting, LOITER"
+        else:
+            text = "DAA: exiting, vehicle left in GUIDED"
+        self._event(now_s, "hand_back", phase=self.phase.value, on_exit=policy,
+                    mode=None if mode is None else self._mode_name(mode))
+        # STOOD_DOWN: the mode change we ask for is not someone else's to react to
+        out = self._set_phase(Phase.STOOD_DOWN, now_s, text, C.MAV_SEVERITY_WARNING)
+        if policy == "mission":
+            out.append(MissionSetCurrent(self.target_system, self.target_component, seq))
+        if mode is not None:
+            out.append(self._set_mode(mode))
+        if threat is not None and self._last_snapshot is not None:
+            out += self._collision(now_s, self._last_snapshot, threat, force=True, over=True)
+        self._threat, self._mode_sent_s = None, None
+        return out, mode
 
     def reset(self, now_s: float, reason: str) -> None:
         """Forget the autopilot (it rebooted): back to MONITOR, mission unknown."""
@@ -351,7 +439,7 @@ class Guidance:
         elif self.phase == Phase.REJOIN:
             # AUTO is on its way: a conflict now is judged in MONITOR once it has landed (with the
             # re-entry guard), never by switching back mid-way, which would be a flap of its own.
-            if self._mode_sent_s is not None and now - self._mode_sent_s > cfg.mode_timeout_s:
+            if self._mode_sent_s is not None and now >= self._mode_retry_s:
                 out += self._retry_mode(now, auto)
         elif self.phase == Phase.STOOD_DOWN:
             # Whoever took over keeps that conflict: we watch again once the vehicle is in AUTO and
@@ -378,7 +466,8 @@ class Guidance:
         self._guided_seen = False
         self._clear_since_s = None
         self._mode_tries = 1
-        self._mode_sent_s = now
+        self._mode_sent_s, self._mode_retry_s, self._mode_refused = now, now + self.config.mode_timeout_s, False
+        self._command_refusals, self._command_hold_s, self._command_since_refusal = 0, -math.inf, False
         self._threat, self._threat_label = threat, self._label(threat, snapshot)
         out = self._set_phase(Phase.AVOID, now, f"DAA: avoiding {self._threat_label}, hdg "
                                                 f"{math.degrees(decision.heading_rad) % 360:.0f}")
@@ -390,7 +479,7 @@ class Guidance:
     def _avoid(self, now, decision, threat, triggers, snapshot) -> list:
         cfg = self.config
         out: list = []
-        if not self._guided_seen and self._mode_sent_s is not None and now - self._mode_sent_s > cfg.mode_timeout_s:
+        if not self._guided_seen and self._mode_sent_s is not None and now >= self._mode_retry_s:
             out += self._retry_mode(now, self.modes["GUIDED"])
             if self.phase != Phase.AVOID:
                 return out
@@ -419,7 +508,7 @@ class Guidance:
             self.current_seq = seq
         out.append(MissionSetCurrent(self.target_system, self.target_component, seq))
         out.append(self._set_mode(self.modes["AUTO"]))
-        self._mode_sent_s = now
+        self._mode_sent_s, self._mode_retry_s, self._mode_refused = now, now + self.config.mode_timeout_s, False
         self._mode_tries = 1
         self._leg_from_rejoin = True
         self.leg = None  # AUTO flies from here to the item: rebuild the leg from the fix
@@ -430,7 +519,7 @@ class Guidance:
         if self._mode_tries >= self.config.mode_retries:
             return self._stand_down(now, f"autopilot did not take {self._mode_name(mode)}")
         self._mode_tries += 1
-        self._mode_sent_s = now
+        self._mode_sent_s, self._mode_retry_s, self._mode_refused = now, now + self.config.mode_timeout_s, False
         self._event(now, "mode_retry", mode=self._mode_name(mode), attempt=self._mode_tries)
         return [self._set_mode(mode)]
 
@@ -450,12 +539,15 @@ class Guidance:
         since = now - self._last_command_s
         if since < cfg.min_command_interval_s and not force:  # forced: new threat information (its report rate)
             return []
+        if now < self._command_hold_s:  # the autopilot refused the last one: backing off
+            return []
         changed = (self._last_command_heading is None
                    or abs(_wrap(heading_rad - self._last_command_heading)) > math.radians(cfg.heading_deadband_deg))
         if not (force or changed or since >= cfg.command_period_s):
             return []
         self._last_command_s = now
         self._last_command_heading = heading_rad
+        self._command_since_refusal = self._command_since_refusal or self._guided_seen
         fix = self.last_fix
         target_alt = self._target_alt_m(fix)
         out: list = []
@@ -592,6 +684,17 @@ class Guidance:
 
     def _event(self, now, kind: str, **fields) -> None:
         self.events.append({"t_s": None if now is None else round(now, 3), "event": kind, **fields})
+
+
+def _backoff_s(attempt: int) -> float:
+    """The wait after the ``attempt``-th refusal: 0.5, 1, 2, ... s."""
+    return RETRY_BACKOFF_S * 2.0 ** (attempt - 1)
+
+
+def _result_name(result: int) -> str:
+    # short: the STATUSTEXT that carries it holds 50 characters
+    return {C.MAV_RESULT_DENIED: "denied", C.MAV_RESULT_TEMPORARILY_REJECTED: "rejected",
+            C.MAV_RESULT_FAILED: "failed"}.get(result, str(result))
 
 
 def _wrap(angle_rad: float) -> float:

@@ -8,8 +8,10 @@ the pure :class:`~companion.daemon.session.Session`, then lets it tick (heartbea
 retries, link health) and decide once (if anything new arrived), and sends what it
 returned. Draining before deciding is what keeps the latency low under a flood: one
 decision per batch, not one per message. Events go to the JSON-lines decision log, the
-important ones also to stdout. SIGINT and SIGTERM end the loop at the next turn; the
-logs are flushed and a summary printed. Nothing received can stop the loop.
+important ones also to stdout. SIGINT and SIGTERM end the loop at the next turn; a vehicle
+we hold in GUIDED is handed back as ``guidance.on_exit`` says (the mode change is repeated
+until the heartbeat shows it, for at most :data:`EXIT_CONFIRM_S`), an ``exit`` record and
+the summary end the decision log, and the status is 0. Nothing received can stop the loop.
 """
 
 from __future__ import annotations
@@ -24,9 +26,14 @@ from pathlib import Path
 from companion.daemon.config import DaemonConfig, load_config
 from companion.daemon.link import ConnectionStringError, Link, open_link
 from companion.daemon.session import Session
+from companion.protocol import constants as C
 from companion.scenario import RESOLVER_MODES
 
 TICK_S = 0.02
+#: On exit, how long (wall time) to wait for the heartbeat to show the mode handed back, and how
+#: often to ask again meanwhile.
+EXIT_CONFIRM_S = 2.0
+EXIT_RESEND_S = 0.5
 #: Events worth a line on stdout (the rest go to the decision log only).
 LOUD_EVENTS = {"autopilot_found", "autopilot_silent", "autopilot_back", "autopilot_rebooted", "mission", "phase",
                "ardupilot_avoidance", "vehicle_type_mismatch", "mission_download_failed", "fallback_reposition",
@@ -65,6 +72,7 @@ class Daemon:
         self.session = Session(config.session, config.guidance, config.make_resolver(), config.origin)
         self.log = DecisionLog(self.decisions_path)
         self.stop = False
+        self.stop_signal: str | None = None
         self.latency_s: list[float] = []
         self.max_turn_s = 0.0
         self.turn_errors = 0
@@ -125,8 +133,33 @@ class Daemon:
         if turn > self.max_turn_s:
             self.max_turn_s = turn
 
-    def _on_signal(self, *_):
+    def _on_signal(self, signum, _frame):
         self.stop = True
+        self.stop_signal = signal.Signals(signum).name
+
+    def _hand_back(self) -> dict:
+        """Give back a vehicle we hold; wait (briefly) for the heartbeat to show it."""
+        session, link = self.session, self.link
+        records, mode = session.hand_back(time.monotonic())
+        if records:
+            link.send(records, time.time())
+        confirmed = mode is None
+        if mode is not None:
+            set_mode = [r for r in records if getattr(r, "command", None) == C.MAV_CMD_DO_SET_MODE]
+            deadline = time.monotonic() + EXIT_CONFIRM_S
+            resend = time.monotonic() + EXIT_RESEND_S
+            while not confirmed and time.monotonic() < deadline:
+                link.wait(TICK_S)
+                wall = time.monotonic()
+                for inbound in link.receive(time.time()):
+                    session.handle(inbound, wall)  # what it answers is not sent: we are leaving
+                confirmed = session.guidance.mode == mode
+                if not confirmed and wall >= resend:
+                    resend = wall + EXIT_RESEND_S
+                    link.send(set_mode, time.time())
+        vehicle = self.config.guidance.vehicle
+        return {"event": "exit", "signal": self.stop_signal, "on_exit": self.config.guidance.on_exit,
+                "handed_back": C.mode_name(vehicle, mode) if mode is not None else None, "confirmed": confirmed}
 
     def _log_events(self, wall: float) -> None:
         events = self.session.drain_events()
@@ -146,6 +179,7 @@ class Daemon:
                 self.say(f"[{e['event']}] {detail}")
 
     def _finish(self) -> None:
+        exit_record = self._hand_back()
         summary = self.session.summary()
         summary["link"] = self.link.decode_stats | {"sent": self.link.sent, "send_errors": self.link.send_errors}
         summary["max_turn_ms"] = round(1e3 * self.max_turn_s, 3)
@@ -156,6 +190,10 @@ class Daemon:
                                   "p99": round(1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))], 3),
                                   "max": round(1e3 * lat[-1], 3)}
         self._log_events(time.monotonic())
+        self.log.write(exit_record | {"wall_s": round(time.time(), 3)})
+        if exit_record["handed_back"] is not None or exit_record["signal"]:
+            self.say(f"[exit] {exit_record['signal'] or 'stopping'}: on_exit {exit_record['on_exit']}, handed back "
+                     f"{exit_record['handed_back']} ({'confirmed' if exit_record['confirmed'] else 'not confirmed'})")
         self.log.write({"event": "summary", "wall_s": round(time.time(), 3), **summary})
         self.log.close()
         self.link.close()

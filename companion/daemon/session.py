@@ -416,7 +416,10 @@ class Session:
                 wall_s - self._last_heartbeat_wall > self.config.heartbeat_timeout_s:
             self.alive = False
             self.counters["link_lost"] += 1
-            self._event(wall_s, "autopilot_silent", after_s=round(wall_s - self._last_heartbeat_wall, 2))
+            # STATUSTEXT cannot reach a silent autopilot: stdout and the decision log say it
+            self._event(wall_s, "autopilot_silent", after_s=round(wall_s - self._last_heartbeat_wall, 2),
+                        phase=self.phase.value if self.phase else None,
+                        text="autopilot silent: no commands until its heartbeat, a fresh fix and mission state")
             if self.guidance is not None:
                 self.guidance.link_lost(self.autopilot_time_s(wall_s) or 0.0)
         if not self.alive:
@@ -470,6 +473,12 @@ class Session:
         snapshot = self.traffic.snapshot(now)
         self.counters["decisions"] += 1
         return self.guidance.decide(projected, snapshot, triggers)
+
+    def hand_back(self, wall_s: float) -> tuple[list, int | None]:
+        """The daemon is stopping: the records that give the vehicle back (see Guidance.hand_back)."""
+        if self.guidance is None or not self.alive:
+            return [], None
+        return self.guidance.hand_back(self.autopilot_time_s(wall_s) or 0.0)
 
     def drain_events(self) -> list[dict]:
         events, self.events = self.events, []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -212,3 +213,139 @@ def test_after_the_guard_a_new_conflict_is_acted_on_at_once():
     resolver.avoiding = True
     out = run(g, 20.0, 20.1)
     assert of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)
+
+
+def _set_mode_times(stamped):
+    return [round(t, 2) for t, r in stamped if isinstance(r, CommandLong) and r.command == C.MAV_CMD_DO_SET_MODE]
+
+
+@pytest.mark.parametrize("result", [C.MAV_RESULT_DENIED, C.MAV_RESULT_TEMPORARILY_REJECTED, C.MAV_RESULT_FAILED])
+def test_refused_guided_is_retried_after_0_5_then_1_s_then_stood_down_and_said(result):
+    g, resolver, modes = make()
+    resolver.avoiding = True
+    stamped = run(g, 0.0, 0.1, stamped=True)
+    assert g.on_ack(C.MAV_CMD_DO_SET_MODE, result, 0.05) == []
+    stamped += run(g, 0.1, 0.65, stamped=True)
+    assert g.on_ack(C.MAV_CMD_DO_SET_MODE, result, 0.65) == []
+    stamped += run(g, 0.7, 1.75, stamped=True)
+    assert _set_mode_times(stamped) == [0.0, 0.6, 1.7]  # 0.5 s after the first refusal, 1 s after the second
+    out = g.on_ack(C.MAV_CMD_DO_SET_MODE, result, 1.75)  # the third refusal: mode_retries used up
+    assert g.phase == Phase.STOOD_DOWN
+    assert any("GUIDED refused" in r.text and "standing down" in r.text for r in of(out, StatusText))
+    assert of(out, Collision)[-1].threat_level == 0
+    assert [r for r in run(g, 1.8, 5.0) if not isinstance(r, StatusText)] == []
+    kinds = [e["event"] for e in g.events]
+    assert kinds.count("mode_refused") == 3 and "mode_retry" in kinds
+
+
+def test_refused_auto_on_the_return_is_retried_with_backoff_then_stood_down():
+    g, resolver, modes = make()
+    resolver.avoiding = True
+    run(g, 0.0, 1.0)
+    g.on_heartbeat(modes["GUIDED"], True, 1.0)
+    resolver.avoiding = False
+    run(g, 1.0, 3.5)
+    assert g.phase == Phase.REJOIN
+    t0 = g._mode_sent_s
+    g.on_ack(C.MAV_CMD_DO_SET_MODE, C.MAV_RESULT_TEMPORARILY_REJECTED, t0)
+    stamped = run(g, 3.5, t0 + 0.45, stamped=True)
+    assert _set_mode_times(stamped) == []
+    stamped = run(g, t0 + 0.45, t0 + 0.6, stamped=True)
+    assert len(_set_mode_times(stamped)) == 1 and of([r for _, r in stamped], CommandLong)[0].param2 == modes["AUTO"]
+    g.on_ack(C.MAV_CMD_DO_SET_MODE, C.MAV_RESULT_TEMPORARILY_REJECTED, t0 + 0.6)
+    g.on_ack(C.MAV_CMD_DO_SET_MODE, C.MAV_RESULT_TEMPORARILY_REJECTED, t0 + 1.0)  # an old ack: not a new try
+    stamped = run(g, t0 + 0.6, t0 + 1.8, stamped=True)
+    assert len(_set_mode_times(stamped)) == 1  # 1 s after the second refusal
+    out = g.on_ack(C.MAV_CMD_DO_SET_MODE, C.MAV_RESULT_TEMPORARILY_REJECTED, t0 + 1.8)
+    assert g.phase == Phase.STOOD_DOWN and any("AUTO refused" in r.text for r in of(out, StatusText))
+
+
+def _heading_times(stamped):
+    return [round(t, 2) for t, r in stamped if isinstance(r, CommandInt)]
+
+
+@pytest.mark.parametrize("command", ["change_heading", "reposition"])
+def test_refused_heading_command_backs_off_0_5_then_1_s_then_stands_down(command):
+    g, resolver, modes = make()
+    g.plane_command = command
+    cmd = C.MAV_CMD_GUIDED_CHANGE_HEADING if command == "change_heading" else C.MAV_CMD_DO_REPOSITION
+    resolver.avoiding, resolver.heading_rad = True, math.radians(60.0)
+    run(g, 0.0, 0.2)
+    g.on_ack(cmd, C.MAV_RESULT_FAILED, 0.2)  # sent before GUIDED landed: refused by design, not counted
+    g.on_heartbeat(modes["GUIDED"], True, 0.2)
+    run(g, 0.2, 1.0)
+    assert g.on_ack(cmd, C.MAV_RESULT_ACCEPTED, 1.0) == []
+    assert g.on_ack(cmd, C.MAV_RESULT_DENIED, 1.0) == []
+    assert g.on_ack(cmd, C.MAV_RESULT_DENIED, 1.0) == []  # the ack of one already in flight: the same refusal
+    stamped = run(g, 1.0, 2.0, stamped=True)
+    assert _heading_times(stamped)[0] == 1.5  # paused 0.5 s, then at once
+    g.on_ack(cmd, C.MAV_RESULT_TEMPORARILY_REJECTED, 2.0)
+    stamped = run(g, 2.0, 3.5, stamped=True)
+    assert _heading_times(stamped)[0] == 3.0  # paused 1 s
+    assert g.phase == Phase.AVOID and g.plane_command == command  # a refusal is not a missing command
+    out = g.on_ack(cmd, C.MAV_RESULT_FAILED, 3.5)
+    assert g.phase == Phase.STOOD_DOWN and any("heading refused" in r.text for r in of(out, StatusText))
+    assert [r for r in run(g, 3.5, 6.0) if not isinstance(r, StatusText)] == []
+
+
+def test_an_accepted_heading_command_resets_the_refusals():
+    g, resolver, modes = make()
+    resolver.avoiding = True
+    run(g, 0.0, 0.2)
+    g.on_heartbeat(modes["GUIDED"], True, 0.2)
+    for k in range(5):  # refused, then accepted, five times over: never three in a row
+        t = 0.2 + 2.0 * k
+        run(g, t, t + 0.3)
+        g.on_ack(C.MAV_CMD_GUIDED_CHANGE_HEADING, C.MAV_RESULT_FAILED, t + 0.3)
+        run(g, t + 0.3, t + 2.0)
+        g.on_ack(C.MAV_CMD_GUIDED_CHANGE_HEADING, C.MAV_RESULT_ACCEPTED, t + 2.0)
+    assert g.phase == Phase.AVOID
+
+
+def test_after_a_silence_an_avoidance_is_judged_again_from_scratch():
+    g, resolver, modes = make()
+    resolver.avoiding = True
+    run(g, 0.0, 1.0)
+    g.on_heartbeat(modes["GUIDED"], True, 1.0)
+    resolver.avoiding = False
+    run(g, 1.0, 2.8)  # clear for 1.8 s of the 2 s hold when the link goes
+    g.link_lost(2.8)
+    g.stale()  # back 10 s later
+    g.on_heartbeat(modes["GUIDED"], True, 12.8)
+    assert run(g, 12.8, 13.5) == []  # no fix-independent mission state yet: nothing is commanded
+    g.on_mission_current(1, C.MISSION_STATE_PAUSED)
+    stamped = run(g, 13.5, 15.4, stamped=True)
+    assert not of([r for _, r in stamped], MissionSetCurrent)  # the clear hold starts again
+    assert _heading_times(stamped)[0] == 13.5  # and the heading is commanded at once
+    out = run(g, 15.4, 16.0)
+    assert of(out, MissionSetCurrent) and g.phase == Phase.REJOIN
+
+
+def test_a_guided_switch_lost_in_a_silence_is_asked_for_again_at_once():
+    g, resolver, modes = make()
+    resolver.avoiding = True
+    run(g, 0.0, 0.2)
+    g.link_lost(0.2)
+    g.stale()
+    g.on_heartbeat(modes["AUTO"], True, 5.0)
+    g.on_mission_current(1, C.MISSION_STATE_ACTIVE)
+    stamped = run(g, 5.0, 5.2, stamped=True)
+    assert _set_mode_times(stamped) == [5.0]
+
+
+@pytest.mark.parametrize("on_exit, mode", [("mission", "AUTO"), ("hold", "LOITER"), ("none", None)])
+def test_hand_back_on_exit(on_exit, mode):
+    g, resolver, modes = make()
+    g.config = dataclasses.replace(g.config, on_exit=on_exit)
+    assert g.hand_back(0.0) == ([], None)  # monitoring: nothing is held
+    resolver.avoiding = True
+    run(g, 0.0, 1.0)
+    g.on_heartbeat(modes["GUIDED"], True, 1.0)
+    out, asked = g.hand_back(1.0)
+    assert asked == (None if mode is None else modes[mode])
+    assert [r.param2 for r in of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)] == ([] if mode is None else [modes[mode]])
+    assert [r.seq for r in of(out, MissionSetCurrent)] == ([1] if on_exit == "mission" else [])
+    assert of(out, StatusText) and of(out, Collision)[-1].threat_level == 0
+    assert [e["on_exit"] for e in g.events if e["event"] == "hand_back"] == [on_exit, on_exit]
+    assert g.phase == Phase.STOOD_DOWN  # the mode asked for is not someone else's to stand down for
+    assert g.on_heartbeat(modes[mode or "GUIDED"], True, 1.5) == []
