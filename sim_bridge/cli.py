@@ -9,7 +9,7 @@ from pathlib import Path
 from companion.scenario import ScenarioError, load_scenario
 from sim_bridge.links import ConnectionStringError, open_link, parse_connection
 from sim_bridge.shell import Shell, TraceWriter, local_address
-from sim_bridge.traffic import SensorModel
+from sim_bridge.traffic import RandomTrafficSpec, SensorModel
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
 DEFAULT_OUT = "udpout:127.0.0.1:14550"
@@ -33,6 +33,13 @@ def _probability(text: str) -> float:
     value = float(text)
     if not 0 <= value < 1:
         raise argparse.ArgumentTypeError(f"must be within [0, 1), got {text}")
+    return value
+
+
+def _share(text: str) -> float:
+    value = float(text)
+    if not 0 <= value <= 1:
+        raise argparse.ArgumentTypeError(f"must be within [0, 1], got {text}")
     return value
 
 
@@ -68,6 +75,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="age of the state an ADS-B report carries (s)")
     p.add_argument("--adsb-ownship", action="store_true",
                    help="also send the ownship's own ADS-B Out as ADSB_VEHICLE (needs ownship.icao in the scenario)")
+    p.add_argument("--random-traffic", type=int, default=0, metavar="N",
+                   help="besides the scenario's intruders, N at a time of an endless random stream: each appears, "
+                        "crosses and leaves, then another takes its place (seeded by --seed; default 0: none)")
+    p.add_argument("--random-conflicts", type=_share, default=0.3, metavar="P",
+                   help="share of the random intruders aimed at the ownship (default 0.3)")
+    p.add_argument("--loop-mission", action="store_true",
+                   help="end the scenario's mission with a DO_JUMP back to its first waypoint, repeated for ever")
     p.add_argument("--quiet", action="store_true", help="no start-up line")
     p.add_argument("--verbose", action="store_true", help="print every message received (but heartbeats) to stderr")
     return p
@@ -90,7 +104,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     sensor = SensorModel(args.adsb_position_sigma, args.adsb_velocity_sigma, args.adsb_dropout, args.adsb_latency)
     options = SimOptions(start_now=args.start_now, start_grounded=args.start_grounded, adsb_rate_hz=args.adsb_rate,
-                         sensor=sensor, seed=args.seed, adsb_ownship=args.adsb_ownship, autopilot=args.autopilot)
+                         sensor=sensor, seed=args.seed, adsb_ownship=args.adsb_ownship, autopilot=args.autopilot,
+                         random_traffic=RandomTrafficSpec(args.random_traffic, args.random_conflicts)
+                         if args.random_traffic > 0 else None, loop_mission=args.loop_mission)
     vehicle = SimVehicle(scenario, options)
     links = []
     try:
@@ -101,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         for link in links:
             link.close()
         return 2
-    trace = TraceWriter(args.trace / f"{args.scenario.stem}.csv", len(scenario.intruders)) if args.trace else None
+    trace = TraceWriter(args.trace / f"{args.scenario.stem}.csv", vehicle.traffic.width) if args.trace else None
     if not args.quiet:
         state = "started" if vehicle.started else "held at t = 0 (MAV_CMD_MISSION_START or SIM_START = 1 starts it)"
         print(f"sim-bridge: {scenario.id}: {args.autopilot} {scenario.ownship.vehicle}, "

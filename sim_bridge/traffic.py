@@ -11,6 +11,15 @@ probability ``dropout``. All randomness comes from one ``numpy`` generator
 seeded from ``--seed`` and is drawn in a fixed order (report by report,
 intruder by intruder), so the same seed and the same report times give the
 same reports.
+
+Random traffic (:class:`RandomTraffic`, ``--random-traffic N``) adds N slots to the scripted
+intruders for an endless stream: each slot holds one intruder at a time, which appears, crosses
+and, once past its closest approach and farther than ``radius_m``, leaves; after a pause the slot
+takes a new intruder with a new ICAO address. A share of them (``conflict_share``) is aimed at
+where the ownship will be if it holds its velocity, the rest pass hundreds of metres away or
+above/below. Each intruder is drawn from its own generator (seeded from the seed) with a fixed
+number of draws, and placed relative to the ownship at its appearance: the same seed and the same
+flight give the same traffic. An empty slot's ground truth is NaN.
 """
 
 from __future__ import annotations
@@ -70,18 +79,31 @@ class Traffic:
         self.sensor = sensor
         self._rng = np.random.default_rng(seed)
 
+    @property
+    def width(self) -> int:
+        """How many intruder columns the ground truth has."""
+        return len(self.intruders)
+
+    def current(self) -> list:
+        """The intruder of each column now (None: an empty slot)."""
+        return list(self.intruders)
+
+    def advance(self, t_s: float, own) -> None:
+        """Called after each physics step with the ownship's state; scripted traffic needs nothing."""
+
     def truth(self, t_s: float) -> np.ndarray:
-        """True positions ``[N, 3]`` (north, east, alt) at scenario time ``t_s``."""
-        return np.array([i.position_at(t_s) for i in self.intruders]).reshape(len(self.intruders), 3)
+        """True positions ``[N, 3]`` (north, east, alt) at scenario time ``t_s``; NaN for an empty slot."""
+        return np.array([i.position_at(t_s) if i is not None else (math.nan,) * 3
+                         for i in self.current()]).reshape(self.width, 3)
 
     def reports(self, t_s: float) -> list[TrafficReport]:
         """What the receiver hands over at ``t_s``: one report per intruder not dropped."""
         sensor = self.sensor
         out = []
-        for k, intruder in enumerate(self.intruders):
+        for k, intruder in enumerate(self.current()):
             noise = self._rng.standard_normal(6)  # always drawn: the stream does not depend on dropouts
             lost = self._rng.random() < sensor.dropout
-            if lost:
+            if lost or intruder is None:
                 continue
             age = sensor.latency_s
             n, e, a = intruder.position_at(max(0.0, t_s - age))
@@ -91,3 +113,98 @@ class Traffic:
                 intruder.velocity_north_m_s + v * noise[3], intruder.velocity_east_m_s + v * noise[4],
                 intruder.velocity_up_m_s + v * noise[5], age))
         return out
+
+
+@dataclass(frozen=True)
+class RandomTrafficSpec:
+    """The endless random stream (see the module docstring)."""
+
+    count: int  # intruders at a time
+    conflict_share: float = 0.3  # aimed at the ownship's projected position
+    radius_m: float = 3000.0  # an intruder past its closest approach leaves beyond this
+    speed_m_s: tuple[float, float] = (15.0, 60.0)
+    lead_s: tuple[float, float] = (45.0, 90.0)  # from appearing to the closest approach
+    miss_m: tuple[float, float] = (400.0, 2000.0)  # horizontal miss distance of the others
+    conflict_miss_m: float = 40.0
+    conflict_alt_m: float = 20.0  # conflicts: within this of the ownship's altitude
+    alt_spread_m: float = 250.0  # the others: within this
+    pause_s: tuple[float, float] = (0.0, 30.0)  # an empty slot waits this long
+    min_start_m: float = 1000.0  # nearer than this at the start (a slow overtake): come head-on instead
+
+    def __post_init__(self):
+        if self.count < 1 or not 0.0 <= self.conflict_share <= 1.0:
+            raise ValueError("random traffic needs count >= 1 and 0 <= conflict_share <= 1")
+
+
+@dataclass
+class _Slot:
+    intruder: Intruder | None = None
+    born_s: float = 0.0
+    lead_s: float = 0.0
+    next_s: float = 0.0  # when an empty slot fills
+    pause_s: float = 0.0
+
+
+class RandomTraffic(Traffic):
+    """Scripted intruders plus ``spec.count`` slots of endless random traffic."""
+
+    ICAO_BASE = 0xE00000
+
+    def __init__(self, intruders, spec: RandomTrafficSpec, sensor: SensorModel = SensorModel(), seed: int = 0):
+        super().__init__(intruders, sensor, seed)
+        self.spec = spec
+        self._seed = seed
+        self.spawned = 0
+        self.conflicts = 0
+        first = np.random.default_rng([seed, 0]).uniform(*spec.pause_s, spec.count)
+        self.slots = [_Slot(next_s=float(t)) for t in first]
+
+    @property
+    def width(self) -> int:
+        return len(self.intruders) + len(self.slots)
+
+    def current(self) -> list:
+        return [*self.intruders, *(s.intruder for s in self.slots)]
+
+    def advance(self, t_s: float, own) -> None:
+        spec = self.spec
+        for slot in self.slots:
+            i = slot.intruder
+            if i is not None:
+                n, e, _ = i.position_at(t_s)
+                age = t_s - slot.born_s
+                far = math.hypot(n - own.north_m, e - own.east_m) > spec.radius_m
+                if age > slot.lead_s and far or age > 2.0 * slot.lead_s + 120.0:
+                    slot.intruder, slot.next_s = None, t_s + slot.pause_s
+            elif t_s >= slot.next_s:
+                self._spawn(slot, t_s, own)
+
+    def _spawn(self, slot: _Slot, t_s: float, own) -> None:
+        spec = self.spec
+        u = np.random.default_rng([self._seed, 1, self.spawned]).random(8)  # a fixed number of draws
+        conflict = u[0] < spec.conflict_share
+        speed = spec.speed_m_s[0] + u[1] * (spec.speed_m_s[1] - spec.speed_m_s[0])
+        heading = 2.0 * math.pi * u[2]
+        lead = spec.lead_s[0] + u[3] * (spec.lead_s[1] - spec.lead_s[0])
+        if conflict:
+            miss, alt = spec.conflict_miss_m * u[4], spec.conflict_alt_m * (2.0 * u[6] - 1.0)
+        else:
+            miss, alt = spec.miss_m[0] + u[4] * (spec.miss_m[1] - spec.miss_m[0]), spec.alt_spread_m * (2.0 * u[6] - 1.0)
+        side = 1.0 if u[5] < 0.5 else -1.0
+        # where the ownship will be at the closest approach, moved sideways by the miss distance
+        cpa_n = own.north_m + own.velocity_north_m_s * lead - side * miss * math.sin(heading)
+        cpa_e = own.east_m + own.velocity_east_m_s * lead + side * miss * math.cos(heading)
+        for _ in range(2):
+            vn, ve = speed * math.cos(heading), speed * math.sin(heading)
+            n0, e0 = cpa_n - vn * lead, cpa_e - ve * lead
+            if math.hypot(n0 - own.north_m, e0 - own.east_m) >= spec.min_start_m:
+                break
+            heading += math.pi
+        icao = f"{(self.ICAO_BASE + self.spawned) & 0xFFFFFF:06X}"
+        # Intruder positions are at scenario time 0: back from where it appears now
+        slot.intruder = Intruder(icao, n0 - vn * t_s, e0 - ve * t_s, own.alt_m + alt, vn, ve, 0.0,
+                                 f"RND{self.spawned % 100000}")
+        slot.born_s, slot.lead_s = t_s, lead
+        slot.pause_s = spec.pause_s[0] + u[7] * (spec.pause_s[1] - spec.pause_s[0])
+        self.spawned += 1
+        self.conflicts += int(conflict)

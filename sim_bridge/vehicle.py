@@ -50,7 +50,7 @@ from companion.scenario import Scenario
 from sim_bridge.autopilot import Autopilot, Limits, NavItem
 from sim_bridge.flavour import Target, make_flavour
 from sim_bridge.mission import MissionServer
-from sim_bridge.traffic import SensorModel, Traffic
+from sim_bridge.traffic import RandomTraffic, RandomTrafficSpec, SensorModel, Traffic
 
 SYSTEM_ID = 1
 COMPONENT_ID = 1
@@ -83,6 +83,8 @@ class SimOptions:
     squawk: int = 1200
     adsb_ownship: bool = False  # also report the ownship's own ADS-B Out (needs ownship.icao)
     autopilot: str = "ardupilot"  # the flavour: "ardupilot" or "px4" (sim_bridge.flavour)
+    random_traffic: RandomTrafficSpec | None = None  # an endless random stream besides the scenario's
+    loop_mission: bool = False  # end the scenario's mission with a DO_JUMP to its first waypoint, for ever
 
 
 @dataclass
@@ -129,7 +131,10 @@ class SimVehicle:
         self.mission.items = self._scenario_mission()
         self._accept_mission(self.mission.items)
         self.autopilot.mission_started = not options.start_grounded
-        self.traffic = Traffic(scenario.intruders, options.sensor, options.seed)
+        if options.random_traffic is not None:
+            self.traffic = RandomTraffic(scenario.intruders, options.random_traffic, options.sensor, options.seed)
+        else:
+            self.traffic = Traffic(scenario.intruders, options.sensor, options.seed)
         self.started = options.start_now or options.start_grounded
         self.boot_s = 0.0
         self.flavour.configure(self)
@@ -200,10 +205,14 @@ class SimVehicle:
         if self.options.start_grounded:
             items.append(MissionItemInt(seq=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                         command=C.MAV_CMD_NAV_TAKEOFF, z=wps[0].alt_m - self.home[2]))
+        first = len(items)
         for w in wps:
             lat, lon, _ = self.to_geodetic(w.north_m, w.east_m, w.alt_m)
             items.append(MissionItemInt(seq=len(items), frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                         command=C.MAV_CMD_NAV_WAYPOINT, x=lat, y=lon, z=w.alt_m - self.home[2]))
+        if self.options.loop_mission:
+            items.append(MissionItemInt(seq=len(items), frame=C.MAV_FRAME_MISSION, command=C.MAV_CMD_DO_JUMP,
+                                        param1=float(first), param2=-1.0))
         return items
 
     def _nav_item(self, item: MissionItemInt) -> NavItem:
@@ -695,6 +704,7 @@ class SimVehicle:
         self._yaw_rate = ((ap.state.heading_rad - before + math.pi) % (2 * math.pi) - math.pi) / self.step_s
         self.step_index += 1
         self.t_s = self.step_index * self.step_s
+        self.traffic.advance(self.t_s, ap.state)
         if self.step_index % self.steps_per_trace == 0:
             self._record_trace()
 
