@@ -460,9 +460,12 @@ class Session:
             return []
         threat = self.guidance.threat
         forced = threat is not None and threat in self._triggers
-        if not forced and now - self._last_decision_s < MIN_DECISION_INTERVAL_S:
+        # Paced by the autopilot's own stamps: the wall-extrapolated clock jitters by the loop's latency,
+        # which made every other 10 Hz fix look too early (6 decisions/s instead of 10); 1 ms of slack
+        # is time_boot_ms's rounding.
+        if not forced and self._boot_s - self._last_decision_s < MIN_DECISION_INTERVAL_S - 1e-3:
             return []  # stays dirty: decided at a later turn
-        self._last_decision_s = now
+        self._last_decision_s = self._boot_s
         self._dirty = False
         triggers, self._triggers = frozenset(self._triggers), set()
         fix = self.fix
