@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench clean
+.PHONY: run test bench soak clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	@for script in benchmarks/bench_*.py; do echo "== $$script"; $(BIN)/python $$script || exit 1; done
+
+# One simulated hour of endless random traffic (a few minutes); prints the figures, plots out/soak/soak.png
+soak: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python benchmarks/soak.py --out out/soak
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
