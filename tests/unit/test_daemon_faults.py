@@ -1,0 +1,103 @@
+"""Faults on a simulated clock: the daemon's Session flying sim_bridge's vehicle in memory (the Loop of
+test_guidance_loop), with the autopilot going silent and the ADS-B traffic dropping out mid-avoidance."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from companion.core.metrics import outcome
+from companion.daemon.guidance import Phase
+from companion.protocol import AdsbVehicle
+from companion.scenario import load_scenario
+from tests.unit.test_guidance_loop import Loop
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+COMMANDS = ("CommandInt", "CommandLong", "SetPositionTargetGlobalInt", "MissionSetCurrent")
+
+
+class FaultyLoop(Loop):
+    """The loop with a switch that loses what the autopilot sends: everything, or ADS-B only."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.lose = None  # None, "all" or "adsb"
+        self.lost = 0
+
+    def _to_daemon(self, records):
+        kept = [r for r in records if not (self.lose == "all" or self.lose == "adsb" and isinstance(r, AdsbVehicle))]
+        self.lost += len(records) - len(kept)
+        super()._to_daemon(kept)
+
+
+def case1():
+    loop = FaultyLoop(load_scenario(CONFIGS / "paper_case1_crossing.toml"), resolver="cone")
+    loop.run(3.0)
+    loop.start()
+    assert loop.run(200.0, until=lambda l: l.session.phase == Phase.AVOID and l.vehicle.autopilot.mode_is("GUIDED"))
+    loop.run(2.0)
+    return loop
+
+
+def sent_since(loop, n):
+    return [r for r in loop.sent[n:] if type(r).__name__ in COMMANDS
+            and getattr(r, "command", None) != 511]  # SET_MESSAGE_INTERVAL: asking for the streams again is fine
+
+
+def test_autopilot_silent_mid_avoidance_no_commands_then_rejudged_on_a_fresh_fix_and_mission_state():
+    loop = case1()
+    loop.lose = "all"
+    loop.run(3.2)  # heartbeat_timeout_s = 3 s
+    assert not loop.session.alive
+    n = len(loop.sent)
+    loop.run(10.0)
+    assert sent_since(loop, n) == []  # nothing commanded while silent
+    silent = [e for e in loop.events if e["event"] == "autopilot_silent"]
+    assert silent and silent[0]["phase"] == "AVOID" and "no commands" in silent[0]["text"]
+    loop.lose = None
+    n, events = len(loop.sent), len(loop.events)
+
+    def first_command_after_fix_and_mission(l):
+        return bool(sent_since(l, n))
+
+    assert loop.run(5.0, until=first_command_after_fix_and_mission)
+    back = [e["event"] for e in loop.events[events:]]
+    assert "autopilot_back" in back
+    assert loop.session.fix is not None and loop.session.guidance.current_seq is not None
+    assert loop.run(400.0, until=lambda l: l.reached())
+    assert not outcome(loop.scenario, loop.trace(), "cone").los
+    assert loop.mode_names() == ["AUTO", "GUIDED", "AUTO"]  # the same avoidance, finished: one entry, one return
+    assert loop.session.guidance.guided_entries == 1
+
+
+def test_adsb_dropping_out_for_3_s_mid_avoidance_is_ridden_out_on_the_dead_reckoned_track():
+    loop = case1()
+    loop.lose = "adsb"
+    loop.run(3.0)  # < stale_s: the track is projected along its velocity
+    assert loop.lost and loop.session.phase == Phase.AVOID
+    assert loop.session.traffic.snapshot(loop.session.autopilot_time_s(loop.t)).labels == ("A1B2C3",)
+    loop.lose = None
+    assert loop.run(400.0, until=lambda l: l.reached())
+    assert not outcome(loop.scenario, loop.trace(), "cone").los
+    assert loop.mode_names() == ["AUTO", "GUIDED", "AUTO"]
+
+
+def test_adsb_dropping_out_beyond_stale_s_forgets_the_track_and_takes_it_again_when_it_is_back():
+    loop = case1()
+    loop.lose = "adsb"
+    assert loop.run(10.0, until=lambda l: l.session.phase == Phase.REJOIN)  # forgotten after stale_s: "clear"
+    assert loop.session.traffic.snapshot(loop.session.autopilot_time_s(loop.t)).labels == ()
+    loop.lose = None
+    assert loop.run(400.0, until=lambda l: l.reached())
+    assert not outcome(loop.scenario, loop.trace(), "cone").los
+    assert loop.mode_names() == ["AUTO", "GUIDED", "AUTO", "GUIDED", "AUTO"]  # the price: a second entry
+
+
+def test_adsb_dropping_out_beyond_stale_s_near_the_closest_approach_returns_early_without_a_loss():
+    loop = case1()
+    loop.run(30.0)
+    loop.lose = "adsb"
+    loop.run(8.0)
+    loop.lose = None
+    assert loop.run(400.0, until=lambda l: l.reached())
+    result = outcome(loop.scenario, loop.trace(), "cone")
+    assert not result.los and result.min_separation_m > 90.0  # 111 m without the dropout, 93.5 m with it
