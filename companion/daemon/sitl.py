@@ -194,7 +194,8 @@ class SitlRun:
 
     def __init__(self, scenario_path: str | Path, speedup: float = 10.0, resolver: str | None = None,
                  log_dir: str | Path | None = None, trace_dir: str | Path | None = None, seed: int = 0,
-                 sim_args: list[str] | None = None, sim_port: int | None = None, quiet: bool = True):
+                 sim_args: list[str] | None = None, sim_port: int | None = None, quiet: bool = True,
+                 daemon_config: str | Path | None = None):
         self.scenario_path = Path(scenario_path)
         self.scenario = load_scenario(self.scenario_path)
         self.speedup = speedup
@@ -206,6 +207,7 @@ class SitlRun:
         self.sim_args = sim_args or []
         self.sim_port = sim_port
         self.quiet = quiet
+        self.daemon_config = daemon_config  # a VEHICLE.toml for the daemon; default: the scenario
         self.sim: _Process | None = None
         self.daemon: _Process | None = None
         self.observer: Observer | None = None
@@ -236,7 +238,7 @@ class SitlRun:
 
     def start_daemon(self) -> None:
         argv = _python_module("companion.cli") + [
-            "run", "--config", str(self.scenario_path), "--connect", f"udpout:127.0.0.1:{self.daemon_port}",
+            "run", "--config", str(self.daemon_config or self.scenario_path), "--connect", f"udpout:127.0.0.1:{self.daemon_port}",
             "--log-dir", str(self.log_dir), "--resolver", self.resolver,
             "--duration", f"{self.time_limit_s / self.speedup + 120:g}"]
         self.daemon = _Process("daemon", argv, self.env)
