@@ -98,7 +98,9 @@ def decision_windows(events: list[dict], t0_s: float, sim_s: float) -> list[floa
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--sim-s", type=float, default=3600.0, help="simulated seconds to fly (default 3600)")
-    p.add_argument("--speedup", type=float, default=10.0, help="simulated time K times the wall clock (default 10: what two shared cores hold at 10 decisions/s)")
+    p.add_argument("--speedup", type=float, default=10.0,
+                   help="simulated time K times the wall clock (default 10: what two shared cores hold at 10 "
+                        "decisions/s; at 20 the daemon falls behind)")
     p.add_argument("--traffic", type=int, default=8, help="random intruders at a time (default 8)")
     p.add_argument("--conflicts", type=float, default=0.3, help="share aimed at the ownship (default 0.3)")
     p.add_argument("--seed", type=int, default=1)

@@ -189,7 +189,8 @@ class RandomTraffic(Traffic):
         if conflict:
             miss, alt = spec.conflict_miss_m * u[4], spec.conflict_alt_m * (2.0 * u[6] - 1.0)
         else:
-            miss, alt = spec.miss_m[0] + u[4] * (spec.miss_m[1] - spec.miss_m[0]), spec.alt_spread_m * (2.0 * u[6] - 1.0)
+            miss = spec.miss_m[0] + u[4] * (spec.miss_m[1] - spec.miss_m[0])
+            alt = spec.alt_spread_m * (2.0 * u[6] - 1.0)
         side = 1.0 if u[5] < 0.5 else -1.0
         # where the ownship will be at the closest approach, moved sideways by the miss distance
         cpa_n = own.north_m + own.velocity_north_m_s * lead - side * miss * math.sin(heading)

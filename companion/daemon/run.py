@@ -21,6 +21,7 @@ import json
 import signal
 import sys
 import time
+from collections import deque
 from pathlib import Path
 
 from companion.daemon.config import DaemonConfig, load_config
@@ -34,6 +35,8 @@ TICK_S = 0.02
 #: often to ask again meanwhile.
 EXIT_CONFIRM_S = 2.0
 EXIT_RESEND_S = 0.5
+#: The summary's turn_ms percentiles are over this many of the latest turns that sent something.
+LATENCY_TURNS = 10_000
 #: Events worth a line on stdout (the rest go to the decision log only).
 LOUD_EVENTS = {"autopilot_found", "autopilot_silent", "autopilot_back", "autopilot_rebooted", "mission", "phase",
                "ardupilot_avoidance", "vehicle_type_mismatch", "mission_download_failed", "fallback_reposition",
@@ -73,7 +76,8 @@ class Daemon:
         self.log = DecisionLog(self.decisions_path)
         self.stop = False
         self.stop_signal: str | None = None
-        self.latency_s: list[float] = []
+        # the latest turns only: a list of every turn grows for as long as the daemon runs (megabytes a day)
+        self.latency_s: deque[float] = deque(maxlen=LATENCY_TURNS)
         self.max_turn_s = 0.0
         self.turn_errors = 0
 
