@@ -128,7 +128,7 @@ class RandomTrafficSpec:
     conflict_miss_m: float = 40.0
     conflict_alt_m: float = 20.0  # conflicts: within this of the ownship's altitude
     alt_spread_m: float = 250.0  # the others: within this
-    pause_s: tuple[float, float] = (0.0, 30.0)  # an empty slot waits this long
+    pause_s: tuple[float, float] = (2.0, 30.0)  # an empty slot waits this long (> a trace step: seen empty)
     min_start_m: float = 1000.0  # nearer than this at the start (a slow overtake): come head-on instead
 
     def __post_init__(self):

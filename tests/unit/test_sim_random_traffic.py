@@ -18,6 +18,7 @@ def fly(traffic, seconds, dt=0.5):
     """An ownship flying east at 20 m/s; returns (t, truth) each step and the closest approach per ICAO."""
     closest: dict[str, float] = {}
     rows = []
+    before = [None] * traffic.width
     for k in range(int(seconds / dt)):
         t = (k + 1) * dt
         own = SimpleNamespace(north_m=0.0, east_m=20.0 * t, alt_m=100.0, velocity_north_m_s=0.0, velocity_east_m_s=20.0)
@@ -28,6 +29,10 @@ def fly(traffic, seconds, dt=0.5):
                 d = math.hypot(n - own.north_m, e - own.east_m) if abs(a - own.alt_m) < 100 else math.inf
                 closest[i.icao] = min(closest.get(i.icao, math.inf), d)
         rows.append((t, traffic.truth(t).copy()))
+        now = [i.icao if i is not None else None for i in traffic.current()]
+        # a slot is seen empty between two intruders (the ground truth's NaN row tells them apart)
+        assert all(a is None or b is None or a == b for a, b in zip(before, now))
+        before = now
     return rows, closest
 
 
