@@ -9,6 +9,7 @@ from companion.core.metrics import outcome
 from companion.daemon.guidance import Phase
 from companion.protocol import AdsbVehicle
 from companion.scenario import load_scenario
+from sim_bridge.vehicle import SimOptions, SimVehicle
 from tests.unit.test_guidance_loop import Loop
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -101,3 +102,35 @@ def test_adsb_dropping_out_beyond_stale_s_near_the_closest_approach_returns_earl
     assert loop.run(400.0, until=lambda l: l.reached())
     result = outcome(loop.scenario, loop.trace(), "cone")
     assert not result.los and result.min_separation_m > 90.0  # 111 m without the dropout, 93.5 m with it
+
+
+class Rebooted:
+    """A new SimVehicle whose boot clock starts now (time_boot_ms goes back to 0)."""
+
+    def __init__(self, vehicle, boot_offset_s: float):
+        self.inner, self.offset = vehicle, boot_offset_s
+
+    def advance(self, boot_s, wall_s, until_t_s=None):
+        return self.inner.advance(boot_s - self.offset, wall_s, until_t_s)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def test_autopilot_rebooting_mid_avoidance_starts_over_and_the_new_flight_is_avoided_too():
+    loop = case1()
+    loop.lose = "all"  # the autopilot goes down ...
+    loop.run(4.0)
+    loop.vehicle = Rebooted(SimVehicle(loop.scenario, SimOptions()), loop.t)  # ... and boots again, held at t = 0
+    loop.lose = None
+    n = len(loop.sent)
+    assert loop.run(10.0, until=lambda l: sum(e["event"] == "mission" for e in l.events) >= 2)
+    kinds = [e["event"] for e in loop.events]
+    assert {"autopilot_silent", "autopilot_back", "autopilot_rebooted"} <= set(kinds)
+    assert loop.session.phase == Phase.MONITOR
+    assert sent_since(loop, n) == []  # nothing steers the new flight before it has a mission and is flown
+    loop.modes, loop.rows = [], []
+    loop.start()
+    assert loop.run(400.0, until=lambda l: l.reached())
+    assert not outcome(loop.scenario, loop.trace(), "cone").los
+    assert loop.mode_names() == ["AUTO", "GUIDED", "AUTO"]
