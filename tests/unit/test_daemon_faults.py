@@ -1,5 +1,6 @@
 """Faults on a simulated clock: the daemon's Session flying sim_bridge's vehicle in memory (the Loop of
-test_guidance_loop), with the autopilot going silent and the ADS-B traffic dropping out mid-avoidance."""
+test_guidance_loop), with the autopilot going silent or rebooting and the ADS-B traffic dropping out
+mid-avoidance."""
 
 from __future__ import annotations
 
