@@ -40,6 +40,7 @@ def test_scenario_can_stand_in_for_a_vehicle_config():
     ({"vehicle": {"speed_m_s": 20.0}, "zone": {"r1_m": 50.0, "r2_m": 60.0}}, "zone.r2_m", "must not exceed r1_m"),
     ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"ardupilot_avoidance": "maybe"}}, "guidance.ardupilot_avoidance",
      "must be one of"),
+    ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"on_exit": "rtl"}}, "guidance.on_exit", "must be one of"),
 ])
 def test_bad_config_stops_with_one_line(data, key, words):
     with pytest.raises(ScenarioError, match=r"^v\.toml: ") as err:
@@ -53,3 +54,9 @@ def test_unreadable_file(tmp_path):
     bad.write_text("[vehicle\nspeed_m_s = 1")
     with pytest.raises(ScenarioError, match="<toml>"):
         load_config(bad)
+
+
+def test_on_exit_defaults_to_hold_and_is_read():
+    assert config_from_dict({"vehicle": {"speed_m_s": 20.0}}, "v.toml").guidance.on_exit == "hold"
+    config = config_from_dict({"vehicle": {"speed_m_s": 20.0}, "guidance": {"on_exit": "mission"}}, "v.toml")
+    assert config.guidance.on_exit == "mission"
