@@ -351,7 +351,7 @@ class Guidance:
             return [], None
         threat, mode, seq = self._threat, None, self._leg_seq()
         if policy == "mission":
-            mode, text = self.modes["AUTO"], f"DAA: exiting, AUTO at item {seq}"
+            mode, text = self.modes["AUTO"], "DAA: exiting, AUTO" + (f" at item {seq}" if seq is not None else "")
         elif policy == "hold":
             mode, text = self.modes["LOITER"], "DAA: exiting, LOITER"
         else:
@@ -360,7 +360,7 @@ class Guidance:
                     mode=None if mode is None else self._mode_name(mode))
         # STOOD_DOWN: the mode change we ask for is not someone else's to react to
         out = self._set_phase(Phase.STOOD_DOWN, now_s, text, C.MAV_SEVERITY_WARNING)
-        if policy == "mission":
+        if policy == "mission" and seq is not None:  # unknown just after a silence: AUTO keeps its own item
             out.append(MissionSetCurrent(self.target_system, self.target_component, seq))
         if mode is not None:
             out.append(self._set_mode(mode))

@@ -349,3 +349,14 @@ def test_hand_back_on_exit(on_exit, mode):
     assert [e["on_exit"] for e in g.events if e["event"] == "hand_back"] == [on_exit, on_exit]
     assert g.phase == Phase.STOOD_DOWN  # the mode asked for is not someone else's to stand down for
     assert g.on_heartbeat(modes[mode or "GUIDED"], True, 1.5) == []
+
+
+def test_hand_back_to_the_mission_just_after_a_silence_leaves_the_item_to_auto():
+    g, resolver, modes = make()
+    g.config = dataclasses.replace(g.config, on_exit="mission")
+    resolver.avoiding = True
+    run(g, 0.0, 1.0)
+    g.stale()  # back from a silence, no MISSION_CURRENT yet
+    out, asked = g.hand_back(2.0)
+    assert asked == modes["AUTO"] and not of(out, MissionSetCurrent)
+    assert of(out, StatusText)[0].text == "DAA: exiting, AUTO"
