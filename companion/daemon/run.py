@@ -111,9 +111,9 @@ class Daemon:
                 if duration_s is not None and wall - start >= duration_s:
                     break
         finally:
+            self._finish()  # under our handlers still: a second signal must not cut the hand-back short
             for s, handler in previous.items():
                 signal.signal(s, handler)
-            self._finish()
         return status
 
     def _turn(self, wall: float) -> None:
