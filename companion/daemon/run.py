@@ -40,7 +40,7 @@ LATENCY_TURNS = 10_000
 #: Events worth a line on stdout (the rest go to the decision log only).
 LOUD_EVENTS = {"autopilot_found", "autopilot_silent", "autopilot_back", "autopilot_rebooted", "mission", "phase",
                "ardupilot_avoidance", "vehicle_type_mismatch", "mission_download_failed", "fallback_reposition",
-               "mode_refused"}
+               "mode_refused", "command_refused"}
 
 
 class DecisionLog:
