@@ -22,7 +22,7 @@ from pathlib import Path
 from companion.core import frames
 from companion.core.resolvers import ResolverParams, make_resolver
 from companion.core.vehicle import CopterModel, PlaneModel
-from companion.daemon.guidance import GuidanceConfig
+from companion.daemon.guidance import ON_EXIT, GuidanceConfig
 from companion.daemon.session import SessionConfig
 from companion.protocol.modes import AUTOPILOTS
 from companion.protocol.signing import key_from_passphrase, load_key_file
@@ -85,6 +85,7 @@ GUIDANCE_FIELDS = {
     "plane_command": Field("string", "change_heading", one_of(("change_heading", "reposition"))),
     "reposition_distance_m": Field("number", None, positive),
     "ardupilot_avoidance": Field("string", "warn", one_of(("warn", "refuse", "ignore"))),
+    "on_exit": Field("string", "hold", one_of(ON_EXIT)),
 }
 LOGS_FIELDS = {
     "dir": Field("string", "logs"),
@@ -149,7 +150,7 @@ def _guidance_config(vehicle: str, speed, turn_rate_deg_s, accel, climb, g: dict
                           reentry_guard_s=g["reentry_guard_s"], reentry_confirm_s=g["reentry_confirm_s"],
                           mode_timeout_s=g["mode_timeout_s"], mode_retries=int(g["mode_retries"]),
                           plane_command=g["plane_command"], reposition_distance_m=g["reposition_distance_m"],
-                          autopilot=autopilot)
+                          autopilot=autopilot, on_exit=g["on_exit"])
 
 
 def read_key_file(path: str, source: str, key: str) -> bytes:

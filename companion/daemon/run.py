@@ -8,8 +8,10 @@ the pure :class:`~companion.daemon.session.Session`, then lets it tick (heartbea
 retries, link health) and decide once (if anything new arrived), and sends what it
 returned. Draining before deciding is what keeps the latency low under a flood: one
 decision per batch, not one per message. Events go to the JSON-lines decision log, the
-important ones also to stdout. SIGINT and SIGTERM end the loop at the next turn; the
-logs are flushed and a summary printed. Nothing received can stop the loop.
+important ones also to stdout. SIGINT and SIGTERM end the loop at the next turn; a vehicle
+we hold in GUIDED is handed back as ``guidance.on_exit`` says (the mode change is repeated
+until the heartbeat shows it, for at most :data:`EXIT_CONFIRM_S`), an ``exit`` record and
+the summary end the decision log, and the status is 0. Nothing received can stop the loop.
 
 Counters. Every ``COUNTERS_PERIOD_S`` of wall time, and once at exit, the decision log gets
 a ``counters`` record: every codec counter (``codec``: frames by outcome, garbage bytes and
@@ -30,6 +32,7 @@ import signal
 import sys
 import time
 from dataclasses import replace
+from collections import deque
 from pathlib import Path
 
 from companion.daemon.config import DaemonConfig, SigningConfig, load_config, read_key_file
@@ -43,10 +46,16 @@ from companion.protocol.signing import REFUSED
 from companion.scenario import RESOLVER_MODES
 
 TICK_S = 0.02
+#: On exit, how long (wall time) to wait for the heartbeat to show the mode handed back, and how
+#: often to ask again meanwhile.
+EXIT_CONFIRM_S = 2.0
+EXIT_RESEND_S = 0.5
+#: The summary's turn_ms percentiles are over this many of the latest turns that sent something.
+LATENCY_TURNS = 10_000
 #: Events worth a line on stdout (the rest go to the decision log only).
 LOUD_EVENTS = {"autopilot_found", "autopilot_silent", "autopilot_back", "autopilot_rebooted", "mission", "phase",
                "ardupilot_avoidance", "vehicle_type_mismatch", "mission_download_failed", "fallback_reposition",
-               "mode_refused", "signing_dropped"}
+               "mode_refused", "signing_dropped", "command_refused"}
 COUNTERS_PERIOD_S = 10.0
 STATUS_PERIOD_S = 30.0
 #: Session counters that are input dropped as bad (the rest count what was received or done).
@@ -106,7 +115,9 @@ class Daemon:
         self.session = Session(config.session, config.guidance, config.make_resolver(), config.origin)
         self.log = DecisionLog(self.decisions_path)
         self.stop = False
-        self.latency_s: list[float] = []
+        self.stop_signal: str | None = None
+        # the latest turns only: a list of every turn grows for as long as the daemon runs (megabytes a day)
+        self.latency_s: deque[float] = deque(maxlen=LATENCY_TURNS)
         self.max_turn_s = 0.0
         self.turn_errors = 0
         self._next_counters_wall = time.monotonic() + COUNTERS_PERIOD_S
@@ -145,9 +156,9 @@ class Daemon:
                 if duration_s is not None and wall - start >= duration_s:
                     break
         finally:
+            self._finish()  # under our handlers still: a second signal must not cut the hand-back short
             for s, handler in previous.items():
                 signal.signal(s, handler)
-            self._finish()
         return status
 
     def _turn(self, wall: float) -> None:
@@ -188,6 +199,7 @@ class Daemon:
             return []
         self._next_status_wall = wall + STATUS_PERIOD_S
         return [StatusText(C.MAV_SEVERITY_INFO, status_summary(self._counters()))]
+
     def _save_signing(self) -> None:
         if not self.signing.save() and self.signing.write_errors == 1:
             self.say(f"cannot write the signing state file {self.signing.path} (continuing; counted)")
@@ -197,8 +209,33 @@ class Daemon:
             self._signing_drops = drops
             self.session.events.append({"event": "signing_dropped", **drops})
 
-    def _on_signal(self, *_):
+    def _on_signal(self, signum, _frame):
         self.stop = True
+        self.stop_signal = signal.Signals(signum).name
+
+    def _hand_back(self) -> dict:
+        """Give back a vehicle we hold; wait (briefly) for the heartbeat to show it."""
+        session, link = self.session, self.link
+        records, mode = session.hand_back(time.monotonic())
+        if records:
+            link.send(records, time.time())
+        confirmed = mode is None
+        if mode is not None:
+            set_mode = [r for r in records if getattr(r, "command", None) == C.MAV_CMD_DO_SET_MODE]
+            deadline = time.monotonic() + EXIT_CONFIRM_S
+            resend = time.monotonic() + EXIT_RESEND_S
+            while not confirmed and time.monotonic() < deadline:
+                link.wait(TICK_S)
+                wall = time.monotonic()
+                for inbound in link.receive(time.time()):
+                    session.handle(inbound, wall)  # what it answers is not sent: we are leaving
+                confirmed = session.guidance.mode == mode
+                if not confirmed and wall >= resend:
+                    resend = wall + EXIT_RESEND_S
+                    link.send(set_mode, time.time())
+        vehicle = self.config.guidance.vehicle
+        return {"event": "exit", "signal": self.stop_signal, "on_exit": self.config.guidance.on_exit,
+                "handed_back": C.mode_name(vehicle, mode) if mode is not None else None, "confirmed": confirmed}
 
     def _log_events(self, wall: float) -> None:
         events = self.session.drain_events()
@@ -218,6 +255,7 @@ class Daemon:
                 self.say(f"[{e['event']}] {detail}")
 
     def _finish(self) -> None:
+        exit_record = self._hand_back()
         summary = self.session.summary()
         summary["link"] = self.link.decode_stats | {"sent": self.link.sent, "send_errors": self.link.send_errors}
         summary["max_turn_ms"] = round(1e3 * self.max_turn_s, 3)
@@ -233,6 +271,10 @@ class Daemon:
                                   "max": round(1e3 * lat[-1], 3)}
         self._log_events(time.monotonic())
         self.log.write(self._counters())
+        self.log.write(exit_record | {"wall_s": round(time.time(), 3)})
+        if exit_record["handed_back"] is not None or exit_record["signal"]:
+            self.say(f"[exit] {exit_record['signal'] or 'stopping'}: on_exit {exit_record['on_exit']}, handed back "
+                     f"{exit_record['handed_back']} ({'confirmed' if exit_record['confirmed'] else 'not confirmed'})")
         self.log.write({"event": "summary", "wall_s": round(time.time(), 3), **summary})
         self.log.close()
         self.link.close()

@@ -419,7 +419,10 @@ class Session:
                 wall_s - self._last_heartbeat_wall > self.config.heartbeat_timeout_s:
             self.alive = False
             self.counters["link_lost"] += 1
-            self._event(wall_s, "autopilot_silent", after_s=round(wall_s - self._last_heartbeat_wall, 2))
+            # STATUSTEXT cannot reach a silent autopilot: stdout and the decision log say it
+            self._event(wall_s, "autopilot_silent", after_s=round(wall_s - self._last_heartbeat_wall, 2),
+                        phase=self.phase.value if self.phase else None,
+                        text="autopilot silent: no commands until its heartbeat, a fresh fix and mission state")
             if self.guidance is not None:
                 self.guidance.link_lost(self.autopilot_time_s(wall_s) or 0.0)
         if not self.alive:
@@ -460,9 +463,12 @@ class Session:
             return []
         threat = self.guidance.threat
         forced = threat is not None and threat in self._triggers
-        if not forced and now - self._last_decision_s < MIN_DECISION_INTERVAL_S:
+        # Paced by the autopilot's own stamps: the wall-extrapolated clock jitters by the loop's latency,
+        # which made every other 10 Hz fix look too early (6 decisions/s instead of 10); 1 ms of slack
+        # is time_boot_ms's rounding.
+        if not forced and self._boot_s - self._last_decision_s < MIN_DECISION_INTERVAL_S - 1e-3:
             return []  # stays dirty: decided at a later turn
-        self._last_decision_s = now
+        self._last_decision_s = self._boot_s
         self._dirty = False
         triggers, self._triggers = frozenset(self._triggers), set()
         fix = self.fix
@@ -473,6 +479,12 @@ class Session:
         snapshot = self.traffic.snapshot(now)
         self.counters["decisions"] += 1
         return self.guidance.decide(projected, snapshot, triggers)
+
+    def hand_back(self, wall_s: float) -> tuple[list, int | None]:
+        """The daemon is stopping: the records that give the vehicle back (see Guidance.hand_back)."""
+        if self.guidance is None or not self.alive:
+            return [], None
+        return self.guidance.hand_back(self.autopilot_time_s(wall_s) or 0.0)
 
     def drain_events(self) -> list[dict]:
         events, self.events = self.events, []

@@ -214,7 +214,8 @@ class SitlRun:
     def __init__(self, scenario_path: str | Path, speedup: float = 10.0, resolver: str | None = None,
                  log_dir: str | Path | None = None, trace_dir: str | Path | None = None, seed: int = 0,
                  sim_args: list[str] | None = None, sim_port: int | None = None, quiet: bool = True,
-                 autopilot: str = "ardupilot", signing_key: bytes | None = None):
+                 autopilot: str = "ardupilot", signing_key: bytes | None = None,
+                 daemon_config: str | Path | None = None):
         self.scenario_path = Path(scenario_path)
         self.scenario = load_scenario(self.scenario_path)
         self.speedup = speedup
@@ -227,6 +228,7 @@ class SitlRun:
         self.sim_port = sim_port
         self.quiet = quiet
         self.autopilot = autopilot
+        self.daemon_config = daemon_config  # a VEHICLE.toml for the daemon; default: the scenario
         self.sim: _Process | None = None
         self.daemon: _Process | None = None
         self.observer: Observer | None = None
@@ -266,9 +268,10 @@ class SitlRun:
 
     def start_daemon(self) -> None:
         argv = _python_module("companion.cli") + [
-            "run", "--config", str(self.scenario_path), "--connect", f"udpout:127.0.0.1:{self.daemon_port}",
-            "--log-dir", str(self.log_dir), "--resolver", self.resolver, "--autopilot", self.autopilot,
-            "--duration", f"{self.time_limit_s / self.speedup + 120:g}", *self.key_args]
+            "run", "--config", str(self.daemon_config or self.scenario_path), "--connect",
+            f"udpout:127.0.0.1:{self.daemon_port}", "--log-dir", str(self.log_dir), "--resolver", self.resolver,
+            "--autopilot", self.autopilot, "--duration", f"{self.time_limit_s / self.speedup + 120:g}",
+            *self.key_args]
         self.daemon = _Process("daemon", argv, self.env)
 
     def start(self, timeout_s: float = 30.0) -> None:

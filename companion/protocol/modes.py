@@ -1,8 +1,8 @@
 """Flight modes by autopilot family: which custom mode is "GUIDED" and "AUTO", names, DO_SET_MODE.
 
-The daemon speaks of two modes, in ArduPilot's words: GUIDED (it steers) and AUTO (the mission
-flies). On ArduPilot they are the vehicle's GUIDED and AUTO custom modes; on PX4 they are
-OFFBOARD and MISSION (AUTO.MISSION), and MAV_CMD_DO_SET_MODE carries PX4's main mode in param2
+The daemon speaks of three modes: GUIDED (it steers), AUTO (the mission flies) and HOLD (where it
+leaves a vehicle at exit). On ArduPilot they are the vehicle's GUIDED, AUTO and LOITER custom modes;
+on PX4 they are OFFBOARD, MISSION (AUTO.MISSION) and Hold (AUTO.LOITER), and MAV_CMD_DO_SET_MODE carries PX4's main mode in param2
 and its sub mode in param3 where ArduPilot takes the whole custom mode in param2.
 """
 
@@ -15,11 +15,12 @@ AUTOPILOTS = ("ardupilot", "px4")
 
 
 def daa_modes(autopilot: str, vehicle: str) -> dict[str, int]:
-    """{"GUIDED": custom mode, "AUTO": custom mode} for ``autopilot`` ("ardupilot"/"px4")."""
+    """{"GUIDED", "AUTO", "HOLD": custom mode} for ``autopilot`` ("ardupilot"/"px4"); HOLD (ArduPilot's
+    LOITER, PX4's Hold) is where the daemon leaves a vehicle it holds when it stops."""
     if autopilot == "px4":
         return px4.DAA_MODES
     table = C.mode_table(vehicle)
-    return {"GUIDED": table["GUIDED"], "AUTO": table["AUTO"]}
+    return {"GUIDED": table["GUIDED"], "AUTO": table["AUTO"], "HOLD": table["LOITER"]}
 
 
 def mode_name(autopilot: str, vehicle: str, custom_mode: int) -> str | None:

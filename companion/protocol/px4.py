@@ -74,8 +74,9 @@ def mode_name(main_mode: int, sub_mode: int = 0) -> str | None:
     return None
 
 
-#: What the daemon calls its two modes (ArduPilot's names) on a PX4: GUIDED is OFFBOARD, AUTO is MISSION.
-DAA_MODES = {"GUIDED": custom_mode(MAIN_MODE_OFFBOARD), "AUTO": custom_mode(MAIN_MODE_AUTO, SUB_MODE_AUTO_MISSION)}
+#: The daemon's modes on a PX4 (companion.protocol.modes): GUIDED is OFFBOARD, AUTO is MISSION, HOLD is Hold.
+DAA_MODES = {"GUIDED": custom_mode(MAIN_MODE_OFFBOARD), "AUTO": custom_mode(MAIN_MODE_AUTO, SUB_MODE_AUTO_MISSION),
+             "HOLD": custom_mode(MAIN_MODE_AUTO, SUB_MODE_AUTO_LOITER)}
 
 
 def custom_mode_name(value: int) -> str | None:

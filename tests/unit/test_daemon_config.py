@@ -48,6 +48,7 @@ def test_scenario_can_stand_in_for_a_vehicle_config():
     ({"vehicle": {"speed_m_s": 20.0}, "traffic": {"max_tracks": 0}}, "traffic.max_tracks", "integer >= 1"),
     ({"vehicle": {"speed_m_s": 20.0}, "link": {"autopilot": "inav"}}, "link.autopilot", "must be one of"),
     ({"vehicle": {"speed_m_s": 20.0}, "radio": {}}, "radio", "unknown key"),
+    ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"on_exit": "rtl"}}, "guidance.on_exit", "must be one of"),
 ])
 def test_bad_config_stops_with_one_line(data, key, words):
     with pytest.raises(ScenarioError, match=r"^v\.toml: ") as err:
@@ -73,3 +74,9 @@ def test_companion_run_with_a_bad_config_exits_2_with_one_line(tmp_path):
                            "udpin:127.0.0.1:0"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.strip().splitlines() == [f"companion: {bad}: vehicle.speed_m_s: must be > 0, got -5"]
+
+
+def test_on_exit_defaults_to_hold_and_is_read():
+    assert config_from_dict({"vehicle": {"speed_m_s": 20.0}}, "v.toml").guidance.on_exit == "hold"
+    config = config_from_dict({"vehicle": {"speed_m_s": 20.0}, "guidance": {"on_exit": "mission"}}, "v.toml")
+    assert config.guidance.on_exit == "mission"
