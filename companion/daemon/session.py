@@ -53,6 +53,7 @@ AVOIDANCE_PARAMS = ("AVD_ENABLE", "AVD_F_ACTION")
 #: of the threat being avoided arrives (decided at once): a flood of traffic cannot make the daemon
 #: decide per message.
 MIN_DECISION_INTERVAL_S = 0.1
+DECISION_SLACK_S = 0.005
 
 
 @dataclass(frozen=True)
@@ -464,9 +465,9 @@ class Session:
         threat = self.guidance.threat
         forced = threat is not None and threat in self._triggers
         # Paced by the autopilot's own stamps: the wall-extrapolated clock jitters by the loop's latency,
-        # which made every other 10 Hz fix look too early (6 decisions/s instead of 10); 1 ms of slack
-        # is time_boot_ms's rounding.
-        if not forced and self._boot_s - self._last_decision_s < MIN_DECISION_INTERVAL_S - 1e-3:
+        # which made every other 10 Hz fix look too early (6 decisions/s instead of 10); the slack covers
+        # time_boot_ms's rounding (a fix stamped 99 ms after the last must not wait for the next one).
+        if not forced and self._boot_s - self._last_decision_s < MIN_DECISION_INTERVAL_S - DECISION_SLACK_S:
             return []  # stays dirty: decided at a later turn
         self._last_decision_s = self._boot_s
         self._dirty = False

@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from companion.core import frames
-from companion.daemon.session import MIN_DECISION_INTERVAL_S
+from companion.daemon.session import DECISION_SLACK_S, MIN_DECISION_INTERVAL_S
 from companion.daemon.traffic import TrafficTable
 from companion.protocol import AdsbVehicle, Inbound
 from tests.fuzzing import ADSB_FLAGS, autopilot_says, fuzz_session
@@ -67,8 +67,8 @@ def test_under_a_flood_the_session_decides_every_min_interval_no_more_no_less():
         wall += step_s
     assert session.guidance.ready() and session.guidance.threat is None  # the resolver ran; nothing forced a turn
     gaps = [b - a for a, b in zip(decided_at, decided_at[1:])]
-    assert min(gaps) >= MIN_DECISION_INTERVAL_S - 1e-9
-    assert max(gaps) <= MIN_DECISION_INTERVAL_S + step_s + 1e-9
+    assert min(gaps) >= MIN_DECISION_INTERVAL_S - DECISION_SLACK_S  # paced by time_boot_ms, rounding allowed for
+    assert max(gaps) <= MIN_DECISION_INTERVAL_S + step_s + 1e-3  # 1 ms: time_boot_ms is whole milliseconds
     assert len(decided_at) >= int(wall / MIN_DECISION_INTERVAL_S) - 1
     assert len(session.traffic) <= 100 and ("adsb", NEAR) in session.traffic.tracks
     assert session.counters["adsb"] == len(reports) and session.counters["handler_errors"] == 0
