@@ -41,6 +41,7 @@ from companion.daemon.session import Session
 from companion.daemon.signing import SigningState
 from companion.protocol import StatusText
 from companion.protocol import constants as C
+from companion.protocol import modes
 from companion.protocol.modes import AUTOPILOTS
 from companion.protocol.signing import REFUSED
 from companion.scenario import RESOLVER_MODES
@@ -233,9 +234,10 @@ class Daemon:
                 if not confirmed and wall >= resend:
                     resend = wall + EXIT_RESEND_S
                     link.send(set_mode, time.time())
-        vehicle = self.config.guidance.vehicle
-        return {"event": "exit", "signal": self.stop_signal, "on_exit": self.config.guidance.on_exit,
-                "handed_back": C.mode_name(vehicle, mode) if mode is not None else None, "confirmed": confirmed}
+        g = self.config.guidance
+        return {"event": "exit", "signal": self.stop_signal, "on_exit": g.on_exit,
+                "handed_back": modes.mode_name(g.autopilot, g.vehicle, mode) if mode is not None else None,
+                "confirmed": confirmed}
 
     def _log_events(self, wall: float) -> None:
         events = self.session.drain_events()

@@ -65,3 +65,19 @@ def test_px4_offboard_stream_stops_vehicle_holds_daemon_stands_down_and_reports(
     stand_down = [e for e in events if e.get("event") == "phase" and e["phase"] == "STOOD_DOWN"]
     assert len(stand_down) == 1 and "HOLD" in stand_down[0]["text"]
     assert [e["phase"] for e in events if e.get("event") == "phase"] == ["AVOID", "STOOD_DOWN"]
+
+
+def test_px4_sigterm_in_offboard_hands_the_vehicle_to_hold_and_exits_0(px4_sitl, tmp_path):
+    from tests.integration.test_daemon_faults import vehicle_config
+
+    run = px4_sitl("paper_case1_crossing.toml", resolver="cone",
+                   daemon_config=vehicle_config(tmp_path / "vehicle.toml", link='autopilot = "px4"'))
+    run.start()
+    run.wait(lambda: run.observer.mode_name(run.observer.mode) == "OFFBOARD", 30.0, "the daemon to take OFFBOARD")
+    run.daemon.proc.send_signal(signal.SIGTERM)
+    run.wait(lambda: not run.daemon.alive, 15.0, "the daemon to exit")
+    assert run.daemon.proc.wait() == 0
+    run.pump(0.3)
+    assert run.observer.mode_name(run.observer.mode) == "HOLD"  # on_exit "hold", as PX4's own Hold mode
+    exit_record = next(e for e in decisions(run) if e.get("event") == "exit")
+    assert (exit_record["handed_back"], exit_record["confirmed"]) == ("HOLD", True)
