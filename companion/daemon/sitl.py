@@ -234,6 +234,7 @@ class SitlRun:
         self.observer: Observer | None = None
         self.time_limit_s = self.scenario.time_limit_s()
         self.env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self._daemon_started = math.inf
         self.signing_key = signing_key
         self.key_args: list[str] = []
         if signing_key is not None:
@@ -267,6 +268,7 @@ class SitlRun:
             self.observer.set_remote(observer_port)
 
     def start_daemon(self) -> None:
+        self._daemon_started = time.time() - 1.0  # file times may be rounded to the second
         argv = _python_module("companion.cli") + [
             "run", "--config", str(self.daemon_config or self.scenario_path), "--connect",
             f"udpout:127.0.0.1:{self.daemon_port}", "--log-dir", str(self.log_dir), "--resolver", self.resolver,
@@ -338,7 +340,8 @@ class SitlRun:
         return self.trace_dir / f"{self.scenario_path.stem}.csv"
 
     def files(self, suffix: str) -> list[Path]:
-        return sorted(self.log_dir.glob(f"daemon-*{suffix}"))
+        """This run's daemon logs (a reused log directory keeps earlier runs' too)."""
+        return sorted(p for p in self.log_dir.glob(f"daemon-*{suffix}") if p.stat().st_mtime >= self._daemon_started)
 
     def guided_intervals(self) -> list[tuple[float, float]]:
         """Scenario-time intervals spent in GUIDED."""
