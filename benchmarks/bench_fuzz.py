@@ -26,8 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from companion.core import frames  # noqa: E402
-from companion.daemon.traffic import TrafficTable  # noqa: E402
-from tests.fuzzing import FRAME_OUTCOMES, FrameFuzzer, Ledger, adsb_records, autopilot_says, fuzz_session  # noqa: E402
+from tests.fuzzing import FRAME_OUTCOMES, FrameFuzzer, Harness  # noqa: E402
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)
 CHUNK = 10_000
@@ -38,31 +37,15 @@ def main(argv=None) -> int:
     p.add_argument("--datagrams", type=int, default=1_000_000)
     p.add_argument("--seed", type=int, default=2026)
     args = p.parse_args(argv)
-    fuzzer, ledger = FrameFuzzer(random.Random(args.seed)), Ledger()
-    table = TrafficTable(ORIGIN, max_tracks=100)
-    table.set_ownship(52.0, 4.0)
-    session = fuzz_session(ORIGIN)
-    reports = handled = 0
-    wall = 0.0
+    harness = Harness(ORIGIN, FrameFuzzer(random.Random(args.seed)), dt_s=0.001, autopilot_every=100)
     start = time.perf_counter()
     with tqdm(total=args.datagrams, unit="dgram", unit_scale=True, mininterval=1.0, file=sys.stderr) as bar:
-        for i in range(args.datagrams):
-            if i % 100 == 0:
-                handled += autopilot_says(session, wall)
-                session.tick(wall)
-                session.decide(wall)
-            inbound = ledger.feed(fuzzer.case())
-            wall += 0.001
-            for rec in adsb_records(inbound):
-                table.ingest_adsb(rec, wall)
-                reports += 1
-            for item in inbound:
-                session.handle(item, wall)
-                handled += 1
-            if i % CHUNK == CHUNK - 1:
-                bar.update(CHUNK)
-        bar.update(args.datagrams - bar.n)
+        for done in range(0, args.datagrams, CHUNK):
+            harness.run(min(CHUNK, args.datagrams - done))
+            bar.update(min(CHUNK, args.datagrams - done))
     elapsed = time.perf_counter() - start
+    ledger, table, session = harness.ledger, harness.table, harness.session
+    reports, handled = harness.reports, harness.handled
     totals = ledger.totals()
     frames_out = sum(totals[name] for name in FRAME_OUTCOMES)
     print(f"{args.datagrams} datagrams ({totals['bytes_in']} bytes) in {elapsed:.1f} s: "
@@ -79,7 +62,7 @@ def main(argv=None) -> int:
     for text in ledger.errors:
         print(f"  {text}")
     dropped = sum(table.dropped.values())
-    traffic_ok = table.accepted + dropped == reports
+    traffic_ok = harness.traffic_adds_up
     print(f"traffic table: {reports} ADSB_VEHICLE reports = accepted {table.accepted} + dropped {dropped}: "
           f"{'adds up' if traffic_ok else 'DOES NOT ADD UP'}; {len(table)} tracks (max 100)")
     print("  dropped: " + ", ".join(f"{k} {v}" for k, v in sorted(table.dropped.items())))

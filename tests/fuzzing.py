@@ -26,6 +26,7 @@ from companion.core import frames
 from companion.core.resolvers import ResolverParams, make_resolver
 from companion.daemon.guidance import GuidanceConfig
 from companion.daemon.session import Session, SessionConfig
+from companion.daemon.traffic import TrafficTable
 from companion.protocol import (AdsbVehicle, GlobalPositionInt, Heartbeat, Inbound, MavlinkCodec, MissionCount,
                                 MissionCurrent, MissionItemInt, RECORD_TYPES)
 from companion.protocol import constants as C
@@ -275,3 +276,45 @@ def autopilot_says(session: Session, wall_s: float) -> int:
     for rec in said:
         session.handle(Inbound(1, 1, rec), wall_s)
     return len(said)
+
+
+@dataclass
+class Harness:
+    """Fuzz cases through the codec (a :class:`Ledger`), and what decodes on into a traffic table and a session
+    that flies a mission (the autopilot speaks every ``autopilot_every`` cases, ``dt_s`` of time per case)."""
+
+    origin: frames.Origin
+    fuzzer: FrameFuzzer
+    max_tracks: int = 100
+    dt_s: float = 0.02
+    autopilot_every: int = 20
+
+    def __post_init__(self):
+        self.ledger = Ledger()
+        self.table = TrafficTable(self.origin, max_tracks=self.max_tracks)
+        self.table.set_ownship(math.degrees(self.origin.lat_rad), math.degrees(self.origin.lon_rad))
+        self.session = fuzz_session(self.origin, self.max_tracks)
+        self.reports = self.handled = 0
+        self.wall_s = 0.0
+        self.cases = 0
+
+    def run(self, count: int) -> None:
+        session = self.session
+        for _ in range(count):
+            if self.cases % self.autopilot_every == 0:
+                self.handled += autopilot_says(session, self.wall_s)
+            inbound = self.ledger.feed(self.fuzzer.case())
+            self.cases += 1
+            self.wall_s += self.dt_s
+            for rec in adsb_records(inbound):
+                self.table.ingest_adsb(rec, self.wall_s)
+                self.reports += 1
+            for item in inbound:
+                session.handle(item, self.wall_s)
+                self.handled += 1
+            session.tick(self.wall_s)
+            session.decide(self.wall_s)
+
+    @property
+    def traffic_adds_up(self) -> bool:
+        return self.table.accepted + sum(self.table.dropped.values()) == self.reports

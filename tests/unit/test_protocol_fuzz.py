@@ -6,9 +6,8 @@ import random
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from companion.core import frames
-from companion.daemon.traffic import TrafficTable
 from companion.protocol import MavlinkCodec
-from tests.fuzzing import FrameFuzzer, Ledger, adsb_records, autopilot_says, fuzz_session
+from tests.fuzzing import FrameFuzzer, Harness, Ledger
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)
 CASES_PER_EXAMPLE = 60
@@ -41,29 +40,13 @@ def test_random_bytes_are_all_accounted_for(data, datagram):
 @FUZZ
 @given(st.randoms(use_true_random=False))
 def test_whatever_decodes_goes_through_the_traffic_table_and_the_session_without_harm(rng):
-    fuzzer, ledger = FrameFuzzer(rng), Ledger()
-    table = TrafficTable(ORIGIN, max_tracks=50)
-    table.set_ownship(52.0, 4.0)
-    session = fuzz_session(ORIGIN, max_tracks=50)
-    reports = handled = 0
-    wall = 0.0
-    for i in range(CASES_PER_EXAMPLE):
-        if i % 20 == 0:
-            handled += autopilot_says(session, wall)
-        inbound = ledger.feed(fuzzer.case())
-        wall += 0.02
-        for rec in adsb_records(inbound):
-            table.ingest_adsb(rec, wall)
-            reports += 1
-        for item in inbound:
-            session.handle(item, wall)
-            handled += 1
-        session.tick(wall)
-        session.decide(wall)
-    assert ledger.errors == []
-    assert table.accepted + sum(table.dropped.values()) == reports
-    assert len(table) <= 50
-    assert session.counters["received"] == handled
+    harness = Harness(ORIGIN, FrameFuzzer(rng), max_tracks=50)
+    harness.run(CASES_PER_EXAMPLE)
+    session = harness.session
+    assert harness.ledger.errors == []
+    assert harness.traffic_adds_up
+    assert len(harness.table) <= 50
+    assert session.counters["received"] == harness.handled
     assert session.counters["handler_errors"] == 0, dict(session.counters)
 
 
