@@ -9,10 +9,11 @@ autopilot's clock in seconds, passed in; there are no sockets and no clocks here
 
 Route. The route heading comes from :class:`companion.core.route.Routes` on the leg the
 autopilot flies: from the previous mission item with a position (item 0 is home) to the
-current one, then the rest of the mission; after a return to AUTO the leg starts where
-the vehicle was, since that is where ArduPilot's navigator starts it. While avoiding,
-the leg index is advanced by ``Routes.advance`` so that a waypoint passed during the
-manoeuvre is not flown back to.
+current one, then the rest of the mission, which at a DO_JUMP goes on where it jumps
+(once round a loop). After a return to AUTO, and after a jump back to an earlier item, the
+leg starts where the vehicle is, since that is where the navigator starts it. While
+avoiding, the leg index is advanced by ``Routes.advance`` so that a waypoint passed during
+the manoeuvre is not flown back to.
 
 Phases.
 
@@ -210,6 +211,7 @@ class Guidance:
         self.armed = False
         self.mission: list[RouteItem] = []
         self.mission_seqs: list[int] = []
+        self.jumps: dict[int, int] = {}
         self.current_seq: int | None = None
         self.mission_complete = False
         self.mission_active = False
@@ -236,7 +238,7 @@ class Guidance:
         self._last_command_s = -math.inf
         self._last_command_heading: float | None = None
         self._last_collision_s = -math.inf
-        self._leg_from_rejoin = False
+        self._leg_from_vehicle = False
         self._altitude_sent_for: int | None = None
         self._last_snapshot: TrafficSnapshot | None = None
         self._auto_since_s = -math.inf  # when we last handed the vehicle back to AUTO
@@ -250,10 +252,13 @@ class Guidance:
 
     # --- what the autopilot says ---------------------------------------------------------
 
-    def set_mission(self, items: list[RouteItem], all_seqs: list[int] | None = None) -> None:
-        """The mission's items with positions (item 0, home, included), in seq order."""
+    def set_mission(self, items: list[RouteItem], all_seqs: list[int] | None = None,
+                    jumps: dict[int, int] | None = None) -> None:
+        """The mission's items with positions (item 0, home, included), in seq order, and its DO_JUMPs
+        (the DO_JUMP item's seq -> the seq it jumps to; only those that jump at least once)."""
         self.mission = sorted(items, key=lambda i: i.seq)
         self.mission_seqs = all_seqs or [i.seq for i in self.mission]
+        self.jumps = dict(jumps or {})
         self.leg = None
 
     def on_mission_current(self, seq: int, mission_state: int = 0) -> None:
@@ -261,10 +266,13 @@ class Guidance:
         self.mission_complete = mission_state == C.MISSION_STATE_COMPLETE
         self.mission_active = mission_state in (C.MISSION_STATE_ACTIVE, C.MISSION_STATE_UNKNOWN)
         if seq != self.current_seq:
+            # Back to an earlier item (a DO_JUMP, or someone set it): the navigator flies there from where the
+            # vehicle is, not from the item before it.
+            backwards = self.current_seq is not None and seq < self.current_seq
             self.current_seq = seq
             if self.phase == Phase.MONITOR:
-                self._leg_from_rejoin = False
-                self.leg = None  # rebuilt at the next decision, from the previous item
+                self._leg_from_vehicle = backwards
+                self.leg = None  # rebuilt at the next decision, from the previous item (or the vehicle)
 
     def on_heartbeat(self, custom_mode: int, armed: bool, now_s: float) -> list:
         self.mode, self.armed = custom_mode, armed
@@ -522,7 +530,7 @@ class Guidance:
         out.append(self._set_mode(self.modes["AUTO"]))
         self._mode_sent_s, self._mode_retry_s, self._mode_refused = now, now + self.config.mode_timeout_s, False
         self._mode_tries = 1
-        self._leg_from_rejoin = True
+        self._leg_from_vehicle = True
         self.leg = None  # AUTO flies from here to the item: rebuild the leg from the fix
         self._threat = None
         return out
@@ -645,13 +653,24 @@ class Guidance:
         wp = routes.waypoints_ne_m[0, int(index[0])]
         return RouteTarget(float(desired[0]), wp.copy(), float(routes.next_heading(index)[0]))
 
+    def _ahead(self, seq: int) -> list[RouteItem]:
+        """The items with positions from ``seq`` on, in the order they are flown: at the first DO_JUMP after
+        ``seq`` the route goes where it jumps (once round a loop: enough to look ahead)."""
+        ahead = [i for i in self.mission if i.seq >= max(seq, self.first_item_seq)]
+        jump = min((j for j in self.jumps if j > seq), default=None)
+        if jump is None:
+            return ahead
+        target = self.jumps[jump]
+        then = [i for i in self.mission if (target <= i.seq < jump if target < jump else i.seq >= target)]
+        return [i for i in ahead if i.seq < jump] + then
+
     def _build_leg(self, fix: OwnshipFix) -> Leg | None:
         seq = self.current_seq
-        ahead = [i for i in self.mission if i.seq >= max(seq, self.first_item_seq)]
+        ahead = self._ahead(seq)
         if not ahead:
             return None
         before = [i for i in self.mission if i.seq < ahead[0].seq]
-        if self._leg_from_rejoin or not before:
+        if self._leg_from_vehicle or not before:
             start = (fix.north_m, fix.east_m)
         else:
             start = (before[-1].north_m, before[-1].east_m)

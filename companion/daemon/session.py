@@ -347,6 +347,9 @@ class Session:
         if self.guidance is None or self.mission_items is None or self.origin is None:
             return
         items = []
+        # DO_JUMP param1: the seq to jump to, param2: how many times (-1: for ever, 0: never)
+        jumps = {it.seq: int(it.param1) for it in self.mission_items
+                 if it.command == C.MAV_CMD_DO_JUMP and int(it.param2) != 0}
         home_alt = self.home_alt_amsl_m
         if home_alt is None and not self.px4 and self.mission_items and \
                 self.mission_items[0].frame in GLOBAL_ALT_FRAMES:
@@ -361,7 +364,7 @@ class Session:
                 alt_amsl = it.z + (home_alt if home_alt is not None else self.origin.alt_m)
             n, e, a = frames.geodetic_to_local(math.radians(it.x), math.radians(it.y), alt_amsl, self.origin)
             items.append(RouteItem(it.seq, float(n), float(e), float(a)))
-        self.guidance.set_mission(items)
+        self.guidance.set_mission(items, jumps=jumps)
 
     def _check_avoidance(self) -> None:
         enable, action = self.params.get("AVD_ENABLE"), self.params.get("AVD_F_ACTION")

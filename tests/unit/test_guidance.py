@@ -360,3 +360,46 @@ def test_hand_back_to_the_mission_just_after_a_silence_leaves_the_item_to_auto()
     out, asked = g.hand_back(2.0)
     assert asked == modes["AUTO"] and not of(out, MissionSetCurrent)
     assert of(out, StatusText)[0].text == "DAA: exiting, AUTO"
+
+
+def test_a_do_jump_loop_is_flown_round_and_a_jump_back_starts_the_leg_at_the_vehicle():
+    g, resolver, modes = make()
+    square = [RouteItem(0, 0.0, 0.0, 0.0), RouteItem(1, 3000.0, 0.0, 120.0), RouteItem(2, 3000.0, 2000.0, 120.0),
+              RouteItem(3, 0.0, 2000.0, 120.0)]
+    g.set_mission(square, jumps={4: 1})  # item 4: DO_JUMP to item 1, for ever
+    g.on_mission_current(3, C.MISSION_STATE_ACTIVE)
+    here = OwnshipFix(0.0, 1500.0, 2000.0, 120.0, -20.0, 0.0, 0.0, math.pi)
+    g.decide(here, snapshot(0.0))
+    # after item 3 the route goes on to item 1 (the loop), not to its end
+    assert g.leg.seqs == [3, 1, 2, 3]
+    route = g._route_target(here)
+    assert route.desired_heading_rad == pytest.approx(math.pi, abs=0.05)  # south, to item 3
+    assert route.next_heading_rad == pytest.approx(math.atan2(-2000.0, 3000.0), abs=0.05)  # then to item 1
+    # the autopilot jumps back to item 1 near item 3: the leg starts where the vehicle is, not at home
+    g.on_mission_current(1, C.MISSION_STATE_ACTIVE)
+    near_3 = OwnshipFix(1.0, 10.0, 1990.0, 120.0, -20.0, 0.0, 0.0, math.pi)
+    g.decide(near_3, snapshot(1.0))
+    assert g.leg.seqs == [1, 2, 3, 1, 2, 3]  # and once more round the loop
+    assert g.leg.routes.waypoints_ne_m[0, 0] == pytest.approx([3000.0, 0.0])
+    assert g._route_target(near_3).desired_heading_rad == pytest.approx(math.atan2(-1990.0, 2990.0), abs=0.05)
+
+
+def test_a_session_reads_do_jumps_that_jump_and_ignores_those_that_do_not():
+    from companion.daemon.session import Session, SessionConfig
+    from companion.protocol import GlobalPositionInt, Heartbeat, Inbound, MissionCount, MissionItemInt
+
+    cfg = GuidanceConfig("plane", 20.0, math.radians(15.0))
+    s = Session(SessionConfig(), cfg, ScriptedResolver(), ORIGIN)
+    s.handle(Inbound(1, 1, Heartbeat(C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA, C.MAV_MODE_FLAG_SAFETY_ARMED,
+                                     C.PLANE_MODES["AUTO"], 4)), 0.0)
+    s.handle(Inbound(1, 1, GlobalPositionInt(1000, 52.0, 4.0, 120.0, 120.0)), 0.0)
+    items = [MissionItemInt(0, 0, 0, C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0),
+             MissionItemInt(0, 0, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.03, y=4.0, z=120.0),
+             MissionItemInt(0, 0, 2, C.MAV_FRAME_MISSION, C.MAV_CMD_DO_JUMP, param1=1.0, param2=0.0),
+             MissionItemInt(0, 0, 3, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.03, y=4.03, z=120.0),
+             MissionItemInt(0, 0, 4, C.MAV_FRAME_MISSION, C.MAV_CMD_DO_JUMP, param1=1.0, param2=-1.0)]
+    s.handle(Inbound(1, 1, MissionCount(0, 0, len(items))), 0.0)
+    for item in items:
+        s.handle(Inbound(1, 1, item), 0.0)
+    assert s.guidance.jumps == {4: 1}  # item 2 repeats 0 times: it never jumps
+    assert [i.seq for i in s.guidance.mission] == [0, 1, 3]
