@@ -13,6 +13,7 @@ import signal
 import pytest
 
 from companion.daemon.sitl import SitlRun
+from tests.integration.test_daemon_faults import RelayedRun, runs, vehicle_config  # noqa: F401 - runs: a fixture
 from tests.integration.test_daemon_sitl import decisions, sitl  # noqa: F401,F811 - sitl is the fixture
 
 pytest.importorskip("mavsdk.asyncio")
@@ -68,8 +69,6 @@ def test_px4_offboard_stream_stops_vehicle_holds_daemon_stands_down_and_reports(
 
 
 def test_px4_sigterm_in_offboard_hands_the_vehicle_to_hold_and_exits_0(px4_sitl, tmp_path):
-    from tests.integration.test_daemon_faults import vehicle_config
-
     run = px4_sitl("paper_case1_crossing.toml", resolver="cone",
                    daemon_config=vehicle_config(tmp_path / "vehicle.toml", link='autopilot = "px4"'))
     run.start()
@@ -81,3 +80,21 @@ def test_px4_sigterm_in_offboard_hands_the_vehicle_to_hold_and_exits_0(px4_sitl,
     assert run.observer.mode_name(run.observer.mode) == "HOLD"  # on_exit "hold", as PX4's own Hold mode
     exit_record = next(e for e in decisions(run) if e.get("event") == "exit")
     assert (exit_record["handed_back"], exit_record["confirmed"]) == ("HOLD", True)
+
+
+def test_px4_link_cut_in_offboard_is_px4s_offboard_loss_and_the_daemon_stands_down_once_back(runs, tmp_path):
+    config = vehicle_config(tmp_path / "vehicle.toml", link='autopilot = "px4"\nheartbeat_timeout_s = 0.5')
+    run = runs(RelayedRun, speedup=SPEEDUP, autopilot="px4", daemon_config=config)
+    run.start()
+    run.wait(lambda: run.observer.mode_name(run.observer.mode) == "OFFBOARD", 30.0, "the daemon to take OFFBOARD")
+    run.relay.cut = True  # both ways: the setpoints stop reaching PX4, its heartbeats stop reaching the daemon
+    run.daemon.wait_line("[autopilot_silent]", 5.0)
+    run.wait(lambda: run.observer.mode_name(run.observer.mode) == "HOLD", 5.0, "PX4's offboard failsafe")
+    run.relay.cut = False
+    run.daemon.wait_line("[autopilot_back]", 5.0)
+    run.daemon.wait_line("standing down", 5.0)  # back, it finds the vehicle in Hold: not ours any more
+    run.pump(1.0)
+    assert run.observer.mode_name(run.observer.mode) == "HOLD"
+    run.stop()
+    phases = [(e["phase"], e.get("text", "")) for e in decisions(run) if e.get("event") == "phase"]
+    assert [p for p, _ in phases] == ["AVOID", "STOOD_DOWN"] and "HOLD" in phases[-1][1]
