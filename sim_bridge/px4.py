@@ -88,6 +88,8 @@ def px4_params(vehicle: str, speed_m_s: float, max_accel_m_s2: float, adsb_rate_
               doc="takeoff altitude above home (m)"),
         Param("RTL_RETURN_ALT", 60.0, minimum=0.0, maximum=10_000.0, doc="RTL altitude above home (m)"),
         Param("NAV_ACC_RAD", 10.0, minimum=0.05, maximum=200.0, doc="waypoint acceptance radius (m)"),
+        Param("NAV_TRAFF_AVOID", 1, i32, 0, 4, doc="PX4's own traffic avoidance: 0 off, 1 warn only (PX4's default); "
+                                                   "not simulated beyond its value"),
     ]
     if vehicle == "copter":
         return ParamTable(common + [

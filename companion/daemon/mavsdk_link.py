@@ -19,9 +19,9 @@ two queues:
   20 Hz, which is what keeps PX4 in OFFBOARD), DO_SET_MODE MISSION ``mission_raw.start_mission()``
   (after MISSION_SET_CURRENT's ``set_current_mission_item``: the mission resumes at that item),
   HOLD / RTL / LAND the action plugin's, a velocity setpoint ``offboard.set_velocity_ned``,
-  SET_MESSAGE_INTERVAL the telemetry rates, STATUSTEXT ``server_utility``, COLLISION
-  ``mavlink_direct`` (no plugin has it). What MAVSDK does for itself (heartbeats, mission item
-  requests and acks, parameters) is dropped and counted. Setpoints in a batch go before the
+  SET_MESSAGE_INTERVAL the telemetry rates, PARAM_REQUEST_READ ``param.get_param_int``,
+  STATUSTEXT ``server_utility``, COLLISION ``mavlink_direct`` (no plugin has it). What MAVSDK
+  does for itself (heartbeats, mission item requests and acks) is dropped and counted. Setpoints in a batch go before the
   batch's mode change, since PX4 enters OFFBOARD only with a setpoint already streaming.
 
 No tlog: MAVSDK does not hand out raw packets (the decision log is written as usual).
@@ -40,6 +40,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync, MissionRawError
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, VelocityNedYaw
+from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.server_utility import ServerUtilityAsync, StatusTextType
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.asyncio.plugins.transponder import TransponderAsync
@@ -47,8 +48,8 @@ from mavsdk.asyncio.plugins.transponder import TransponderAsync
 from companion.daemon.link import ConnectionStringError, parse_connection
 from companion.protocol import (CommandAck, CommandInt, CommandLong, Collision, GlobalPositionInt, Heartbeat,
                                 HomePosition, Inbound, MissionAck, MissionCount, MissionRequestInt, MissionRequestList,
-                                MissionSetCurrent, ParamRequestRead, SetPositionTargetGlobalInt, StatusText,
-                                message_id)
+                                MissionSetCurrent, ParamRequestRead, ParamValue, SetPositionTargetGlobalInt,
+                                StatusText, message_id)
 from companion.protocol import constants as C
 from companion.protocol import mavsdk_records as R
 from companion.protocol import px4
@@ -182,6 +183,7 @@ class MavsdkLink:
         self.telemetry, self.transponder = TelemetryAsync(system), TransponderAsync(system)
         self.mission, self.offboard, self.action = MissionRawAsync(system), OffboardAsync(system), ActionAsync(system)
         self.utility, self.direct = ServerUtilityAsync(system), MavlinkDirectAsync(system)
+        self.param = ParamAsync(system)
         self._mode_name = "UNKNOWN"
         self._is_armed = False
         self._time_boot_ms: int | None = None
@@ -291,7 +293,9 @@ class MavsdkLink:
                                                 record.text)
         elif isinstance(record, Collision):
             await self._collision(record)
-        elif isinstance(record, (Heartbeat, MissionRequestInt, MissionAck, ParamRequestRead)):
+        elif isinstance(record, ParamRequestRead):
+            await self._read_param(record.param_id)
+        elif isinstance(record, (Heartbeat, MissionRequestInt, MissionAck)):
             self.counters[f"done_by_mavsdk:{type(record).__name__}"] += 1  # MAVSDK does these itself
         else:
             self.counters[f"unsupported:{type(record).__name__}"] += 1
@@ -334,6 +338,12 @@ class MavsdkLink:
             self._ack(cmd.command, C.MAV_RESULT_FAILED)
             return
         self._ack(cmd.command, C.MAV_RESULT_ACCEPTED)
+
+    async def _read_param(self, name: str) -> None:
+        """An integer parameter (PX4's avoidance settings are), answered as PARAM_VALUE; none if it is not there
+        (the session asks again, then gives up, as with a MAVLink link)."""
+        value = await self.param.get_param_int(name)
+        self._put(ParamValue(name, float(value), C.MAV_PARAM_TYPE_INT32))
 
     async def _download(self) -> None:
         self._downloading = True

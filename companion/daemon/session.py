@@ -49,6 +49,8 @@ GLOBAL_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT})
 RELATIVE_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL_RELATIVE_ALT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                  C.MAV_FRAME_GLOBAL_TERRAIN_ALT, C.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
 AVOIDANCE_PARAMS = ("AVD_ENABLE", "AVD_F_ACTION")
+#: PX4's own traffic avoidance (0 off, 1 warn, 2 Return, 3 Land, 4 Hold): from 2 on it takes the vehicle.
+PX4_AVOIDANCE_PARAMS = ("NAV_TRAFF_AVOID",)
 #: Decisions are at least this far apart in autopilot time (10 Hz, the position rate), unless a report
 #: of the threat being avoided arrives (decided at once): a flood of traffic cannot make the daemon
 #: decide per message.
@@ -106,7 +108,7 @@ class Session:
         self.target: tuple[int, int] | None = None
         self.autopilot_type: int | None = None
         self.vehicle = guidance_config.vehicle
-        # ArduPilot counts home as mission item 0 and has its own ADS-B avoidance to check; PX4 neither.
+        # ArduPilot counts home as mission item 0, PX4 does not; each has its own ADS-B avoidance to check.
         self.px4 = guidance_config.autopilot == "px4"
         self.params: dict[str, float | None] = {}
         self.mission_items: list[MissionItemInt] | None = None
@@ -291,7 +293,7 @@ class Session:
         name = rec.param_id
         if name in self._param_requests:
             del self._param_requests[name]
-        if name in AVOIDANCE_PARAMS:
+        if name in AVOIDANCE_PARAMS + PX4_AVOIDANCE_PARAMS:
             self.params[name] = rec.param_value
             self._check_avoidance()
 
@@ -307,7 +309,7 @@ class Session:
                                                        float(us)))
             for m, us in wanted.items()}
         self._param_requests = {name: _Request(lambda name=name: ParamRequestRead(sys, comp, name, -1))
-                                for name in ([] if self.px4 else AVOIDANCE_PARAMS)}
+                                for name in (PX4_AVOIDANCE_PARAMS if self.px4 else AVOIDANCE_PARAMS)}
         self.params = {}
         self._begin_download(wall_s)
 
@@ -367,17 +369,28 @@ class Session:
         self.guidance.set_mission(items, jumps=jumps)
 
     def _check_avoidance(self) -> None:
-        enable, action = self.params.get("AVD_ENABLE"), self.params.get("AVD_F_ACTION")
-        if enable is None or action is None or self.config.ardupilot_avoidance == "ignore":
+        """The autopilot's own ADS-B avoidance, if it would take the vehicle from us: warn, refuse or ignore."""
+        policy = self.config.ardupilot_avoidance
+        if policy == "ignore":
             return
-        if enable >= 1 and action >= 2:
+        if self.px4:
+            action = self.params.get("NAV_TRAFF_AVOID")
+            if action is None or action < 2:
+                return
+            text = f"PX4's own traffic avoidance is on (NAV_TRAFF_AVOID={action:g}): its Return/Land/Hold overrides OFFBOARD"
+            fix, short, fields = "set NAV_TRAFF_AVOID <= 1", "DAA: NAV_TRAFF_AVOID>=2 overrides us", {"action": action}
+        else:
+            enable, action = self.params.get("AVD_ENABLE"), self.params.get("AVD_F_ACTION")
+            if enable is None or action is None or not (enable >= 1 and action >= 2):
+                return
             text = (f"ArduPilot's own avoidance is on (AVD_ENABLE={enable:g}, AVD_F_ACTION={action:g}): its "
                     f"AVOID_ADSB mode overrides GUIDED")
-            if self.config.ardupilot_avoidance == "refuse":
-                self.fatal = text + "; refusing to run (set AVD_F_ACTION <= 1 or ardupilot_avoidance = \"warn\")"
-            self._event(None, "ardupilot_avoidance", enable=enable, action=action,
-                        policy=self.config.ardupilot_avoidance)
-            self._pending_out.append(StatusText(C.MAV_SEVERITY_WARNING, "DAA: AVD_F_ACTION>=2 overrides GUIDED"))
+            fix, short = "set AVD_F_ACTION <= 1", "DAA: AVD_F_ACTION>=2 overrides GUIDED"
+            fields = {"enable": enable, "action": action}
+        if policy == "refuse":
+            self.fatal = text + f"; refusing to run ({fix} or ardupilot_avoidance = \"warn\")"
+        self._event(None, "ardupilot_avoidance", policy=policy, text=text, **fields)
+        self._pending_out.append(StatusText(C.MAV_SEVERITY_WARNING, short))
 
     def _set_origin(self, origin: frames.Origin) -> None:
         self.origin = origin

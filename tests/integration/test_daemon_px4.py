@@ -13,8 +13,10 @@ import signal
 import pytest
 
 from companion.daemon.sitl import SitlRun
+from companion.protocol import ParamSet, px4
+from companion.protocol import constants as C
 from tests.integration.test_daemon_faults import RelayedRun, runs, vehicle_config  # noqa: F401 - runs: a fixture
-from tests.integration.test_daemon_sitl import decisions, sitl  # noqa: F401,F811 - sitl is the fixture
+from tests.integration.test_daemon_sitl import CONFIGS, decisions, sitl  # noqa: F401,F811 - sitl is the fixture
 
 pytest.importorskip("mavsdk.asyncio")
 
@@ -98,3 +100,26 @@ def test_px4_link_cut_in_offboard_is_px4s_offboard_loss_and_the_daemon_stands_do
     run.stop()
     phases = [(e["phase"], e.get("text", "")) for e in decisions(run) if e.get("event") == "phase"]
     assert [p for p, _ in phases] == ["AVOID", "STOOD_DOWN"] and "HOLD" in phases[-1][1]
+
+
+class AvoidingPx4(SitlRun):
+    """A PX4 whose own traffic avoidance would take the vehicle (NAV_TRAFF_AVOID = 2, Return), set by a ground
+    station before the daemon starts."""
+
+    def start_daemon(self):
+        for _ in range(3):
+            self.observer.send(ParamSet(1, 1, "NAV_TRAFF_AVOID", px4.int_to_bytewise(2), C.MAV_PARAM_TYPE_INT32))
+            self.pump(0.1)
+        super().start_daemon()
+
+
+def test_px4_with_its_own_traffic_avoidance_taking_the_vehicle_the_daemon_warns(tmp_path):
+    run = AvoidingPx4(CONFIGS / "sitl_copter_crossing.toml", SPEEDUP, log_dir=tmp_path / "logs", autopilot="px4")
+    try:
+        run.start_sim()
+        run.start_daemon()  # read through MAVSDK's param plugin
+        line = run.daemon.wait_line("[ardupilot_avoidance]", 20.0)
+    finally:
+        run.stop()
+        run.cleanup()
+    assert "NAV_TRAFF_AVOID=2" in line and "overrides OFFBOARD" in line

@@ -14,7 +14,7 @@ from companion.daemon.mavsdk_link import mavsdk_url
 from companion.daemon.session import Session, SessionConfig
 from companion.daemon.link import ConnectionStringError
 from companion.protocol import CommandInt, CommandLong, Inbound, MissionCount, MissionSetCurrent, ParamRequestRead, \
-    SetPositionTargetGlobalInt
+    ParamValue, SetPositionTargetGlobalInt, StatusText
 from companion.protocol import constants as C
 from companion.protocol import mavsdk_records as R
 from companion.protocol import modes, px4
@@ -83,12 +83,12 @@ def test_px4_failsafe_hold_during_avoidance_stands_down_and_says_so():
     assert any("HOLD" in r.text for r in out if hasattr(r, "text"))
 
 
-def test_px4_session_reads_no_ardupilot_params_and_counts_item_0_as_a_waypoint():
+def test_px4_session_reads_px4s_avoidance_param_and_counts_item_0_as_a_waypoint():
     cfg = GuidanceConfig("plane", 20.0, math.radians(15.0), autopilot="px4")
     s = Session(SessionConfig(), cfg, ScriptedResolver(), ORIGIN)
     hb = R.heartbeat("MISSION", True, "plane")
     out = s.handle(Inbound(1, 1, hb), 0.0) + s.tick(0.0)
-    assert not [r for r in out if isinstance(r, ParamRequestRead)]
+    assert [r.param_id for r in out if isinstance(r, ParamRequestRead)] == ["NAV_TRAFF_AVOID"]  # no AVD_*
     pos = SimpleNamespace(latitude_deg=52.0, longitude_deg=4.0, absolute_altitude_m=120.0, relative_altitude_m=120.0)
     s.handle(Inbound(1, 1, R.global_position(1000, pos, None, 0.0)), 0.0)
     s.handle(Inbound(1, 1, MissionCount(0, 0, 2, C.MAV_MISSION_TYPE_MISSION)), 0.0)
@@ -164,3 +164,16 @@ def test_config_link_autopilot(tmp_path):
     bad.write_text('[link]\nautopilot = "inav"\n[vehicle]\ntype = "copter"\nspeed_m_s = 10.0\n')
     with pytest.raises(ScenarioError, match="link.autopilot"):
         load_config(bad)
+
+
+@pytest.mark.parametrize("value, policy, warned, fatal", [(1.0, "warn", False, False), (2.0, "warn", True, False),
+                                                         (4.0, "refuse", True, True), (3.0, "ignore", False, False)])
+def test_px4s_own_traffic_avoidance_taking_the_vehicle_is_warned_of_or_refused(value, policy, warned, fatal):
+    cfg = GuidanceConfig("copter", 10.0, 0.3, autopilot="px4")
+    s = Session(SessionConfig(ardupilot_avoidance=policy), cfg, ScriptedResolver(), ORIGIN)
+    s.handle(Inbound(1, 1, R.heartbeat("MISSION", True, "copter")), 0.0)
+    s.handle(Inbound(1, 1, ParamValue("NAV_TRAFF_AVOID", value, C.MAV_PARAM_TYPE_INT32)), 0.0)
+    texts = [r.text for r in s.tick(0.1) if isinstance(r, StatusText)]
+    assert ("DAA: NAV_TRAFF_AVOID>=2 overrides us" in texts) == warned
+    assert (s.fatal is not None) == fatal
+    assert not fatal or "NAV_TRAFF_AVOID" in s.fatal
