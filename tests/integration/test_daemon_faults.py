@@ -16,9 +16,7 @@ import pytest
 
 from companion.daemon.sitl import SitlRun
 from companion.protocol import constants as C
-from tests.integration.test_daemon_sitl import decisions, sent_by_daemon, set_modes
-
-CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+from tests.integration.test_daemon_sitl import decisions, sent_by_daemon, set_modes, sitl  # noqa: F401 - a fixture
 GUIDED = C.PLANE_MODES["GUIDED"]
 
 
@@ -101,19 +99,9 @@ class RelayedRun(SitlRun):
 
 
 @pytest.fixture
-def runs(tmp_path):
-    made = []
-
-    def make(cls=SitlRun, **kw):
-        run = cls(CONFIGS / "paper_case1_crossing.toml", kw.pop("speedup", 20.0), resolver="cone",
-                  log_dir=tmp_path / "logs", trace_dir=tmp_path / "trace", **kw)
-        made.append(run)
-        return run
-
-    yield make
-    for run in made:
-        run.stop()
-        run.cleanup()
+def runs(sitl):
+    """Paper case 1 with the cone resolver, at x20 unless told otherwise."""
+    return lambda cls=SitlRun, **kw: sitl("paper_case1_crossing.toml", cls, **{"speedup": 20.0, "resolver": "cone", **kw})
 
 
 def test_link_cut_mid_avoidance_no_commands_while_silent_then_the_avoidance_is_finished(runs, tmp_path):

@@ -3,23 +3,15 @@
 from __future__ import annotations
 
 import re
-import socket
 import sys
 from pathlib import Path
 
 import pytest
 
 from companion.daemon.sitl import _Process
+from tests.integration.test_sim_bridge import free_udp_port
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def sim(out: str) -> _Process:

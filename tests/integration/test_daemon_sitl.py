@@ -5,7 +5,6 @@ ground truth and from the daemon's tlog (read back with pymavlink, as mavlogdump
 from __future__ import annotations
 
 import json
-import socket
 import time
 from pathlib import Path
 
@@ -15,6 +14,7 @@ from pymavlink import mavutil
 
 from companion.daemon.sitl import SitlRun
 from companion.protocol import constants as C
+from tests.integration.test_sim_bridge import free_udp_port
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 SPEEDUP = 40.0
@@ -48,9 +48,9 @@ def decisions(run: SitlRun):
 def sitl(tmp_path):
     runs = []
 
-    def make(name, **kw):
-        run = SitlRun(CONFIGS / name, kw.pop("speedup", SPEEDUP), log_dir=tmp_path / "logs",
-                      trace_dir=tmp_path / "trace", **kw)
+    def make(name, cls=SitlRun, **kw):
+        run = cls(CONFIGS / name, kw.pop("speedup", SPEEDUP), log_dir=tmp_path / "logs",
+                  trace_dir=tmp_path / "trace", **kw)
         runs.append(run)
         return run
 
@@ -125,14 +125,6 @@ def test_pilot_mode_change_during_avoidance_stands_down(sitl):
     assert late == []  # no more steering after standing down
     texts = [m.text for m in sent_by_daemon(run, ["STATUSTEXT"])]
     assert any("standing down" in t for t in texts)
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def test_daemon_rides_out_a_simulator_restart(sitl):
