@@ -26,6 +26,7 @@ returns arrays of the broadcast shape. No I/O, no MAVLink, no degrees.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -51,17 +52,31 @@ class Origin:
         return cls(float(np.radians(lat_deg)), float(np.radians(lon_deg)), float(alt_m))
 
     def ecef_m(self) -> np.ndarray:
-        return geodetic_to_ecef(self.lat_rad, self.lon_rad, self.alt_m)
+        return self._ecef_m
 
     def rotation(self) -> np.ndarray:
         """The 3x3 matrix whose rows are the north, east and down unit vectors in ECEF."""
+        return self._rotation
+
+    # Every conversion needs both; the origin is frozen, so each is computed once (read-only arrays).
+    @cached_property
+    def _ecef_m(self) -> np.ndarray:
+        return _read_only(geodetic_to_ecef(self.lat_rad, self.lon_rad, self.alt_m))
+
+    @cached_property
+    def _rotation(self) -> np.ndarray:
         sl, cl = np.sin(self.lat_rad), np.cos(self.lat_rad)
         so, co = np.sin(self.lon_rad), np.cos(self.lon_rad)
-        return np.array([
+        return _read_only(np.array([
             [-sl * co, -sl * so, cl],
             [-so, co, 0.0],
             [-cl * co, -cl * so, -sl],
-        ])
+        ]))
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def geodetic_to_ecef(lat_rad, lon_rad, alt_m) -> np.ndarray:
