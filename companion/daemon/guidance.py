@@ -78,7 +78,7 @@ import numpy as np
 from companion.core import frames
 from companion.core.resolvers import BatchResolver, OwnshipKinematics, RouteTarget
 from companion.core.route import Routes
-from companion.daemon.traffic import TrafficSnapshot, within_reach
+from companion.daemon.traffic import TrafficSnapshot, track_label, within_reach
 from companion.protocol import (Collision, CommandInt, CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt,
                                 StatusText)
 from companion.protocol import constants as C
@@ -210,10 +210,8 @@ class Guidance:
         self.mode: int | None = None
         self.armed = False
         self.mission: list[RouteItem] = []
-        self.mission_seqs: list[int] = []
         self.jumps: dict[int, int] = {}
         self.current_seq: int | None = None
-        self.mission_complete = False
         self.mission_active = False
         self.leg: Leg | None = None
         self.plane_command = config.plane_command
@@ -221,11 +219,9 @@ class Guidance:
         self.conflicts = 0
         self.guided_entries = 0
         self.auto_returns = 0
-        self.last_decision = None
         self.last_fix: OwnshipFix | None = None
         self._threat: tuple | None = None
         self._threat_label = ""
-        self._phase_since_s = 0.0
         self._mode_sent_s: float | None = None  # a mode change is outstanding; sent again at _mode_retry_s
         self._mode_retry_s = math.inf
         self._mode_refused = False  # the outstanding mode change has been refused
@@ -252,18 +248,15 @@ class Guidance:
 
     # --- what the autopilot says ---------------------------------------------------------
 
-    def set_mission(self, items: list[RouteItem], all_seqs: list[int] | None = None,
-                    jumps: dict[int, int] | None = None) -> None:
+    def set_mission(self, items: list[RouteItem], jumps: dict[int, int] | None = None) -> None:
         """The mission's items with positions (item 0, home, included), in seq order, and its DO_JUMPs
         (the DO_JUMP item's seq -> the seq it jumps to; only those that jump at least once)."""
         self.mission = sorted(items, key=lambda i: i.seq)
-        self.mission_seqs = all_seqs or [i.seq for i in self.mission]
         self.jumps = dict(jumps or {})
         self.leg = None
 
     def on_mission_current(self, seq: int, mission_state: int = 0) -> None:
         """MISSION_CURRENT: the item flown and (MAVLink 2 extension; 0 when not sent) the mission state."""
-        self.mission_complete = mission_state == C.MISSION_STATE_COMPLETE
         self.mission_active = mission_state in (C.MISSION_STATE_ACTIVE, C.MISSION_STATE_UNKNOWN)
         if seq != self.current_seq:
             # Back to an earlier item (a DO_JUMP, or someone set it): the navigator flies there from where the
@@ -339,7 +332,7 @@ class Guidance:
         return []
 
     def link_lost(self, now_s: float) -> list:
-        """The autopilot went silent: nothing is commanded until it is back (see :meth:`link_back`)."""
+        """The autopilot went silent: nothing is commanded until it is back (then :meth:`stale`)."""
         self._event(now_s, "link_lost", phase=self.phase.value)
         return []
 
@@ -393,8 +386,8 @@ class Guidance:
         """Forget the autopilot (it rebooted): back to MONITOR, mission unknown."""
         self.phase = Phase.MONITOR
         self.mode = None
-        self.mission, self.mission_seqs, self.current_seq, self.leg = [], [], None, None
-        self.mission_active = self.mission_complete = False
+        self.mission, self.current_seq, self.leg = [], None, None
+        self.mission_active = False
         self.resolver_state = self.resolver.initial_state()
         self._threat = None
         self._mode_sent_s = None
@@ -428,7 +421,6 @@ class Guidance:
                                 MAX_RESOLVER_TRACKS)
         self._last_snapshot = snapshot
         decision, self.resolver_state = self.resolver.decide(own, snapshot.traffic, route, self.resolver_state)
-        self.last_decision = decision
         threat = snapshot.keys[decision.threat_index] if 0 <= decision.threat_index < len(snapshot.keys) else None
         out: list = []
         auto = self.modes["AUTO"]
@@ -475,7 +467,7 @@ class Guidance:
 
         self._event(now, "decision", heading_deg=round(math.degrees(decision.heading_rad) % 360.0, 2),
                     route_deg=round(math.degrees(float(route.desired_heading_rad)) % 360.0, 2),
-                    avoiding=decision.avoiding, threat=self._label(threat, snapshot), seq=self._leg_seq(),
+                    avoiding=decision.avoiding, threat=self._label(threat), seq=self._leg_seq(),
                     tracks=len(snapshot.keys), north_m=round(fix.north_m, 1), east_m=round(fix.east_m, 1),
                     alt_m=round(fix.alt_m, 1))
         return out
@@ -488,7 +480,7 @@ class Guidance:
         self._mode_tries = 1
         self._mode_sent_s, self._mode_retry_s, self._mode_refused = now, now + self.config.mode_timeout_s, False
         self._command_refusals, self._command_hold_s, self._command_since_refusal = 0, -math.inf, False
-        self._threat, self._threat_label = threat, self._label(threat, snapshot)
+        self._threat, self._threat_label = threat, self._label(threat)
         out = self._set_phase(Phase.AVOID, now, f"DAA: avoiding {self._threat_label}, hdg "
                                                 f"{math.degrees(decision.heading_rad) % 360:.0f}")
         out.append(self._set_mode(self.modes["GUIDED"]))
@@ -506,7 +498,7 @@ class Guidance:
         if decision.avoiding:
             self._clear_since_s = None
             if threat is not None and threat != self._threat:
-                self._threat, self._threat_label = threat, self._label(threat, snapshot)
+                self._threat, self._threat_label = threat, self._label(threat)
                 self._event(now, "threat_changed", threat=self._threat_label)
                 out += self._collision(now, snapshot, threat, force=True)
             else:
@@ -697,7 +689,6 @@ class Guidance:
     def _set_phase(self, phase: Phase, now, text: str, severity: int = C.MAV_SEVERITY_NOTICE) -> list:
         self._event(now, "phase", phase=phase.value, previous=self.phase.value, text=text)
         self.phase = phase
-        self._phase_since_s = now
         return [self._text(text, severity)]
 
     def _text(self, text: str, severity: int) -> StatusText:
@@ -707,11 +698,8 @@ class Guidance:
         return modes.mode_name(self.config.autopilot, self.config.vehicle, custom_mode) or str(custom_mode)
 
     @staticmethod
-    def _label(key, snapshot: TrafficSnapshot) -> str:
-        if key is None:
-            return ""
-        kind, ident = key
-        return f"{ident:06X}" if kind == "adsb" else f"sys{ident}"
+    def _label(key) -> str:
+        return "" if key is None else track_label(key)
 
     def _event(self, now, kind: str, **fields) -> None:
         self.events.append({"t_s": None if now is None else round(now, 3), "event": kind, **fields})

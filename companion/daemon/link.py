@@ -156,13 +156,12 @@ def split_packets(data: bytes) -> tuple[list[bytes], bytes]:
 class Link:
     """One connection to the autopilot (see the module docstring)."""
 
-    def __init__(self, endpoint: Endpoint, system_id: int = 1, component_id: int = 191, tlog: Tlog | None = None,
+    def __init__(self, endpoint: Endpoint, system_id: int = 1, component_id: int = 191,
                  signing: Signing | None = None):
         self.endpoint = endpoint
         self.signing = signing
         self.encoder = MavlinkCodec(system_id, component_id, signing)
-        self.tlog = tlog
-        self.datagram = endpoint.scheme in ("udpin", "udpout")
+        self.tlog: Tlog | None = None  # set by open_link once the link is open
         self.sock: socket.socket | None = None
         self.listener: socket.socket | None = None
         self.fd: int | None = None
@@ -287,8 +286,7 @@ class Link:
                 if codec is None:
                     if len(self._codecs) > 64:
                         self._forget_codecs()
-                    codec = self._codecs[addr] = MavlinkCodec(self.encoder.system_id, self.encoder.component_id,
-                                                              self.signing)
+                    codec = self._codecs[addr] = self._new_codec()
                 records = codec.feed(data, datagram=True)
                 if self.tlog is not None:
                     self.tlog.write_received(data, wall)
@@ -329,8 +327,9 @@ class Link:
                     self._drop_stream()
                 break
             chunks.append(data)
-        codec = self._codecs.setdefault("stream", MavlinkCodec(self.encoder.system_id, self.encoder.component_id,
-                                                               self.signing))
+        codec = self._codecs.get("stream")
+        if codec is None:
+            codec = self._codecs["stream"] = self._new_codec()
         for data in chunks:
             if self.tlog is not None:
                 self.tlog.write_received(data, wall, stream=True)
@@ -342,6 +341,10 @@ class Link:
         known = self._addr_by_system.get(self.target_system)
         heard = self._heard_wall_by_system.get(self.target_system, -math.inf)
         return known is None or addr == known or wall - heard >= ADDRESS_HOLD_S
+
+    def _new_codec(self) -> MavlinkCodec:
+        """A parser for one peer or stream; every one of a link shares its signing state."""
+        return MavlinkCodec(self.encoder.system_id, self.encoder.component_id, self.signing)
 
     def _drop_stream(self) -> None:
         if self.sock is not None:

@@ -106,7 +106,6 @@ class Session:
         self.events: list[dict] = []
         self.fatal: str | None = None
         self.target: tuple[int, int] | None = None
-        self.autopilot_type: int | None = None
         self.vehicle = guidance_config.vehicle
         # ArduPilot counts home as mission item 0, PX4 does not; each has its own ADS-B avoidance to check.
         self.px4 = guidance_config.autopilot == "px4"
@@ -126,7 +125,6 @@ class Session:
         self._download: _MissionDownload | None = None
         self._dirty = False
         self._triggers: set = set()
-        self._fix_new = False
         self._last_decision_s = -math.inf
         self._last_total: int | None = None
         self._pending_out: list = []
@@ -215,7 +213,6 @@ class Session:
             if wanted and sysid != wanted:
                 return []
             self.target = (sysid, compid)
-            self.autopilot_type = rec.type
             self._event(wall_s, "autopilot_found", system=sysid, component=compid, mav_type=rec.type,
                         autopilot=rec.autopilot)
             if rec.type == C.MAV_TYPE_FIXED_WING and self.vehicle != "plane" or \
@@ -256,7 +253,6 @@ class Session:
             math.atan2(rec.velocity_east_m_s, rec.velocity_north_m_s)
         self.fix = OwnshipFix(rec.time_boot_ms / 1000.0, float(n), float(e), float(a), rec.velocity_north_m_s,
                               rec.velocity_east_m_s, -rec.velocity_down_m_s, heading)
-        self._fix_new = True
         self._dirty = True
         return []
 

@@ -94,9 +94,6 @@ class _Process:
             time.sleep(0.01)
         raise SitlError(f"{self.name}: no {pattern!r} within {timeout_s:g} s; output: {' | '.join(self.lines[-5:])}")
 
-    def has_line(self, pattern: str) -> bool:
-        return any(pattern in line for line in self.lines)
-
     @property
     def alive(self) -> bool:
         return self.proc.poll() is None

@@ -77,6 +77,12 @@ JUMP_CONFIRM_REPORTS = 2
 _M_PER_DEG = 111_320.0
 
 
+def track_label(key: tuple) -> str:
+    """A track's name in reports: its ICAO address in hex, or ``sys<N>`` for a MAVLink system."""
+    kind, ident = key
+    return f"{ident:06X}" if kind == "adsb" else f"sys{ident}"
+
+
 @dataclass(slots=True)
 class Track:
     """One intruder's latest report (degrees/AMSL as received) and what is derived from it."""
@@ -89,7 +95,6 @@ class Track:
     velocity_east_m_s: float
     climb_m_s: float
     observed_s: float  # when the position was true
-    received_s: float
     callsign: str = ""
     reports: int = 1
     velocity_known: bool = True  # False: no direction yet (taken as still)
@@ -97,8 +102,7 @@ class Track:
 
     @property
     def label(self) -> str:
-        kind, ident = self.key
-        return f"{ident:06X}" if kind == "adsb" else f"sys{ident}"
+        return track_label(self.key)
 
 
 @dataclass(frozen=True)
@@ -261,7 +265,7 @@ class TrafficTable:
                 climb = old.climb_m_s + a * (climb - old.climb_m_s)
             old.lat_deg, old.lon_deg, old.alt_amsl_m = lat, lon, alt
             old.velocity_north_m_s, old.velocity_east_m_s, old.climb_m_s = vn, ve, climb
-            old.observed_s, old.received_s = observed, now_s
+            old.observed_s = observed
             old.reports += 1
             old.velocity_known = known
             if old is self._farthest:
@@ -270,7 +274,7 @@ class TrafficTable:
                 old.callsign = callsign
             self.accepted += 1
             return True
-        track = Track(key, lat, lon, alt, vn, ve, climb, observed, now_s, callsign, 1, known)
+        track = Track(key, lat, lon, alt, vn, ve, climb, observed, callsign, 1, known)
         if len(self.tracks) >= self.max_tracks and now_s - self._last_expiry_s > 0.5:
             self._last_expiry_s = now_s
             self.expire(now_s)
