@@ -22,10 +22,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
+from companion.core.resolvers import RESOLVERS
 from companion.core.resolvers.base import ResolverParams
 from companion.core.vehicle import CopterModel, PlaneModel, VehicleModel
 
-RESOLVER_MODES = ("cone", "paper", "none")
+RESOLVER_MODES = tuple(RESOLVERS)
 DEFAULT_RESOLVER = "cone"
 VEHICLES = ("plane", "copter")
 #: The example origin of the schema; encounter sets may leave the origin out.

@@ -47,7 +47,7 @@ from companion.protocol import (AdsbVehicle, Attitude, AutopilotVersion, Command
                                 SystemTime, Timesync, VfrHud, message_id, record_type_for_id)
 from companion.protocol import constants as C
 from companion.scenario import Scenario
-from sim_bridge.autopilot import Autopilot, Limits, NavItem
+from sim_bridge.autopilot import Autopilot, Limits, NavItem, wrap_pi
 from sim_bridge.flavour import Target, make_flavour
 from sim_bridge.mission import MissionServer
 from sim_bridge.traffic import RandomTraffic, RandomTrafficSpec, SensorModel, Traffic
@@ -701,7 +701,7 @@ class SimVehicle:
         ap = self.autopilot
         before = ap.state.heading_rad
         ap.step(self.step_s)
-        self._yaw_rate = ((ap.state.heading_rad - before + math.pi) % (2 * math.pi) - math.pi) / self.step_s
+        self._yaw_rate = wrap_pi(ap.state.heading_rad - before) / self.step_s
         self.step_index += 1
         self.t_s = self.step_index * self.step_s
         self.traffic.advance(self.t_s, ap.state)

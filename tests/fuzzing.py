@@ -209,6 +209,8 @@ class Ledger:
     run of garbage). For cases with an exact outcome: the counters grew by exactly that.
     ``errors`` lists what did not add up (empty: all did)."""
 
+    MAX_ERRORS_KEPT = 20  # the first few mismatches are enough to see what went wrong
+
     def __init__(self, codec: MavlinkCodec | None = None):
         self.codec = codec or MavlinkCodec()
         self.cases = Counter()  # by kind

@@ -27,6 +27,8 @@ from functools import cached_property
 
 import numpy as np
 
+from companion.core.geometry import wrap_angle
+
 
 def pad_to_longest(rows) -> np.ndarray:
     """Rows of unequal length as one array, each padded by repeating its last element."""
@@ -94,7 +96,7 @@ class Routes:
         target = self.target_point(position_ne_m, index)
         d = target - position_ne_m
         desired = np.arctan2(d[:, 1], d[:, 0])
-        turn = (desired - heading_rad + np.pi) % (2.0 * np.pi) - np.pi
+        turn = wrap_angle(desired - heading_rad)
         side = np.where(turn > 0, 1.0, -1.0)  # +1: clockwise (right) turn
         centre = position_ne_m + (side * turn_radius_m)[:, None] * np.stack([-np.sin(heading_rad),
                                                                              np.cos(heading_rad)], axis=-1)

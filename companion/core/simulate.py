@@ -79,7 +79,7 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
     turn_radius = speed / turn_rate
     routes = Routes.from_lists([(o.north_m, o.east_m) for o in owns],
                                [[(w.north_m, w.east_m) for w in o.waypoints] for o in owns],
-                               mode="direct" if resolver.name == "paper" else "leg", lookahead_m=route_lookahead_m)
+                               mode=resolver.route_mode, lookahead_m=route_lookahead_m)
     wp_alt = pad_to_longest([[w.alt_m for w in o.waypoints] for o in owns])
     final = np.array([[o.waypoints[-1].north_m, o.waypoints[-1].east_m, o.waypoints[-1].alt_m] for o in owns])
     limit_steps = np.array([int(math.ceil(s.time_limit_s() / dt)) + 1 for s in scenarios])

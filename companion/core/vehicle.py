@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.core.geometry import wrap_angle
+
 #: Commanded climb rate per metre of altitude error: a first-order altitude hold.
 ALTITUDE_GAIN_1_S = 0.5
 
@@ -95,7 +97,7 @@ def step_arrays(state: VehicleState, setpoint: Setpoint, limits: VehicleLimits, 
                     limits.max_climb_rate_m_s)
 
     # Plane: bounded turn along an exact arc at constant speed.
-    turn = (setpoint.course_rad - state.heading_rad + np.pi) % (2.0 * np.pi) - np.pi
+    turn = wrap_angle(setpoint.course_rad - state.heading_rad)
     max_turn = limits.max_turn_rate_rad_s * dt_s
     turn = np.clip(turn, -max_turn, max_turn)
     h0 = state.heading_rad
@@ -105,7 +107,7 @@ def step_arrays(state: VehicleState, setpoint: Setpoint, limits: VehicleLimits, 
     radius = v * dt_s / np.where(turning, turn, 1.0)
     plane_dn = np.where(turning, radius * (np.sin(h1) - np.sin(h0)), v * dt_s * np.cos(h0))
     plane_de = np.where(turning, radius * (np.cos(h0) - np.cos(h1)), v * dt_s * np.sin(h0))
-    h1 = (h1 + np.pi) % (2.0 * np.pi) - np.pi
+    h1 = wrap_angle(h1)
 
     # Copter: velocity towards the command, bounded acceleration and speed.
     speed = np.clip(setpoint.speed_m_s, 0.0, limits.speed_m_s)
@@ -119,7 +121,7 @@ def step_arrays(state: VehicleState, setpoint: Setpoint, limits: VehicleLimits, 
     ve = state.velocity_east_m_s + dve * scale
     # A course-rate cap (where finite) holds while moving; a copter nearly at rest turns freely.
     course_before = np.arctan2(state.velocity_east_m_s, state.velocity_north_m_s)
-    swing = (np.arctan2(ve, vn) - course_before + np.pi) % (2.0 * np.pi) - np.pi
+    swing = wrap_angle(np.arctan2(ve, vn) - course_before)
     max_swing = np.minimum(limits.max_turn_rate_rad_s * dt_s, np.pi)
     capped = (np.abs(swing) > max_swing) & (np.hypot(state.velocity_north_m_s, state.velocity_east_m_s) > 1.0)
     capped_course = course_before + np.clip(swing, -max_swing, max_swing)

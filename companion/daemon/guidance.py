@@ -76,6 +76,7 @@ from enum import Enum
 import numpy as np
 
 from companion.core import frames
+from companion.core.geometry import wrap_angle
 from companion.core.resolvers import BatchResolver, OwnshipKinematics, RouteTarget
 from companion.core.route import Routes
 from companion.daemon.traffic import TrafficSnapshot, track_label, within_reach
@@ -554,7 +555,7 @@ class Guidance:
         if now < self._command_hold_s:  # the autopilot refused the last one: backing off
             return []
         changed = (self._last_command_heading is None
-                   or abs(_wrap(heading_rad - self._last_command_heading)) > math.radians(cfg.heading_deadband_deg))
+                   or abs(float(wrap_angle(heading_rad - self._last_command_heading))) > math.radians(cfg.heading_deadband_deg))
         if not (force or changed or since >= cfg.command_period_s):
             return []
         self._last_command_s = now
@@ -568,7 +569,7 @@ class Guidance:
             out.append(SetPositionTargetGlobalInt(
                 int(now * 1000) & 0xFFFFFFFF, self.target_system, self.target_component, C.MAV_FRAME_GLOBAL_INT,
                 VELOCITY_YAW_MASK, 0.0, 0.0, 0.0, cfg.speed_m_s * math.cos(heading_rad),
-                cfg.speed_m_s * math.sin(heading_rad), -climb, 0.0, 0.0, 0.0, _wrap(heading_rad), 0.0))
+                cfg.speed_m_s * math.sin(heading_rad), -climb, 0.0, 0.0, 0.0, float(wrap_angle(heading_rad)), 0.0))
         elif self.plane_command == "reposition":
             d = cfg.reposition_distance_m or max(400.0, 30.0 * cfg.speed_m_s)
             lat, lon, alt = self._geodetic(fix.north_m + d * math.cos(heading_rad),
@@ -666,9 +667,9 @@ class Guidance:
             start = (fix.north_m, fix.east_m)
         else:
             start = (before[-1].north_m, before[-1].east_m)
-        # as the fast-time evaluator: the paper's resolver steers straight at the waypoint
-        mode = "direct" if getattr(self.resolver, "name", "") == "paper" else "leg"
-        routes = Routes.from_lists([start], [[(i.north_m, i.east_m) for i in ahead]], mode=mode,
+        # as the fast-time evaluator does: each resolver says how its route is followed
+        routes = Routes.from_lists([start], [[(i.north_m, i.east_m) for i in ahead]],
+                                   mode=getattr(self.resolver, "route_mode", "leg"),
                                    lookahead_m=self.config.route_lookahead_m)
         return Leg(routes, [i.seq for i in ahead], [i.alt_m for i in ahead])
 
@@ -715,6 +716,3 @@ def _result_name(result: int) -> str:
     return {C.MAV_RESULT_DENIED: "denied", C.MAV_RESULT_TEMPORARILY_REJECTED: "rejected",
             C.MAV_RESULT_FAILED: "failed"}.get(result, str(result))
 
-
-def _wrap(angle_rad: float) -> float:
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi

@@ -154,6 +154,9 @@ class BatchResolver:
     """Shared front: the one-ownship call the daemon makes, on top of ``decide_batch``."""
 
     name = "?"
+    #: How the route follower steers to the next waypoint for this resolver: "leg" (back onto the
+    #: leg, cross-track) or "direct" (straight at the waypoint, as the paper does).
+    route_mode = "leg"
     state_type: type = NoState
 
     def __init__(self, params: ResolverParams | None = None):

@@ -52,12 +52,11 @@ from companion.core.resolvers.base import Batch, BatchResolver, Decisions, Ownsh
 class ConeState(Batch):
     avoiding: np.ndarray  # (E,) bool
     side: np.ndarray  # (E,) +1: deviating clockwise of the route heading, -1 anticlockwise, 0 none yet
-    side_flips: np.ndarray  # (E,) how often a conflict changed sides
     heading_rad: np.ndarray  # (E,) the heading commanded last while avoiding
 
     @classmethod
     def initial(cls, e: int) -> "ConeState":
-        return cls(np.zeros(e, bool), np.zeros(e, int), np.zeros(e, int), np.full(e, np.nan))
+        return cls(np.zeros(e, bool), np.zeros(e, int), np.full(e, np.nan))
 
 
 def _next_heading(route: RouteTarget, rows: np.ndarray) -> np.ndarray:
@@ -233,13 +232,12 @@ class ConeResolver(BatchResolver):
         still = ((first_route < lookahead) | inside).any(axis=1)
 
         changed = (chosen_side != 0) & (chosen_side != old.side)
-        flips = old.side_flips + (changed & (old.side != 0))
         new_side = np.where(changed, chosen_side, old.side)
         new_side = np.where(new_side == 0, 1, new_side)
         heading = np.where(still, heading, route_heading)
         blocking = np.where(still, cols[np.argmin(first_route, axis=1)], -1)
         out = out.put(rows, Decisions(heading, still, blocking, np.full((len(rows), 2), np.nan)))
-        return out, new_state.put(rows, ConeState(still, np.where(still, new_side, 0), np.where(still, flips, 0),
+        return out, new_state.put(rows, ConeState(still, np.where(still, new_side, 0),
                                                   np.where(still, heading, np.nan)))
 
     def _choose(self, fan, own, traffic, threat, route_heading, previous, old, choice, axes):

@@ -35,6 +35,7 @@ from companion.core.resolvers.base import BatchResolver, Decisions, Traffic, in_
 
 class PaperResolver(BatchResolver):
     name = "paper"
+    route_mode = "direct"
 
     def decide_batch(self, own, traffic: Traffic, route, state):
         out = Decisions.follow_route(route)
