@@ -69,10 +69,8 @@ class Ownship:
     icao: str | None = None
 
     def model(self) -> VehicleModel:
-        """The vehicle model; a copter's, like an autopilot's, has no course-rate cap."""
-        if self.vehicle == "copter":
-            return CopterModel(self.speed_m_s, self.max_accel_m_s2, self.max_climb_rate_m_s)
-        return PlaneModel(self.speed_m_s, math.radians(self.max_turn_rate_deg_s), self.max_climb_rate_m_s)
+        return vehicle_model(self.vehicle, self.speed_m_s, self.max_turn_rate_deg_s, self.max_accel_m_s2,
+                             self.max_climb_rate_m_s)
 
     def evaluation_model(self) -> VehicleModel:
         """The model the fast-time evaluation flies: a copter also keeps to
@@ -82,6 +80,15 @@ class Ownship:
             return CopterModel(self.speed_m_s, self.max_accel_m_s2, self.max_climb_rate_m_s,
                                math.radians(self.max_turn_rate_deg_s))
         return self.model()
+
+
+def vehicle_model(vehicle: str, speed_m_s: float, max_turn_rate_deg_s: float, max_accel_m_s2: float,
+                  max_climb_rate_m_s: float) -> VehicleModel:
+    """The vehicle model of a scenario's or a vehicle config's ownship; a copter's, like an autopilot's,
+    has no course-rate cap."""
+    if vehicle == "copter":
+        return CopterModel(speed_m_s, max_accel_m_s2, max_climb_rate_m_s)
+    return PlaneModel(speed_m_s, math.radians(max_turn_rate_deg_s), max_climb_rate_m_s)
 
 
 @dataclass(frozen=True)
@@ -142,10 +149,7 @@ class Scenario:
         return sum(math.dist(p, q) for p, q in zip(points, points[1:]))
 
     def resolver_params(self) -> ResolverParams:
-        """The zone and resolver settings as the core's resolvers take them."""
-        z, r = self.zone, self.resolver
-        return ResolverParams(z.r1_m, z.r2_m, z.margin_m, r.detection_range_m, r.lookahead_s,
-                              r.vertical_separation_m, r.unsafe_check)
+        return resolver_params(self.zone, self.resolver)
 
     def time_limit_s(self) -> float:
         if self.simulation.time_limit_s is not None:
@@ -312,12 +316,29 @@ def scenario_from_dict(data: Any, source: str, default_id: str = "scenario") -> 
             raise ScenarioError(source, f"intruders[{i}].icao", f"duplicate ICAO address {values['icao']!r}")
         intruders.append(Intruder(**values))
 
-    zone = ZoneSettings(**_read_section(top["zone"] or {}, ZONE_FIELDS, source, "zone"))
-    if zone.r2_m > zone.r1_m:
-        raise ScenarioError(source, "zone.r2_m", f"must not exceed r1_m = {zone.r1_m:g}, got {zone.r2_m:g}")
-    resolver = ResolverSettings(**_read_section(top["resolver"] or {}, RESOLVER_FIELDS, source, "resolver"))
+    zone = read_zone(top["zone"] or {}, source)
+    resolver = read_resolver(top["resolver"] or {}, source)
     simulation = SimulationSettings(**_read_section(top["simulation"] or {}, SIMULATION_FIELDS, source, "simulation"))
     return Scenario(top["id"] or default_id, origin, ownship, tuple(intruders), zone, resolver, simulation)
+
+
+def read_zone(raw, source: str) -> ZoneSettings:
+    """A ``[zone]`` table (of a scenario or a vehicle config), checked."""
+    zone = ZoneSettings(**_read_section(raw, ZONE_FIELDS, source, "zone"))
+    if zone.r2_m > zone.r1_m:
+        raise ScenarioError(source, "zone.r2_m", f"must not exceed r1_m = {zone.r1_m:g}, got {zone.r2_m:g}")
+    return zone
+
+
+def read_resolver(raw, source: str) -> ResolverSettings:
+    """A ``[resolver]`` table, checked."""
+    return ResolverSettings(**_read_section(raw, RESOLVER_FIELDS, source, "resolver"))
+
+
+def resolver_params(zone: ZoneSettings, resolver: ResolverSettings) -> ResolverParams:
+    """The zone and resolver settings as the core's resolvers take them."""
+    return ResolverParams(zone.r1_m, zone.r2_m, zone.margin_m, resolver.detection_range_m, resolver.lookahead_s,
+                          resolver.vertical_separation_m, resolver.unsafe_check)
 
 
 def read_toml(path: str | Path) -> dict:

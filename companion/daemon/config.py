@@ -15,20 +15,18 @@ rest takes its defaults, which is what ``companion sitl`` does.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from companion.core import frames
 from companion.core.resolvers import ResolverParams, make_resolver
-from companion.core.vehicle import CopterModel, PlaneModel
 from companion.daemon.guidance import ON_EXIT, GuidanceConfig
 from companion.daemon.session import SessionConfig
 from companion.protocol.modes import AUTOPILOTS
 from companion.protocol.signing import key_from_passphrase, load_key_file
-from companion.scenario import (ORIGIN_FIELDS, RESOLVER_FIELDS, VEHICLES, ZONE_FIELDS, Field, ScenarioError,
-                                _read_section, icao_address, non_negative, one_of, positive, read_toml,
-                                scenario_from_dict)
+from companion.scenario import (ORIGIN_FIELDS, VEHICLES, Field, ScenarioError, _read_section, icao_address,
+                                non_negative, one_of, positive, read_resolver, read_toml, read_zone, resolver_params,
+                                scenario_from_dict, vehicle_model)
 
 
 def _system_id(v):
@@ -51,16 +49,17 @@ def _at_least_2_hz(v):
     return None if 0 < v <= 0.5 else "must be > 0 and <= 0.5 s (commands at >= 2 Hz)"
 
 
+# Defaults are the config classes' own, so that a key left out and a class built without it agree.
 LINK_FIELDS = {
     "connect": Field("string", None),
-    "autopilot": Field("string", "ardupilot", one_of(AUTOPILOTS)),
-    "system_id": Field("number", 1, _system_id),
-    "component_id": Field("number", 191, _system_id),
-    "autopilot_system_id": Field("number", 0, _system_id_or_zero),
-    "heartbeat_timeout_s": Field("number", 3.0, positive),
-    "position_rate_hz": Field("number", 10.0, _rate),
-    "request_timeout_s": Field("number", 1.5, positive),
-    "request_retries": Field("number", 5, _count),
+    "autopilot": Field("string", GuidanceConfig.autopilot, one_of(AUTOPILOTS)),
+    "system_id": Field("number", SessionConfig.system_id, _system_id),
+    "component_id": Field("number", SessionConfig.component_id, _system_id),
+    "autopilot_system_id": Field("number", SessionConfig.autopilot_system_id, _system_id_or_zero),
+    "heartbeat_timeout_s": Field("number", SessionConfig.heartbeat_timeout_s, positive),
+    "position_rate_hz": Field("number", SessionConfig.position_rate_hz, _rate),
+    "request_timeout_s": Field("number", SessionConfig.request_timeout_s, positive),
+    "request_retries": Field("number", SessionConfig.request_retries, _count),
 }
 VEHICLE_FIELDS = {
     "type": Field("string", "plane", one_of(VEHICLES)),
@@ -71,21 +70,21 @@ VEHICLE_FIELDS = {
     "icao": Field("string", None, icao_address),
 }
 TRAFFIC_FIELDS = {
-    "stale_s": Field("number", 5.0, positive),
-    "max_tracks": Field("number", 100, _count),
-    "cooperative": Field("bool", True),
+    "stale_s": Field("number", SessionConfig.stale_s, positive),
+    "max_tracks": Field("number", SessionConfig.max_tracks, _count),
+    "cooperative": Field("bool", SessionConfig.cooperative_traffic),
 }
 GUIDANCE_FIELDS = {
-    "command_period_s": Field("number", 0.25, _at_least_2_hz),
-    "clear_hold_s": Field("number", 2.0, non_negative),
-    "reentry_guard_s": Field("number", 15.0, non_negative),
-    "reentry_confirm_s": Field("number", 2.0, non_negative),
-    "mode_timeout_s": Field("number", 2.0, positive),
-    "mode_retries": Field("number", 3, _count),
-    "plane_command": Field("string", "change_heading", one_of(("change_heading", "reposition"))),
-    "reposition_distance_m": Field("number", None, positive),
-    "ardupilot_avoidance": Field("string", "warn", one_of(("warn", "refuse", "ignore"))),
-    "on_exit": Field("string", "hold", one_of(ON_EXIT)),
+    "command_period_s": Field("number", GuidanceConfig.command_period_s, _at_least_2_hz),
+    "clear_hold_s": Field("number", GuidanceConfig.clear_hold_s, non_negative),
+    "reentry_guard_s": Field("number", GuidanceConfig.reentry_guard_s, non_negative),
+    "reentry_confirm_s": Field("number", GuidanceConfig.reentry_confirm_s, non_negative),
+    "mode_timeout_s": Field("number", GuidanceConfig.mode_timeout_s, positive),
+    "mode_retries": Field("number", GuidanceConfig.mode_retries, _count),
+    "plane_command": Field("string", GuidanceConfig.plane_command, one_of(("change_heading", "reposition"))),
+    "reposition_distance_m": Field("number", GuidanceConfig.reposition_distance_m, positive),
+    "ardupilot_avoidance": Field("string", SessionConfig.ardupilot_avoidance, one_of(("warn", "refuse", "ignore"))),
+    "on_exit": Field("string", GuidanceConfig.on_exit, one_of(ON_EXIT)),
 }
 LOGS_FIELDS = {
     "dir": Field("string", "logs"),
@@ -141,10 +140,7 @@ class DaemonConfig:
         return replace(self, guidance=replace(self.guidance, autopilot=name))
 
 
-def _guidance_config(vehicle: str, speed, turn_rate_deg_s, accel, climb, g: dict,
-                     autopilot: str = "ardupilot") -> GuidanceConfig:
-    model = CopterModel(speed, accel, climb) if vehicle == "copter" else PlaneModel(speed, math.radians(turn_rate_deg_s),
-                                                                                     climb)
+def _guidance_config(vehicle: str, speed, model, climb, g: dict, autopilot: str = "ardupilot") -> GuidanceConfig:
     return GuidanceConfig(vehicle, speed, model.turn_rate_limit_rad_s(), climb,
                           command_period_s=g["command_period_s"], clear_hold_s=g["clear_hold_s"],
                           reentry_guard_s=g["reentry_guard_s"], reentry_confirm_s=g["reentry_confirm_s"],
@@ -191,10 +187,8 @@ def config_from_dict(data, source: str) -> DaemonConfig:
     top = _read_section(data, VEHICLE_TOP_FIELDS, source, "")
     link = _read_section(top["link"] or {}, LINK_FIELDS, source, "link")
     veh = _read_section(top["vehicle"], VEHICLE_FIELDS, source, "vehicle")
-    zone = _read_section(top["zone"] or {}, ZONE_FIELDS, source, "zone")
-    if zone["r2_m"] > zone["r1_m"]:
-        raise ScenarioError(source, "zone.r2_m", f"must not exceed r1_m = {zone['r1_m']:g}, got {zone['r2_m']:g}")
-    res = _read_section(top["resolver"] or {}, RESOLVER_FIELDS, source, "resolver")
+    zone = read_zone(top["zone"] or {}, source)
+    res = read_resolver(top["resolver"] or {}, source)
     traffic = _read_section(top["traffic"] or {}, TRAFFIC_FIELDS, source, "traffic")
     guid = _read_section(top["guidance"] or {}, GUIDANCE_FIELDS, source, "guidance")
     logs = _read_section(top["logs"] or {}, LOGS_FIELDS, source, "logs")
@@ -208,11 +202,12 @@ def config_from_dict(data, source: str) -> DaemonConfig:
                             int(link["request_retries"]), guid["ardupilot_avoidance"],
                             int(veh["icao"], 16) if veh["icao"] else None, traffic["stale_s"],
                             int(traffic["max_tracks"]), traffic["cooperative"])
-    guidance = _guidance_config(veh["type"], veh["speed_m_s"], veh["max_turn_rate_deg_s"], veh["max_accel_m_s2"],
-                                veh["max_climb_rate_m_s"], guid, link["autopilot"])
-    params = ResolverParams(zone["r1_m"], zone["r2_m"], zone["margin_m"], res["detection_range_m"],
-                            res["lookahead_s"], res["vertical_separation_m"], res["unsafe_check"])
-    return DaemonConfig(source, link["connect"], session, guidance, res["mode"], params, origin, Path(logs["dir"]),
+    model = vehicle_model(veh["type"], veh["speed_m_s"], veh["max_turn_rate_deg_s"], veh["max_accel_m_s2"],
+                          veh["max_climb_rate_m_s"])
+    guidance = _guidance_config(veh["type"], veh["speed_m_s"], model, veh["max_climb_rate_m_s"], guid,
+                                link["autopilot"])
+    return DaemonConfig(source, link["connect"], session, guidance, res.mode, resolver_params(zone, res), origin,
+                        Path(logs["dir"]),
                         logs["tlog"], logs["decisions"], signing)
 
 
@@ -220,8 +215,7 @@ def _from_scenario(scenario, source: str) -> DaemonConfig:
     own = scenario.ownship
     guid = _defaults(GUIDANCE_FIELDS)
     session = SessionConfig(own_icao=int(own.icao, 16) if own.icao else None)
-    guidance = _guidance_config(own.vehicle, own.speed_m_s, own.max_turn_rate_deg_s, own.max_accel_m_s2,
-                                own.max_climb_rate_m_s, guid)
+    guidance = _guidance_config(own.vehicle, own.speed_m_s, own.model(), own.max_climb_rate_m_s, guid)
     o = scenario.origin
     return DaemonConfig(source, None, session, guidance, scenario.resolver.mode, scenario.resolver_params(),
                         frames.Origin.from_degrees(o.lat_deg, o.lon_deg, o.alt_m), Path("logs"))
