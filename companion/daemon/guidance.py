@@ -217,7 +217,6 @@ class Guidance:
         self.leg: Leg | None = None
         self.plane_command = config.plane_command
         self.events: list[dict] = []
-        self.conflicts = 0
         self.guided_entries = 0
         self.auto_returns = 0
         self.last_fix: OwnshipFix | None = None
@@ -397,6 +396,11 @@ class Guidance:
     # --- decisions ---------------------------------------------------------------------
 
     @property
+    def conflicts(self) -> int:
+        """Conflicts acted on: each costs exactly one entry into GUIDED."""
+        return self.guided_entries
+
+    @property
     def threat(self) -> tuple | None:
         """The track being avoided (AVOID only)."""
         return self._threat if self.phase == Phase.AVOID else None
@@ -474,17 +478,14 @@ class Guidance:
         return out
 
     def _enter_avoid(self, now, decision, threat, snapshot) -> list:
-        self.conflicts += 1
         self.guided_entries += 1
         self._guided_seen = False
         self._clear_since_s = None
-        self._mode_tries = 1
-        self._mode_sent_s, self._mode_retry_s, self._mode_refused = now, now + self.config.mode_timeout_s, False
         self._command_refusals, self._command_hold_s, self._command_since_refusal = 0, -math.inf, False
         self._threat, self._threat_label = threat, self._label(threat)
         out = self._set_phase(Phase.AVOID, now, f"DAA: avoiding {self._threat_label}, hdg "
                                                 f"{math.degrees(decision.heading_rad) % 360:.0f}")
-        out.append(self._set_mode(self.modes["GUIDED"]))
+        out.append(self._request_mode(now, self.modes["GUIDED"], 1))
         out += self._collision(now, snapshot, threat, force=True)
         out += self._command(now, decision.heading_rad, force=True)
         return out
@@ -520,9 +521,7 @@ class Guidance:
         if self.leg is not None:
             self.current_seq = seq
         out.append(MissionSetCurrent(self.target_system, self.target_component, seq))
-        out.append(self._set_mode(self.modes["AUTO"]))
-        self._mode_sent_s, self._mode_retry_s, self._mode_refused = now, now + self.config.mode_timeout_s, False
-        self._mode_tries = 1
+        out.append(self._request_mode(now, self.modes["AUTO"], 1))
         self._leg_from_vehicle = True
         self.leg = None  # AUTO flies from here to the item: rebuild the leg from the fix
         self._threat = None
@@ -531,10 +530,14 @@ class Guidance:
     def _retry_mode(self, now, mode) -> list:
         if self._mode_tries >= self.config.mode_retries:
             return self._stand_down(now, f"autopilot did not take {self._mode_name(mode)}")
-        self._mode_tries += 1
+        self._event(now, "mode_retry", mode=self._mode_name(mode), attempt=self._mode_tries + 1)
+        return [self._request_mode(now, mode, self._mode_tries + 1)]
+
+    def _request_mode(self, now, mode, attempt: int) -> CommandLong:
+        """The mode change, outstanding from now on: sent again after ``mode_timeout_s`` unless answered."""
+        self._mode_tries = attempt
         self._mode_sent_s, self._mode_retry_s, self._mode_refused = now, now + self.config.mode_timeout_s, False
-        self._event(now, "mode_retry", mode=self._mode_name(mode), attempt=self._mode_tries)
-        return [self._set_mode(mode)]
+        return self._set_mode(mode)
 
     def _stand_down(self, now, why: str) -> list:
         self._mode_sent_s = None
@@ -615,11 +618,9 @@ class Guidance:
             tcpa = max(0.0, -float(p @ v) / vv) if vv > 1e-9 else 0.0
             dh = float(np.hypot(*(p + v * tcpa)))
             dz = float(tr.alt_m[j] - fix.alt_m + (tr.climb_m_s[j] - fix.climb_m_s) * tcpa)
-        if over:
-            return [Collision(src, ident, C.MAV_COLLISION_ACTION_NONE, C.MAV_COLLISION_THREAT_LEVEL_NONE,
-                                   tcpa, dz, dh)]
-        return [Collision(src, ident, C.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY, C.MAV_COLLISION_THREAT_LEVEL_HIGH,
-                          tcpa, dz, dh)]
+        action, level = ((C.MAV_COLLISION_ACTION_NONE, C.MAV_COLLISION_THREAT_LEVEL_NONE) if over else
+                         (C.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY, C.MAV_COLLISION_THREAT_LEVEL_HIGH))
+        return [Collision(src, ident, action, level, tcpa, dz, dh)]
 
     # --- route -------------------------------------------------------------------------
 

@@ -144,7 +144,7 @@ class Daemon:
             while not self.stop:
                 wall = time.monotonic()
                 try:
-                    self._turn(wall)
+                    self._turn()
                 except Exception as exc:  # noqa: BLE001 - one bad turn must not end the daemon
                     self.turn_errors += 1
                     if self.turn_errors <= 5:
@@ -162,10 +162,10 @@ class Daemon:
                 signal.signal(s, handler)
         return status
 
-    def _turn(self, wall: float) -> None:
+    def _turn(self) -> None:
         session, link = self.session, self.link
         link.wait(TICK_S)
-        wall = time.monotonic()
+        wall = time.monotonic()  # after the wait: the time the input is handled at
         out: list = []
         arrived = link.receive(time.time())
         for inbound in arrived:
@@ -193,13 +193,15 @@ class Daemon:
 
     def _periodic(self, wall: float) -> list:
         """The ``counters`` record when it is due, and the STATUSTEXT to send when that is."""
+        counters = None
         if wall >= self._next_counters_wall:
             self._next_counters_wall = wall + COUNTERS_PERIOD_S
-            self.log.write(self._counters())
+            counters = self._counters()
+            self.log.write(counters)
         if wall < self._next_status_wall:
             return []
         self._next_status_wall = wall + STATUS_PERIOD_S
-        return [StatusText(C.MAV_SEVERITY_INFO, status_summary(self._counters()))]
+        return [StatusText(C.MAV_SEVERITY_INFO, status_summary(counters or self._counters()))]
 
     def _save_signing(self) -> None:
         if not self.signing.save() and self.signing.write_errors == 1:

@@ -29,6 +29,7 @@ same behaviour in simulated time. Messages that make no sense are counted in
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -90,6 +91,10 @@ class _MissionDownload:
     started_wall: float = 0.0
     last_wall: float = -math.inf
     tries: int = 0
+
+    def next_missing(self) -> int | None:
+        """The lowest seq not received yet."""
+        return next((s for s in range(self.count) if s not in self.items), None)
 
 
 class Session:
@@ -328,7 +333,7 @@ class Session:
             return []
         d.items[rec.seq] = rec
         d.last_wall, d.tries = wall_s, 0
-        nxt = next((s for s in range(d.count) if s not in d.items), None)
+        nxt = d.next_missing()
         if nxt is None:
             return self._mission_done(wall_s)
         return [MissionRequestInt(sys, comp, nxt, C.MAV_MISSION_TYPE_MISSION)]
@@ -463,7 +468,7 @@ class Session:
                 if d.count is None:
                     out.append(MissionRequestList(sys, comp, C.MAV_MISSION_TYPE_MISSION))
                 else:
-                    nxt = next((s for s in range(d.count) if s not in d.items), 0)
+                    nxt = d.next_missing() or 0
                     out.append(MissionRequestInt(sys, comp, nxt, C.MAV_MISSION_TYPE_MISSION))
         return out
 
@@ -486,9 +491,8 @@ class Session:
         triggers, self._triggers = frozenset(self._triggers), set()
         fix = self.fix
         dt = max(0.0, min(now - fix.t_s, 1.0))
-        projected = OwnshipFix(now, fix.north_m + fix.velocity_north_m_s * dt, fix.east_m + fix.velocity_east_m_s * dt,
-                               fix.alt_m + fix.climb_m_s * dt, fix.velocity_north_m_s, fix.velocity_east_m_s,
-                               fix.climb_m_s, fix.heading_rad)
+        projected = dataclasses.replace(fix, t_s=now, north_m=fix.north_m + fix.velocity_north_m_s * dt,
+                                        east_m=fix.east_m + fix.velocity_east_m_s * dt, alt_m=fix.alt_m + fix.climb_m_s * dt)
         snapshot = self.traffic.snapshot(now)
         self.counters["decisions"] += 1
         return self.guidance.decide(projected, snapshot, triggers)
