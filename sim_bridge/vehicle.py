@@ -30,10 +30,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, Callable
-
-import numpy as np
 
 from companion.core import frames
 from companion.core.vehicle import VehicleState, level_flight_state
@@ -96,10 +94,7 @@ class _Stream:
 
 @dataclass
 class Counters:
-    commands: int = 0
-    unsupported_commands: int = 0
     ignored: int = 0  # messages for another system, or out of place
-    by_type: dict = field(default_factory=dict)
 
 
 class SimVehicle:
@@ -145,6 +140,20 @@ class SimVehicle:
         self.step_index = 0  # scenario steps since the start
         self._next_step_boot_s = 0.0
         self._yaw_rate = 0.0
+        self._position_of = None  # the state whose geodetic position _position last computed
+        self._position_geo = None
+        singles = {
+            Heartbeat: self._heartbeat, SysStatus: self._sys_status, SystemTime: self._system_time,
+            GpsRawInt: self._gps_raw, GlobalPositionInt: self._global_position, LocalPositionNed: self._local_position,
+            Attitude: self._attitude, VfrHud: self._vfr_hud, HomePosition: self._home_position,
+            ExtendedSysState: self._extended_sys_state, MissionCurrent: self._mission_current,
+            NavControllerOutput: self._nav_controller_output,
+        }
+        #: What each stream sends when it is due, by message id (looked up at every physics step).
+        self._stream_makers: dict[int, Callable[[], list]] = {
+            message_id(cls): (lambda make=make: [make()]) for cls, make in singles.items()}
+        self._stream_makers[message_id(PositionTargetGlobalInt)] = self._position_target
+        self._stream_makers[message_id(AdsbVehicle)] = self._adsb
         self._epoch = options.epoch_unix_s if options.epoch_unix_s is not None else time.time()
         self._streams = self._default_streams()
         self._peer_streams: dict[Any, dict[int, _Stream]] = {}  # per-client SET_MESSAGE_INTERVAL
@@ -253,8 +262,6 @@ class SimVehicle:
     def handle(self, inbound: Inbound, peer, wall_s: float) -> list[Outbound]:
         """React to one message from ``peer``; never raises on what a client sends."""
         rec = inbound.record
-        name = type(rec).__name__
-        self.counters.by_type[name] = self.counters.by_type.get(name, 0) + 1
         target_system = getattr(rec, "target_system", SYSTEM_ID)
         if target_system not in (0, SYSTEM_ID) or inbound.system_id == SYSTEM_ID and inbound.component_id == COMPONENT_ID:
             self.counters.ignored += 1
@@ -330,7 +337,6 @@ class SimVehicle:
     # --- commands ----------------------------------------------------------------------
 
     def _command(self, rec, sysid: int, compid: int, peer) -> list[Outbound]:
-        self.counters.commands += 1
         if isinstance(rec, CommandLong):
             frame = C.MAV_FRAME_GLOBAL_RELATIVE_ALT
             p = (rec.param1, rec.param2, rec.param3, rec.param4, rec.param5, rec.param6, rec.param7)
@@ -342,8 +348,6 @@ class SimVehicle:
             result = self._run_command(rec.command, p, frame, isinstance(rec, CommandInt), extra, peer)
         except (ValueError, OverflowError):
             result = C.MAV_RESULT_DENIED
-        if result == C.MAV_RESULT_UNSUPPORTED:
-            self.counters.unsupported_commands += 1
         ack = Outbound(CommandAck(rec.command, result, 0, 0, sysid, compid), peer)
         return [ack] + extra
 
@@ -767,19 +771,8 @@ class SimVehicle:
         return int(round(self.boot_s * 1000.0))
 
     def _stream_records(self, msg_id: int) -> list:
-        cls = record_type_for_id(msg_id)
-        make: Callable = {
-            Heartbeat: self._heartbeat, SysStatus: self._sys_status, SystemTime: self._system_time,
-            GpsRawInt: self._gps_raw, GlobalPositionInt: self._global_position, LocalPositionNed: self._local_position,
-            Attitude: self._attitude, VfrHud: self._vfr_hud, HomePosition: self._home_position,
-            ExtendedSysState: self._extended_sys_state, MissionCurrent: self._mission_current,
-            NavControllerOutput: self._nav_controller_output,
-        }.get(cls)
-        if cls is PositionTargetGlobalInt:
-            return self._position_target()
-        if cls is AdsbVehicle:
-            return self._adsb()
-        return [make()] if make else []
+        make = self._stream_makers.get(msg_id)
+        return make() if make else []
 
     def _heartbeat(self) -> Heartbeat:
         ap = self.autopilot
@@ -797,8 +790,9 @@ class SimVehicle:
 
     def _position(self):
         s = self.autopilot.state
-        lat, lon, alt = self.to_geodetic(s.north_m, s.east_m, s.alt_m)
-        return s, lat, lon, alt
+        if s is not self._position_of:  # one conversion per physics step, however many messages carry it
+            self._position_of, self._position_geo = s, self.to_geodetic(s.north_m, s.east_m, s.alt_m)
+        return (s, *self._position_geo)
 
     def _gps_raw(self) -> GpsRawInt:
         s, lat, lon, alt = self._position()
@@ -906,8 +900,3 @@ class SimVehicle:
                                    math.degrees(s.course_rad) % 360.0, s.ground_speed_m_s, s.velocity_up_m_s, "",
                                    C.ADSB_EMITTER_TYPE_UAV, 0, flags, self.options.squawk))
         return out
-
-    def truth(self) -> np.ndarray:
-        """The current ground-truth row (as in the trace)."""
-        s = self.autopilot.state
-        return np.array([self.t_s, s.north_m, s.east_m, s.alt_m, *self.traffic.truth(self.t_s).reshape(-1)])

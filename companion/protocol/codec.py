@@ -181,6 +181,7 @@ class _MessageSpec:
 
 _SPECS: dict[str, _MessageSpec] = {name: _MessageSpec(cls) for name, cls in RECORD_TYPES.items()}
 _SPECS_BY_CLASS: dict[type, _MessageSpec] = {spec.record_cls: spec for spec in _SPECS.values()}
+_SPECS_BY_ID: dict[int, _MessageSpec] = {spec.msg_cls.id: spec for spec in _SPECS.values()}
 
 
 def message_id(record_or_cls) -> int:
@@ -191,10 +192,8 @@ def message_id(record_or_cls) -> int:
 
 def record_type_for_id(msg_id: int):
     """The record class of a MAVLink message id, or ``None``."""
-    for spec in _SPECS.values():
-        if spec.msg_cls.id == msg_id:
-            return spec.record_cls
-    return None
+    spec = _SPECS_BY_ID.get(msg_id)
+    return spec.record_cls if spec is not None else None
 
 
 class MavlinkCodec:
