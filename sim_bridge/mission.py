@@ -32,6 +32,8 @@ from typing import Any, Callable
 from companion.protocol import (MissionAck, MissionCount, MissionItem, MissionItemInt, MissionRequest,
                                 MissionRequestInt)
 from companion.protocol import constants as C
+from companion.protocol.fields import GLOBAL_FRAMES
+from companion.protocol.records import record_fields
 
 RETRY_S = 1.0
 MAX_RETRIES = 5
@@ -99,9 +101,7 @@ class MissionServer:
             self.ignored += 1  # a duplicate or one from the future: ask again for the one we want
             up.last_s = now_s
             return [(self._request(up), peer)]
-        item = msg if isinstance(msg, MissionItemInt) else MissionItemInt(
-            0, 0, msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
-            msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z, msg.mission_type)
+        item = msg if isinstance(msg, MissionItemInt) else _as(MissionItemInt, msg)
         problem = self._check(item)
         if problem is not None:
             self.upload = None
@@ -120,9 +120,7 @@ class MissionServer:
     def _check(self, item: MissionItemInt) -> int | None:
         if item.seq == 0 and self.home_item is not None:
             return None  # home: replaced by ours
-        if item.frame in (C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                          C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-                          C.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
+        if item.frame in GLOBAL_FRAMES:
             if not (math.isfinite(item.x) and -90.0 <= item.x <= 90.0):
                 return C.MAV_MISSION_INVALID_PARAM5_X
             if not (math.isfinite(item.y) and -180.0 <= item.y <= 180.0):
@@ -144,9 +142,7 @@ class MissionServer:
         item = self.home_item() if msg.seq == 0 and self.home_item else self.items[msg.seq]
         item = replace(item, target_system=sysid, target_component=compid, seq=msg.seq)
         if isinstance(msg, MissionRequest):
-            f = item
-            return [(MissionItem(sysid, compid, f.seq, f.frame, f.command, f.current, f.autocontinue,
-                                 f.param1, f.param2, f.param3, f.param4, f.x, f.y, f.z, f.mission_type), peer)]
+            return [(_as(MissionItem, item), peer)]
         return [(item, peer)]
 
     def handle_clear(self, mission_type: int, peer, sysid: int, compid: int):
@@ -181,3 +177,8 @@ class MissionServer:
     @staticmethod
     def _ack(sysid: int, compid: int, result: int, mission_type: int = 0) -> MissionAck:
         return MissionAck(sysid, compid, result, mission_type)
+
+
+def _as(cls, item):
+    """MISSION_ITEM and MISSION_ITEM_INT carry the same fields (the records keep x/y in degrees either way)."""
+    return cls(**{name: getattr(item, name) for name in record_fields(cls)})

@@ -44,6 +44,7 @@ from companion.protocol import (AdsbVehicle, Attitude, AutopilotVersion, Command
                                 SetPositionTargetGlobalInt, SetPositionTargetLocalNed, StatusText, SysStatus,
                                 SystemTime, Timesync, VfrHud, message_id, record_type_for_id)
 from companion.protocol import constants as C
+from companion.protocol.commands import POSITION_ONLY
 from companion.scenario import Scenario
 from sim_bridge.autopilot import Autopilot, Limits, NavItem, wrap_pi
 from sim_bridge.flavour import Target, make_flavour
@@ -844,7 +845,7 @@ class SimVehicle:
         if not ap.mode_is("GUIDED") or not ap.flying or ap.nav_target is None:
             return []
         lat, lon, alt = self.to_geodetic(*ap.nav_target)
-        mask = 0b110111111000  # a position target
+        mask = POSITION_ONLY  # a position target
         return [PositionTargetGlobalInt(self.time_boot_ms, C.MAV_FRAME_GLOBAL_INT, mask, lat, lon, alt)]
 
     def _extended_sys_state(self) -> ExtendedSysState:

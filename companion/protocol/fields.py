@@ -8,8 +8,8 @@ a battery). Our records carry SI/degree floats with the unit in the name and
 ``None`` for unknown. :data:`FIELD_TABLE` says, per message, which record field
 comes from which MAVLink field and through which :class:`Scale`. A record
 field not named in the table has the MAVLink field's name and no scaling.
-Because :func:`decode_value` and :func:`encode_value` read the same entry, the
-two directions cannot disagree.
+Because decoding and encoding (:meth:`Scale.decode` and :meth:`Scale.encode`, through
+:func:`field_map`) read the same entry, the two directions cannot disagree.
 """
 
 from __future__ import annotations
@@ -130,6 +130,14 @@ TEXT = Text("text", integer=False)
 ARRAY = Array("array", integer=False)
 FRAME_XY = FrameXY("frame_xy", integer=False)
 
+# The velocity, acceleration and yaw part every position-target message shares.
+_NED_TARGET = {
+    "velocity_north_m_s": ("vx", NONE), "velocity_east_m_s": ("vy", NONE), "velocity_down_m_s": ("vz", NONE),
+    "accel_north_m_s2": ("afx", NONE), "accel_east_m_s2": ("afy", NONE), "accel_down_m_s2": ("afz", NONE),
+    "yaw_rad": ("yaw", NONE), "yaw_rate_rad_s": ("yaw_rate", NONE),
+}
+_GLOBAL_TARGET = {"lat_deg": ("lat_int", DEG_E7), "lon_deg": ("lon_int", DEG_E7), "alt_m": ("alt", NONE), **_NED_TARGET}
+
 # message name -> {record field: (MAVLink field, scale)}; unlisted fields are same-name, unscaled.
 FIELD_TABLE: dict[str, dict[str, tuple[str, Scale]]] = {
     "SYS_STATUS": {
@@ -200,24 +208,10 @@ FIELD_TABLE: dict[str, dict[str, tuple[str, Scale]]] = {
     },
     "COMMAND_INT": {"x": ("x", FRAME_XY), "y": ("y", FRAME_XY)},
     "MISSION_ITEM_INT": {"x": ("x", FRAME_XY), "y": ("y", FRAME_XY)},
-    "SET_POSITION_TARGET_GLOBAL_INT": {
-        "lat_deg": ("lat_int", DEG_E7), "lon_deg": ("lon_int", DEG_E7), "alt_m": ("alt", NONE),
-        "velocity_north_m_s": ("vx", NONE), "velocity_east_m_s": ("vy", NONE), "velocity_down_m_s": ("vz", NONE),
-        "accel_north_m_s2": ("afx", NONE), "accel_east_m_s2": ("afy", NONE), "accel_down_m_s2": ("afz", NONE),
-        "yaw_rad": ("yaw", NONE), "yaw_rate_rad_s": ("yaw_rate", NONE),
-    },
-    "POSITION_TARGET_GLOBAL_INT": {
-        "lat_deg": ("lat_int", DEG_E7), "lon_deg": ("lon_int", DEG_E7), "alt_m": ("alt", NONE),
-        "velocity_north_m_s": ("vx", NONE), "velocity_east_m_s": ("vy", NONE), "velocity_down_m_s": ("vz", NONE),
-        "accel_north_m_s2": ("afx", NONE), "accel_east_m_s2": ("afy", NONE), "accel_down_m_s2": ("afz", NONE),
-        "yaw_rad": ("yaw", NONE), "yaw_rate_rad_s": ("yaw_rate", NONE),
-    },
-    "SET_POSITION_TARGET_LOCAL_NED": {
-        "north_m": ("x", NONE), "east_m": ("y", NONE), "down_m": ("z", NONE),
-        "velocity_north_m_s": ("vx", NONE), "velocity_east_m_s": ("vy", NONE), "velocity_down_m_s": ("vz", NONE),
-        "accel_north_m_s2": ("afx", NONE), "accel_east_m_s2": ("afy", NONE), "accel_down_m_s2": ("afz", NONE),
-        "yaw_rad": ("yaw", NONE), "yaw_rate_rad_s": ("yaw_rate", NONE),
-    },
+    "SET_POSITION_TARGET_GLOBAL_INT": _GLOBAL_TARGET,
+    "POSITION_TARGET_GLOBAL_INT": _GLOBAL_TARGET,
+    "SET_POSITION_TARGET_LOCAL_NED": {"north_m": ("x", NONE), "east_m": ("y", NONE), "down_m": ("z", NONE),
+                                      **_NED_TARGET},
     "PARAM_VALUE": {"param_id": ("param_id", TEXT)},
     "PARAM_SET": {"param_id": ("param_id", TEXT)},
     "PARAM_REQUEST_READ": {"param_id": ("param_id", TEXT)},
