@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import socket
 import subprocess
@@ -39,14 +40,13 @@ sys.path.insert(0, str(ROOT))
 
 from companion.core import frames  # noqa: E402
 from companion.protocol import (AdsbVehicle, CommandAck, CommandInt, CommandLong, GlobalPositionInt, Heartbeat,  # noqa: E402
-                                MavlinkCodec, MissionAck, MissionCount, MissionCurrent, MissionItemInt,
+                                MavlinkCodec, MissionCount, MissionCurrent, MissionItemInt,
                                 MissionRequestInt, MissionRequestList, MissionSetCurrent, ParamRequestRead,
                                 ParamValue)
 from companion.protocol import constants as C  # noqa: E402
+from tests.fuzzing import ADSB_FLAGS  # noqa: E402
 
 ORIGIN = frames.Origin.from_degrees(47.3977, 8.5456, 400.0)
-FLAGS = (C.ADSB_FLAGS_VALID_COORDS | C.ADSB_FLAGS_VALID_ALTITUDE | C.ADSB_FLAGS_VALID_VELOCITY
-         | C.ADSB_FLAGS_VALID_HEADING | C.ADSB_FLAGS_VERTICAL_VELOCITY_VALID)
 SPEED = 20.0
 ALT = 100.0
 THREAT = 0xAAAAAA
@@ -133,19 +133,17 @@ class FakePlane:
             self.send(ParamValue(rec.param_id, 0.0, C.MAV_PARAM_TYPE_INT8, 100, 0))
         elif isinstance(rec, MissionSetCurrent):
             self.send(MissionCurrent(rec.seq, 1, C.MISSION_STATE_ACTIVE, 1))
-        elif isinstance(rec, MissionAck):
-            pass
 
 
 def adsb(icao: int, n: float, e: float, a: float, vn: float, ve: float) -> AdsbVehicle:
     lat, lon, alt = geo(n, e, a)
     heading = math.degrees(math.atan2(ve, vn)) % 360.0
     return AdsbVehicle(icao, lat, lon, C.ADSB_ALTITUDE_TYPE_GEOMETRIC, alt, heading, math.hypot(vn, ve), 0.0,
-                       "", C.ADSB_EMITTER_TYPE_LIGHT, 0, FLAGS, 1200)
+                       "", C.ADSB_EMITTER_TYPE_LIGHT, 0, ADSB_FLAGS, 1200)
 
 
 def start_daemon(port: int, log_dir: Path) -> subprocess.Popen:
-    prof = ["-m", "cProfile", "-o", "/tmp/d.prof"] if "BENCH_PROFILE" in __import__("os").environ else []
+    prof = ["-m", "cProfile", "-o", "/tmp/d.prof"] if "BENCH_PROFILE" in os.environ else []
     return subprocess.Popen([sys.executable, *prof, "-m", "companion.cli", "run", "--config",
                              str(ROOT / "configs" / "vehicle_plane.toml"), "--connect", f"udpout:127.0.0.1:{port}",
                              "--log-dir", str(log_dir), "--quiet"], cwd=ROOT)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from collections import defaultdict
+from contextlib import nullcontext
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
@@ -47,14 +48,9 @@ def run_all(scenarios, resolver: str | None, trace_dir: str | Path | None = None
                dynamic_ncols=True)
     results: list[Outcome] = []
     try:
-        if workers == 1 or len(jobs) == 1:
-            batches = map(run_batch, jobs)
-            for batch in batches:
-                results += batch
-                bar.update(len(batch))
-            return results
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for batch in pool.map(run_batch, jobs):
+        serial = workers == 1 or len(jobs) == 1
+        with nullcontext() if serial else ProcessPoolExecutor(max_workers=workers) as pool:
+            for batch in (map if serial else pool.map)(run_batch, jobs):
                 results += batch
                 bar.update(len(batch))
         return results

@@ -25,6 +25,6 @@ def write_trace(path: str | Path, t_s: np.ndarray, own_nea_m: np.ndarray, intrud
 
 
 def read_trace(path: str | Path) -> tuple[list[str], np.ndarray]:
-    path = Path(path)
-    header = path.read_text().split("\n", 1)[0].split(",")
-    return header, np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    with Path(path).open() as f:
+        header = f.readline().rstrip("\n").split(",")
+        return header, np.loadtxt(f, delimiter=",", ndmin=2)
