@@ -84,14 +84,13 @@ from companion.protocol import (Collision, CommandInt, CommandLong, MissionSetCu
                                 StatusText)
 from companion.protocol import constants as C
 from companion.protocol import modes
+from companion.protocol.commands import ALTITUDE_ONLY
 
 #: Copter: use vx vy vz and yaw; ignore position, acceleration and yaw rate.
 VELOCITY_YAW_MASK = (C.POSITION_TARGET_TYPEMASK_X_IGNORE | C.POSITION_TARGET_TYPEMASK_Y_IGNORE
                      | C.POSITION_TARGET_TYPEMASK_Z_IGNORE | C.POSITION_TARGET_TYPEMASK_AX_IGNORE
                      | C.POSITION_TARGET_TYPEMASK_AY_IGNORE | C.POSITION_TARGET_TYPEMASK_AZ_IGNORE
                      | C.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
-#: Plane: only the altitude (what ArduPlane takes from SET_POSITION_TARGET_GLOBAL_INT).
-ALTITUDE_ONLY_MASK = 0b110111111111 & ~C.POSITION_TARGET_TYPEMASK_Z_IGNORE
 HEADING_TYPE_COURSE_OVER_GROUND = 0
 ALTITUDE_GAIN_1_S = 0.5
 #: The resolver weighs at most this many tracks (the nearest of those within reach): its cost grows
@@ -594,7 +593,7 @@ class Guidance:
                 _, _, alt = self._geodetic(fix.north_m, fix.east_m, target_alt)
                 out.append(SetPositionTargetGlobalInt(int(now * 1000) & 0xFFFFFFFF, self.target_system,
                                                       self.target_component, C.MAV_FRAME_GLOBAL_INT,
-                                                      ALTITUDE_ONLY_MASK, 0.0, 0.0, alt))
+                                                      ALTITUDE_ONLY, 0.0, 0.0, alt))  # what ArduPlane takes from it
         return out
 
     def _set_mode(self, custom_mode: int) -> CommandLong:

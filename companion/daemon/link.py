@@ -167,8 +167,7 @@ class Link:
         self.fd: int | None = None
         self._codecs: dict = {}
         self._past_stats = CodecStats().as_dict()
-        self._addr_by_system: dict[int, tuple] = {}
-        self._heard_wall_by_system: dict[int, float] = {}  # when each system's address last spoke
+        self._heard: dict[int, tuple[tuple, float]] = {}  # system id -> (its UDP address, when it last spoke)
         self.other_address = 0
         self.target_system: int | None = None
         self.remote: tuple | None = None
@@ -294,8 +293,7 @@ class Link:
                     if inbound.system_id == self.target_system and not self._from_target(addr, wall):
                         self.other_address += 1
                         continue
-                    self._addr_by_system[inbound.system_id] = addr
-                    self._heard_wall_by_system[inbound.system_id] = wall
+                    self._heard[inbound.system_id] = (addr, wall)
                     out.append(inbound)
             return out
         if ep.scheme == "tcpin" and self.sock is None:
@@ -338,8 +336,7 @@ class Link:
 
     def _from_target(self, addr, wall: float) -> bool:
         """Whether a message claiming the autopilot's system id may be believed to come from it."""
-        known = self._addr_by_system.get(self.target_system)
-        heard = self._heard_wall_by_system.get(self.target_system, -math.inf)
+        known, heard = self._heard.get(self.target_system, (None, -math.inf))
         return known is None or addr == known or wall - heard >= ADDRESS_HOLD_S
 
     def _new_codec(self) -> MavlinkCodec:
@@ -381,8 +378,8 @@ class Link:
             elif self.endpoint.scheme == "udpout":
                 self.sock.sendto(data, self.remote)
             elif self.endpoint.scheme == "udpin":
-                addr = self._addr_by_system.get(self.target_system) if self.target_system is not None else None
-                targets = [addr] if addr else list(dict.fromkeys(self._addr_by_system.values()))
+                addr = self._heard[self.target_system][0] if self.target_system in self._heard else None
+                targets = [addr] if addr else list(dict.fromkeys(a for a, _ in self._heard.values()))
                 for a in targets:
                     self.sock.sendto(data, a)
             elif self.sock is not None:

@@ -48,9 +48,10 @@ import numpy as np
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
 from companion.daemon.config import read_key_file
-from companion.protocol import CommandAck, CommandLong, Heartbeat, MavlinkCodec, MissionCurrent, MissionItemReached
+from companion.protocol import CommandAck, Heartbeat, MavlinkCodec, MissionCurrent, MissionItemReached
 from companion.protocol import constants as C
 from companion.protocol import modes, px4
+from companion.protocol.commands import command_long
 from companion.protocol.signing import Signing, key_from_passphrase
 from companion.scenario import RESOLVER_MODES, ScenarioError, load_scenario
 from companion.traces import read_trace
@@ -142,8 +143,7 @@ class Observer:
             pass
 
     def command(self, command: int, *params: float) -> None:
-        p = list(params) + [0.0] * (7 - len(params))
-        self.send(CommandLong(1, 1, command, 0, *p))
+        self.send(command_long(command, *params))
 
     def set_mode(self, name: str) -> None:
         """``name``: the autopilot's own mode name (ArduPilot's LOITER, PX4's HOLD, ...)."""
@@ -355,16 +355,17 @@ class SitlRun:
                 since = None
         return out
 
-    def mode_changes(self) -> int:
+    def _modes_flown(self) -> list[tuple[float, int]]:
+        """The mode at the start and every change before the mission ended."""
         obs = self.observer
         end = obs.complete_boot_s if obs.complete_boot_s is not None else math.inf
-        return sum(1 for t, _ in obs.modes[1:] if t < end)
+        return obs.modes[:1] + [(t, m) for t, m in obs.modes[1:] if t < end]
+
+    def mode_changes(self) -> int:
+        return max(len(self._modes_flown()) - 1, 0)
 
     def mode_sequence(self) -> list[str]:
-        obs = self.observer
-        end = obs.complete_boot_s if obs.complete_boot_s is not None else math.inf
-        return [obs.mode_name(m) for t, m in obs.modes[:1] + [
-            (t, m) for t, m in obs.modes[1:] if t < end]]
+        return [self.observer.mode_name(m) for _, m in self._modes_flown()]
 
     def trace(self, reached: bool) -> Trace:
         _, rows = read_trace(self.trace_path)
@@ -387,14 +388,15 @@ class SitlRun:
     def summary(self, reached: bool) -> tuple[dict, Trace, object]:
         trace = self.trace(reached)
         result = outcome(self.scenario, trace, self.resolver)
+        sequence = self.mode_sequence()
         summary = {
             "scenario": self.scenario.id, "resolver": self.resolver, "autopilot": self.autopilot,
             "speedup": self.speedup,
             "min_separation_m": None if result.min_separation_m is None else round(result.min_separation_m, 1),
             "los": result.los, "nmac": result.nmac, "reached": result.reached,
             "extra_path": round(result.extra_path, 4), "avoidance_s": round(result.avoidance_s, 1),
-            "mode_changes": self.mode_changes(), "modes": self.mode_sequence(),
-            "final_mode": self.mode_sequence()[-1] if self.observer.modes else None,
+            "mode_changes": self.mode_changes(), "modes": sequence,
+            "final_mode": sequence[-1] if sequence else None,
             "duration_s": round(result.duration_s, 1),
             "tlog": [str(p) for p in self.files(".tlog")], "decisions": [str(p) for p in self.files(".jsonl")],
             "trace": str(self.trace_path),

@@ -379,8 +379,7 @@ def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: flo
         idx = np.sort(idx[np.argsort(d2[idx], kind="stable")[:max_tracks]])
     if len(idx) == len(snapshot.keys):
         return snapshot
-    from companion.core.resolvers import Traffic as _Traffic
 
-    sub = _Traffic(tr.position_ne_m[idx], tr.alt_m[idx], tr.velocity_ne_m_s[idx], tr.climb_m_s[idx])
+    sub = Traffic(tr.position_ne_m[idx], tr.alt_m[idx], tr.velocity_ne_m_s[idx], tr.climb_m_s[idx])
     return TrafficSnapshot(snapshot.t_s, sub, tuple(snapshot.keys[i] for i in idx),
                            tuple(snapshot.labels[i] for i in idx), snapshot.age_s[idx])
