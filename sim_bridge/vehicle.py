@@ -778,7 +778,7 @@ class SimVehicle:
     def _heartbeat(self) -> Heartbeat:
         ap = self.autopilot
         base, custom = self.flavour.heartbeat_modes(self)
-        mav_type = C.MAV_TYPE_QUADROTOR if self.vehicle == "copter" else C.MAV_TYPE_FIXED_WING
+        mav_type = C.MAV_TYPES[self.vehicle]
         status = C.MAV_STATE_ACTIVE if ap.flying else C.MAV_STATE_STANDBY
         return Heartbeat(mav_type, self.flavour.mav_autopilot, base, custom, status, 3)
 

@@ -209,7 +209,7 @@ class MavlinkCodec:
 
     def __init__(self, system_id: int = 255, component_id: int = 190, signing: Signing | None = None):
         self.system_id, self.component_id = system_id, component_id
-        self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._mav = self._new_mav()
         self._mav.robust_parsing = True
         self.stats = CodecStats()
         self.signing = signing
@@ -217,7 +217,7 @@ class MavlinkCodec:
         # check incoming signatures itself, without saying why it refused one.
         self._signer = None
         if signing is not None:
-            self._signer = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+            self._signer = self._new_mav()
             self._signer.signing.secret_key = signing.key
             self._signer.signing.link_id = signing.link_id
             self._signer.signing.sign_outgoing = True
@@ -254,8 +254,11 @@ class MavlinkCodec:
         """Bytes held for a frame not complete yet (a stream's next feed may finish it)."""
         return self._mav.buf_len()
 
+    def _new_mav(self):
+        return mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+
     def _fresh_parser(self):
-        mav = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+        mav = self._new_mav()
         mav.robust_parsing = True
         mav.seq = self._mav.seq
         return mav

@@ -97,6 +97,10 @@ PLANE_MODES = {
 }
 
 
+#: The MAV_TYPE of each vehicle kind the project flies.
+MAV_TYPES = {"plane": _m.MAV_TYPE_FIXED_WING, "copter": _m.MAV_TYPE_QUADROTOR}
+
+
 def mode_table(vehicle: str) -> dict[str, int]:
     """ArduPilot's custom mode numbers for ``"copter"`` or ``"plane"``."""
     return COPTER_MODES if vehicle == "copter" else PLANE_MODES

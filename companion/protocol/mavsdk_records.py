@@ -37,7 +37,6 @@ from companion.protocol.records import AdsbVehicle, Attitude, GlobalPositionInt,
 _FLIGHT_MODE_ALIASES = {"RETURN_TO_LAUNCH": "RTL"}
 _GLOBAL_INT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL_INT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                 C.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
-_MAV_TYPES = {"plane": C.MAV_TYPE_FIXED_WING, "copter": C.MAV_TYPE_QUADROTOR}
 
 
 def flight_mode_custom_mode(name: str) -> int:
@@ -48,7 +47,7 @@ def flight_mode_custom_mode(name: str) -> int:
 
 def heartbeat(flight_mode_name: str, armed: bool, vehicle: str) -> Heartbeat:
     base = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (C.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
-    return Heartbeat(_MAV_TYPES[vehicle], px4.MAV_AUTOPILOT_PX4, base, flight_mode_custom_mode(flight_mode_name),
+    return Heartbeat(C.MAV_TYPES[vehicle], px4.MAV_AUTOPILOT_PX4, base, flight_mode_custom_mode(flight_mode_name),
                      C.MAV_STATE_ACTIVE)
 
 

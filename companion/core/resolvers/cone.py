@@ -185,9 +185,10 @@ class ConeResolver(BatchResolver):
         if rows.size == 0:
             return out, new_state
         # Only the intruder slots that threaten some row take part.
-        cols = np.flatnonzero(threat[rows].any(axis=0))
+        threat_rows = threat[rows]
+        cols = np.flatnonzero(threat_rows.any(axis=0))
         own_r, traffic_r, old = own.take(rows), traffic.take(rows).columns(cols), state.take(rows)
-        threat_r = threat[rows][:, cols]
+        threat_r = threat_rows[:, cols]
         axes = self.zone_axes(traffic_r)
         lookahead = self.params.lookahead_s
         route_heading = route.desired_heading_rad[rows]
@@ -201,9 +202,9 @@ class ConeResolver(BatchResolver):
         fan = np.array(old.avoiding)
         if not fan.all():
             m = np.flatnonzero(~fan)
-            first = self.route_entry_times(own_r.take(m), traffic_r.take(m), route_r.take(m), inflation[m],
-                                           _rows_of(axes, m))
-            inside = self.zone_depth(own_r.take(m), traffic_r.take(m), 1.0, _rows_of(axes, m)) <= 1.0
+            own_m, traffic_m, axes_m = own_r.take(m), traffic_r.take(m), _rows_of(axes, m)
+            first = self.route_entry_times(own_m, traffic_m, route_r.take(m), inflation[m], axes_m)
+            inside = self.zone_depth(own_m, traffic_m, 1.0, axes_m) <= 1.0
             fan[m] = ((np.where(threat_r[m], first, np.inf) < lookahead) | (inside & threat_r[m])).any(axis=1)
             if not fan.any():
                 return out, new_state
