@@ -11,9 +11,12 @@ Route. The route heading comes from :class:`companion.core.route.Routes` on the 
 autopilot flies: from the previous mission item with a position (item 0 is home) to the
 current one, then the rest of the mission, which at a DO_JUMP goes on where it jumps
 (once round a loop). After a return to AUTO, and after a jump back to an earlier item, the
-leg starts where the vehicle is, since that is where the navigator starts it. While
-avoiding, the leg index is advanced by ``Routes.advance`` so that a waypoint passed during
-the manoeuvre is not flown back to.
+leg starts where the vehicle is, since that is where the navigator starts it. At every
+decision, in every phase, the leg index is advanced by ``Routes.advance`` once the vehicle
+is past the leg's waypoint (or within its acceptance radius), and at once on
+MISSION_ITEM_REACHED: MISSION_CURRENT comes at 1 Hz, and a decision on the leg just
+passed would steer back towards its waypoint (a copter's first command pointed 180 deg
+off the route beside a real ArduCopter).
 
 Phases.
 
@@ -40,7 +43,24 @@ Phases.
 * **STOOD_DOWN**: someone else changed the mode while we were avoiding (a pilot, RTL,
   a failsafe, ArduPilot's own AVOID_ADSB), or the autopilot refused GUIDED/AUTO
   ``mode_retries`` times. We send nothing but reports until the vehicle is in AUTO and the
-  resolver has been clear for ``clear_hold_s``; then MONITOR again.
+  resolver has been clear for ``clear_hold_s``; then MONITOR again. A stand-down that
+  leaves the vehicle in our GUIDED (a refused AUTO or heading) first asks for HOLD, so
+  that nothing is left flying a target nobody updates (PX4: a setpoint stream).
+
+Hand-overs we were party to. Two stand-downs are not the end of our part:
+
+* ArduPilot's own avoidance (AVOID_ADSB) took the vehicle from our GUIDED; with
+  AVD_F_RCVRY = 1 it later puts it back into the mode it took it from, GUIDED, where
+  nobody steers it (a copter hovered there with the mission abandoned). When GUIDED comes
+  back straight from AVOID_ADSB, we take the vehicle up again.
+* The autopilot's failsafe took the vehicle while we were silent (PX4 holds when
+  setpoints stop for COM_OF_LOSS_T: a stalled daemon, a cut link). If it is still in
+  that mode (HOLD) when we are back, we take it up again.
+
+Taking it up again judges the situation from scratch at the next decision on a fresh fix:
+a conflict is avoided (GUIDED is asked for only if the vehicle is not in it; no new GUIDED
+entry is counted when it is), no conflict hands the vehicle back to AUTO at the leg's item.
+Any other mode (a pilot's choice) ends our part, as above.
 
 PX4 (``autopilot = "px4"``). GUIDED is OFFBOARD and AUTO is MISSION (DO_SET_MODE with the main
 mode in param2 and the sub mode in param3); every vehicle is steered with the copter's velocity
@@ -55,10 +75,13 @@ A plane's heading command (GUIDED_CHANGE_HEADING or DO_REPOSITION) refused in GU
 commands for the same backoff, and ``mode_retries`` refusals in a row stand down. A heading
 command without an ack is not a refusal: the next one follows within ``command_period_s`` anyway.
 
-Silence and exit. While the autopilot is silent nothing is decided (the session does not call
-:meth:`Guidance.decide`); when it is back, :meth:`Guidance.stale` forgets the mission state and
-the resolver's memory, so an avoidance in progress is judged again from scratch on a fresh fix.
-:meth:`Guidance.hand_back` gives a vehicle we hold in GUIDED back as ``on_exit`` says.
+Silence and exit. While the autopilot is silent, or the daemon itself stalled, nothing is decided
+(the session does not call :meth:`Guidance.decide`); when it is back, :meth:`Guidance.stale` forgets
+the mission state and the resolver's memory, so an avoidance in progress is judged again from
+scratch on a fresh fix. :meth:`Guidance.hand_back` gives a vehicle we hold in GUIDED back as
+``on_exit`` says: "hold" (default) a mode that keeps position and altitude with no pilot input
+(ArduCopter BRAKE, ArduPlane LOITER, PX4 Hold), "loiter" ArduPilot's LOITER (a copter's follows
+the throttle stick: without RC it descends), "mission" AUTO at the leg's item, "none" nothing.
 
 So one conflict costs exactly one entry into GUIDED and one return to AUTO. Each phase
 change is reported with a STATUSTEXT; a threat being acted on with COLLISION (247) at
@@ -104,7 +127,12 @@ NAV_WITH_POSITION = frozenset({C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_SPLINE_WAYP
 RETRY_BACKOFF_S = 0.5
 REFUSED = frozenset({C.MAV_RESULT_DENIED, C.MAV_RESULT_TEMPORARILY_REJECTED, C.MAV_RESULT_FAILED})
 HEADING_COMMANDS = frozenset({C.MAV_CMD_GUIDED_CHANGE_HEADING, C.MAV_CMD_DO_REPOSITION})
-ON_EXIT = ("hold", "mission", "none")
+ON_EXIT = ("hold", "mission", "loiter", "none")
+#: Why we stood down, when it was a hand-over we were party to (see "Hand-overs" in the module docstring):
+#: the autopilot's own avoidance took the vehicle from GUIDED, or the autopilot's failsafe took it while we
+#: were silent (the link, or the daemon itself stalled).
+HANDOVER_AUTOPILOT_AVOIDANCE = "autopilot_avoidance"
+HANDOVER_OUR_SILENCE = "our_silence"
 
 
 class Phase(str, Enum):
@@ -244,6 +272,9 @@ class Guidance:
         self._tight_state = self._tight_resolver.initial_state()
         self._avoiding_since_s: float | None = None
         self._guard = False  # a return to AUTO is recent (see decide)
+        self._silent_in_control = False  # the link or the daemon went silent while we held the vehicle
+        self._handover: str | None = None  # a HANDOVER_* while stood down after a hand-over we were party to
+        self._take_up = False  # take the vehicle up again at the next decision (see "Hand-overs")
 
     # --- what the autopilot says ---------------------------------------------------------
 
@@ -266,7 +297,14 @@ class Guidance:
                 self._leg_from_vehicle = backwards
                 self.leg = None  # rebuilt at the next decision, from the previous item (or the vehicle)
 
+    def on_item_reached(self, seq: int) -> None:
+        """MISSION_ITEM_REACHED: the navigator has passed ``seq``; the leg moves on before MISSION_CURRENT says so."""
+        leg = self.leg
+        if leg is not None and leg.seq == seq and int(leg.index[0]) < int(leg.routes.count[0]) - 1:
+            leg.index = leg.index + 1
+
     def on_heartbeat(self, custom_mode: int, armed: bool, now_s: float) -> list:
+        previous = self.mode
         self.mode, self.armed = custom_mode, armed
         guided, auto = self.modes["GUIDED"], self.modes["AUTO"]
         out: list = []
@@ -279,7 +317,16 @@ class Guidance:
             elif custom_mode == auto and not self._guided_seen:
                 pass  # our switch is on its way
             else:
-                out += self._stand_down(now_s, f"mode changed to {self._mode_name(custom_mode)}")
+                out += self._stand_down(now_s, f"mode changed to {self._mode_name(custom_mode)}",
+                                        handover=self._handover_kind(custom_mode))
+        elif self.phase == Phase.STOOD_DOWN and self._handover is not None and custom_mode != previous:
+            if self._handover == HANDOVER_AUTOPILOT_AVOIDANCE and custom_mode == guided \
+                    and previous == self.modes["AVOID"]:
+                self._take_up = True
+                self._event(now_s, "take_up", after=self._handover,
+                            text="the autopilot's avoidance put the vehicle back in GUIDED: taking it up again")
+            else:
+                self._handover, self._take_up = None, False  # a mode someone chose: theirs
         elif self.phase == Phase.REJOIN:
             if custom_mode == auto:
                 self._mode_sent_s = None
@@ -331,9 +378,20 @@ class Guidance:
         return []
 
     def link_lost(self, now_s: float) -> list:
-        """The autopilot went silent: nothing is commanded until it is back (then :meth:`stale`)."""
+        """The autopilot went silent, or the daemon stalled: nothing is commanded until it is back (then
+        :meth:`stale`)."""
         self._event(now_s, "link_lost", phase=self.phase.value)
+        if self.phase in (Phase.AVOID, Phase.REJOIN):
+            self._silent_in_control = True
         return []
+
+    def _handover_kind(self, custom_mode: int) -> str | None:
+        """Whether a mode that took the vehicle from us is a hand-over we were party to (HANDOVER_*)."""
+        if custom_mode is not None and custom_mode == self.modes["AVOID"]:
+            return HANDOVER_AUTOPILOT_AVOIDANCE
+        if self.px4 and self._silent_in_control and custom_mode == self.modes["HOLD"]:  # PX4's offboard loss
+            return HANDOVER_OUR_SILENCE
+        return None
 
     def stale(self) -> None:
         """The link was silent: the mission state must be heard again before anything is started, and
@@ -341,6 +399,7 @@ class Guidance:
         clear-hold timer and the last command are from before the silence)."""
         self.current_seq = None
         self.mission_active = False
+        self.mode = None  # the mode too: a failsafe may have changed it meanwhile
         self.leg = None
         self.resolver_state = self.resolver.initial_state()
         self._tight_state = self._tight_resolver.initial_state()
@@ -352,19 +411,20 @@ class Guidance:
             self._mode_retry_s = -math.inf  # the mode change may have been lost with the link: again at once
 
     def hand_back(self, now_s: float) -> tuple[list, int | None]:
-        """The daemon is stopping: if we hold the vehicle (AVOID, REJOIN), give it back as ``on_exit``
-        says: "mission" (MISSION_SET_CURRENT to the leg flown, then AUTO), "hold" (LOITER, PX4's Hold: nothing
-        watches the conflict any more, and the mission may lead straight back into it) or "none".
+        """The daemon is stopping: if we hold the vehicle (AVOID, REJOIN, or about to take it up again), give it
+        back as ``on_exit`` says: "mission" (MISSION_SET_CURRENT to the leg flown, then AUTO), "hold" (a mode
+        that keeps position and altitude without a pilot: nothing watches the conflict any more, and the
+        mission may lead straight back into it), "loiter" or "none".
         Returns the records and the mode asked for (None: nothing to hand back)."""
         policy = self.config.on_exit
-        if self.phase not in (Phase.AVOID, Phase.REJOIN):
+        if self.phase not in (Phase.AVOID, Phase.REJOIN) and not self._take_up:
             self._event(now_s, "hand_back", phase=self.phase.value, on_exit=policy, mode=None)
             return [], None
         threat, mode, seq = self._threat, None, self._leg_seq()
         if policy == "mission":
             mode, text = self.modes["AUTO"], "DAA: exiting, AUTO" + (f" at item {seq}" if seq is not None else "")
-        elif policy == "hold":
-            mode = self.modes["HOLD"]
+        elif policy in ("hold", "loiter"):
+            mode = self.modes["HOLD" if policy == "hold" else "LOITER"]
             text = f"DAA: exiting, {self._mode_name(mode)}"
         else:
             text = "DAA: exiting, vehicle left in GUIDED"
@@ -379,6 +439,7 @@ class Guidance:
         if threat is not None and self._last_snapshot is not None:
             out += self._collision(now_s, self._last_snapshot, threat, force=True, over=True)
         self._threat, self._mode_sent_s = None, None
+        self._handover, self._take_up = None, False
         return out, mode
 
     def reset(self, now_s: float, reason: str) -> None:
@@ -390,6 +451,7 @@ class Guidance:
         self.resolver_state = self.resolver.initial_state()
         self._threat = None
         self._mode_sent_s = None
+        self._silent_in_control, self._handover, self._take_up = False, None, False
         self._event(now_s, "reset", reason=reason)
 
     # --- decisions ---------------------------------------------------------------------
@@ -429,6 +491,8 @@ class Guidance:
         out: list = []
         auto = self.modes["AUTO"]
 
+        if (self.phase not in (Phase.AVOID, Phase.REJOIN) and not self._take_up) or self.mode == self.modes["GUIDED"]:
+            self._silent_in_control = False  # steering again (the mode is fresh: stale() forgot it)
         if self.phase == Phase.MONITOR:
             # The guard lasts reentry_guard_s after a return to AUTO, and on for as long as the
             # resolver keeps seeing (what it takes for) the same conflict.
@@ -457,6 +521,8 @@ class Guidance:
             # re-entry guard), never by switching back mid-way, which would be a flap of its own.
             if self._mode_sent_s is not None and now >= self._mode_retry_s:
                 out += self._retry_mode(now, auto)
+        elif self.phase == Phase.STOOD_DOWN and self._take_up:
+            out += self._take_up_again(now, decision, threat, snapshot)
         elif self.phase == Phase.STOOD_DOWN:
             # Whoever took over keeps that conflict: we watch again once the vehicle is in AUTO and
             # the resolver has been clear for clear_hold_s, so a handed-back AUTO is not snatched away.
@@ -476,15 +542,20 @@ class Guidance:
                     alt_m=round(fix.alt_m, 1))
         return out
 
-    def _enter_avoid(self, now, decision, threat, snapshot) -> list:
-        self.guided_entries += 1
-        self._guided_seen = False
+    def _enter_avoid(self, now, decision, threat, snapshot, request_mode: bool = True) -> list:
+        """Into AVOID: GUIDED asked for (one more GUIDED entry), unless the vehicle is in it already."""
+        if request_mode:
+            self.guided_entries += 1
+        self._guided_seen = not request_mode
         self._clear_since_s = None
         self._command_refusals, self._command_hold_s, self._command_since_refusal = 0, -math.inf, False
         self._threat, self._threat_label = threat, self._label(threat)
         out = self._set_phase(Phase.AVOID, now, f"DAA: avoiding {self._threat_label}, hdg "
                                                 f"{math.degrees(decision.heading_rad) % 360:.0f}")
-        out.append(self._request_mode(now, self.modes["GUIDED"], 1))
+        if request_mode:
+            out.append(self._request_mode(now, self.modes["GUIDED"], 1))
+        else:
+            self._mode_sent_s = None
         out += self._collision(now, snapshot, threat, force=True)
         out += self._command(now, decision.heading_rad, force=True)
         return out
@@ -538,14 +609,32 @@ class Guidance:
         self._mode_sent_s, self._mode_retry_s, self._mode_refused = now, now + self.config.mode_timeout_s, False
         return self._set_mode(mode)
 
-    def _stand_down(self, now, why: str) -> list:
+    def _stand_down(self, now, why: str, handover: str | None = None) -> list:
         self._mode_sent_s = None
         self._clear_since_s = None
-        out = self._set_phase(Phase.STOOD_DOWN, now, f"DAA: {why}, standing down", C.MAV_SEVERITY_WARNING)
+        self._handover, self._take_up = handover, handover == HANDOVER_OUR_SILENCE
+        text = f"DAA: {why}, standing down"
+        if handover == HANDOVER_OUR_SILENCE:
+            text = f"DAA: {self._mode_name(self.mode)} after our silence, taking it up again"
+        out = self._set_phase(Phase.STOOD_DOWN, now, text, C.MAV_SEVERITY_WARNING)
+        if self.mode == self.modes["GUIDED"] and handover is None:
+            # still in our GUIDED (a refused AUTO or heading): not left flying a target nobody updates
+            self._event(now, "hold_on_stand_down", mode=self._mode_name(self.modes["HOLD"]))
+            out.append(self._set_mode(self.modes["HOLD"]))
         if self._threat is not None and self._last_snapshot is not None:
             out += self._collision(now, self._last_snapshot, self._threat, force=True, over=True)
         self._threat = None
         return out
+
+    def _take_up_again(self, now, decision, threat, snapshot) -> list:
+        """Judged from scratch after a hand-over we were party to: avoid, or hand back to AUTO."""
+        self._take_up, self._handover = False, None
+        self._silent_in_control = False
+        in_guided = self.mode == self.modes["GUIDED"]
+        if decision.avoiding:
+            return self._enter_avoid(now, decision, threat, snapshot, request_mode=not in_guided)
+        self._threat, self._threat_label = None, "the hand-over"
+        return self._rejoin(now, snapshot)
 
     # --- commands ----------------------------------------------------------------------
 
@@ -631,13 +720,15 @@ class Guidance:
         leg, cfg = self.leg, self.config
         pos = fix.position_ne_m[None, :]
         radius = np.array([cfg.turn_radius_m])
-        routes, index = leg.routes, leg.index
+        routes = leg.routes
+        # past the leg's waypoint (MISSION_CURRENT may be a second late): the next leg, never back to it
+        leg.index = routes.advance(pos, leg.index, radius)
+        index = leg.index
         if self.phase != Phase.MONITOR:
             # Off the route: the leg being flown still says which item is next (a waypoint passed
             # while avoiding is not flown back to), but the heading to judge is the one AUTO will fly
             # once resumed, from here straight to that item. Judging the old leg instead would call a
             # heading "clear" that AUTO then does not fly, and the conflict would come back.
-            leg.index = routes.advance(pos, leg.index, radius)
             i = int(leg.index[0])
             routes = Routes.from_lists([fix.position_ne_m], [routes.waypoints_ne_m[0, i:int(routes.count[0])]],
                                        mode=routes.mode, lookahead_m=routes.lookahead_m)

@@ -1,0 +1,205 @@
+"""What a real autopilot showed: the leg flown after a waypoint switch, hand-overs we were party to
+(ArduPilot's AVOID_ADSB giving GUIDED back, PX4's offboard-loss Hold after our silence), a stand-down
+left in GUIDED, and the exit hand-back that must keep a copter's altitude without a pilot."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from companion.core.geometry import wrap_angle
+from companion.core.resolvers import Decision
+from companion.daemon.guidance import Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem
+from companion.protocol import CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt
+from companion.protocol import constants as C
+from tests.unit.test_guidance import ORIGIN, ScriptedResolver, make, of, run, snapshot
+from tests.unit.test_px4_guidance import HOLD, MISSION, OFFBOARD, make_px4, set_modes
+from tests.unit.test_px4_guidance import run as run_px4
+
+ROUTE_OFFSET_RAD = math.radians(10.0)
+
+
+class RouteFollowingResolver(ScriptedResolver):
+    """Avoids by turning 10 deg off the route heading it is given: its first command shows which leg was judged."""
+
+    def decide(self, own, traffic, route, state):
+        heading = float(route.desired_heading_rad)
+        if self.avoiding:
+            return Decision(heading + ROUTE_OFFSET_RAD, True, 0), state
+        return Decision(heading, False, -1), state
+
+
+def straight_copter():
+    """A copter flying north: home -> wp1 1000 m north -> wp2 1000 m further (a waypoint on a straight line)."""
+    cfg = GuidanceConfig("copter", 15.0, 0.2)
+    resolver = RouteFollowingResolver()
+    g = Guidance(cfg, resolver, ORIGIN)
+    g.set_mission([RouteItem(0, 0.0, 0.0, 0.0), RouteItem(1, 1000.0, 0.0, 120.0), RouteItem(2, 2000.0, 0.0, 120.0)])
+    g.on_mission_current(1, C.MISSION_STATE_ACTIVE)
+    modes = C.mode_table("copter")
+    g.on_heartbeat(modes["AUTO"], True, 0.0)
+    return g, resolver, modes
+
+
+def corner_copter():
+    """home -> wp1 1000 m north -> wp2 1000 m east of wp1."""
+    g, resolver, modes = straight_copter()
+    g.set_mission([RouteItem(0, 0.0, 0.0, 0.0), RouteItem(1, 1000.0, 0.0, 120.0), RouteItem(2, 1000.0, 1000.0, 120.0)])
+    return g, resolver, modes
+
+
+def copter_fix(t, north, east, vn, ve):
+    return OwnshipFix(t, north, east, 120.0, vn, ve, 0.0, math.atan2(ve, vn))
+
+
+def first_velocity_heading(out) -> float:
+    sp = of(out, SetPositionTargetGlobalInt)[0]
+    return math.atan2(sp.velocity_east_m_s, sp.velocity_north_m_s)
+
+
+def test_a_conflict_just_after_a_waypoint_switch_is_steered_along_the_next_leg_not_back():
+    """Beside ArduCopter: MISSION_CURRENT (1 Hz) still named the waypoint just passed when the intruder was
+    first seen, and the first velocity command pointed back at it (265 deg against a route of 85)."""
+    g, resolver, _ = straight_copter()
+    t = 0.0
+    for north in np.arange(900.0, 1050.0, 7.5):  # through wp1 at 15 m/s; MISSION_CURRENT still says 1
+        g.decide(copter_fix(t, north, 0.0, 15.0, 0.0), snapshot(t))
+        t += 0.5
+    resolver.avoiding = True
+    heading = first_velocity_heading(g.decide(copter_fix(t, 1050.0, 0.0, 15.0, 0.0), snapshot(t)))
+    assert abs(float(wrap_angle(heading - ROUTE_OFFSET_RAD))) < math.radians(5.0), math.degrees(heading)
+
+
+def test_mission_item_reached_moves_the_leg_on_before_mission_current():
+    g, resolver, _ = corner_copter()
+    g.decide(copter_fix(0.0, 940.0, 0.0, 10.0, 0.0), snapshot(0.0))  # 60 m short: not passed by position
+    g.on_item_reached(1)
+    resolver.avoiding = True
+    heading = first_velocity_heading(g.decide(copter_fix(0.1, 941.0, 0.0, 10.0, 0.0), snapshot(0.1)))
+    bearing_to_wp2 = math.atan2(1000.0, 59.0)
+    assert abs(float(wrap_angle(heading - bearing_to_wp2 - ROUTE_OFFSET_RAD))) < math.radians(15.0)
+
+
+def taken_by_autopilot_avoidance():
+    """Avoiding in GUIDED, then ArduPilot's AVOID_ADSB takes the vehicle (AVD_F_ACTION >= 2)."""
+    g, resolver, modes = make("copter")
+    resolver.avoiding = True
+    run(g, 0.0, 1.0)
+    g.on_heartbeat(modes["GUIDED"], True, 1.0)
+    run(g, 1.0, 2.0)
+    g.on_heartbeat(modes["AVOID_ADSB"], True, 2.0)
+    assert g.phase == Phase.STOOD_DOWN
+    assert [r for r in run(g, 2.0, 5.0) if isinstance(r, (CommandLong, SetPositionTargetGlobalInt))] == []
+    return g, resolver, modes
+
+
+def test_guided_given_back_by_ardupilots_avoidance_is_taken_up_and_handed_back_to_the_mission():
+    g, resolver, modes = taken_by_autopilot_avoidance()
+    resolver.avoiding = False
+    g.on_heartbeat(modes["GUIDED"], True, 5.0)  # AVD_F_RCVRY = 1: back to the mode it took it from
+    out = run(g, 5.0, 5.1)
+    assert [r.param2 for r in of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)] == [modes["AUTO"]]
+    assert [r.seq for r in of(out, MissionSetCurrent)] == [1]
+    assert g.phase == Phase.REJOIN
+    g.on_heartbeat(modes["AUTO"], True, 5.5)
+    assert g.phase == Phase.MONITOR and (g.guided_entries, g.auto_returns) == (1, 1)
+    assert [e["after"] for e in g.events if e["event"] == "take_up"] == ["autopilot_avoidance"]
+
+
+def test_guided_given_back_in_a_conflict_is_steered_without_another_guided_entry():
+    g, resolver, modes = taken_by_autopilot_avoidance()
+    g.on_heartbeat(modes["GUIDED"], True, 5.0)
+    out = run(g, 5.0, 6.0)
+    assert g.phase == Phase.AVOID and g.guided_entries == 1
+    assert not of(out, CommandLong, C.MAV_CMD_DO_SET_MODE) and of(out, SetPositionTargetGlobalInt)
+
+
+def test_a_pilot_choosing_guided_after_another_mode_is_left_alone():
+    g, resolver, modes = taken_by_autopilot_avoidance()
+    g.on_heartbeat(modes["LOITER"], True, 5.0)  # the pilot's
+    g.on_heartbeat(modes["GUIDED"], True, 6.0)  # the pilot's too ("fly to here")
+    assert [r for r in run(g, 6.0, 9.0) if isinstance(r, (CommandLong, SetPositionTargetGlobalInt))] == []
+    assert g.phase == Phase.STOOD_DOWN
+
+
+def px4_offboard_then_silent():
+    g, resolver = make_px4("copter")
+    resolver.avoiding = True
+    run_px4(g, 0.0, 1.0)
+    g.on_heartbeat(OFFBOARD, True, 1.0)
+    run_px4(g, 1.0, 2.0)
+    g.link_lost(2.0)  # the daemon stalled (or the link went): no setpoints, PX4 holds after COM_OF_LOSS_T
+    g.stale()
+    out = g.on_heartbeat(HOLD, True, 8.0)
+    assert g.phase == Phase.STOOD_DOWN and "taking it up again" in out[0].text
+    g.on_mission_current(0, C.MISSION_STATE_ACTIVE)
+    return g, resolver
+
+
+def test_px4_hold_after_our_silence_is_handed_back_to_the_mission_when_clear():
+    g, resolver = px4_offboard_then_silent()
+    resolver.avoiding = False
+    out = run_px4(g, 8.0, 8.1)
+    assert set_modes(out) == ["MISSION"] and g.phase == Phase.REJOIN
+    g.on_heartbeat(MISSION, True, 8.5)
+    assert g.phase == Phase.MONITOR
+
+
+def test_px4_hold_after_our_silence_in_a_conflict_is_steered_again():
+    g, resolver = px4_offboard_then_silent()
+    out = run_px4(g, 8.0, 8.1)
+    assert set_modes(out) == ["OFFBOARD"] and of(out, SetPositionTargetGlobalInt) and g.phase == Phase.AVOID
+
+
+def test_px4_hold_chosen_while_we_steer_is_the_pilots():
+    g, resolver = make_px4("copter")
+    resolver.avoiding = True
+    run_px4(g, 0.0, 1.0)
+    g.on_heartbeat(OFFBOARD, True, 1.0)
+    run_px4(g, 1.0, 2.0)
+    g.on_heartbeat(HOLD, True, 2.0)  # no silence of ours: someone chose Hold
+    assert g.phase == Phase.STOOD_DOWN
+    assert [r for r in run_px4(g, 2.0, 6.0) if isinstance(r, (CommandLong, SetPositionTargetGlobalInt))] == []
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_a_stand_down_in_our_guided_asks_for_hold(autopilot):
+    if autopilot == "px4":
+        g, resolver = make_px4("copter")
+        guided, hold = OFFBOARD, HOLD
+    else:
+        g, resolver, modes = make("copter")
+        guided, hold = modes["GUIDED"], modes["BRAKE"]
+    resolver.avoiding = True
+    runner = run_px4 if autopilot == "px4" else run
+    runner(g, 0.0, 1.0)
+    g.on_heartbeat(guided, True, 1.0)
+    resolver.avoiding = False
+    out = []
+    t = 1.0
+    while g.phase != Phase.STOOD_DOWN and t < 30.0:  # AUTO asked for, never taken: retries, then stands down
+        out = runner(g, t, t + 0.5)
+        t += 0.5
+    assert g.phase == Phase.STOOD_DOWN
+    asked = [r for r in of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)]
+    assert asked and (asked[-1].param2, asked[-1].param3) == _mode_params(autopilot, hold)
+
+
+def _mode_params(autopilot, custom_mode):
+    from companion.protocol import modes
+    return modes.set_mode_params(autopilot, custom_mode)[1:]
+
+
+@pytest.mark.parametrize("on_exit, mode", [("hold", "BRAKE"), ("loiter", "LOITER"), ("mission", "AUTO")])
+def test_a_copters_exit_hand_back_keeps_its_altitude_unless_loiter_is_asked_for(on_exit, mode):
+    g, resolver, modes = make("copter")
+    g.config = dataclasses.replace(g.config, on_exit=on_exit)
+    resolver.avoiding = True
+    run(g, 0.0, 1.0)
+    g.on_heartbeat(modes["GUIDED"], True, 1.0)
+    out, asked = g.hand_back(1.0)
+    assert asked == modes[mode]
+    assert [r.param2 for r in of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)] == [modes[mode]]
