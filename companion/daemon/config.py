@@ -60,6 +60,7 @@ LINK_FIELDS = {
     "position_rate_hz": Field("number", SessionConfig.position_rate_hz, _rate),
     "request_timeout_s": Field("number", SessionConfig.request_timeout_s, positive),
     "request_retries": Field("number", SessionConfig.request_retries, _count),
+    "mission_poll_s": Field("number", SessionConfig.mission_poll_s, positive),
 }
 VEHICLE_FIELDS = {
     "type": Field("string", "plane", one_of(VEHICLES)),
@@ -73,6 +74,8 @@ TRAFFIC_FIELDS = {
     "stale_s": Field("number", SessionConfig.stale_s, positive),
     "max_tracks": Field("number", SessionConfig.max_tracks, _count),
     "cooperative": Field("bool", SessionConfig.cooperative_traffic),
+    "adsb_rate_hz": Field("number", SessionConfig.adsb_rate_hz, _rate),
+    "adsb_silence_s": Field("number", SessionConfig.adsb_silence_s, non_negative),
 }
 GUIDANCE_FIELDS = {
     "command_period_s": Field("number", GuidanceConfig.command_period_s, _at_least_2_hz),
@@ -197,11 +200,15 @@ def config_from_dict(data, source: str) -> DaemonConfig:
     if top["origin"] is not None:
         o = _read_section(top["origin"], ORIGIN_FIELDS, source, "origin")
         origin = frames.Origin.from_degrees(o["lat_deg"], o["lon_deg"], o["alt_m"])
-    session = SessionConfig(int(link["system_id"]), int(link["component_id"]), int(link["autopilot_system_id"]),
-                            link["heartbeat_timeout_s"], link["position_rate_hz"], link["request_timeout_s"],
-                            int(link["request_retries"]), guid["ardupilot_avoidance"],
-                            int(veh["icao"], 16) if veh["icao"] else None, traffic["stale_s"],
-                            int(traffic["max_tracks"]), traffic["cooperative"])
+    session = SessionConfig(system_id=int(link["system_id"]), component_id=int(link["component_id"]),
+                            autopilot_system_id=int(link["autopilot_system_id"]),
+                            heartbeat_timeout_s=link["heartbeat_timeout_s"], position_rate_hz=link["position_rate_hz"],
+                            request_timeout_s=link["request_timeout_s"], request_retries=int(link["request_retries"]),
+                            ardupilot_avoidance=guid["ardupilot_avoidance"],
+                            own_icao=int(veh["icao"], 16) if veh["icao"] else None, stale_s=traffic["stale_s"],
+                            max_tracks=int(traffic["max_tracks"]), cooperative_traffic=traffic["cooperative"],
+                            adsb_rate_hz=traffic["adsb_rate_hz"], adsb_silence_s=traffic["adsb_silence_s"],
+                            mission_poll_s=link["mission_poll_s"])
     model = vehicle_model(veh["type"], veh["speed_m_s"], veh["max_turn_rate_deg_s"], veh["max_accel_m_s2"],
                           veh["max_climb_rate_m_s"])
     guidance = _guidance_config(veh["type"], veh["speed_m_s"], model, veh["max_climb_rate_m_s"], guid,

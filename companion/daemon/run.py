@@ -56,22 +56,27 @@ LATENCY_TURNS = 10_000
 #: Events worth a line on stdout (the rest go to the decision log only).
 LOUD_EVENTS = {"autopilot_found", "autopilot_silent", "autopilot_back", "autopilot_rebooted", "mission", "phase",
                "ardupilot_avoidance", "vehicle_type_mismatch", "mission_download_failed", "fallback_reposition",
-               "mode_refused", "signing_dropped", "command_refused"}
+               "mode_refused", "signing_dropped", "command_refused", "mission_changed", "no_mission",
+               "adsb_stream_off", "adsb_disabled", "adsb_silent", "stream_refused", "daemon_stalled", "take_up"}
 COUNTERS_PERIOD_S = 10.0
 STATUS_PERIOD_S = 30.0
 #: Session counters that are input dropped as bad (the rest count what was received or done).
 SESSION_DROPS = ("handler_errors", "bad_own_position")
+#: A loop turn this much later than the last one is a stall of the daemon itself (Session.stalled).
+STALL_S = 1.0
 
 
 def status_summary(counters: dict) -> str:
     """A ``counters`` record in a STATUSTEXT's 50 characters: messages received (valid MAVLink), input dropped
     (codec: frames and garbage runs, signature refusals; traffic: reports; session: bad own positions and handler
-    errors), tracks."""
+    errors), tracks, and what is wrong with the ADS-B feed, if anything (Session.adsb_status)."""
     codec, traffic = counters["codec"], counters["traffic"] or {}
     dropped = codec["malformed"] + sum(codec.get(name, 0) for name in REFUSED) + \
         sum((traffic.get("dropped") or {}).values()) + \
         sum(counters["session"].get(name, 0) for name in SESSION_DROPS)
-    return f"DAA: rx {codec['received'] + codec['unknown']} drop {dropped} trk {traffic.get('tracks', 0)}"[:50]
+    adsb = counters.get("adsb", "ok")
+    feed = f" ADSB {adsb.upper()}" if adsb in ("disabled", "stream_off", "silent") else ""
+    return f"DAA: rx {codec['received'] + codec['unknown']} drop {dropped} trk {traffic.get('tracks', 0)}{feed}"[:50]
 
 
 class DecisionLog:
@@ -121,6 +126,7 @@ class Daemon:
         self.latency_s: deque[float] = deque(maxlen=LATENCY_TURNS)
         self.max_turn_s = 0.0
         self.turn_errors = 0
+        self._last_turn_wall: float | None = None
         self._next_counters_wall = time.monotonic() + COUNTERS_PERIOD_S
         self._next_status_wall = time.monotonic() + STATUS_PERIOD_S
 
@@ -166,6 +172,9 @@ class Daemon:
         session, link = self.session, self.link
         link.wait(TICK_S)
         wall = time.monotonic()  # after the wait: the time the input is handled at
+        if self._last_turn_wall is not None and wall - self._last_turn_wall > STALL_S:
+            session.stalled(wall, wall - self._last_turn_wall)  # before what queued up meanwhile is handled
+        self._last_turn_wall = wall
         out: list = []
         arrived = link.receive(time.time())
         for inbound in arrived:
@@ -189,7 +198,8 @@ class Daemon:
     def _counters(self) -> dict:
         s = self.session
         return {"event": "counters", "wall_s": round(time.time(), 3), "codec": self.link.decode_stats,
-                "traffic": s.traffic.counters() if s.traffic is not None else None, "session": dict(s.counters)}
+                "traffic": s.traffic.counters() if s.traffic is not None else None, "session": dict(s.counters),
+                "adsb": s.adsb_status()}
 
     def _periodic(self, wall: float) -> list:
         """The ``counters`` record when it is due, and the STATUSTEXT to send when that is."""

@@ -10,15 +10,28 @@ autopilot. It
 * says who it is (HEARTBEAT as MAV_TYPE_ONBOARD_CONTROLLER, once a second of wall time);
 * finds the autopilot from its heartbeat (the first system whose heartbeat names a real
   autopilot, or the configured system id), asks for the streams it needs with
-  SET_MESSAGE_INTERVAL, reads AVD_ENABLE / AVD_F_ACTION and downloads the mission
-  (MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_REQUEST_INT ... -> MISSION_ACK), each
-  with retries;
+  SET_MESSAGE_INTERVAL (ADSB_VEHICLE included: ArduCopter's default rate for it on a
+  telemetry port is 0), reads AVD_ENABLE / AVD_F_ACTION / AVD_F_RCVRY and ADSB_TYPE and
+  downloads the mission (MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_REQUEST_INT ...
+  -> MISSION_ACK), each with retries;
+* makes sure traffic reaches it: once the ADSB_VEHICLE interval is acknowledged it asks for
+  it back (MAV_CMD_GET_MESSAGE_INTERVAL) and says loudly (``adsb_stream_off``) when the
+  autopilot sends none on this link; it says so too when ADS-B is disabled on the autopilot
+  (``adsb_disabled``), and when no report has come for ``adsb_silence_s`` while armed
+  (``adsb_silent``, once per silence);
+* follows the mission as it changes: read again when MISSION_CURRENT's total changes and
+  every ``mission_poll_s`` (an upload after start-up, a new one in flight, a cleared one; a
+  changed mission is ``mission_changed``), and says every ``NO_MISSION_PERIOD_S`` while the
+  vehicle is armed with no mission to protect (``no_mission``);
 * notices the autopilot going silent (no heartbeat for ``heartbeat_timeout_s`` of wall
   time: commands stop) and coming back, and a reboot (``time_boot_ms`` going backwards:
   everything is asked for again and guidance starts over);
 * keeps the traffic table (ADSB_VEHICLE from anyone, GLOBAL_POSITION_INT from systems
   other than the autopilot) and the ownship fix (the autopilot's GLOBAL_POSITION_INT);
 * runs :class:`~companion.daemon.guidance.Guidance` whenever something new arrived.
+
+The shell reports its own stalls (:meth:`Session.stalled`: a loop turn that came more than a
+second late): whatever was commanded before is judged again from scratch, as after a silence.
 
 Clocks. Link health is wall time. Everything about flight (track ages, command rates,
 guidance timeouts) is the autopilot's clock, ``time_boot_ms`` of its latest message
@@ -38,9 +51,9 @@ from companion.core import frames
 from companion.daemon.guidance import NAV_WITH_POSITION, Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem
 from companion.daemon.traffic import TrafficTable
 from companion.protocol import (AdsbVehicle, CommandAck, CommandLong, GlobalPositionInt, Heartbeat, HomePosition,
-                                Inbound, MissionAck, MissionCount, MissionCurrent, MissionItemInt,
-                                MissionRequestInt, MissionRequestList, ParamRequestRead, ParamValue, StatusText,
-                                message_id)
+                                Inbound, MessageInterval, MissionAck, MissionCount, MissionCurrent, MissionItemInt,
+                                MissionItemReached, MissionRequestInt, MissionRequestList, ParamRequestRead,
+                                ParamValue, StatusText, message_id)
 from companion.protocol import constants as C
 
 #: MAV_TYPEs that are not autopilots (GCS, onboard controller, gimbal, ADS-B, camera, ...).
@@ -49,7 +62,12 @@ MAV_AUTOPILOT_INVALID = 8
 GLOBAL_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT})
 RELATIVE_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL_RELATIVE_ALT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                  C.MAV_FRAME_GLOBAL_TERRAIN_ALT, C.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
-AVOIDANCE_PARAMS = ("AVD_ENABLE", "AVD_F_ACTION")
+AVOIDANCE_PARAMS = ("AVD_ENABLE", "AVD_F_ACTION", "AVD_F_RCVRY")
+#: ArduPilot's ADS-B receiver (0: disabled, so the autopilot relays no ADSB_VEHICLE; named ADSB_ENABLE before 4.1).
+ADSB_PARAMS = ("ADSB_TYPE",)
+ADSB_VEHICLE_ID = message_id(AdsbVehicle)
+#: How often (wall time) the vehicle being armed with no mission to protect is said again.
+NO_MISSION_PERIOD_S = 30.0
 #: PX4's own traffic avoidance (0 off, 1 warn, 2 Return, 3 Land, 4 Hold): from 2 on it takes the vehicle.
 PX4_AVOIDANCE_PARAMS = ("NAV_TRAFF_AVOID",)
 #: Decisions are at least this far apart in autopilot time (10 Hz, the position rate), unless a report
@@ -73,6 +91,9 @@ class SessionConfig:
     stale_s: float = 5.0
     max_tracks: int = 100
     cooperative_traffic: bool = True
+    adsb_rate_hz: float = 5.0  # the ADSB_VEHICLE stream asked for (each message carries one aircraft)
+    adsb_silence_s: float = 60.0  # armed this long (autopilot time) without a report: said; 0 never
+    mission_poll_s: float = 10.0  # the mission is read again this often (wall time)
 
 
 @dataclass
@@ -121,6 +142,14 @@ class Session:
         self.traffic: TrafficTable | None = None
         self.fix: OwnshipFix | None = None
         self.alive = False
+        self.armed = False
+        self.adsb_interval_us: int | None = None  # what the autopilot says it sends us (MESSAGE_INTERVAL)
+        self._last_adsb_s: float | None = None  # autopilot time of the last ADS-B report, or of the watch's start
+        self._adsb_silence_said = False
+        self._had_fix = False
+        self._next_mission_poll_wall = math.inf
+        self._next_no_mission_wall = 0.0
+        self._interval_checks: dict[int, _Request] = {}
         self._last_heartbeat_wall: float | None = None
         self._next_heartbeat_wall = 0.0
         self._boot_s: float | None = None
@@ -170,11 +199,13 @@ class Session:
         if isinstance(rec, AdsbVehicle):
             self.counters["adsb"] += 1
             if self.traffic is not None and self._boot_s is not None:
-                if self.traffic.ingest_adsb(rec, self.autopilot_time_s(wall_s)):
+                now = self.autopilot_time_s(wall_s)
+                self._last_adsb_s, self._adsb_silence_said = now, False
+                if self.traffic.ingest_adsb(rec, now):
                     self._dirty = True
                     self._triggers.add(("adsb", rec.icao_address))
-            else:
-                self.counters["adsb_before_autopilot"] += 1
+            else:  # not a drop: nothing to judge it against yet
+                self.counters["adsb_before_autopilot" if self.target is None else "adsb_before_fix"] += 1
             return []
         if isinstance(rec, Heartbeat):
             return self._heartbeat(rec, sysid, compid, wall_s)
@@ -194,6 +225,11 @@ class Session:
             out += self._position(rec, wall_s)
         elif isinstance(rec, MissionCurrent):
             self._mission_current(rec, wall_s)
+        elif isinstance(rec, MissionItemReached):
+            if self.guidance is not None:
+                self.guidance.on_item_reached(rec.seq)
+        elif isinstance(rec, MessageInterval):
+            self._message_interval(rec, wall_s)
         elif isinstance(rec, HomePosition):
             self.home_alt_amsl_m = rec.alt_m
             if self.origin is None:
@@ -228,6 +264,7 @@ class Session:
             return []
         out: list = []
         self._last_heartbeat_wall = wall_s
+        self.armed = bool(rec.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED)
         if not self.alive:
             self.alive = True
             if self.counters["link_lost"]:
@@ -239,14 +276,17 @@ class Session:
                 self._event(wall_s, "autopilot_back")
                 out.append(StatusText(C.MAV_SEVERITY_NOTICE, "DAA: autopilot back"))
         if self.guidance is not None:
-            armed = bool(rec.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED)
-            out += self.guidance.on_heartbeat(rec.custom_mode, armed, self.autopilot_time_s(wall_s) or 0.0)
+            out += self.guidance.on_heartbeat(rec.custom_mode, self.armed, self.autopilot_time_s(wall_s) or 0.0)
         return out
 
     def _position(self, rec: GlobalPositionInt, wall_s: float) -> list:
+        if rec.lat_deg == 0 and rec.lon_deg == 0 and not self._had_fix:
+            self.counters["own_position_before_fix"] += 1  # what an autopilot sends before its first GPS fix
+            return []
         if not (-90 <= rec.lat_deg <= 90 and -180 <= rec.lon_deg <= 180) or (rec.lat_deg == 0 and rec.lon_deg == 0):
             self.counters["bad_own_position"] += 1
             return []
+        self._had_fix = True
         if self.origin is None:
             self._set_origin(frames.Origin.from_degrees(rec.lat_deg, rec.lon_deg, rec.alt_m - rec.relative_alt_m))
         if self.traffic is None:
@@ -284,7 +324,13 @@ class Session:
                     del self._streams[msg_id]
                     if rec.result != C.MAV_RESULT_ACCEPTED:
                         self._event(wall_s, "stream_refused", message_id=msg_id, result=rec.result)
+                    if msg_id == ADSB_VEHICLE_ID:
+                        self._check_interval(msg_id)
                     break
+            return []
+        if rec.command == C.MAV_CMD_GET_MESSAGE_INTERVAL:
+            if rec.result != C.MAV_RESULT_ACCEPTED:  # cannot be asked (MAVSDK): the silence watch remains
+                self._interval_checks.clear()
             return []
         if self.guidance is not None:
             return self.guidance.on_ack(rec.command, rec.result, self.autopilot_time_s(wall_s) or 0.0)
@@ -297,6 +343,44 @@ class Session:
         if name in AVOIDANCE_PARAMS + PX4_AVOIDANCE_PARAMS:
             self.params[name] = rec.param_value
             self._check_avoidance()
+        elif name in ADSB_PARAMS:
+            self.params[name] = rec.param_value
+            if rec.param_value < 1:
+                self._blind("adsb_disabled", f"ADS-B is disabled on the autopilot ({name}={rec.param_value:g}): it "
+                            f"relays no ADSB_VEHICLE; set {name} (1: MAVLink receiver) for traffic to reach us",
+                            f"DAA: {name}=0, no ADS-B relayed to us")
+
+    def _check_interval(self, msg_id: int) -> None:
+        sys, comp = self.target
+        self._interval_checks[msg_id] = _Request(
+            lambda: CommandLong(sys, comp, C.MAV_CMD_GET_MESSAGE_INTERVAL, 0, float(msg_id)))
+
+    def _message_interval(self, rec: MessageInterval, wall_s: float) -> None:
+        if rec.message_id != ADSB_VEHICLE_ID or self._interval_checks.pop(rec.message_id, None) is None:
+            return
+        self.adsb_interval_us = rec.interval_us
+        self._event(wall_s, "adsb_stream", interval_us=rec.interval_us)
+        if rec.interval_us <= 0:
+            port = "MAVn_ADSB (n = SERIALn + 1; SRn_ADSB on 4.x stable)" if not self.px4 else "its ADSB_VEHICLE stream"
+            self._blind("adsb_stream_off", f"the autopilot sends no ADSB_VEHICLE on this link (interval "
+                        f"{rec.interval_us}) although asked: set {port} on the daemon's port",
+                        "DAA: NO ADSB_VEHICLE on my link, blind")
+
+    def _blind(self, kind: str, text: str, short: str) -> None:
+        """Traffic will not reach us: said on stdout, in the decision log and to the ground station."""
+        self.counters[kind] += 1
+        self._event(None, kind, text=text)
+        self._pending_out.append(StatusText(C.MAV_SEVERITY_WARNING, short))
+
+    def adsb_status(self) -> str:
+        """For the periodic summary: "disabled", "stream_off", "silent", "ok", or "unknown" (nothing said yet)."""
+        if self.params.get("ADSB_TYPE") is not None and self.params["ADSB_TYPE"] < 1:
+            return "disabled"
+        if self.adsb_interval_us is not None and self.adsb_interval_us <= 0:
+            return "stream_off"
+        if self._adsb_silence_said:
+            return "silent"
+        return "ok" if self.counters["adsb"] else "unknown"
 
     # --- requests ----------------------------------------------------------------------
 
@@ -304,18 +388,21 @@ class Session:
         sys, comp = self.target
         interval_us = int(1e6 / self.config.position_rate_hz)
         wanted = {message_id(GlobalPositionInt): interval_us, message_id(MissionCurrent): 1_000_000,
-                  message_id(HomePosition): 5_000_000}
+                  message_id(HomePosition): 5_000_000, ADSB_VEHICLE_ID: int(1e6 / self.config.adsb_rate_hz)}
         self._streams = {
             m: _Request(lambda m=m, us=us: CommandLong(sys, comp, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(m),
                                                        float(us)))
             for m, us in wanted.items()}
         self._param_requests = {name: _Request(lambda name=name: ParamRequestRead(sys, comp, name, -1))
-                                for name in (PX4_AVOIDANCE_PARAMS if self.px4 else AVOIDANCE_PARAMS)}
+                                for name in (PX4_AVOIDANCE_PARAMS if self.px4 else AVOIDANCE_PARAMS + ADSB_PARAMS)}
+        self._interval_checks = {}
         self.params = {}
+        self.adsb_interval_us = None
         self._begin_download(wall_s)
 
     def _begin_download(self, wall_s: float) -> None:
         self._download = _MissionDownload(started_wall=wall_s)
+        self._next_mission_poll_wall = wall_s + self.config.mission_poll_s
 
     def _mission_transfer(self, rec, wall_s: float) -> list:
         d = self._download
@@ -341,10 +428,22 @@ class Session:
     def _mission_done(self, wall_s: float) -> list:
         d, self._download = self._download, None
         sys, comp = self.target
-        self.mission_items = [d.items[s] for s in range(d.count or 0)]
-        self._event(wall_s, "mission", count=len(self.mission_items))
+        items = [d.items[s] for s in range(d.count or 0)]
+        ack = [MissionAck(sys, comp, C.MAV_MISSION_ACCEPTED, C.MAV_MISSION_TYPE_MISSION)]
+        if self.mission_items is not None and items == self.mission_items:
+            return ack  # a poll that found the same mission
+        first = self.mission_items is None
+        self.mission_items = items
+        self._event(wall_s, "mission" if first else "mission_changed", count=len(items),
+                    text=None if first else f"the mission on the vehicle changed: {len(items)} item(s), following it")
         self._install_mission()
-        return [MissionAck(sys, comp, C.MAV_MISSION_ACCEPTED, C.MAV_MISSION_TYPE_MISSION)]
+        return ack
+
+    def _protects_a_mission(self) -> bool:
+        """Whether the mission read holds a waypoint to fly (ArduPilot's item 0, home, is none)."""
+        first = 0 if self.px4 else 1
+        return any(it.seq >= first and it.command in NAV_WITH_POSITION and not (it.x == 0 and it.y == 0)
+                   for it in self.mission_items or ())
 
     def _install_mission(self) -> None:
         if self.guidance is None or self.mission_items is None or self.origin is None:
@@ -445,8 +544,9 @@ class Session:
                 self.guidance.link_lost(self.autopilot_time_s(wall_s) or 0.0)
         if not self.alive:
             return out
+        out += self._watch(wall_s)
         timeout, retries = self.config.request_timeout_s, self.config.request_retries
-        for table in (self._streams, self._param_requests):
+        for table in (self._streams, self._param_requests, self._interval_checks):
             for key, req in list(table.items()):
                 if wall_s - req.sent_wall >= timeout:
                     if req.tries >= retries:
@@ -471,6 +571,46 @@ class Session:
                     nxt = d.next_missing() or 0
                     out.append(MissionRequestInt(sys, comp, nxt, C.MAV_MISSION_TYPE_MISSION))
         return out
+
+    def _watch(self, wall_s: float) -> list:
+        """The mission poll, and what must be said while the vehicle is armed: no mission, no ADS-B."""
+        out: list = []
+        if self._download is None and wall_s >= self._next_mission_poll_wall:
+            self._begin_download(wall_s)
+        if not self.armed:
+            self._last_adsb_s = None
+            return out
+        read = self.mission_items is not None or self._download is None  # read, or the reading failed
+        if read and not self._protects_a_mission() and wall_s >= self._next_no_mission_wall:
+            self._next_no_mission_wall = wall_s + NO_MISSION_PERIOD_S
+            self.counters["no_mission"] += 1
+            self._event(wall_s, "no_mission", text="armed with no mission on the vehicle to protect: no avoidance "
+                        "until one is uploaded (read again every %g s)" % self.config.mission_poll_s)
+            out.append(StatusText(C.MAV_SEVERITY_WARNING, "DAA: armed, no mission: NOT protecting"))
+        now = self.autopilot_time_s(wall_s)
+        if now is None or self.config.adsb_silence_s <= 0 or self.adsb_status() in ("disabled", "stream_off"):
+            return out
+        if self._last_adsb_s is None:
+            self._last_adsb_s = now  # the watch starts when the vehicle is armed
+        if not self._adsb_silence_said and now - self._last_adsb_s >= self.config.adsb_silence_s:
+            self._adsb_silence_said = True
+            silent_s = now - self._last_adsb_s
+            self._blind("adsb_silent", f"no ADS-B report for {silent_s:.0f} s while armed: no traffic about, or none "
+                        f"reaches this link (ADSB_VEHICLE interval {self.adsb_interval_us} us)",
+                        f"DAA: no ADS-B for {silent_s:.0f}s, check the stream")
+        return out
+
+    def stalled(self, wall_s: float, gap_s: float) -> None:
+        """The shell's loop did not turn for ``gap_s`` (the process was stopped, the machine overloaded): what
+        was commanded may have timed out on the autopilot (PX4 leaves OFFBOARD after COM_OF_LOSS_T), so it
+        is judged again from scratch on a fresh fix and mission state, as after a silence."""
+        self.counters["stalls"] += 1
+        self._event(wall_s, "daemon_stalled", gap_s=round(gap_s, 2), phase=self.phase.value if self.phase else None,
+                    text=f"the daemon stalled for {gap_s:.1f} s: judging again from scratch")
+        self.fix = None
+        if self.guidance is not None:
+            self.guidance.link_lost(self.autopilot_time_s(wall_s) or 0.0)
+            self.guidance.stale()
 
     def decide(self, wall_s: float) -> list:
         """Run guidance if anything new arrived since the last decision."""

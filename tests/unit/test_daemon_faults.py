@@ -42,7 +42,7 @@ def case1():
 
 def sent_since(loop, n):
     return [r for r in loop.sent[n:] if type(r).__name__ in COMMANDS
-            and getattr(r, "command", None) != 511]  # SET_MESSAGE_INTERVAL: asking for the streams again is fine
+            and getattr(r, "command", None) not in (510, 511)]  # GET/SET_MESSAGE_INTERVAL: asking for streams is fine
 
 
 def test_autopilot_silent_mid_avoidance_no_commands_then_rejudged_on_a_fresh_fix_and_mission_state():

@@ -41,7 +41,9 @@ def test_finds_the_autopilot_not_a_ground_station_and_asks_for_streams_params_an
     intervals = {int(r.param1): r.param2 for r in out if isinstance(r, CommandLong)
                  and r.command == C.MAV_CMD_SET_MESSAGE_INTERVAL}
     assert intervals[33] == 100_000  # GLOBAL_POSITION_INT at 10 Hz
-    assert {r.param_id for r in out if isinstance(r, ParamRequestRead)} == {"AVD_ENABLE", "AVD_F_ACTION"}
+    assert intervals[246] == 200_000  # ADSB_VEHICLE at 5 Hz: ArduCopter's default on a telemetry port is 0
+    assert {r.param_id for r in out if isinstance(r, ParamRequestRead)} == {"AVD_ENABLE", "AVD_F_ACTION",
+                                                                            "AVD_F_RCVRY", "ADSB_TYPE"}
     assert any(isinstance(r, MissionRequestList) for r in out)
     assert any(isinstance(r, Heartbeat) and r.type == 18 for r in out)  # MAV_TYPE_ONBOARD_CONTROLLER
 

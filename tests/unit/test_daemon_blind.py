@@ -1,0 +1,140 @@
+"""What beside a real autopilot left the daemon blind or unprotected without a word: an ADSB_VEHICLE stream
+rate of 0 on its port, ADS-B disabled, a silent feed, a mission uploaded after start-up (or changed, or
+cleared), and the positions an autopilot sends before its first GPS fix counted as drops."""
+
+from __future__ import annotations
+
+from companion.daemon import run
+from companion.protocol import (AdsbVehicle, CommandAck, CommandLong, GlobalPositionInt, MessageInterval, MissionCount,
+                                MissionCurrent, MissionItemInt, MissionRequestList, ParamValue, StatusText)
+from companion.protocol import constants as C
+from tests.unit.test_daemon_session import feed, hb, make
+
+ADSB = 246
+
+
+def texts(out):
+    return [r.text for r in out if isinstance(r, StatusText)]
+
+
+def events(s, kind):
+    return [e for e in s.drain_events() if e["event"] == kind]
+
+
+def acked_streams(s, wall):
+    """The autopilot accepts every SET_MESSAGE_INTERVAL asked for (in order, as ArduPilot answers)."""
+    out = []
+    for _ in range(4):
+        out += feed(s, CommandAck(C.MAV_CMD_SET_MESSAGE_INTERVAL, C.MAV_RESULT_ACCEPTED, 0, 0, 1, 191), wall)
+    return out + s.tick(wall + 2.0)
+
+
+def test_the_adsb_stream_is_asked_for_then_checked_and_its_absence_said_on_every_channel():
+    s = make()
+    feed(s, hb(), 0.0)
+    s.tick(0.0)
+    out = acked_streams(s, 0.5)
+    asked = [r for r in out if isinstance(r, CommandLong) and r.command == C.MAV_CMD_GET_MESSAGE_INTERVAL]
+    assert [int(r.param1) for r in asked] == [ADSB]
+    feed(s, MessageInterval(ADSB, -1), 2.6)  # the autopilot still sends none on this link
+    said = texts(s.tick(2.7))
+    assert any("NO ADSB_VEHICLE" in t for t in said)
+    assert "MAV" in events(s, "adsb_stream_off")[0]["text"]
+    assert s.adsb_status() == "stream_off"
+    counters = {"codec": {"received": 10, "unknown": 0, "malformed": 0}, "traffic": None,
+                "session": dict(s.counters), "adsb": s.adsb_status()}
+    assert run.status_summary(counters).endswith("ADSB STREAM_OFF")
+
+
+def test_a_stream_that_flows_is_not_reported():
+    s = make()
+    feed(s, hb(), 0.0)
+    s.tick(0.0)
+    acked_streams(s, 0.5)
+    feed(s, MessageInterval(ADSB, 200_000), 2.6)
+    assert not any("ADSB" in t for t in texts(s.tick(2.7)))
+    assert s.adsb_interval_us == 200_000
+
+
+def test_adsb_disabled_on_the_autopilot_is_said():
+    s = make()
+    feed(s, hb(), 0.0)
+    feed(s, ParamValue("ADSB_TYPE", 0.0), 0.1)
+    assert any("ADSB_TYPE=0" in t for t in texts(s.tick(0.2)))
+    assert s.adsb_status() == "disabled"
+
+
+def test_no_adsb_for_a_minute_while_armed_is_said_once_per_silence():
+    s = make(adsb_silence_s=60.0)
+    feed(s, hb(), 0.0)
+    said = []
+    for k in range(1, 1300):  # 130 s of autopilot time; the wall runs with it
+        wall = 0.1 * k
+        feed(s, GlobalPositionInt(100 * k, 52.0, 4.0, 100.0, 100.0), wall)
+        if k % 10 == 0:
+            feed(s, hb(), wall)
+        if k == 900:  # a report at 90 s, then silence again
+            feed(s, AdsbVehicle(icao_address=0xABCDEF, lat_deg=52.001, lon_deg=4.0, altitude_m=100.0, flags=0x3), wall,
+                 src=(9, 1))
+        said += [(round(wall), t) for t in texts(s.tick(wall)) if "no ADS-B" in t]
+    assert [w for w, _ in said] == [60]  # at 60 s, not again before 90 + 60 s
+    assert s.counters["adsb_silent"] == 1
+
+
+def test_positions_before_the_first_fix_are_not_drops_but_zeros_after_it_are():
+    s = make()
+    feed(s, hb(), 0.0)
+    for k in range(5):
+        feed(s, GlobalPositionInt(100 * k, 0.0, 0.0, 0.0, 0.0), 0.1 * k)
+    assert s.counters["own_position_before_fix"] == 5 and s.counters["bad_own_position"] == 0
+    feed(s, GlobalPositionInt(600, 52.0, 4.0, 100.0, 100.0), 0.6)
+    feed(s, GlobalPositionInt(700, 0.0, 0.0, 0.0, 0.0), 0.7)
+    assert s.counters["bad_own_position"] == 1
+
+
+def mission(s, wall, n):
+    feed(s, MissionCount(1, 191, n), wall)
+    for seq in range(n):
+        feed(s, MissionItemInt(1, 191, seq, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_NAV_WAYPOINT,
+                               x=52.0 + 0.01 * seq, y=4.0, z=100.0), wall)
+
+
+def ticked(s, wall):
+    feed(s, hb(), wall)  # the autopilot is alive throughout
+    return s.tick(wall)
+
+
+def test_a_mission_uploaded_after_start_up_is_read_and_followed_and_its_absence_said_while_armed():
+    s = make(mission_poll_s=10.0)
+    feed(s, hb(), 0.0)
+    ticked(s, 0.0)
+    feed(s, GlobalPositionInt(100, 52.0, 4.0, 100.0, 100.0), 0.1)
+    mission(s, 0.2, 0)  # nothing on the vehicle yet
+    out = ticked(s, 0.3)
+    assert any("no mission" in t for t in texts(out))
+    assert events(s, "no_mission")
+    assert not any("no mission" in t for t in texts(ticked(s, 5.0)))  # said every 30 s, not every turn
+    out = ticked(s, 10.5)  # the poll
+    assert any(isinstance(r, MissionRequestList) for r in out)
+    mission(s, 10.6, 3)  # uploaded meanwhile
+    changed = events(s, "mission_changed")
+    assert changed and changed[0]["count"] == 3
+    assert [i.seq for i in s.guidance.mission] == [0, 1, 2]
+    assert not any("no mission" in t for t in texts(ticked(s, 20.0)))
+    assert any(isinstance(r, MissionRequestList) for r in ticked(s, 20.7))
+    mission(s, 20.8, 3)  # the same again: not news
+    assert not events(s, "mission_changed")
+    ticked(s, 31.0)
+    mission(s, 31.1, 0)  # cleared in flight
+    assert events(s, "mission_changed")[0]["count"] == 0 and s.guidance.mission == []
+    assert any("no mission" in t for t in texts(ticked(s, 31.2)))
+
+
+def test_a_stall_of_the_daemon_is_judged_from_scratch():
+    s = make()
+    feed(s, hb(), 0.0)
+    feed(s, GlobalPositionInt(100, 52.0, 4.0, 100.0, 100.0), 0.1)
+    assert s.fix is not None
+    s.stalled(6.0, 5.9)
+    assert s.fix is None and s.counters["stalls"] == 1
+    assert [e["gap_s"] for e in events(s, "daemon_stalled")] == [5.9]
