@@ -27,7 +27,9 @@ accepted only if the last one is younger than COM_OF_LOSS_T; the vehicle then
 flies it and every later one. When none has come for longer than
 COM_OF_LOSS_T the failsafe takes it out of offboard: COM_OBL_RC_ACT 3 ->
 Return, 4 -> Land (copter), anything else -> Hold (0 "Position mode", PX4's
-default, falls back to Hold without RC). A copter keeps its last velocity
+default, falls back to Hold without RC). The failsafe ends when setpoints come
+again: PX4 then returns to the mode the user asked for, OFFBOARD, by itself
+(as real PX4 does), unless a mode has been asked for since. A copter keeps its last velocity
 setpoint until then (no 3 s stop as in ArduCopter's GUIDED). A plane flies a
 position setpoint by circling it (NAV_LOITER_RAD) and a velocity setpoint as
 a course (atan2(vy, vx)) and climb rate, as PX4's fixed-wing offboard does.
@@ -122,6 +124,7 @@ class Px4Flavour(Flavour):
         self.setpoint_boot_s: float | None = None  # when the last setpoint arrived (boot clock)
         self.last_target: Target | None = None
         self._held_in_hold = False  # showing HOLD only because the scenario is held
+        self._offboard_failsafe: int | None = None  # the internal mode the offboard-loss failsafe switched to
 
     # --- set-up -------------------------------------------------------------------------
 
@@ -216,6 +219,7 @@ class Px4Flavour(Flavour):
     def switch(self, sim, name: str) -> int:
         """Switch to the PX4 mode ``name``; MAV_RESULT as PX4's commander answers DO_SET_MODE."""
         ap = sim.autopilot
+        self._offboard_failsafe = None  # a mode asked for: the user's intention is no longer OFFBOARD
         rejected = C.MAV_RESULT_TEMPORARILY_REJECTED
         if name in MANUAL_MODES or name == "READY":
             return rejected  # no manual control (no RC) in the simulator
@@ -288,6 +292,12 @@ class Px4Flavour(Flavour):
     def setpoint(self, sim, target: Target) -> bool:
         self.setpoint_boot_s = sim.boot_s
         self.last_target = target
+        ap = sim.autopilot
+        if self._offboard_failsafe is not None and ap.mode == self._offboard_failsafe and ap.flying:
+            self._offboard_failsafe = None  # the signal is back: PX4 returns to the intended mode
+            ap.set_mode(ap.modes["GUIDED"])
+            self.offboard = True
+            ap.events.append(("text", "Offboard signal regained, back to OFFBOARD"))
         if self.offboard and sim.autopilot.mode_is("GUIDED"):
             self._fly(sim, target)
         return True  # kept for a later switch to offboard, as PX4 does
@@ -323,6 +333,7 @@ class Px4Flavour(Flavour):
             else:
                 target, label = "LOITER", "Hold"
             ap.set_mode(ap.modes[target])
+            self._offboard_failsafe = ap.mode
             if target == "LOITER":
                 self._brake(ap)
             ap.events.append(("warning", f"Failsafe activated: no offboard signal, {label}"))

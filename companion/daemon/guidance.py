@@ -133,6 +133,9 @@ ON_EXIT = ("hold", "mission", "loiter", "none")
 #: were silent (the link, or the daemon itself stalled).
 HANDOVER_AUTOPILOT_AVOIDANCE = "autopilot_avoidance"
 HANDOVER_OUR_SILENCE = "our_silence"
+#: PX4: our setpoints had stopped for this long (autopilot time) when Hold came: PX4's offboard-loss failsafe
+#: (COM_OF_LOSS_T, 1 s by default), not a pilot's choice. Commands go at 4 Hz while we steer.
+SETPOINT_LAPSE_S = 0.5
 
 
 class Phase(str, Enum):
@@ -317,6 +320,8 @@ class Guidance:
             elif custom_mode == auto and not self._guided_seen:
                 pass  # our switch is on its way
             else:
+                if self.px4 and self._guided_seen and now_s - self._last_command_s > SETPOINT_LAPSE_S:
+                    self._silent_in_control = True  # our setpoints had lapsed: whatever stopped us, PX4 noticed
                 out += self._stand_down(now_s, f"mode changed to {self._mode_name(custom_mode)}",
                                         handover=self._handover_kind(custom_mode))
         elif self.phase == Phase.STOOD_DOWN and self._handover is not None and custom_mode != previous:

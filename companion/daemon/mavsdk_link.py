@@ -15,14 +15,22 @@ two queues:
   ADSB_VEHICLE; a mission download answers MISSION_REQUEST_LIST with MISSION_COUNT and the
   items; every command's outcome comes back as a COMMAND_ACK.
 * **out**: the records the session sends are carried out in order by one worker coroutine:
-  DO_SET_MODE OFFBOARD is ``offboard.start()`` (MAVSDK then streams the latest setpoint at
-  20 Hz, which is what keeps PX4 in OFFBOARD), DO_SET_MODE MISSION ``mission_raw.start_mission()``
-  (after MISSION_SET_CURRENT's ``set_current_mission_item``: the mission resumes at that item),
-  HOLD / RTL / LAND the action plugin's, a velocity setpoint ``offboard.set_velocity_ned``,
-  SET_MESSAGE_INTERVAL the telemetry rates, PARAM_REQUEST_READ ``param.get_param_int``,
-  STATUSTEXT ``server_utility``, COLLISION ``mavlink_direct`` (no plugin has it). What MAVSDK
-  does for itself (heartbeats, mission item requests and acks) is dropped and counted. Setpoints in a batch go before the
-  batch's mode change, since PX4 enters OFFBOARD only with a setpoint already streaming.
+  a velocity setpoint is sent as it is (SET_POSITION_TARGET_GLOBAL_INT through
+  ``mavlink_direct``), DO_SET_MODE OFFBOARD as a COMMAND_LONG through ``mavlink_direct``
+  (its COMMAND_ACK answered), DO_SET_MODE MISSION ``mission_raw.start_mission()`` (after
+  MISSION_SET_CURRENT's ``set_current_mission_item``: the mission resumes at that item), HOLD /
+  RTL / LAND the action plugin's, SET_MESSAGE_INTERVAL the telemetry and transponder rates,
+  PARAM_REQUEST_READ ``param.get_param_int``, STATUSTEXT ``server_utility``, COLLISION
+  ``mavlink_direct`` (no plugin has it). What MAVSDK does for itself (heartbeats, mission item
+  requests and acks) is dropped and counted. Setpoints in a batch go before the batch's mode
+  change, since PX4 enters OFFBOARD only with a setpoint already streaming.
+
+Setpoints are the daemon's own (4 Hz of autopilot time while it steers), never MAVSDK's offboard
+plugin's: that plugin goes on streaming the last setpoint at 20 Hz on its own thread, and beside a
+real PX4 it outlived the daemon's steering. A daemon that stood down, or stalled, then left PX4
+flying a stale course in OFFBOARD (PX4 returns to OFFBOARD by itself when setpoints come back
+after its offboard-loss failsafe). Now setpoints stop exactly when the daemon stops steering, and
+PX4's own COM_OF_LOSS_T failsafe is the backstop.
 
 No tlog: MAVSDK does not hand out raw packets (the decision log is written as usual).
 """
@@ -31,7 +39,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import math
 import threading
 from collections import Counter, deque
 
@@ -39,7 +46,6 @@ from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync, MissionRawError
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.server_utility import ServerUtilityAsync, StatusTextType
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
@@ -49,7 +55,7 @@ from companion.daemon.link import ConnectionStringError, parse_connection
 from companion.protocol import (CommandAck, CommandInt, CommandLong, Collision, GlobalPositionInt, Heartbeat,
                                 HomePosition, Inbound, MissionAck, MissionCount, MissionRequestInt, MissionRequestList,
                                 MissionSetCurrent, ParamRequestRead, ParamValue, SetPositionTargetGlobalInt,
-                                StatusText, message_id)
+                                StatusText, AdsbVehicle, message_id, raw_fields)
 from companion.protocol import constants as C
 from companion.protocol import mavsdk_records as R
 from companion.protocol import px4
@@ -181,7 +187,7 @@ class MavsdkLink:
 
     def _plugins(self, system) -> None:
         self.telemetry, self.transponder = TelemetryAsync(system), TransponderAsync(system)
-        self.mission, self.offboard, self.action = MissionRawAsync(system), OffboardAsync(system), ActionAsync(system)
+        self.mission, self.action = MissionRawAsync(system), ActionAsync(system)
         self.utility, self.direct = ServerUtilityAsync(system), MavlinkDirectAsync(system)
         self.param = ParamAsync(system)
         self._mode_name = "UNKNOWN"
@@ -302,21 +308,32 @@ class MavsdkLink:
             if isinstance(record, (CommandLong, CommandInt)):
                 self._ack(record.command, C.MAV_RESULT_UNSUPPORTED)
 
+    def _direct(self, record) -> MavlinkMessage:
+        name, fields = raw_fields(record)
+        return MavlinkMessage(name, self.system_id, self.component_id, fields.get("target_system", 0),
+                              fields.get("target_component", 0), json.dumps(fields))
+
     async def _setpoint(self, sp: SetPositionTargetGlobalInt) -> None:
-        yaw_deg = math.degrees(sp.yaw_rad) % 360.0
-        await self.offboard.set_velocity_ned(VelocityNedYaw(sp.velocity_north_m_s, sp.velocity_east_m_s,
-                                                            sp.velocity_down_m_s, yaw_deg))
+        await self.direct.send_message(self._direct(sp))
 
     async def _set_mode(self, cmd: CommandLong) -> None:
         name = px4.mode_name(int(cmd.param2), int(cmd.param3))
-        calls = {"OFFBOARD": self.offboard.start, "MISSION": self.mission.start_mission, "HOLD": self.action.hold,
+        if name == "OFFBOARD":  # as it is: PX4 checks that our setpoints are coming
+            ack = await self.direct.send_command(self._direct(cmd))
+            result = json.loads(ack.fields_json or "{}").get("result") if ack is not None else None
+            if result is None:
+                self.counters["mode_refused:OFFBOARD:TIMEOUT"] += 1  # guidance asks again after its mode timeout
+            else:
+                self._ack(cmd.command, int(result))
+            return
+        calls = {"MISSION": self.mission.start_mission, "HOLD": self.action.hold,
                  "RTL": self.action.return_to_launch, "LAND": self.action.land}
         if name not in calls:
             self._ack(cmd.command, C.MAV_RESULT_UNSUPPORTED)
             return
         try:
             await calls[name]()
-        except (OffboardError, MissionRawError, ActionError) as exc:
+        except (MissionRawError, ActionError) as exc:
             reason = getattr(exc.result, "name", str(exc.result))
             self.counters[f"mode_refused:{name}:{reason}"] += 1
             if reason != "TIMEOUT":  # no answer: guidance repeats the request after its mode timeout
@@ -330,7 +347,8 @@ class MavsdkLink:
         # GLOBAL_POSITION_INT also carries the velocity and heading; ATTITUDE is the clock that stamps them.
         setters = {message_id(GlobalPositionInt): (self.telemetry.set_rate_position, self.telemetry.set_rate_velocity_ned,
                                                    self.telemetry.set_rate_attitude_euler),
-                   message_id(HomePosition): (self.telemetry.set_rate_home,)}
+                   message_id(HomePosition): (self.telemetry.set_rate_home,),
+                   message_id(AdsbVehicle): (self.transponder.set_rate_transponder,)}
         try:
             for setter in setters.get(msg, ()):
                 await setter(hz)

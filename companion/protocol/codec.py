@@ -190,6 +190,14 @@ def message_id(record_or_cls) -> int:
     return _SPECS_BY_CLASS[cls].msg_cls.id
 
 
+def raw_fields(record) -> tuple[str, dict[str, Any]]:
+    """A record as its MAVLink message's name and raw (scaled-integer) fields, for a peer that takes messages
+    as named fields (MAVSDK's mavlink_direct); text as str."""
+    spec = _SPECS_BY_CLASS[type(record)]
+    kwargs = spec.encode_kwargs(record)
+    return spec.record_cls.MESSAGE, {k: v.decode("ascii") if isinstance(v, bytes) else v for k, v in kwargs.items()}
+
+
 def record_type_for_id(msg_id: int):
     """The record class of a MAVLink message id, or ``None``."""
     spec = _SPECS_BY_ID.get(msg_id)

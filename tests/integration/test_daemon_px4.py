@@ -50,24 +50,27 @@ def test_px4_avoids_in_offboard_and_resumes_the_mission(px4_sitl, scenario, reso
     assert not final["link"]["send_errors"]
 
 
-def test_px4_offboard_stream_stops_vehicle_holds_daemon_stands_down_and_reports(px4_sitl):
+def test_px4_daemon_frozen_in_offboard_is_held_by_px4_then_takes_the_vehicle_up_again_and_finishes(px4_sitl):
+    """Beside real PX4 a daemon frozen for 5 s in OFFBOARD came back to a vehicle that PX4 had put back in
+    OFFBOARD by itself (the setpoints resumed), stood down, and left it flying a stale course. The simulated PX4
+    returns to OFFBOARD when setpoints come back, as real PX4 does; the daemon must steer or hand back."""
     run = px4_sitl("sitl_copter_crossing.toml")
     run.start()
     run.wait(lambda: run.observer.mode_name(run.observer.mode) == "OFFBOARD", 30.0, "the daemon to take OFFBOARD")
-    # The companion freezes: nothing of it runs, MAVSDK's 20 Hz setpoint stream included.
-    os.killpg(run.daemon.proc.pid, signal.SIGSTOP)
+    os.killpg(run.daemon.proc.pid, signal.SIGSTOP)  # nothing of the daemon runs, its MAVSDK thread included
     try:
         run.wait(lambda: run.observer.mode_name(run.observer.mode) == "HOLD", 10.0, "PX4's offboard failsafe")
+        run.pump(0.4)  # frozen for about 5 s of simulated time, as beside real PX4
     finally:
         os.killpg(run.daemon.proc.pid, signal.SIGCONT)
-    run.daemon.wait_line("standing down", 10.0)  # it notices the mode change and says so
-    run.pump(2.0)  # 20 s of simulated time: it must not take the vehicle back from whoever has it now
-    assert run.observer.mode_name(run.observer.mode) == "HOLD"
+    assert run.run_to_end()
     run.stop()
-    events = decisions(run)
-    stand_down = [e for e in events if e.get("event") == "phase" and e["phase"] == "STOOD_DOWN"]
-    assert len(stand_down) == 1 and "HOLD" in stand_down[0]["text"]
-    assert [e["phase"] for e in events if e.get("event") == "phase"] == ["AVOID", "STOOD_DOWN"]
+    summary, _, _ = run.summary(True)
+    assert summary["reached"] and not summary["los"] and not summary["nmac"]
+    assert summary["modes"][:3] == ["MISSION", "OFFBOARD", "HOLD"] and summary["modes"][-1] == "MISSION"
+    texts = [e.get("text", "") for e in decisions(run) if e.get("event") == "phase"]
+    assert any("HOLD after our silence" in t for t in texts)
+    assert phases(run)[-1] == "MONITOR"  # watching the mission again, not stood down beside a stale setpoint
 
 
 def test_px4_sigterm_in_offboard_hands_the_vehicle_to_hold_and_exits_0(px4_sitl, tmp_path):
@@ -84,7 +87,7 @@ def test_px4_sigterm_in_offboard_hands_the_vehicle_to_hold_and_exits_0(px4_sitl,
     assert (exit_record["handed_back"], exit_record["confirmed"]) == ("HOLD", True)
 
 
-def test_px4_link_cut_in_offboard_is_px4s_offboard_loss_and_the_daemon_stands_down_once_back(runs, tmp_path):
+def test_px4_link_cut_in_offboard_is_px4s_offboard_loss_and_the_daemon_takes_the_vehicle_up_once_back(runs, tmp_path):
     config = vehicle_config(tmp_path / "vehicle.toml", link='autopilot = "px4"\nheartbeat_timeout_s = 0.5')
     run = runs(RelayedRun, speedup=SPEEDUP, autopilot="px4", daemon_config=config)
     run.start()
@@ -94,12 +97,12 @@ def test_px4_link_cut_in_offboard_is_px4s_offboard_loss_and_the_daemon_stands_do
     run.wait(lambda: run.observer.mode_name(run.observer.mode) == "HOLD", 5.0, "PX4's offboard failsafe")
     run.relay.cut = False
     run.daemon.wait_line("[autopilot_back]", 5.0)
-    run.daemon.wait_line("standing down", 5.0)  # back, it finds the vehicle in Hold: not ours any more
-    run.pump(1.0)
-    assert run.observer.mode_name(run.observer.mode) == "HOLD"
+    run.daemon.wait_line("HOLD after our silence", 5.0)  # PX4's failsafe, not a pilot's Hold: ours to resolve
+    run.wait(lambda: run.observer.mode_name(run.observer.mode) in ("OFFBOARD", "MISSION"), 10.0,
+             "the daemon to steer again or hand back to the mission")
     run.stop()
-    phases = [(e["phase"], e.get("text", "")) for e in decisions(run) if e.get("event") == "phase"]
-    assert [p for p, _ in phases] == ["AVOID", "STOOD_DOWN"] and "HOLD" in phases[-1][1]
+    phases = [e["phase"] for e in decisions(run) if e.get("event") == "phase"]
+    assert phases[:2] == ["AVOID", "STOOD_DOWN"] and phases[2] in ("AVOID", "REJOIN")
 
 
 class AvoidingPx4(SitlRun):
