@@ -75,6 +75,10 @@ def default_params(vehicle: str, speed_m_s: float, max_accel_m_s2: float, adsb_r
         Param("ADSB_ICAO_ID", own_icao, i32, read_only=True, doc="the ownship's ICAO address (0: none)"),
         Param("SIM_START", 0, i8, 0, 1, doc="0 while held at t = 0; set 1 to start the scenario clock"),
         Param("SIM_ADSB_RATE", adsb_rate_hz, minimum=0.1, maximum=50.0, doc="ADSB_VEHICLE rate per intruder (Hz)"),
+        Param("SIM_ADSB_STREAM", 1, i8, 0, 1, doc="1: ADSB_VEHICLE to every client; 0: only to one that asks "
+              "(SET_MESSAGE_INTERVAL), as ArduCopter master's MAVn_ADSB = 0 on a telemetry port"),
+        Param("ADSB_TYPE", 1, i8, 0, 13, doc="ADS-B receiver: 1 MAVLink (the simulated traffic); 0 disabled, "
+              "no ADSB_VEHICLE relayed"),
     ]
     if vehicle == "copter":
         return ParamTable(common + [

@@ -175,7 +175,7 @@ class SimVehicle:
         return math.atan2(w.east_m - own.east_m, w.north_m - own.north_m)
 
     def _default_streams(self) -> dict[int, _Stream]:
-        adsb_s = 1.0 / self.params.value("SIM_ADSB_RATE")
+        adsb_s = 1.0 / self.params.value("SIM_ADSB_RATE") if self._adsb_streamed_by_default() else -1.0
         defaults = {
             Heartbeat: 1.0, SysStatus: 1.0, SystemTime: 1.0, GpsRawInt: 0.5, GlobalPositionInt: 0.25,
             LocalPositionNed: 0.25, Attitude: 0.1, VfrHud: 0.25, HomePosition: 5.0, ExtendedSysState: 1.0,
@@ -613,12 +613,19 @@ class SimVehicle:
     def _apply_param(self, name: str) -> None:
         if name == "SIM_START" and self.params.value(name) == 1:
             self.start()
-        elif name == "SIM_ADSB_RATE":
-            self._set_interval(message_id(AdsbVehicle), 1e6 / self.params.value(name))
+        elif name in ("SIM_ADSB_RATE", "SIM_ADSB_STREAM"):
+            default = self._streams[message_id(AdsbVehicle)]
+            default.default_s = default.interval_s = (1.0 / self.params.value("SIM_ADSB_RATE")
+                                                      if self._adsb_streamed_by_default() else -1.0)
+            default.due_s = self.boot_s
         else:
             self.autopilot.limits = self._limits()
 
     # --- message intervals ---------------------------------------------------------------
+
+    def _adsb_streamed_by_default(self) -> bool:
+        param = self.params.get("SIM_ADSB_STREAM")
+        return param is None or param.value == 1
 
     def _set_interval(self, msg_id: int, interval_us: float, peer=None) -> int:
         """Set a stream's interval for one client (``peer``), or the default for all (None)."""
@@ -641,6 +648,10 @@ class SimVehicle:
             stream.interval_s = -1.0
         else:
             stream.interval_s = max(interval_us / 1e6, 0.01)
+        if msg_id == message_id(AdsbVehicle) and stream.interval_s > 0:
+            # no faster than the receiver (SIM_ADSB_RATE): ArduPilot too sends each aircraft of its list at most
+            # once a second, however often ADSB_VEHICLE is asked for
+            stream.interval_s = max(stream.interval_s, 1.0 / self.params.value("SIM_ADSB_RATE"))
         stream.due_s = self.boot_s
         return C.MAV_RESULT_ACCEPTED
 
@@ -877,6 +888,9 @@ class SimVehicle:
         return MissionCurrent(max(0, ap.current_seq - offset), n - 1, state, int(ap.mode_is("AUTO")))
 
     def _adsb(self) -> list[AdsbVehicle]:
+        receiver = self.params.get("ADSB_TYPE")
+        if receiver is not None and receiver.value == 0:
+            return []  # ADS-B disabled: the autopilot relays nothing
         out = []
         for r in self.traffic.reports(self.t_s):
             lat, lon, alt = self.to_geodetic(r.north_m, r.east_m, r.alt_m)

@@ -427,12 +427,13 @@ class Guidance:
             return [], None
         threat, mode, seq = self._threat, None, self._leg_seq()
         if policy == "mission":
-            mode, text = self.modes["AUTO"], "DAA: exiting, AUTO" + (f" at item {seq}" if seq is not None else "")
+            mode = self.modes["AUTO"]
+            text = f"DAA: exiting, {self._mode_name(mode)}" + (f" at item {seq}" if seq is not None else "")
         elif policy in ("hold", "loiter"):
             mode = self.modes["HOLD" if policy == "hold" else "LOITER"]
             text = f"DAA: exiting, {self._mode_name(mode)}"
         else:
-            text = "DAA: exiting, vehicle left in GUIDED"
+            text = f"DAA: exiting, vehicle left in {self._mode_name(self.modes['GUIDED'])}"
         self._event(now_s, "hand_back", phase=self.phase.value, on_exit=policy,
                     mode=None if mode is None else self._mode_name(mode))
         # STOOD_DOWN: the mode change we ask for is not someone else's to react to
@@ -536,7 +537,7 @@ class Guidance:
                     self._clear_since_s = now
                 if now - self._clear_since_s >= cfg.clear_hold_s:
                     self.leg = None
-                    out += self._set_phase(Phase.MONITOR, now, "DAA: AUTO and clear, monitoring again")
+                    out += self._set_phase(Phase.MONITOR, now, f"DAA: {self._mode_name(auto)} and clear, monitoring again")
             else:
                 self._clear_since_s = None
 
@@ -591,7 +592,8 @@ class Guidance:
 
     def _rejoin(self, now, snapshot) -> list:
         seq = self._leg_seq()
-        out = self._set_phase(Phase.REJOIN, now, f"DAA: clear of {self._threat_label}, AUTO at item {seq}")
+        out = self._set_phase(Phase.REJOIN, now, f"DAA: clear of {self._threat_label}, "
+                                                f"{self._mode_name(self.modes['AUTO'])} at item {seq}")
         out += self._collision(now, snapshot, self._threat, force=True, over=True)
         if self.leg is not None:
             self.current_seq = seq

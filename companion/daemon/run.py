@@ -287,8 +287,10 @@ class Daemon:
         self.log.write(self._counters())
         self.log.write(exit_record | {"wall_s": round(time.time(), 3)})
         if exit_record["handed_back"] is not None or exit_record["signal"]:
-            self.say(f"[exit] {exit_record['signal'] or 'stopping'}: on_exit {exit_record['on_exit']}, handed back "
-                     f"{exit_record['handed_back']} ({'confirmed' if exit_record['confirmed'] else 'not confirmed'})")
+            handed = exit_record["handed_back"]
+            self.say(f"[exit] {exit_record['signal'] or 'stopping'}: on_exit {exit_record['on_exit']}, " +
+                     (f"handed back in {handed} ({'confirmed' if exit_record['confirmed'] else 'not confirmed'})"
+                      if handed is not None else "nothing to hand back (the daemon did not hold the vehicle)"))
         self.log.write({"event": "summary", "wall_s": round(time.time(), 3), **summary})
         self.log.close()
         self.link.close()
@@ -296,9 +298,15 @@ class Daemon:
         self.say(f"stopped; received {summary['link']['received']} messages ({summary['link']['malformed']} malformed, "
                  f"{summary['link']['unknown']} unknown{self._signing_text(summary['link'])}), "
                  f"sent {summary['link']['sent']}; "
-                 f"{summary['conflicts']} conflict(s), {summary['guided_entries']} GUIDED entr(y/ies), "
-                 f"{summary['auto_returns']} return(s) to AUTO; traffic accepted {traffic.get('accepted', 0)}, "
+                 f"{summary['conflicts']} conflict(s), {summary['guided_entries']} {self._mode('GUIDED')} entr(y/ies), "
+                 f"{summary['auto_returns']} return(s) to {self._mode('AUTO')}; traffic accepted "
+                 f"{traffic.get('accepted', 0)}, "
                  f"dropped {sum((traffic.get('dropped') or {}).values())}")
+
+    def _mode(self, role: str) -> str:
+        """The autopilot's own name of the daemon's GUIDED or AUTO (PX4: OFFBOARD, MISSION)."""
+        g = self.config.guidance
+        return modes.mode_name(g.autopilot, g.vehicle, modes.daa_modes(g.autopilot, g.vehicle)[role]) or role
 
     def _signing_text(self, link: dict) -> str:
         if self.signing is None:

@@ -10,15 +10,15 @@ autopilot. It
 * says who it is (HEARTBEAT as MAV_TYPE_ONBOARD_CONTROLLER, once a second of wall time);
 * finds the autopilot from its heartbeat (the first system whose heartbeat names a real
   autopilot, or the configured system id), asks for the streams it needs with
-  SET_MESSAGE_INTERVAL (ADSB_VEHICLE included: ArduCopter's default rate for it on a
-  telemetry port is 0), reads AVD_ENABLE / AVD_F_ACTION / AVD_F_RCVRY and ADSB_TYPE and
+  SET_MESSAGE_INTERVAL, reads AVD_ENABLE / AVD_F_ACTION / AVD_F_RCVRY and ADSB_TYPE and
   downloads the mission (MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_REQUEST_INT ...
   -> MISSION_ACK), each with retries;
-* makes sure traffic reaches it: once the ADSB_VEHICLE interval is acknowledged it asks for
-  it back (MAV_CMD_GET_MESSAGE_INTERVAL) and says loudly (``adsb_stream_off``) when the
-  autopilot sends none on this link; it says so too when ADS-B is disabled on the autopilot
-  (``adsb_disabled``), and when no report has come for ``adsb_silence_s`` while armed
-  (``adsb_silent``, once per silence);
+* makes sure traffic reaches it: it asks what ADSB_VEHICLE interval the autopilot sends it
+  (MAV_CMD_GET_MESSAGE_INTERVAL; ArduCopter's default on a telemetry port is 0), raises it to
+  ``adsb_rate_hz`` when it is lower or off (a higher rate the user set is kept), asks again,
+  and says loudly (``adsb_stream_off``) when the autopilot still sends none on this link; it
+  says so too when ADS-B is disabled on the autopilot (``adsb_disabled``), and when no report
+  has come for ``adsb_silence_s`` while armed (``adsb_silent``, once per silence);
 * follows the mission as it changes: read again when MISSION_CURRENT's total changes and
   every ``mission_poll_s`` (an upload after start-up, a new one in flight, a cleared one; a
   changed mission is ``mission_changed``), and says every ``NO_MISSION_PERIOD_S`` while the
@@ -91,7 +91,8 @@ class SessionConfig:
     stale_s: float = 5.0
     max_tracks: int = 100
     cooperative_traffic: bool = True
-    adsb_rate_hz: float = 5.0  # the ADSB_VEHICLE stream asked for (each message carries one aircraft)
+    adsb_rate_hz: float = 25.0  # ADSB_VEHICLE at least this often: ArduPilot sends one aircraft of its list
+    # (ADSB_LIST_MAX, 25 by default) per tick, each at most once a second
     adsb_silence_s: float = 60.0  # armed this long (autopilot time) without a report: said; 0 never
     mission_poll_s: float = 10.0  # the mission is read again this often (wall time)
 
@@ -150,6 +151,7 @@ class Session:
         self._next_mission_poll_wall = math.inf
         self._next_no_mission_wall = 0.0
         self._interval_checks: dict[int, _Request] = {}
+        self._adsb_interval_set = False
         self._last_heartbeat_wall: float | None = None
         self._next_heartbeat_wall = 0.0
         self._boot_s: float | None = None
@@ -325,12 +327,12 @@ class Session:
                     if rec.result != C.MAV_RESULT_ACCEPTED:
                         self._event(wall_s, "stream_refused", message_id=msg_id, result=rec.result)
                     if msg_id == ADSB_VEHICLE_ID:
-                        self._check_interval(msg_id)
+                        self._check_interval(msg_id)  # what does it send now?
                     break
             return []
         if rec.command == C.MAV_CMD_GET_MESSAGE_INTERVAL:
-            if rec.result != C.MAV_RESULT_ACCEPTED:  # cannot be asked (MAVSDK): the silence watch remains
-                self._interval_checks.clear()
+            if rec.result != C.MAV_RESULT_ACCEPTED and self._interval_checks.pop(ADSB_VEHICLE_ID, None):
+                self._no_interval_answer()
             return []
         if self.guidance is not None:
             return self.guidance.on_ack(rec.command, rec.result, self.autopilot_time_s(wall_s) or 0.0)
@@ -341,8 +343,10 @@ class Session:
         if name in self._param_requests:
             del self._param_requests[name]
         if name in AVOIDANCE_PARAMS + PX4_AVOIDANCE_PARAMS:
+            known = name in self.params
             self.params[name] = rec.param_value
-            self._check_avoidance()
+            if not known:  # a repeated answer is not news
+                self._check_avoidance()
         elif name in ADSB_PARAMS:
             self.params[name] = rec.param_value
             if rec.param_value < 1:
@@ -355,8 +359,27 @@ class Session:
         self._interval_checks[msg_id] = _Request(
             lambda: CommandLong(sys, comp, C.MAV_CMD_GET_MESSAGE_INTERVAL, 0, float(msg_id)))
 
+    def _set_adsb_interval(self) -> None:
+        sys, comp = self.target
+        us = float(int(1e6 / self.config.adsb_rate_hz))
+        self._adsb_interval_set = True
+        self._streams[ADSB_VEHICLE_ID] = _Request(
+            lambda: CommandLong(sys, comp, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(ADSB_VEHICLE_ID), us))
+
+    def _no_interval_answer(self) -> None:
+        """The autopilot cannot say what it sends (MAVSDK; old firmware): ask for the rate all the same."""
+        if not self._adsb_interval_set:
+            self._set_adsb_interval()
+
     def _message_interval(self, rec: MessageInterval, wall_s: float) -> None:
+        """ADSB_VEHICLE's interval on this link: asked first, so that a rate the user set higher (ArduPilot sends
+        one aircraft per tick) is kept; raised to ``adsb_rate_hz`` when lower or off; checked once more after."""
         if rec.message_id != ADSB_VEHICLE_ID or self._interval_checks.pop(rec.message_id, None) is None:
+            return
+        wanted_us = 1e6 / self.config.adsb_rate_hz
+        if not self._adsb_interval_set and (rec.interval_us <= 0 or rec.interval_us > wanted_us):
+            self._event(wall_s, "adsb_stream_raise", interval_us=rec.interval_us, wanted_us=int(wanted_us))
+            self._set_adsb_interval()
             return
         self.adsb_interval_us = rec.interval_us
         self._event(wall_s, "adsb_stream", interval_us=rec.interval_us)
@@ -388,7 +411,7 @@ class Session:
         sys, comp = self.target
         interval_us = int(1e6 / self.config.position_rate_hz)
         wanted = {message_id(GlobalPositionInt): interval_us, message_id(MissionCurrent): 1_000_000,
-                  message_id(HomePosition): 5_000_000, ADSB_VEHICLE_ID: int(1e6 / self.config.adsb_rate_hz)}
+                  message_id(HomePosition): 5_000_000}
         self._streams = {
             m: _Request(lambda m=m, us=us: CommandLong(sys, comp, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(m),
                                                        float(us)))
@@ -396,6 +419,8 @@ class Session:
         self._param_requests = {name: _Request(lambda name=name: ParamRequestRead(sys, comp, name, -1))
                                 for name in (PX4_AVOIDANCE_PARAMS if self.px4 else AVOIDANCE_PARAMS + ADSB_PARAMS)}
         self._interval_checks = {}
+        self._adsb_interval_set = False
+        self._check_interval(ADSB_VEHICLE_ID)
         self.params = {}
         self.adsb_interval_us = None
         self._begin_download(wall_s)
@@ -483,10 +508,16 @@ class Session:
             enable, action = self.params.get("AVD_ENABLE"), self.params.get("AVD_F_ACTION")
             if enable is None or action is None or not (enable >= 1 and action >= 2):
                 return
+            if "AVD_F_RCVRY" not in self.params and "AVD_F_RCVRY" in self._param_requests:
+                return  # said once, with what it does afterwards
+            recovery = self.params.get("AVD_F_RCVRY")
             text = (f"ArduPilot's own avoidance is on (AVD_ENABLE={enable:g}, AVD_F_ACTION={action:g}): its "
                     f"AVOID_ADSB mode overrides GUIDED")
+            if recovery == 1:
+                text += ("; AVD_F_RCVRY=1 then gives GUIDED back, and the daemon takes the vehicle up again "
+                         "(avoids, or hands it back to AUTO)")
             fix, short = "set AVD_F_ACTION <= 1", "DAA: AVD_F_ACTION>=2 overrides GUIDED"
-            fields = {"enable": enable, "action": action}
+            fields = {"enable": enable, "action": action, "recovery": recovery}
         if policy == "refuse":
             self.fatal = text + f"; refusing to run ({fix} or ardupilot_avoidance = \"warn\")"
         self._event(None, "ardupilot_avoidance", policy=policy, text=text, **fields)
@@ -552,6 +583,8 @@ class Session:
                     if req.tries >= retries:
                         del table[key]
                         self._event(wall_s, "no_answer", request=str(key))
+                        if table is self._interval_checks:
+                            self._no_interval_answer()
                         continue
                     req.tries += 1
                     req.sent_wall = wall_s

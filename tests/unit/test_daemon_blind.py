@@ -21,23 +21,38 @@ def events(s, kind):
     return [e for e in s.drain_events() if e["event"] == kind]
 
 
-def acked_streams(s, wall):
-    """The autopilot accepts every SET_MESSAGE_INTERVAL asked for (in order, as ArduPilot answers)."""
+def acked(s, wall, n):
+    """The autopilot accepts the ``n`` oldest SET_MESSAGE_INTERVAL asked for (in order, as ArduPilot answers)."""
     out = []
-    for _ in range(4):
+    for _ in range(n):
         out += feed(s, CommandAck(C.MAV_CMD_SET_MESSAGE_INTERVAL, C.MAV_RESULT_ACCEPTED, 0, 0, 1, 191), wall)
+    feed(s, hb(), wall + 2.0)
     return out + s.tick(wall + 2.0)
 
 
-def test_the_adsb_stream_is_asked_for_then_checked_and_its_absence_said_on_every_channel():
-    s = make()
+def asked(out, command):
+    return [r for r in out if isinstance(r, CommandLong) and r.command == command]
+
+
+def started(**kw):
+    s = make(**kw)
     feed(s, hb(), 0.0)
-    s.tick(0.0)
-    out = acked_streams(s, 0.5)
-    asked = [r for r in out if isinstance(r, CommandLong) and r.command == C.MAV_CMD_GET_MESSAGE_INTERVAL]
-    assert [int(r.param1) for r in asked] == [ADSB]
-    feed(s, MessageInterval(ADSB, -1), 2.6)  # the autopilot still sends none on this link
-    said = texts(s.tick(2.7))
+    out = s.tick(0.0)
+    assert [int(r.param1) for r in asked(out, C.MAV_CMD_GET_MESSAGE_INTERVAL)] == [ADSB]
+    acked(s, 0.1, 3)  # position, mission state, home
+    return s
+
+
+def test_an_adsb_stream_that_is_off_is_raised_then_checked_and_its_absence_said_on_every_channel():
+    s = started()
+    feed(s, MessageInterval(ADSB, -1), 0.3)  # MAVn_ADSB = 0 on this port
+    out = s.tick(2.0)
+    assert [(int(r.param1), r.param2) for r in asked(out, C.MAV_CMD_SET_MESSAGE_INTERVAL)] == [(ADSB, 40_000.0)]
+    out = acked(s, 2.1, 1)
+    assert [int(r.param1) for r in asked(out, C.MAV_CMD_GET_MESSAGE_INTERVAL)] == [ADSB]
+    feed(s, MessageInterval(ADSB, -1), 4.2)  # still none: refused in silence (or another router eats it)
+    feed(s, hb(), 4.3)
+    said = texts(s.tick(4.3))
     assert any("NO ADSB_VEHICLE" in t for t in said)
     assert "MAV" in events(s, "adsb_stream_off")[0]["text"]
     assert s.adsb_status() == "stream_off"
@@ -46,14 +61,19 @@ def test_the_adsb_stream_is_asked_for_then_checked_and_its_absence_said_on_every
     assert run.status_summary(counters).endswith("ADSB STREAM_OFF")
 
 
-def test_a_stream_that_flows_is_not_reported():
-    s = make()
-    feed(s, hb(), 0.0)
-    s.tick(0.0)
-    acked_streams(s, 0.5)
-    feed(s, MessageInterval(ADSB, 200_000), 2.6)
-    assert not any("ADSB" in t for t in texts(s.tick(2.7)))
-    assert s.adsb_interval_us == 200_000
+def test_a_faster_stream_the_user_set_is_kept_and_not_reported():
+    s = started()
+    feed(s, MessageInterval(ADSB, 20_000), 0.3)  # SRn_ADSB = 50
+    out = s.tick(2.0)
+    assert not asked(out, C.MAV_CMD_SET_MESSAGE_INTERVAL)
+    assert not any("ADSB" in t for t in texts(out)) and s.adsb_interval_us == 20_000
+
+
+def test_an_autopilot_that_cannot_say_its_interval_is_asked_for_the_rate_all_the_same():
+    s = started()
+    feed(s, CommandAck(C.MAV_CMD_GET_MESSAGE_INTERVAL, C.MAV_RESULT_UNSUPPORTED, 0, 0, 1, 191), 0.3)
+    out = s.tick(2.0)
+    assert [int(r.param1) for r in asked(out, C.MAV_CMD_SET_MESSAGE_INTERVAL)] == [ADSB]
 
 
 def test_adsb_disabled_on_the_autopilot_is_said():

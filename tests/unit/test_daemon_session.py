@@ -41,7 +41,8 @@ def test_finds_the_autopilot_not_a_ground_station_and_asks_for_streams_params_an
     intervals = {int(r.param1): r.param2 for r in out if isinstance(r, CommandLong)
                  and r.command == C.MAV_CMD_SET_MESSAGE_INTERVAL}
     assert intervals[33] == 100_000  # GLOBAL_POSITION_INT at 10 Hz
-    assert intervals[246] == 200_000  # ADSB_VEHICLE at 5 Hz: ArduCopter's default on a telemetry port is 0
+    asked = [int(r.param1) for r in out if isinstance(r, CommandLong) and r.command == C.MAV_CMD_GET_MESSAGE_INTERVAL]
+    assert asked == [246]  # what ADSB_VEHICLE rate do we get? (ArduCopter's default on a telemetry port is 0)
     assert {r.param_id for r in out if isinstance(r, ParamRequestRead)} == {"AVD_ENABLE", "AVD_F_ACTION",
                                                                             "AVD_F_RCVRY", "ADSB_TYPE"}
     assert any(isinstance(r, MissionRequestList) for r in out)
@@ -67,9 +68,13 @@ def test_ardupilot_avoidance_parameters_warn_or_refuse(policy, action, fatal):
     feed(s, hb(), 0.0)
     feed(s, ParamValue("AVD_ENABLE", 1.0), 0.1)
     feed(s, ParamValue("AVD_F_ACTION", float(action)), 0.1)
+    feed(s, ParamValue("AVD_F_RCVRY", 1.0), 0.1)  # resume the previous mode: our GUIDED
+    feed(s, ParamValue("AVD_F_RCVRY", 1.0), 0.15)  # a repeated answer is not said again
     assert (s.fatal is not None) == fatal
-    warned = any(isinstance(r, StatusText) and "AVD_F_ACTION" in r.text for r in s.tick(0.2))
-    assert warned == (action >= 2 and policy != "ignore")
+    warned = [r for r in s.tick(0.2) if isinstance(r, StatusText) and "AVD_F_ACTION" in r.text]
+    assert len(warned) == (1 if action >= 2 and policy != "ignore" else 0)
+    said = [e["text"] for e in s.drain_events() if e["event"] == "ardupilot_avoidance"]
+    assert all("AVD_F_RCVRY=1" in t and "takes the vehicle up again" in t for t in said)
 
 
 def test_silence_and_return_are_noticed_and_a_reboot_starts_over():

@@ -427,16 +427,19 @@ def test_message_intervals_are_per_client():
         return vehicle.handle(inbound, peer, 0.0)
 
     handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, -1), "companion")
-    handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 246, 100_000), "gcs")
+    handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 246, 1_000_000), "gcs")
+    handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 246, 100_000), "router")
     out = vehicle.advance(2.0, 2.0)
     positions = [o for o in out if isinstance(o.record, GlobalPositionInt)]
     assert positions and all(o.peer is None and o.exclude == {"companion"} for o in positions)
     adsb_gcs = [o for o in out if isinstance(o.record, AdsbVehicle) and o.peer == "gcs"]
+    adsb_router = [o for o in out if isinstance(o.record, AdsbVehicle) and o.peer == "router"]
     adsb_all = [o for o in out if isinstance(o.record, AdsbVehicle) and o.peer is None]
-    assert len(adsb_gcs) == 2 * 21 and len(adsb_all) == 2 * 5  # 10 Hz for the gcs, 2 Hz for the others
-    assert all(o.exclude == {"gcs"} for o in adsb_all)
+    assert len(adsb_gcs) == 2 * 3 and len(adsb_all) == 2 * 5  # 1 Hz for the gcs, 2 Hz for the others
+    assert len(adsb_router) == 2 * 5  # asked for 10 Hz: no faster than the receiver's 2 Hz (SIM_ADSB_RATE)
+    assert all(o.exclude == {"gcs", "router"} for o in adsb_all)
     ack, = handle(CommandLong(1, 1, C.MAV_CMD_GET_MESSAGE_INTERVAL, 0, 246), "gcs")[1:]
-    assert ack.record.interval_us == 100_000
+    assert ack.record.interval_us == 1_000_000
     handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 0), "companion")  # back to the default
     out = vehicle.advance(3.0, 3.0)
     assert all(o.exclude == frozenset() for o in out if isinstance(o.record, GlobalPositionInt))
