@@ -310,7 +310,7 @@ class Session:
         self._last_total = rec.total
         if changed and self.mission_items is not None and rec.total not in (0, 65535) \
                 and rec.total != len(self.mission_items) - (0 if self.px4 else 1) and self._download is None:
-            self._event(wall_s, "mission_changed", total=rec.total)
+            self._event(wall_s, "mission_total_changed", total=rec.total)
             self._begin_download(wall_s)
         if self.guidance is not None:
             self.guidance.on_mission_current(rec.seq, rec.mission_state)

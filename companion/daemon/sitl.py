@@ -278,6 +278,10 @@ class SitlRun:
         self.start_sim()
         self.start_daemon()
         self.daemon.wait_line("[mission]", timeout_s)
+        self.start_mission(timeout_s)
+
+    def start_mission(self, timeout_s: float = 30.0) -> None:
+        """The ground station starts the held scenario, as a pilot's would (MAV_CMD_MISSION_START)."""
         self.wait(lambda: self.observer.mode is not None, timeout_s, "no heartbeat from the simulator")
         self.observer.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 100_000)  # heartbeats at 10 Hz: every mode change
         deadline = time.monotonic() + timeout_s
