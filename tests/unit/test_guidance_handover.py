@@ -125,12 +125,18 @@ def test_a_pilot_choosing_guided_after_another_mode_is_left_alone():
     assert g.phase == Phase.STOOD_DOWN
 
 
-def px4_offboard_then_silent():
+def px4_in_offboard():
+    """A PX4 copter the daemon steers in OFFBOARD from t = 1 s to 2 s."""
     g, resolver = make_px4("copter")
     resolver.avoiding = True
     run_px4(g, 0.0, 1.0)
     g.on_heartbeat(OFFBOARD, True, 1.0)
     run_px4(g, 1.0, 2.0)
+    return g, resolver
+
+
+def px4_offboard_then_silent():
+    g, resolver = px4_in_offboard()
     g.link_lost(2.0)  # the daemon stalled (or the link went): no setpoints, PX4 holds after COM_OF_LOSS_T
     g.stale()
     out = g.on_heartbeat(HOLD, True, 8.0)
@@ -155,11 +161,7 @@ def test_px4_hold_after_our_silence_in_a_conflict_is_steered_again():
 
 
 def test_px4_hold_chosen_while_we_steer_is_the_pilots():
-    g, resolver = make_px4("copter")
-    resolver.avoiding = True
-    run_px4(g, 0.0, 1.0)
-    g.on_heartbeat(OFFBOARD, True, 1.0)
-    run_px4(g, 1.0, 2.0)
+    g, resolver = px4_in_offboard()
     g.on_heartbeat(HOLD, True, 2.0)  # no silence of ours: someone chose Hold
     assert g.phase == Phase.STOOD_DOWN
     assert [r for r in run_px4(g, 2.0, 6.0) if isinstance(r, (CommandLong, SetPositionTargetGlobalInt))] == []
