@@ -278,6 +278,7 @@ class Guidance:
         self._silent_in_control = False  # the link or the daemon went silent while we held the vehicle
         self._handover: str | None = None  # a HANDOVER_* while stood down after a hand-over we were party to
         self._take_up = False  # take the vehicle up again at the next decision (see "Hand-overs")
+        self._entered_from: int | None = None  # the mode the vehicle was in when we asked for GUIDED
 
     # --- what the autopilot says ---------------------------------------------------------
 
@@ -317,8 +318,8 @@ class Guidance:
                     self._guided_seen = True
                     self._mode_sent_s = None
                     self._event(now_s, "guided_confirmed")
-            elif custom_mode == auto and not self._guided_seen:
-                pass  # our switch is on its way
+            elif custom_mode in (auto, self._entered_from) and not self._guided_seen:
+                pass  # our switch is on its way (heartbeats queued behind it may still show where it comes from)
             else:
                 if self.px4 and self._guided_seen and now_s - self._last_command_s > SETPOINT_LAPSE_S:
                     self._silent_in_control = True  # our setpoints had lapsed: whatever stopped us, PX4 noticed
@@ -552,6 +553,7 @@ class Guidance:
         """Into AVOID: GUIDED asked for (one more GUIDED entry), unless the vehicle is in it already."""
         if request_mode:
             self.guided_entries += 1
+        self._entered_from = self.mode
         self._guided_seen = not request_mode
         self._clear_since_s = None
         self._command_refusals, self._command_hold_s, self._command_since_refusal = 0, -math.inf, False

@@ -57,13 +57,15 @@ LATENCY_TURNS = 10_000
 LOUD_EVENTS = {"autopilot_found", "autopilot_silent", "autopilot_back", "autopilot_rebooted", "mission", "phase",
                "ardupilot_avoidance", "vehicle_type_mismatch", "mission_download_failed", "fallback_reposition",
                "mode_refused", "signing_dropped", "command_refused", "mission_changed", "no_mission",
-               "adsb_stream_off", "adsb_disabled", "adsb_silent", "stream_refused", "daemon_stalled", "take_up"}
+               "adsb_stream_off", "adsb_disabled", "adsb_silent", "adsb_radius_short", "stream_refused", "daemon_stalled", "take_up"}
 COUNTERS_PERIOD_S = 10.0
 STATUS_PERIOD_S = 30.0
 #: Session counters that are input dropped as bad (the rest count what was received or done).
 SESSION_DROPS = ("handler_errors", "bad_own_position")
-#: A loop turn this much later than the last one is a stall of the daemon itself (Session.stalled).
-STALL_S = 1.0
+#: A loop turn this much later than the last one is a stall of the daemon itself (Session.stalled): less than
+#: PX4's COM_OF_LOSS_T (1 s) minus a command period, so that a stall long enough for PX4's offboard-loss
+#: failsafe is always noticed as ours (turns are normally 20 ms apart).
+STALL_S = 0.5
 
 
 def status_summary(counters: dict) -> str:

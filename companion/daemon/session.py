@@ -30,8 +30,8 @@ autopilot. It
   other than the autopilot) and the ownship fix (the autopilot's GLOBAL_POSITION_INT);
 * runs :class:`~companion.daemon.guidance.Guidance` whenever something new arrived.
 
-The shell reports its own stalls (:meth:`Session.stalled`: a loop turn that came more than a
-second late): whatever was commanded before is judged again from scratch, as after a silence.
+The shell reports its own stalls (:meth:`Session.stalled`: a loop turn that came more than
+half a second late): whatever was commanded before is judged again from scratch, as after a silence.
 
 Clocks. Link health is wall time. Everything about flight (track ages, command rates,
 guidance timeouts) is the autopilot's clock, ``time_boot_ms`` of its latest message
@@ -63,8 +63,9 @@ GLOBAL_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT})
 RELATIVE_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL_RELATIVE_ALT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                  C.MAV_FRAME_GLOBAL_TERRAIN_ALT, C.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
 AVOIDANCE_PARAMS = ("AVD_ENABLE", "AVD_F_ACTION", "AVD_F_RCVRY")
-#: ArduPilot's ADS-B receiver (0: disabled, so the autopilot relays no ADSB_VEHICLE; named ADSB_ENABLE before 4.1).
-ADSB_PARAMS = ("ADSB_TYPE",)
+#: ArduPilot's ADS-B receiver (ADSB_TYPE 0: disabled, so the autopilot relays no ADSB_VEHICLE; named ADSB_ENABLE
+#: before 4.1), and the radius it forwards traffic within (2000 m on a copter by default).
+ADSB_PARAMS = ("ADSB_TYPE", "ADSB_LIST_RADIUS")
 ADSB_VEHICLE_ID = message_id(AdsbVehicle)
 #: How often (wall time) the vehicle being armed with no mission to protect is said again.
 NO_MISSION_PERIOD_S = 30.0
@@ -342,11 +343,18 @@ class Session:
         name = rec.param_id
         if name in self._param_requests:
             del self._param_requests[name]
+        if self.params.get(name) == rec.param_value:
+            return  # a repeated answer is not news; a changed value (ArduPilot broadcasts every PARAM_SET) is
         if name in AVOIDANCE_PARAMS + PX4_AVOIDANCE_PARAMS:
-            known = name in self.params
             self.params[name] = rec.param_value
-            if not known:  # a repeated answer is not news
-                self._check_avoidance()
+            self._check_avoidance()
+        elif name == "ADSB_LIST_RADIUS":
+            self.params[name] = rec.param_value
+            reach = self.resolver.params.detection_range_m
+            if 0 < rec.param_value < reach:
+                self._blind("adsb_radius_short", f"the autopilot forwards traffic within ADSB_LIST_RADIUS="
+                            f"{rec.param_value:g} m only, less than the resolver's detection range of {reach:g} m: "
+                            f"set ADSB_LIST_RADIUS >= {reach:g}", f"DAA: ADSB_LIST_RADIUS {rec.param_value:g}m < {reach:g}m")
         elif name in ADSB_PARAMS:
             self.params[name] = rec.param_value
             if rec.param_value < 1:

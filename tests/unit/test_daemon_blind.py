@@ -84,6 +84,24 @@ def test_adsb_disabled_on_the_autopilot_is_said():
     assert s.adsb_status() == "disabled"
 
 
+def test_adsb_enabled_later_is_followed_from_the_autopilots_broadcast():
+    s = make()
+    feed(s, hb(), 0.0)
+    feed(s, ParamValue("ADSB_TYPE", 0.0), 0.1)
+    assert s.adsb_status() == "disabled"
+    feed(s, ParamValue("ADSB_TYPE", 1.0), 5.0)  # a ground station set it: ArduPilot broadcasts PARAM_VALUE
+    assert s.adsb_status() != "disabled"
+
+
+def test_a_list_radius_short_of_the_detection_range_is_said():
+    s = make()
+    feed(s, hb(), 0.0)
+    feed(s, ParamValue("ADSB_LIST_RADIUS", 1000.0), 0.1)  # the resolver looks 2000 m out
+    assert any("ADSB_LIST_RADIUS 1000m" in t for t in texts(s.tick(0.2)))
+    feed(s, ParamValue("ADSB_LIST_RADIUS", 10000.0), 0.3)
+    assert not any("ADSB_LIST_RADIUS" in t for t in texts(s.tick(0.4)))
+
+
 def test_no_adsb_for_a_minute_while_armed_is_said_once_per_silence():
     s = make(adsb_silence_s=60.0)
     feed(s, hb(), 0.0)

@@ -44,7 +44,8 @@ def test_finds_the_autopilot_not_a_ground_station_and_asks_for_streams_params_an
     asked = [int(r.param1) for r in out if isinstance(r, CommandLong) and r.command == C.MAV_CMD_GET_MESSAGE_INTERVAL]
     assert asked == [246]  # what ADSB_VEHICLE rate do we get? (ArduCopter's default on a telemetry port is 0)
     assert {r.param_id for r in out if isinstance(r, ParamRequestRead)} == {"AVD_ENABLE", "AVD_F_ACTION",
-                                                                            "AVD_F_RCVRY", "ADSB_TYPE"}
+                                                                            "AVD_F_RCVRY", "ADSB_TYPE",
+                                                                            "ADSB_LIST_RADIUS"}
     assert any(isinstance(r, MissionRequestList) for r in out)
     assert any(isinstance(r, Heartbeat) and r.type == 18 for r in out)  # MAV_TYPE_ONBOARD_CONTROLLER
 
