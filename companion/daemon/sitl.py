@@ -420,6 +420,12 @@ def _interrupt(*_):
 
 
 def cmd_sitl(args) -> int:
+    if args.ardupilot or args.px4:  # a real autopilot binary instead of sim-bridge (companion/daemon/sitl_real.py)
+        from companion.daemon.sitl_real import cmd_sitl_real
+
+        return cmd_sitl_real(args)
+    if args.speedup is None:
+        args.speedup = 10.0
     log_dir = args.log_dir or str(Path("out") / "sitl" / Path(args.scenario).stem)
     if args.autopilot == "px4" and (args.signing_key_file or args.signing_passphrase):
         print("companion: sitl: signing is not available with --autopilot px4 (the daemon's MAVSDK link is unsigned)",
@@ -474,8 +480,8 @@ def _signing_key(args) -> bytes | None:
 def add_sitl_parser(sub) -> None:
     p = sub.add_parser("sitl", help="fly a scenario through sim-bridge and the daemon over loopback UDP")
     p.add_argument("scenario", help="a TOML scenario")
-    p.add_argument("--speedup", type=float, default=10.0, metavar="K", help="simulated time K times the wall clock "
-                                                                           "(default 10; 1 is real time)")
+    p.add_argument("--speedup", type=float, default=None, metavar="K", help="simulated time K times the wall clock "
+                                                                           "(default 10; 1 with --ardupilot/--px4)")
     p.add_argument("--resolver", choices=RESOLVER_MODES, help="default: the scenario's")
     p.add_argument("--plot", metavar="OUT.png")
     p.add_argument("--json", metavar="OUT")
@@ -484,6 +490,18 @@ def add_sitl_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="the simulator's sensor-noise seed")
     p.add_argument("--autopilot", choices=modes.AUTOPILOTS, default="ardupilot",
                    help="the simulator's flavour and the daemon's backend (px4: MAVSDK offboard; docs/px4.md)")
+    real = p.add_mutually_exclusive_group()
+    real.add_argument("--ardupilot", metavar="PATH", help="fly beside this ArduPilot SITL binary (arducopter or "
+                                                           "arduplane, by the scenario's vehicle) instead of sim-bridge "
+                                                           "(docs/real_sitl.md)")
+    real.add_argument("--px4", metavar="PATH", help="fly beside this PX4 SITL binary (SIH) with the daemon's "
+                                                     "--autopilot px4 path (docs/real_sitl.md)")
+    p.add_argument("--defaults", metavar="PARM", action="append",
+                   help="with --ardupilot: a defaults file for the SITL (repeatable; default: ArduPilot's "
+                        "Tools/autotest copter or plane defaults found from the binary)")
+    p.add_argument("--ardupilot-avoidance", action="store_true",
+                   help="with --ardupilot: leave ArduPilot's own ADS-B avoidance on (AVD_ENABLE=1; default 0)")
+    p.add_argument("--verbose", action="store_true", help="with --ardupilot/--px4: say each set-up step")
     signing = p.add_mutually_exclusive_group()
     signing.add_argument("--signing-key-file", metavar="PATH",
                          help="sign the simulator's and the daemon's link with this key "
