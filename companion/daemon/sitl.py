@@ -57,8 +57,9 @@ from companion.scenario import RESOLVER_MODES, ScenarioError, load_scenario
 from companion.traces import read_trace
 
 OBSERVER_IDS = (255, 190)
-#: MAVSDK's offboard stream is 20 Hz of wall time; at x10 that is 2 setpoints per simulated second, twice
-#: what the simulated PX4's COM_OF_LOSS_T (1 s) needs.
+#: The daemon's setpoints (4 Hz of autopilot time) go through MAVSDK one at a time, behind its mode changes,
+#: whose round trips are wall time; the simulated PX4's COM_OF_LOSS_T (1 s) is simulated time. Beyond x10 a
+#: round trip of tens of milliseconds becomes a setpoint gap near that timeout.
 MAX_PX4_SPEEDUP = 10.0
 _PORT_RE = re.compile(r"local port (\d+)")
 
@@ -432,9 +433,9 @@ def cmd_sitl(args) -> int:
               file=sys.stderr)
         return 2
     if args.autopilot == "px4" and args.speedup > MAX_PX4_SPEEDUP:
-        print(f"companion: sitl: --speedup {args.speedup:g}: at most {MAX_PX4_SPEEDUP:g} with --autopilot px4 (MAVSDK "
-              f"streams offboard setpoints at 20 Hz of wall time, and the simulated PX4 leaves OFFBOARD after "
-              f"COM_OF_LOSS_T = 1 s of simulated time without one)", file=sys.stderr)
+        print(f"companion: sitl: --speedup {args.speedup:g}: at most {MAX_PX4_SPEEDUP:g} with --autopilot px4 (MAVSDK's "
+              f"round trips are wall time, and the simulated PX4 leaves OFFBOARD after COM_OF_LOSS_T = 1 s of "
+              f"simulated time without a setpoint)", file=sys.stderr)
         return 2
     run = SitlRun(args.scenario, args.speedup, args.resolver, log_dir, args.trace, seed=args.seed,
                   autopilot=args.autopilot, signing_key=_signing_key(args))

@@ -2,8 +2,8 @@
 offboard) as their own processes, driven by SitlRun as `companion sitl --autopilot px4` does, and checked from
 the simulator's ground truth, the observer's view of the modes and the daemon's decision log.
 
-x10 is the fastest the PX4 path is run at: MAVSDK streams setpoints at 20 Hz of wall time, and the simulated
-PX4 leaves OFFBOARD after COM_OF_LOSS_T (1 s) of simulated time without one."""
+x10 is the fastest the PX4 path is run at: MAVSDK's round trips are wall time, and the simulated PX4 leaves
+OFFBOARD after COM_OF_LOSS_T (1 s) of simulated time without a setpoint."""
 
 from __future__ import annotations
 
