@@ -57,10 +57,13 @@ Hand-overs we were party to. Two stand-downs are not the end of our part:
   setpoints stop for COM_OF_LOSS_T: a stalled daemon, a cut link). If it is still in
   that mode (HOLD) when we are back, we take it up again.
 
-Taking it up again judges the situation from scratch at the next decision on a fresh fix:
-a conflict is avoided (GUIDED is asked for only if the vehicle is not in it; no new GUIDED
-entry is counted when it is), no conflict hands the vehicle back to AUTO at the leg's item.
-Any other mode (a pilot's choice) ends our part, as above.
+Taking it up again, at the next decision on a fresh fix: GUIDED given back by ArduPilot's
+avoidance goes back to AUTO at the leg's item (it has just judged the threat and let go;
+steering again would fight it, and beside ArduCopter that flipped GUIDED <-> AVOID_ADSB five
+times in one conflict), with the re-entry guard of any return; after our silence the situation
+is judged from scratch: a conflict is avoided (GUIDED is asked for only if the vehicle is not
+in it; no new GUIDED entry is counted when it is), no conflict hands the vehicle back to AUTO
+at the leg's item. Any other mode (a pilot's choice) ends our part, as above.
 
 PX4 (``autopilot = "px4"``). GUIDED is OFFBOARD and AUTO is MISSION (DO_SET_MODE with the main
 mode in param2 and the sub mode in param3); every vehicle is steered with the copter's velocity
@@ -636,13 +639,19 @@ class Guidance:
         return out
 
     def _take_up_again(self, now, decision, threat, snapshot) -> list:
-        """Judged from scratch after a hand-over we were party to: avoid, or hand back to AUTO."""
+        """After a hand-over we were party to. From ArduPilot's avoidance: back to AUTO at the leg's item, since
+        it has just judged the threat and let go (steering again there would fight it: beside ArduCopter with
+        AVD_F_ACTION = 4 that flipped GUIDED <-> AVOID_ADSB five times in one conflict); the re-entry guard
+        then applies as after any return. After our silence: judged from scratch, avoid or back to AUTO."""
+        handover = self._handover
         self._take_up, self._handover = False, None
         self._silent_in_control = False
         in_guided = self.mode == self.modes["GUIDED"]
-        if decision.avoiding:
+        if decision.avoiding and handover != HANDOVER_AUTOPILOT_AVOIDANCE:
             return self._enter_avoid(now, decision, threat, snapshot, request_mode=not in_guided)
-        self._threat, self._threat_label = None, "the hand-over"
+        self._threat = None
+        self._threat_label = self._mode_name(self.modes["AVOID"]) if handover == HANDOVER_AUTOPILOT_AVOIDANCE \
+            else "our silence"
         return self._rejoin(now, snapshot)
 
     # --- commands ----------------------------------------------------------------------

@@ -409,7 +409,7 @@ class Session:
             return "disabled"
         if self.adsb_interval_us is not None and self.adsb_interval_us <= 0:
             return "stream_off"
-        if self._adsb_silence_said:
+        if self._adsb_silence_said and self.adsb_interval_us is None:
             return "silent"
         return "ok" if self.counters["adsb"] else "unknown"
 
@@ -466,9 +466,12 @@ class Session:
         if self.mission_items is not None and items == self.mission_items:
             return ack  # a poll that found the same mission
         first = self.mission_items is None
+        flown = 0 if self.px4 else 1  # ArduPilot rewrites its item 0, home, when it arms: not a new mission
+        news = first or items[flown:] != self.mission_items[flown:]
         self.mission_items = items
-        self._event(wall_s, "mission" if first else "mission_changed", count=len(items),
-                    text=None if first else f"the mission on the vehicle changed: {len(items)} item(s), following it")
+        if news:
+            self._event(wall_s, "mission" if first else "mission_changed", count=len(items),
+                        text=None if first else f"the mission on the vehicle changed: {len(items)} item(s), following it")
         self._install_mission()
         return ack
 
@@ -522,9 +525,10 @@ class Session:
             text = (f"ArduPilot's own avoidance is on (AVD_ENABLE={enable:g}, AVD_F_ACTION={action:g}): its "
                     f"AVOID_ADSB mode overrides GUIDED")
             if recovery == 1:
-                text += ("; AVD_F_RCVRY=1 then gives GUIDED back, and the daemon takes the vehicle up again "
-                         "(avoids, or hands it back to AUTO)")
-            fix, short = "set AVD_F_ACTION <= 1", "DAA: AVD_F_ACTION>=2 overrides GUIDED"
+                text += ("; AVD_F_RCVRY=1 then gives GUIDED back, and the daemon hands the vehicle back to AUTO "
+                         "at the leg's item")
+            fix = "set AVD_F_ACTION <= 1"
+            short = "DAA: AVD_F_ACTION>=2 overrides GUIDED" + (", RCVRY=1" if recovery == 1 else "")
             fields = {"enable": enable, "action": action, "recovery": recovery}
         if policy == "refuse":
             self.fatal = text + f"; refusing to run ({fix} or ardupilot_avoidance = \"warn\")"
@@ -636,9 +640,12 @@ class Session:
         if not self._adsb_silence_said and now - self._last_adsb_s >= self.config.adsb_silence_s:
             self._adsb_silence_said = True
             silent_s = now - self._last_adsb_s
-            self._blind("adsb_silent", f"no ADS-B report for {silent_s:.0f} s while armed: no traffic about, or none "
-                        f"reaches this link (ADSB_VEHICLE interval {self.adsb_interval_us} us)",
-                        f"DAA: no ADS-B for {silent_s:.0f}s, check the stream")
+            if self.adsb_interval_us is not None:  # the autopilot said it streams: an empty sky, most likely
+                self._event(wall_s, "adsb_quiet", silent_s=round(silent_s, 1), interval_us=self.adsb_interval_us)
+            else:
+                self._blind("adsb_silent", f"no ADS-B report for {silent_s:.0f} s while armed, and the autopilot "
+                            f"cannot say what it streams: no traffic about, or none reaches this link",
+                            f"DAA: no ADS-B for {silent_s:.0f}s, check the stream")
         return out
 
     def stalled(self, wall_s: float, gap_s: float) -> None:

@@ -119,6 +119,20 @@ def test_no_adsb_for_a_minute_while_armed_is_said_once_per_silence():
     assert s.counters["adsb_silent"] == 1
 
 
+def test_silence_on_a_stream_the_autopilot_confirmed_is_an_empty_sky_logged_not_shouted():
+    s = started(adsb_silence_s=60.0)
+    feed(s, MessageInterval(ADSB, 40_000), 0.3)  # it streams to us
+    loud = []
+    for k in range(4, 700):
+        wall = 0.1 * k
+        feed(s, GlobalPositionInt(100 * k, 52.0, 4.0, 100.0, 100.0), wall)
+        if k % 10 == 0:
+            feed(s, hb(), wall)
+        loud += [t for t in texts(s.tick(wall)) if "ADS-B" in t]
+    assert loud == [] and s.adsb_status() in ("ok", "unknown")
+    assert [e["interval_us"] for e in events(s, "adsb_quiet")] == [40_000]
+
+
 def test_positions_before_the_first_fix_are_not_drops_but_zeros_after_it_are():
     s = make()
     feed(s, hb(), 0.0)

@@ -75,7 +75,7 @@ def test_ardupilot_avoidance_parameters_warn_or_refuse(policy, action, fatal):
     warned = [r for r in s.tick(0.2) if isinstance(r, StatusText) and "AVD_F_ACTION" in r.text]
     assert len(warned) == (1 if action >= 2 and policy != "ignore" else 0)
     said = [e["text"] for e in s.drain_events() if e["event"] == "ardupilot_avoidance"]
-    assert all("AVD_F_RCVRY=1" in t and "takes the vehicle up again" in t for t in said)
+    assert all("AVD_F_RCVRY=1" in t and "hands the vehicle back to AUTO" in t for t in said)
 
 
 def test_silence_and_return_are_noticed_and_a_reboot_starts_over():

@@ -109,12 +109,15 @@ def test_guided_given_back_by_ardupilots_avoidance_is_taken_up_and_handed_back_t
     assert [e["after"] for e in g.events if e["event"] == "take_up"] == ["autopilot_avoidance"]
 
 
-def test_guided_given_back_in_a_conflict_is_steered_without_another_guided_entry():
-    g, resolver, modes = taken_by_autopilot_avoidance()
+def test_guided_given_back_in_a_conflict_goes_back_to_the_mission_without_fighting_ardupilots_avoidance():
+    g, resolver, modes = taken_by_autopilot_avoidance()  # the resolver still sees the conflict
     g.on_heartbeat(modes["GUIDED"], True, 5.0)
-    out = run(g, 5.0, 6.0)
-    assert g.phase == Phase.AVOID and g.guided_entries == 1
-    assert not of(out, CommandLong, C.MAV_CMD_DO_SET_MODE) and of(out, SetPositionTargetGlobalInt)
+    out = run(g, 5.0, 5.1)
+    assert [r.param2 for r in of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)] == [modes["AUTO"]]
+    assert not of(out, SetPositionTargetGlobalInt) and g.guided_entries == 1
+    g.on_heartbeat(modes["AUTO"], True, 5.5)
+    # back in AUTO with the re-entry guard: the margin alone does not take it again at once
+    assert g.phase == Phase.MONITOR and g.auto_returns == 1
 
 
 def test_a_pilot_choosing_guided_after_another_mode_is_left_alone():
