@@ -58,9 +58,10 @@ Hand-overs we were party to. Two stand-downs are not the end of our part:
   that mode (HOLD) when we are back, we take it up again.
 
 Taking it up again, at the next decision on a fresh fix: GUIDED given back by ArduPilot's
-avoidance goes back to AUTO at the leg's item (it has just judged the threat and let go;
-steering again would fight it, and beside ArduCopter that flipped GUIDED <-> AVOID_ADSB five
-times in one conflict), with the re-entry guard of any return; after our silence the situation
+avoidance goes back to AUTO at the leg's item, and the conflict is left to ArduPilot (STOOD_DOWN
+once AUTO is back, MONITOR when clear for ``clear_hold_s``): steering again, or taking GUIDED
+again from AUTO, fights it (beside ArduCopter that flipped GUIDED <-> AVOID_ADSB three to five
+times in one conflict); after our silence the situation
 is judged from scratch: a conflict is avoided (GUIDED is asked for only if the vehicle is not
 in it; no new GUIDED entry is counted when it is), no conflict hands the vehicle back to AUTO
 at the leg's item. Any other mode (a pilot's choice) ends our part, as above.
@@ -282,6 +283,7 @@ class Guidance:
         self._handover: str | None = None  # a HANDOVER_* while stood down after a hand-over we were party to
         self._take_up = False  # take the vehicle up again at the next decision (see "Hand-overs")
         self._entered_from: int | None = None  # the mode the vehicle was in when we asked for GUIDED
+        self._deferring = False  # handing back to AUTO a conflict the autopilot's own avoidance has taken
 
     # --- what the autopilot says ---------------------------------------------------------
 
@@ -343,9 +345,16 @@ class Guidance:
                 self._auto_since_s = now_s
                 self._avoiding_since_s = None
                 self._guard = True
-                out += self._set_phase(Phase.MONITOR, now_s, f"DAA: clear, mission resumed at item {self.current_seq}")
+                if self._deferring:  # the autopilot's avoidance keeps this conflict: watched again once clear
+                    self._deferring, self._clear_since_s = False, None
+                    out += self._set_phase(Phase.STOOD_DOWN, now_s, f"DAA: {self._mode_name(auto)}, "
+                                           f"{self._mode_name(self.modes['AVOID'])} keeps this conflict")
+                else:
+                    out += self._set_phase(Phase.MONITOR, now_s, f"DAA: clear, mission resumed at item {self.current_seq}")
             elif custom_mode != guided:
-                out += self._stand_down(now_s, f"mode changed to {self._mode_name(custom_mode)}")
+                self._deferring = False
+                out += self._stand_down(now_s, f"mode changed to {self._mode_name(custom_mode)}",
+                                        handover=self._handover_kind(custom_mode))
         return out
 
     def on_ack(self, command: int, result: int, now_s: float) -> list:
@@ -461,7 +470,7 @@ class Guidance:
         self.resolver_state = self.resolver.initial_state()
         self._threat = None
         self._mode_sent_s = None
-        self._silent_in_control, self._handover, self._take_up = False, None, False
+        self._silent_in_control, self._handover, self._take_up, self._deferring = False, None, False, False
         self._event(now_s, "reset", reason=reason)
 
     # --- decisions ---------------------------------------------------------------------
@@ -639,10 +648,11 @@ class Guidance:
         return out
 
     def _take_up_again(self, now, decision, threat, snapshot) -> list:
-        """After a hand-over we were party to. From ArduPilot's avoidance: back to AUTO at the leg's item, since
-        it has just judged the threat and let go (steering again there would fight it: beside ArduCopter with
-        AVD_F_ACTION = 4 that flipped GUIDED <-> AVOID_ADSB five times in one conflict); the re-entry guard
-        then applies as after any return. After our silence: judged from scratch, avoid or back to AUTO."""
+        """After a hand-over we were party to. From ArduPilot's avoidance: back to AUTO at the leg's item, and the
+        conflict left to it (STOOD_DOWN once AUTO is back, MONITOR when clear): steering again, or taking
+        GUIDED again from AUTO, fights it (beside ArduCopter with AVD_F_ACTION = 4 that flipped GUIDED <->
+        AVOID_ADSB three to five times in one conflict). After our silence: judged from scratch, avoid or back
+        to AUTO."""
         handover = self._handover
         self._take_up, self._handover = False, None
         self._silent_in_control = False
@@ -650,8 +660,8 @@ class Guidance:
         if decision.avoiding and handover != HANDOVER_AUTOPILOT_AVOIDANCE:
             return self._enter_avoid(now, decision, threat, snapshot, request_mode=not in_guided)
         self._threat = None
-        self._threat_label = self._mode_name(self.modes["AVOID"]) if handover == HANDOVER_AUTOPILOT_AVOIDANCE \
-            else "our silence"
+        self._deferring = handover == HANDOVER_AUTOPILOT_AVOIDANCE
+        self._threat_label = self._mode_name(self.modes["AVOID"]) if self._deferring else "our silence"
         return self._rejoin(now, snapshot)
 
     # --- commands ----------------------------------------------------------------------

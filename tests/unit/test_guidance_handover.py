@@ -105,7 +105,9 @@ def test_guided_given_back_by_ardupilots_avoidance_is_taken_up_and_handed_back_t
     assert [r.seq for r in of(out, MissionSetCurrent)] == [1]
     assert g.phase == Phase.REJOIN
     g.on_heartbeat(modes["AUTO"], True, 5.5)
-    assert g.phase == Phase.MONITOR and (g.guided_entries, g.auto_returns) == (1, 1)
+    assert g.phase == Phase.STOOD_DOWN and (g.guided_entries, g.auto_returns) == (1, 1)  # ArduPilot's conflict
+    run(g, 5.5, 8.0)
+    assert g.phase == Phase.MONITOR  # clear for clear_hold_s in AUTO: watching again
     assert [e["after"] for e in g.events if e["event"] == "take_up"] == ["autopilot_avoidance"]
 
 
@@ -116,8 +118,9 @@ def test_guided_given_back_in_a_conflict_goes_back_to_the_mission_without_fighti
     assert [r.param2 for r in of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)] == [modes["AUTO"]]
     assert not of(out, SetPositionTargetGlobalInt) and g.guided_entries == 1
     g.on_heartbeat(modes["AUTO"], True, 5.5)
-    # back in AUTO with the re-entry guard: the margin alone does not take it again at once
-    assert g.phase == Phase.MONITOR and g.auto_returns == 1
+    assert g.phase == Phase.STOOD_DOWN and g.auto_returns == 1
+    # the conflict is ArduPilot's now: not taken again from AUTO while it lasts (that was the flapping)
+    assert not of(run(g, 5.5, 15.0), CommandLong, C.MAV_CMD_DO_SET_MODE) and g.guided_entries == 1
 
 
 def test_a_pilot_choosing_guided_after_another_mode_is_left_alone():
