@@ -109,9 +109,10 @@ class Case:
 class FrameFuzzer:
     """An endless supply of :class:`Case` s, valid and mutated, from ``rng``."""
 
-    #: mutation -> weight. Exact outcomes: intact, absurd_adsb, two_frames, bad_crc, truncated, bad_length,
-    #: unknown_id, bad_flags. The rest may cut frames anywhere.
-    WEIGHTS = {"intact": 6, "absurd_adsb": 10, "two_frames": 3, "bad_crc": 3, "truncated": 3, "bad_length": 3,
+    #: mutation -> weight. Exact outcomes: intact, absurd_adsb, two_frames, extended, bad_crc, truncated,
+    #: bad_length, unknown_id, bad_flags. The rest may cut frames anywhere.
+    WEIGHTS = {"intact": 6, "absurd_adsb": 10, "two_frames": 3, "extended": 2, "bad_crc": 3, "truncated": 3,
+               "bad_length": 3,
                "unknown_id": 3, "bad_flags": 2, "bit_flips": 6, "insertion": 3, "splice": 3, "length_byte": 3,
                "random_bytes": 3}
 
@@ -159,12 +160,18 @@ class FrameFuzzer:
                         Counter({"bad_crc": 1}))
         if kind == "truncated":
             return Case(kind, data[:rng.randint(1, len(data) - 1)], Counter({"truncated": 1}))
-        if kind == "bad_length":  # a consistent frame, CRC and all, whose length the message cannot have
-            msg_id = data[5] if data[0] == mavlink.PROTOCOL_MARKER_V1 else int.from_bytes(data[7:10], "little")
-            full = mavlink.mavlink_map[msg_id].unpacker.size
-            n = 0 if full >= 255 or rng.random() < 0.3 else rng.randint(full + 1, 255)
-            version = 1 if data[0] == mavlink.PROTOCOL_MARKER_V1 else 2
-            return Case(kind, build_frame(msg_id, rng.randbytes(n), version), Counter({"bad_length": 1}))
+        msg_id = data[5] if data[0] == mavlink.PROTOCOL_MARKER_V1 else int.from_bytes(data[7:10], "little")
+        full = mavlink.mavlink_map[msg_id].unpacker.size
+        if kind == "extended":  # MAVLink 2 with extension fields newer than ours: taken, the extra bytes ignored
+            payload = self.payload(msg_id) + rng.randbytes(rng.randint(1, max(1, 255 - full)))
+            return Case(kind, build_frame(msg_id, payload[:255], 2), Counter({outcome: 1}))
+        if kind == "bad_length":  # a consistent frame, CRC and all, whose length the message cannot have:
+            # empty, or longer than the message in MAVLink 1 (which has no extensions)
+            long_v1 = msg_id < 256 and full < 255 and rng.random() < 0.7
+            n = rng.randint(full + 1, 255) if long_v1 else 0
+            version = 1 if long_v1 or (msg_id < 256 and rng.random() < 0.5) else 2
+            return Case(kind, build_frame(msg_id, rng.randbytes(n), version),
+                        Counter({"bad_length": 1}))
         if kind == "unknown_id":
             if rng.random() < 0.3:
                 msg_id, version = rng.choice(_FREE_V1_IDS), 1

@@ -73,7 +73,7 @@ class CodecStats:
 
     ``bad_crc``        the checksum (with the message's CRC_EXTRA) does not match
     ``truncated``      a datagram ended inside the frame (a stream waits for the rest instead)
-    ``bad_length``     the CRC holds but the payload is empty or longer than the message's
+    ``bad_length``     the CRC holds but the payload is empty, or (MAVLink 1) longer than the message's
     ``unknown_id``     no such message id in the dialect: its CRC_EXTRA is unknown, so the
                        CRC cannot be checked (a flipped id byte lands here, not in bad_crc)
     ``bad_flags``      MAVLink 2 incompat_flags other than "signed"
@@ -99,6 +99,7 @@ class CodecStats:
     bad_crc: int = 0
     truncated: int = 0
     bad_length: int = 0
+    extended: int = 0  # MAVLink 2 frames taken with extension fields newer than our definitions (not a drop)
     unknown_id: int = 0
     bad_flags: int = 0
     bad_signature: int = 0
@@ -289,11 +290,15 @@ class MavlinkCodec:
         if name.startswith("UNKNOWN_"):
             self._drop("unknown_id", nbytes)
             return
-        # pymavlink pads a short payload with zeros (MAVLink 2 trims trailing zeros) and silently cuts a long
-        # one; a long or empty payload was not packed from this message's definition.
-        if not 0 < msg.get_header().mlen <= msg.unpacker.size:
+        # pymavlink pads a short payload with zeros (MAVLink 2 trims trailing zeros) and cuts a long one. A long
+        # MAVLink 2 payload is a newer definition's extension fields (PX4's MISSION_CURRENT and MISSION_ACK, say),
+        # which MAVLink 2 receivers are to ignore; MAVLink 1 has no extensions, and nothing packs an empty one.
+        mlen = msg.get_header().mlen
+        if mlen == 0 or (mlen > msg.unpacker.size and msg.get_msgbuf()[0] != mavlink.PROTOCOL_MARKER_V2):
             self._drop("bad_length", nbytes)
             return
+        if mlen > msg.unpacker.size:
+            self.stats.extended += 1  # taken: the fields we know, the newer ones ignored
         if self.signing is not None:
             verdict = self.signing.check(msg.get_msgbuf())
             if verdict in REFUSED:

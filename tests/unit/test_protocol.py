@@ -105,7 +105,7 @@ def _ack_frame(payload=mavlink.MAVLink_command_ack_message.unpacker.pack(1, 0, 0
     (lambda: b"hello, not mavlink", "garbage_runs"),
     (lambda: _ack_frame()[:-1] + bytes([_ack_frame()[-1] ^ 1]), "bad_crc"),
     (lambda: _ack_frame()[:8], "truncated"),
-    (lambda: _ack_frame(payload=bytes(20)), "bad_length"),  # COMMAND_ACK carries at most 10 bytes
+    (lambda: _ack_frame(payload=bytes(20), version=1), "bad_length"),  # COMMAND_ACK carries at most 10 bytes
     (lambda: _ack_frame(payload=b""), "bad_length"),
     (lambda: _ack_frame(msg_id=4242), "unknown_id"),
     (lambda: _ack_frame(incompat_flags=0x02), "bad_flags"),
@@ -117,6 +117,18 @@ def test_each_kind_of_bad_input_has_its_own_counter(make, reason):
     expected = {reason: 1, "garbage_bytes": len(data)} if reason == "garbage_runs" else {reason: 1}
     assert _reasons(codec) == expected
     assert codec.stats.garbage_bytes + codec.stats.frame_bytes == codec.stats.bytes_in == len(data)
+
+
+def test_a_mavlink2_payload_longer_than_ours_is_a_newer_definition_taken_with_its_extensions_ignored():
+    """PX4 and newer ArduPilot add extension fields (MISSION_CURRENT's mission_id ..., MISSION_ACK's opaque_id): a
+    MAVLink 2 receiver with an older definition must take the fields it knows."""
+    ack = mavlink.MAVLink_command_ack_message(command=176, result=4, progress=0, result_param2=0, target_system=1,
+                                             target_component=191)
+    payload = ack.unpacker.pack(*(getattr(ack, name) for name in ack.ordered_fieldnames)) + bytes([7, 7, 7, 7])
+    codec = MavlinkCodec()
+    got = codec.feed(_ack_frame(payload=payload), datagram=True)
+    assert [(i.record.command, i.record.result) for i in got] == [(176, 4)]
+    assert codec.stats.extended == 1 and codec.stats.received == 1 and codec.stats.malformed == 0
 
 
 def test_garbage_is_counted_in_bytes_and_runs():
