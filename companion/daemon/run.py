@@ -62,10 +62,10 @@ COUNTERS_PERIOD_S = 10.0
 STATUS_PERIOD_S = 30.0
 #: Session counters that are input dropped as bad (the rest count what was received or done).
 SESSION_DROPS = ("handler_errors", "bad_own_position")
-#: A loop turn this much later than the last one is a stall of the daemon itself (Session.stalled): less than
-#: PX4's COM_OF_LOSS_T (1 s) minus a command period, so that a stall long enough for PX4's offboard-loss
-#: failsafe is always noticed as ours (turns are normally 20 ms apart).
-STALL_S = 0.5
+#: A loop turn this much later than the last one is a stall of the daemon itself (Session.stalled): PX4's
+#: COM_OF_LOSS_T (1 s) less a command period, so that a stall long enough for PX4's offboard-loss failsafe is
+#: noticed as ours (turns are normally 20 ms apart; a loaded 2-core machine showed gaps near 0.5 s).
+STALL_S = 0.75
 
 
 def status_summary(counters: dict) -> str:

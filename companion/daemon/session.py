@@ -31,7 +31,7 @@ autopilot. It
 * runs :class:`~companion.daemon.guidance.Guidance` whenever something new arrived.
 
 The shell reports its own stalls (:meth:`Session.stalled`: a loop turn that came more than
-half a second late): whatever was commanded before is judged again from scratch, as after a silence.
+0.75 s late): whatever was commanded before is judged again from scratch, as after a silence.
 
 Clocks. Link health is wall time. Everything about flight (track ages, command rates,
 guidance timeouts) is the autopilot's clock, ``time_boot_ms`` of its latest message
@@ -463,11 +463,11 @@ class Session:
         sys, comp = self.target
         items = [d.items[s] for s in range(d.count or 0)]
         ack = [MissionAck(sys, comp, C.MAV_MISSION_ACCEPTED, C.MAV_MISSION_TYPE_MISSION)]
-        if self.mission_items is not None and items == self.mission_items:
+        if self.mission_items is not None and _mission_key(items) == _mission_key(self.mission_items):
             return ack  # a poll that found the same mission
         first = self.mission_items is None
         flown = 0 if self.px4 else 1  # ArduPilot rewrites its item 0, home, when it arms: not a new mission
-        news = first or items[flown:] != self.mission_items[flown:]
+        news = first or _mission_key(items[flown:]) != _mission_key(self.mission_items[flown:])
         self.mission_items = items
         if news:
             self._event(wall_s, "mission" if first else "mission_changed", count=len(items),
@@ -712,3 +712,10 @@ class Session:
                 "phase": g.phase.value if g else None,
                 "conflicts": g.conflicts if g else 0, "guided_entries": g.guided_entries if g else 0,
                 "auto_returns": g.auto_returns if g else 0}
+
+
+def _mission_key(items: list[MissionItemInt]) -> list[tuple]:
+    """Mission items as comparable values: a NaN parameter (a yaw left to the autopilot, as QGroundControl
+    writes it) equals itself, so an unchanged mission read again is not news."""
+    return [tuple(None if isinstance(v, float) and math.isnan(v) else v for v in dataclasses.astuple(it))
+            for it in items]

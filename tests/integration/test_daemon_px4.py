@@ -60,7 +60,7 @@ def test_px4_daemon_frozen_in_offboard_is_held_by_px4_then_takes_the_vehicle_up_
     os.killpg(run.daemon.proc.pid, signal.SIGSTOP)  # nothing of the daemon runs, its MAVSDK thread included
     try:
         run.wait(lambda: run.observer.mode_name(run.observer.mode) == "HOLD", 10.0, "PX4's offboard failsafe")
-        run.pump(0.6)  # frozen for about 7 s of simulated time (5 s beside real PX4)
+        run.pump(0.8)  # frozen for about 9 s of simulated time (5 s beside real PX4), beyond the stall limit
     finally:
         os.killpg(run.daemon.proc.pid, signal.SIGCONT)
     assert run.run_to_end()

@@ -146,9 +146,9 @@ def test_positions_before_the_first_fix_are_not_drops_but_zeros_after_it_are():
 
 def mission(s, wall, n):
     feed(s, MissionCount(1, 191, n), wall)
-    for seq in range(n):
+    for seq in range(n):  # yaw NaN (param4): left to the autopilot, as QGroundControl writes it
         feed(s, MissionItemInt(1, 191, seq, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_NAV_WAYPOINT,
-                               x=52.0 + 0.01 * seq, y=4.0, z=100.0), wall)
+                               param4=float("nan"), x=52.0 + 0.01 * seq, y=4.0, z=100.0), wall)
 
 
 def ticked(s, wall):
