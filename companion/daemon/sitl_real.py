@@ -66,7 +66,7 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +79,7 @@ from companion.protocol import (AdsbVehicle, CommandAck, GlobalPositionInt, Hear
                                 MissionCount, MissionCurrent, MissionItemInt, MissionItemReached, MissionRequest,
                                 MissionRequestInt, ParamRequestRead, ParamSet, ParamValue, StatusText)
 from companion.protocol import constants as C
+from companion.protocol import modes, px4
 from companion.protocol.commands import command_long
 from companion.scenario import Scenario, load_scenario
 from companion.traces import write_trace
@@ -99,9 +100,20 @@ SITL_RCIN_PORT = 5501  # ArduPilot SITL's RC input (AP_RCProtocol_UDP), + 10 x i
 BOOT_TIMEOUT_S = 60.0  # wall: the binary up and its first heartbeat
 PARAM_TIMEOUT_S = 3.0
 MISSION_TIMEOUT_S = 20.0
+ACK_GRACE_S = 1.0  # wall: after the last item, for a refusal to come back where no MISSION_ACK can be decoded
 DAEMON_MISSION_TIMEOUT_S = 30.0
 ARM_TIMEOUT_S = 180.0  # autopilot time: EKF and GPS settle (about 30 s), pre-arm checks pass
 STOP_TIMEOUT_S = 10.0
+#: PX4 SITL's UDP ports for instance 0 (px4-rc.mavlink; instance N adds N): its GCS link listens on 18570 (we send
+#: from 14550), its onboard/API link sends to 14540 (the daemon) from 14580; also its payload, gimbal and SIH
+#: display links, all bound on every interface.
+PX4_GCS_LISTEN_PORT = 18570
+PX4_GCS_PORT = 14550
+PX4_API_PORT = 14540
+PX4_UDP_PORTS = (PX4_GCS_LISTEN_PORT, PX4_GCS_PORT, PX4_API_PORT, 14580, 14280, 13030, 19450)
+PX4_INSTANCES = 10  # from 10 on PX4 sends every onboard link to 14549
+#: PX4 SIH airframes by scenario vehicle: (PX4_SYS_AUTOSTART, PX4_SIM_MODEL)
+PX4_AIRFRAMES = {"copter": (10040, "sihsim_quadx")}
 #: sim-time allowance between arming and t = 0 beyond the run-in path flown at speed.
 APPROACH_MARGIN_S = 240.0
 
@@ -114,6 +126,7 @@ class ParamChoice:
     names: tuple[str, ...]
     values: tuple[float, ...]
     required: bool = True
+    integer: bool = False  # an integer parameter (PX4 takes and sends those bytewise)
 
 
 @dataclass
@@ -155,6 +168,20 @@ def defaults_text(plan: list[ParamChoice]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def px4_parameter_plan(scenario: Scenario) -> list[ParamChoice]:
+    """What a run beside PX4 sets (on the GCS link, after boot: PX4 SITL has no defaults file). The maximum
+    speed first: PX4 keeps MPC_XY_CRUISE at or below MPC_XY_VEL_MAX. COM_OF_LOSS_T is left as PX4 SITL's
+    start script makes it (1 s times the speed factor: one second of wall time)."""
+    own = scenario.ownship
+    return [
+        ParamChoice("PX4's own traffic avoidance", ("NAV_TRAFF_AVOID",), (0,), integer=True),
+        ParamChoice("offboard-loss failsafe: Hold (docs/px4.md)", ("COM_OBL_RC_ACT",), (5,), integer=True),
+        ParamChoice("maximum horizontal speed", ("MPC_XY_VEL_MAX",), (own.speed_m_s,)),
+        ParamChoice("waypoint speed", ("MPC_XY_CRUISE",), (own.speed_m_s,)),
+        ParamChoice("horizontal acceleration", ("MPC_ACC_HOR",), (own.max_accel_m_s2,), required=False),
+    ]
+
+
 @dataclass(frozen=True)
 class MissionPlan:
     items: tuple[MissionItemInt, ...]
@@ -175,8 +202,9 @@ def _leg_unit(scenario: Scenario) -> np.ndarray:
     return d / n
 
 
-def build_mission(scenario: Scenario) -> MissionPlan:
-    """The mission uploaded to ArduPilot (seq 0 is home, as ArduPilot numbers it)."""
+def build_mission(scenario: Scenario, home_item: bool = True) -> MissionPlan:
+    """The mission uploaded: seq 0 is home as ArduPilot numbers it; with ``home_item`` False, PX4's numbering
+    (no home item: seq 0 is the take-off, which is at home, and yaw is NaN, "the vehicle's own", in every item)."""
     own = scenario.ownship
     origin = frames.Origin.from_degrees(scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)
     u = _leg_unit(scenario)
@@ -201,16 +229,19 @@ def build_mission(scenario: Scenario) -> MissionPlan:
     points.append((C.MAV_CMD_NAV_WAYPOINT, own.north_m, own.east_m, own.alt_m, 0.0))
     points += [(C.MAV_CMD_NAV_WAYPOINT, w.north_m, w.east_m, w.alt_m, 0.0) for w in own.waypoints]
     items = [MissionItemInt(*AUTOPILOT_IDS, 0, C.MAV_FRAME_GLOBAL_INT, C.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
-                            scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)]
+                            scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)][:int(home_item)]
+    yaw = 0.0 if home_item else math.nan
     for command, north, east, alt, p1 in points:
-        if math.isnan(north):
+        if math.isnan(north) and home_item:
             lat_deg = lon_deg = 0.0  # NAV_TAKEOFF: where the vehicle is
+        elif math.isnan(north):
+            lat_deg, lon_deg = scenario.origin.lat_deg, scenario.origin.lon_deg  # PX4: take off at home
         else:
             lat, lon, _ = frames.local_to_geodetic(north, east, alt, origin)
             lat_deg, lon_deg = float(np.degrees(lat)), float(np.degrees(lon))
         items.append(MissionItemInt(*AUTOPILOT_IDS, len(items), C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command, 0, 1,
-                                    p1, 0.0, 0.0, 0.0, lat_deg, lon_deg, alt))
-    start_seq = 2 + len(run_in)
+                                    p1, 0.0, 0.0, yaw, lat_deg, lon_deg, alt))
+    start_seq = int(home_item) + 1 + len(run_in)
     return MissionPlan(tuple(items), start_seq - 1, start_seq, len(items) - 1, home_heading, path)
 
 
@@ -232,15 +263,19 @@ def adsb_report(scenario: Scenario, index: int, t_s: float, origin: frames.Origi
 
 
 class GroundStation:
-    """The harness's end of SERIAL0: a TCP server on loopback that the SITL connects to."""
+    """The harness's end of the autopilot's ground-station link. This one is ArduPilot's SERIAL0: a TCP server on
+    loopback that the SITL connects to (:class:`UdpGroundStation` is PX4's)."""
 
-    def __init__(self, vehicle: str):
+    link_name = "SERIAL0"
+    datagrams = False  # what _receive returns: a stream's bytes, or whole UDP datagrams
+
+    def __init__(self, vehicle: str, autopilot: str = "ardupilot", autopilot_ids: tuple[int, int] = AUTOPILOT_IDS):
         self.vehicle = vehicle
-        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self.listener.bind(("127.0.0.1", 0))
-        self.listener.listen(1)
-        self.port = self.listener.getsockname()[1]
+        self.autopilot_ids = autopilot_ids  # the autopilot's (system, component): all else on the link is ignored
+        self.autopilot = autopilot
+        self.daa_modes = modes.daa_modes(autopilot, vehicle)
         self.sock: socket.socket | None = None
+        self._open()
         self.codec = MavlinkCodec(*GCS_IDS)
         self.adsb_codec = MavlinkCodec(*ADSB_RECEIVER_IDS)
         self.boot_s = 0.0
@@ -259,6 +294,12 @@ class GroundStation:
         self.sent_adsb = 0
         self._next_heartbeat = 0.0
 
+    def _open(self) -> None:
+        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.listener.bind(("127.0.0.1", 0))
+        self.listener.listen(1)
+        self.port = self.listener.getsockname()[1]
+
     def accept(self, timeout_s: float, alive) -> None:
         self.listener.settimeout(0.2)
         deadline = time.monotonic() + timeout_s
@@ -273,18 +314,41 @@ class GroundStation:
             sock.setblocking(False)
             self.sock = sock
 
+    def _transmit(self, data: bytes) -> None:
+        self.sock.sendall(data)
+
+    def _receive(self) -> bytes | None:
+        """What has arrived (None: nothing more for now)."""
+        try:
+            data = self.sock.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return None
+        if not data:
+            raise SitlError("the SITL closed SERIAL0")
+        return data
+
     def send(self, record, codec: MavlinkCodec | None = None) -> None:
         if self.sock is None:
             return
         try:
-            self.sock.sendall((codec or self.codec).encode(record))
+            self._transmit((codec or self.codec).encode(record))
         except (BlockingIOError, InterruptedError):
             pass  # a full send buffer: the next period sends again
         except OSError as exc:
-            raise SitlError(f"SERIAL0 link to the SITL lost: {exc}") from None
+            raise SitlError(f"{self.link_name} link to the SITL lost: {exc}") from None
 
     def command(self, command: int, *params: float) -> None:
-        self.send(command_long(command, *params))
+        self.send(command_long(command, *params, target_system=self.autopilot_ids[0]))
+
+    def set_mode(self, name: str) -> None:
+        """DO_SET_MODE to the daemon's mode ``name`` ("AUTO", "GUIDED", "HOLD") in this autopilot's encoding."""
+        self.command(C.MAV_CMD_DO_SET_MODE, *modes.set_mode_params(self.autopilot, self.daa_modes[name]))
+
+    def param_set(self, name: str, value: float, integer: bool = False) -> None:
+        if integer and self.autopilot == "px4":  # bytewise: the int32's bits in the float
+            self.send(ParamSet(*self.autopilot_ids, name, px4.int_to_bytewise(int(value)), C.MAV_PARAM_TYPE_INT32))
+        else:
+            self.send(ParamSet(*self.autopilot_ids, name, float(value), C.MAV_PARAM_TYPE_REAL32))
 
     def poll(self) -> None:
         now = time.monotonic()
@@ -295,15 +359,13 @@ class GroundStation:
             return
         while True:
             try:
-                data = self.sock.recv(65536)
-            except (BlockingIOError, InterruptedError):
-                return
+                data = self._receive()
             except OSError as exc:
-                raise SitlError(f"SERIAL0 link to the SITL lost: {exc}") from None
-            if not data:
-                raise SitlError("the SITL closed SERIAL0")
-            for inbound in self.codec.feed(data):
-                if (inbound.system_id, inbound.component_id) == AUTOPILOT_IDS:
+                raise SitlError(f"{self.link_name} link to the SITL lost: {exc}") from None
+            if data is None:
+                return
+            for inbound in self.codec.feed(data, datagram=self.datagrams):
+                if (inbound.system_id, inbound.component_id) == self.autopilot_ids:
                     self._handle(inbound.record)
 
     def _handle(self, rec) -> None:
@@ -320,7 +382,10 @@ class GroundStation:
             if self.position_hook is not None:
                 self.position_hook()
         elif isinstance(rec, ParamValue):
-            self.params[rec.param_id] = rec.param_value
+            value = rec.param_value
+            if self.autopilot == "px4" and rec.param_type != C.MAV_PARAM_TYPE_REAL32:
+                value = px4.bytewise_to_int(value)
+            self.params[rec.param_id] = float(value) if value is not None else math.nan
         elif isinstance(rec, CommandAck):
             self.acks.append(rec)
         elif isinstance(rec, StatusText):
@@ -342,7 +407,9 @@ class GroundStation:
         return next((a for a in reversed(self.acks[since:]) if a.command == command), None)
 
     def mode_name(self, custom_mode: int | None) -> str:
-        return (C.mode_name(self.vehicle, custom_mode) or str(custom_mode)) if custom_mode is not None else "-"
+        if custom_mode is None:
+            return "-"
+        return modes.mode_name(self.autopilot, self.vehicle, custom_mode) or str(custom_mode)
 
     def last_text(self, prefix: str = "") -> str | None:
         return next((t for _, t in reversed(self.texts) if t.startswith(prefix)), None)
@@ -351,6 +418,45 @@ class GroundStation:
         for s in (self.sock, self.listener):
             if s is not None:
                 s.close()
+
+
+class UdpGroundStation(GroundStation):
+    """PX4's GCS link: a UDP socket bound on loopback (``port``) that sends to the port PX4 listens on
+    (``remote_port``). PX4 answers whoever last sent to it, and datagrams from anything but that port (another
+    PX4 instance's GCS link sends to 14550 until a ground station speaks to it) are dropped."""
+
+    link_name = "GCS link"
+    datagrams = True
+
+    def __init__(self, vehicle: str, autopilot: str, port: int, remote_port: int, autopilot_ids: tuple[int, int]):
+        self.port, self.remote = port, ("127.0.0.1", remote_port)
+        super().__init__(vehicle, autopilot, autopilot_ids)
+
+    def _open(self) -> None:
+        self.listener = None
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", self.port))  # OSError if taken: the caller tries the next instance
+        self.sock.setblocking(False)
+
+    def accept(self, timeout_s: float, alive) -> None:
+        """Nothing to accept on UDP: the first heartbeat is what says PX4 is there."""
+
+    def _transmit(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.remote)
+        except ConnectionRefusedError:
+            pass  # PX4 not listening yet (an ICMP port-unreachable)
+
+    def _receive(self) -> bytes | None:
+        while True:
+            try:
+                data, source = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return None
+            except ConnectionRefusedError:
+                continue
+            if source == self.remote:
+                return data
 
 
 class _ProcessIn(_Process):
@@ -365,17 +471,27 @@ class _ProcessIn(_Process):
         self._thread.start()
 
 
+def _udp_port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("0.0.0.0", port))
+        except OSError:
+            return False
+    return True
+
+
+def _free_instances(ports, count: int):
+    """The instance numbers below ``count`` whose UDP ports (``ports(instance)``, which the SITL binds on every
+    interface) are all free now, so that two runs (or another SITL) on one machine do not share a port."""
+    return (i for i in range(count) if all(_udp_port_free(p) for p in ports(i)))
+
+
 def _free_instance() -> int:
-    """A SITL instance number whose RC-in UDP port (5501 + 10 x instance, ArduPilot's, on every interface) is free,
-    so that two runs (or another SITL) on one machine do not share an RC input."""
-    for instance in range(32):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            try:
-                s.bind(("0.0.0.0", SITL_RCIN_PORT + 10 * instance))
-            except OSError:
-                continue
-            return instance
-    raise SitlError(f"no free SITL instance: UDP ports {SITL_RCIN_PORT}..{SITL_RCIN_PORT + 310} are all taken")
+    """An ArduPilot SITL instance whose RC-in UDP port (5501 + 10 x instance, on every interface) is free."""
+    instance = next(_free_instances(lambda i: [SITL_RCIN_PORT + 10 * i], 32), None)
+    if instance is None:
+        raise SitlError(f"no free SITL instance: UDP ports {SITL_RCIN_PORT}..{SITL_RCIN_PORT + 310} are all taken")
+    return instance
 
 
 def _free_tcp_port() -> int:
@@ -404,7 +520,17 @@ class RealSitlResult:
 
 @dataclass
 class RealSitlRun:
-    """One scenario beside one ArduPilot SITL binary and the daemon (see the module docstring)."""
+    """One scenario beside one ArduPilot SITL binary and the daemon (see the module docstring). What differs beside
+    PX4 (the links, the start, the parameters, the mission numbering) is overridden by :class:`Px4SitlRun`."""
+
+    autopilot = "ardupilot"  # the daemon's --autopilot, and the mode names
+    flag = "--ardupilot"
+    label = "ardupilot-sitl"
+    home_item = True  # the mission's item 0 is home
+    #: the autopilot's MISSION_ACK and MISSION_CURRENT fit the codec's dialect (see Px4SitlRun)
+    mission_ack_readable = True
+    #: read with the plan's parameters: the system id, and the plane's airspeed-sensor settings
+    extra_params = ("SYSID_THISMAV", "MAV_SYSID", "ARSPD_TYPE", "ARSPD_USE")
 
     scenario_path: Path
     binary: Path
@@ -422,17 +548,18 @@ class RealSitlRun:
         self.binary = Path(self.binary)
         self.scenario = load_scenario(self.scenario_path)
         self.resolver = self.resolver or self.scenario.resolver.mode
-        self._tmp = tempfile.TemporaryDirectory(prefix="companion-ardupilot-")
+        self._tmp = tempfile.TemporaryDirectory(prefix=f"companion-{self.autopilot}-")
         self.work_dir = Path(self._tmp.name)
         self.log_dir = Path(self.log_dir) if self.log_dir else self.work_dir / "logs"
         self.origin = frames.Origin.from_degrees(self.scenario.origin.lat_deg, self.scenario.origin.lon_deg,
                                                  self.scenario.origin.alt_m)
         self.vehicle = self.scenario.ownship.vehicle
-        self.plan = build_mission(self.scenario)
+        self.plan = build_mission(self.scenario, self.home_item)
         self.gcs: GroundStation | None = None
         self.sitl: _Process | None = None
         self.daemon: _Process | None = None
         self.param_results: list[ParamResult] = []
+        self.sitl_argv: list[str] = []
         self.t0_boot_s: float | None = None
         self.end_boot_s: float | None = None
         self.reached = False
@@ -452,17 +579,24 @@ class RealSitlRun:
         """Wall seconds to allow for ``autopilot_s`` of autopilot time (the SITL may run slower than asked)."""
         return autopilot_s / self.speedup * 1.5 + 10.0
 
-    def start_daemon(self, port: int) -> None:
+    def start_daemon(self, connect: str) -> None:
         self._daemon_started = time.time() - 1.0
         limit = self.scenario.time_limit_s() + APPROACH_MARGIN_S + ARM_TIMEOUT_S + self.plan.run_in_path_m
         argv = _python_module("companion.cli") + [
-            "run", "--config", str(self.daemon_config or self.scenario_path), "--connect", f"tcpin:127.0.0.1:{port}",
-            "--log-dir", str(self.log_dir), "--resolver", self.resolver, "--autopilot", "ardupilot",
+            "run", "--config", str(self.daemon_config or self.scenario_path), "--connect", connect,
+            "--log-dir", str(self.log_dir), "--resolver", self.resolver, "--autopilot", self.autopilot,
             "--duration", f"{self._wall(limit) + 60:g}"]
         self.daemon = _Process("daemon", argv, self._env)
-        self.daemon.wait_line(f"on tcpin:127.0.0.1:{port}", 30.0)
+        self.daemon.wait_line(f"on {connect}", 30.0)
 
-    def start_sitl(self, daemon_port: int) -> None:
+    def open_links(self) -> str:
+        """The ground station's link; returns the daemon's --connect. ArduPilot: both are TCP servers of ours."""
+        self.gcs = GroundStation(self.vehicle, self.autopilot)
+        self._daemon_port = _free_tcp_port()
+        return f"tcpin:127.0.0.1:{self._daemon_port}"
+
+    def start_sitl(self) -> None:
+        daemon_port = self._daemon_port
         defaults = self.defaults if self.defaults is not None else [find_defaults(self.binary, self.vehicle)]
         if any(d is None for d in defaults):
             raise SitlError(f"no ArduPilot defaults file for a {self.vehicle} near {self.binary} "
@@ -482,14 +616,12 @@ class RealSitlRun:
         self.sitl = _ProcessIn("sitl", argv, self._env, sitl_dir)
 
     def start(self) -> None:
-        self.gcs = GroundStation(self.vehicle)
-        daemon_port = _free_tcp_port()
-        self.start_daemon(daemon_port)
-        self.start_sitl(daemon_port)
+        self.start_daemon(self.open_links())
+        self.start_sitl()
         self.gcs.accept(BOOT_TIMEOUT_S, lambda: self.sitl.alive)
         self.wait(lambda: self.gcs.heartbeat is not None, BOOT_TIMEOUT_S, "the SITL's first heartbeat")
         if self.gcs.heartbeat.type != C.MAV_TYPES[self.vehicle]:
-            raise SitlError(f"--ardupilot {self.binary}: its heartbeat says MAV_TYPE {self.gcs.heartbeat.type}, "
+            raise SitlError(f"{self.flag} {self.binary}: its heartbeat says MAV_TYPE {self.gcs.heartbeat.type}, "
                             f"not a {self.vehicle} ({C.MAV_TYPES[self.vehicle]}) as the scenario flies")
         deadline = time.monotonic() + 30.0
         while len(self.gcs.positions) < 2:
@@ -543,17 +675,17 @@ class RealSitlRun:
                 break
             for n in missing:
                 self.gcs.params.pop(n, None)
-                self.gcs.send(ParamRequestRead(*AUTOPILOT_IDS, n, -1))
+                self.gcs.send(ParamRequestRead(*self.gcs.autopilot_ids, n, -1))
             deadline = time.monotonic() + PARAM_TIMEOUT_S / 3
             while time.monotonic() < deadline and any(n not in self.gcs.params for n in missing):
                 self.pump(0.01)
             found.update({n: self.gcs.params[n] for n in missing if n in self.gcs.params})
         return found
 
-    def set_param(self, name: str, value: float) -> None:
+    def set_param(self, name: str, value: float, integer: bool = False) -> None:
         for _ in range(5):
             self.gcs.params.pop(name, None)
-            self.gcs.send(ParamSet(*AUTOPILOT_IDS, name, float(value), C.MAV_PARAM_TYPE_REAL32))
+            self.gcs.param_set(name, value, integer)
             deadline = time.monotonic() + PARAM_TIMEOUT_S / 3
             while time.monotonic() < deadline and name not in self.gcs.params:
                 self.pump(0.01)
@@ -562,10 +694,12 @@ class RealSitlRun:
                 return
         raise SitlError(f"the SITL did not take {name} = {value:g} (it answers {self.gcs.params.get(name)})")
 
+    def parameter_plan(self) -> list[ParamChoice]:
+        return parameter_plan(self.scenario, self.ardupilot_avoidance)
+
     def set_parameters(self) -> None:
-        plan = parameter_plan(self.scenario, self.ardupilot_avoidance)
-        known = self.read_params(sorted({n for p in plan for n in p.names} | {"SYSID_THISMAV", "MAV_SYSID",
-                                                                               "ARSPD_TYPE", "ARSPD_USE"}))
+        plan = self.parameter_plan()
+        known = self.read_params(sorted({n for p in plan for n in p.names} | set(self.extra_params)))
         for choice in plan:
             name = next((n for n in choice.names if n in known), None)
             if name is None:
@@ -575,14 +709,14 @@ class RealSitlRun:
                 continue
             value = choice.values[choice.names.index(name)]
             if abs(known[name] - value) > 1e-3 * max(1.0, abs(value)):  # the defaults file did not hold: set it
-                self.set_param(name, value)
+                self.set_param(name, value, choice.integer)
             self.param_results.append(ParamResult(choice.what, name, value, known[name], choice.names))
         if self.vehicle == "plane" and known.get("ARSPD_TYPE", 1) == 0 and "ARSPD_USE" in known:
             self.set_param("ARSPD_USE", 0)  # no airspeed sensor: fly on the synthetic airspeed
             self.param_results.append(ParamResult("no airspeed sensor", "ARSPD_USE", 0, known["ARSPD_USE"]))
-        sysid = known.get("SYSID_THISMAV", known.get("MAV_SYSID"))
-        if sysid is not None and int(sysid) != AUTOPILOT_IDS[0]:
-            raise SitlError(f"the SITL's system id is {int(sysid)}, not {AUTOPILOT_IDS[0]}")
+        sysid = next((known[n] for n in ("SYSID_THISMAV", "MAV_SYSID", "MAV_SYS_ID") if n in known), None)
+        if sysid is not None and int(sysid) != self.gcs.autopilot_ids[0]:
+            raise SitlError(f"the SITL's system id is {int(sysid)}, not {self.gcs.autopilot_ids[0]}")
         for r in self.param_results:
             self._say(f"param {r.name} = {r.value:g} (read back {r.before:g}; {r.what})"
                       if r.name else f"param {'/'.join(r.tried)}: absent ({r.what})")
@@ -595,8 +729,13 @@ class RealSitlRun:
         deadline = time.monotonic() + MISSION_TIMEOUT_S
         sent_count = -math.inf
         served = 0
+        last_served = math.inf  # when the last item went out
         while gcs.mission_ack is None or gcs.mission_ack.type != 0:
             now = time.monotonic()
+            if not self.mission_ack_readable and now - last_served > ACK_GRACE_S and gcs.mission_ack is None:
+                self._say("no MISSION_ACK decoded (PX4's carries opaque_id, which the codec drops as bad_length); "
+                          "the daemon's read-back of the mission confirms it")
+                break
             if now > deadline:
                 ack = gcs.mission_ack.type if gcs.mission_ack is not None else None
                 raise SitlError(f"mission upload of {len(items)} items not acknowledged (MISSION_ACK {ack})")
@@ -604,13 +743,15 @@ class RealSitlRun:
                 raise SitlError(f"the SITL refused the mission: MISSION_ACK type {gcs.mission_ack.type}; "
                                 f"{gcs.last_text() or ''}")
             if not gcs.mission_requests and now - sent_count > 1.0:
-                gcs.send(MissionCount(*AUTOPILOT_IDS, len(items), 0))
+                gcs.send(MissionCount(*gcs.autopilot_ids, len(items), 0))
                 sent_count = now
             while served < len(gcs.mission_requests):
                 seq = gcs.mission_requests[served]
                 served += 1
                 if 0 <= seq < len(items):
-                    gcs.send(items[seq])
+                    gcs.send(replace(items[seq], target_system=gcs.autopilot_ids[0]))
+                if seq == len(items) - 1:
+                    last_served = min(last_served, now)
             self.pump(0.01)
         self._say(f"mission: {len(items)} items, start point item {self.plan.start_seq}, "
                   f"final waypoint item {self.plan.last_seq}")
@@ -634,7 +775,7 @@ class RealSitlRun:
 
     def arm_in_auto(self) -> None:
         gcs = self.gcs
-        auto = C.mode_table(self.vehicle)["AUTO"]
+        auto = gcs.daa_modes["AUTO"]
         deadline = time.monotonic() + self._wall(ARM_TIMEOUT_S)
         next_try = 0.0
         while not (gcs.armed and gcs.mode == auto):
@@ -646,11 +787,11 @@ class RealSitlRun:
             if now >= next_try:
                 next_try = now + max(0.5, 2.0 / self.speedup)
                 if gcs.mode != auto:
-                    gcs.command(C.MAV_CMD_DO_SET_MODE, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, auto)
+                    gcs.set_mode("AUTO")
                 elif not gcs.armed:
                     gcs.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             self.pump(0.02)
-        self._say(f"armed in AUTO at boot {gcs.boot_s:.1f} s")
+        self._say(f"armed in {gcs.mode_name(auto)} at boot {gcs.boot_s:.1f} s")
 
     # --- the scenario ------------------------------------------------------------------
 
@@ -672,7 +813,7 @@ class RealSitlRun:
 
     def _check_start(self) -> None:
         gcs, plan = self.gcs, self.plan
-        current = gcs.mission_current.seq if gcs.mission_current is not None else 0
+        current = self._current_seq()
         if plan.run_in_seq not in gcs.reached and current < plan.start_seq:
             return
         passed = current > plan.start_seq or any(s > plan.start_seq for s in gcs.reached)
@@ -687,10 +828,17 @@ class RealSitlRun:
             self._say(f"t = 0 at boot {self.t0_boot_s:.2f} s: past the start point on the first leg")
         elif passed:
             self.t0_boot_s = gcs.boot_s
-            self._say(f"t = 0 at boot {self.t0_boot_s:.2f} s: ArduPilot moved past the start item "
+            self._say(f"t = 0 at boot {self.t0_boot_s:.2f} s: the autopilot moved past the start item "
                       f"(along-track {a1:.1f} m)")
 
-    def run_to_end(self) -> bool:
+    def _current_seq(self) -> int:
+        """The item being flown: MISSION_CURRENT's, or the one after the last MISSION_ITEM_REACHED if later."""
+        current = self.gcs.mission_current.seq if self.gcs.mission_current is not None else 0
+        return max([current] + [seq + 1 for seq in self.gcs.reached])
+
+    def run_to_end(self, during=None) -> bool:
+        """Fly from the start to the last waypoint or the time limit; True if it was reached. ``during(run)``, if
+        given, is called after each pump from t = 0 (a test's fault injection); True from it ends the run there."""
         gcs, plan = self.gcs, self.plan
         gcs.position_hook = self._on_position
         approach_s = plan.run_in_path_m / self.scenario.ownship.speed_m_s * 2.0 + APPROACH_MARGIN_S
@@ -699,14 +847,17 @@ class RealSitlRun:
             if time.monotonic() > deadline:
                 raise SitlError(f"the vehicle did not reach the scenario start (item {plan.start_seq}) within "
                                 f"{approach_s:.0f} s of autopilot time (mode {gcs.mode_name(gcs.mode)}, item "
-                                f"{gcs.mission_current.seq if gcs.mission_current else '-'}; "
+                                f"{self._current_seq()}; "
                                 f"{gcs.last_text() or ''})")
             self.pump(0.01)
         limit = self.scenario.time_limit_s()
         deadline = time.monotonic() + self._wall(limit)
         while time.monotonic() < deadline:
             self.pump(0.01)
-            current = gcs.mission_current.seq if gcs.mission_current is not None else 0
+            if during is not None and during(self):
+                self.end_boot_s = gcs.boot_s
+                return False
+            current = self._current_seq()
             if plan.last_seq in gcs.reached or (current > plan.last_seq) or (
                     gcs.mission_current is not None and gcs.mission_current.mission_state == C.MISSION_STATE_COMPLETE):
                 self.reached = True
@@ -753,7 +904,7 @@ class RealSitlRun:
         return before[-1:] + [m for m in modes if t0 < m[0] < end]
 
     def guided_intervals(self) -> list[tuple[float, float]]:
-        guided = C.mode_table(self.vehicle)["GUIDED"]
+        guided = self.gcs.daa_modes["GUIDED"]
         out, since = [], None
         for t, mode in self._modes_flown() + [(self.end_boot_s, None)]:
             if mode == guided and since is None:
@@ -787,20 +938,21 @@ class RealSitlRun:
         result = outcome(self.scenario, trace, self.resolver)
         flown = self._modes_flown()
         sequence = [self.gcs.mode_name(m) for _, m in flown]
+        guided, auto = (self.gcs.mode_name(self.gcs.daa_modes[m]) for m in ("GUIDED", "AUTO"))
         trace_path = None
         if trace_dir is not None:
             trace_path = write_trace(Path(trace_dir) / f"{self.scenario_path.stem}.csv", trace.t_s, trace.own_nea_m,
                                      trace.intruder_nea_m)
         summary = {
-            "scenario": self.scenario.id, "resolver": self.resolver, "autopilot": f"ardupilot-sitl {self.vehicle}",
+            "scenario": self.scenario.id, "resolver": self.resolver, "autopilot": f"{self.label} {self.vehicle}",
             "speedup": self.speedup,
             "min_separation_m": None if result.min_separation_m is None else round(result.min_separation_m, 1),
             "los": result.los, "nmac": result.nmac, "reached": result.reached,
             "extra_path": round(result.extra_path, 4), "avoidance_s": round(result.avoidance_s, 1),
             "mode_changes": max(len(flown) - 1, 0), "modes": sequence, "final_mode": sequence[-1] if sequence else None,
             "duration_s": round(result.duration_s, 1),
-            "guided_entries_seen": sequence.count("GUIDED"),
-            "auto_returns_seen": sum(1 for a, b in zip(sequence, sequence[1:]) if a == "GUIDED" and b == "AUTO"),
+            "guided_entries_seen": sequence.count(guided),
+            "auto_returns_seen": sum(1 for a, b in zip(sequence, sequence[1:]) if a == guided and b == auto),
             "adsb_sent": self.gcs.sent_adsb, "daemon": self.daemon_report(),
             "t0_boot_s": round(self.t0_boot_s, 2), "guided_s": [[round(a, 1), round(b, 1)] for a, b in
                                                                 self.guided_intervals()],
@@ -810,6 +962,72 @@ class RealSitlRun:
             "trace": str(trace_path) if trace_path else None,
         }
         return RealSitlResult(summary, trace, result)
+
+
+class Px4SitlRun(RealSitlRun):
+    """One scenario beside a PX4 SITL binary (SIH physics, no Gazebo) and the daemon's ``--autopilot px4`` path.
+
+    PX4 is started with ``PX4_SYS_AUTOSTART`` (SIH quadrotor) and ``PX4_HOME_*`` at the scenario's origin, in a
+    fresh working directory (its ``parameters.bson``), ``-i`` a free instance: its GCS link listens on
+    UDP 18570 + N (the harness is the ground station there, from 127.0.0.1:14550 + N), its onboard link sends to
+    14540 + N (the daemon, MAVSDK ``udpin://127.0.0.1:14540+N``). Parameters are PARAM_SET after boot
+    (:func:`px4_parameter_plan`, integers bytewise); the mission is numbered from 0 with no home item; the
+    vehicle is put in MISSION and armed; the rest (the clock, ADS-B on the GCS link, truth, the end) is
+    :class:`RealSitlRun`'s."""
+
+    autopilot = "px4"
+    flag = "--px4"
+    label = "px4-sitl"
+    home_item = False
+    extra_params = ("MAV_SYS_ID",)
+    #: PX4 (main, 2026) sends MISSION_ACK with opaque_id and MISSION_CURRENT with mission_id, longer than
+    #: pymavlink 2.4.50's definitions, and the codec drops a payload longer than its definition (bad_length).
+    #: The upload is then confirmed by the daemon's read-back, the progress by MISSION_ITEM_REACHED.
+    mission_ack_readable = False
+
+    def open_links(self) -> str:
+        for instance in _free_instances(lambda i: [p + i for p in PX4_UDP_PORTS], PX4_INSTANCES):
+            try:
+                # PX4 SITL's rcS sets MAV_SYS_ID to instance + 1
+                self.gcs = UdpGroundStation(self.vehicle, self.autopilot, PX4_GCS_PORT + instance,
+                                            PX4_GCS_LISTEN_PORT + instance, (instance + 1, 1))
+            except OSError:
+                continue  # taken since it was checked: another run
+            self.instance = instance
+            return f"udpin://127.0.0.1:{PX4_API_PORT + instance}"
+        raise SitlError(f"no free PX4 instance 0..{PX4_INSTANCES - 1}: UDP ports "
+                        f"{', '.join(f'{p}+N' for p in PX4_UDP_PORTS)} are taken for each")
+
+    @property
+    def romfs(self) -> Path:
+        return px4_romfs(self.binary)
+
+    def start_sitl(self) -> None:
+        if self.vehicle not in PX4_AIRFRAMES:
+            raise SitlError(f"--px4: the harness flies PX4's SIH {', '.join(PX4_AIRFRAMES)} only, and "
+                            f"{self.scenario_path.name} flies a {self.vehicle}")
+        if not self.romfs.is_dir():
+            raise SitlError(f"--px4 {self.binary}: no ROMFS at {self.romfs} (the build's etc/)")
+        autostart, model = PX4_AIRFRAMES[self.vehicle]
+        o = self.scenario.origin
+        env = {"PX4_SYS_AUTOSTART": str(autostart), "PX4_SIMULATOR": "sihsim", "PX4_SIM_MODEL": model,
+               "PX4_HOME_LAT": f"{o.lat_deg:.7f}", "PX4_HOME_LON": f"{o.lon_deg:.7f}", "PX4_HOME_ALT": f"{o.alt_m:g}"}
+        if self.speedup != 1.0:
+            env["PX4_SIM_SPEED_FACTOR"] = f"{self.speedup:g}"
+        sitl_dir = self.work_dir / "px4"
+        sitl_dir.mkdir()
+        argv = [str(self.binary.resolve()), "-d", "-w", str(sitl_dir), "-i", str(self.instance),
+                str(self.romfs.resolve())]
+        self.sitl_argv = [f"{k}={v}" for k, v in env.items()] + argv
+        self.sitl = _ProcessIn("px4", argv, {**self._env, **env}, sitl_dir)
+
+    def parameter_plan(self) -> list[ParamChoice]:
+        return px4_parameter_plan(self.scenario)
+
+
+def px4_romfs(binary: Path) -> Path:
+    """PX4 SITL's ROMFS, ``etc`` beside the build's ``bin/px4``."""
+    return Path(binary).resolve().parent.parent / "etc"
 
 
 def format_daemon_line(s: dict) -> str:
@@ -829,7 +1047,7 @@ def check_binary(path: str, flag: str) -> str | None:
 
 
 def cmd_sitl_real(args) -> int:
-    """``companion sitl --ardupilot PATH`` (see the module docstring)."""
+    """``companion sitl --ardupilot PATH`` and ``companion sitl --px4 PATH`` (see the module docstring)."""
     from companion.daemon.sitl import _interrupt, format_summary
 
     flag, path = ("--ardupilot", args.ardupilot) if args.ardupilot else ("--px4", args.px4)
@@ -840,7 +1058,14 @@ def cmd_sitl_real(args) -> int:
         if other in Path(path).name and vehicle not in Path(path).name:
             problem = f"--ardupilot {path}: a {other} binary, but {args.scenario} flies a {vehicle}"
     if problem is None and args.px4:
-        problem = f"--px4 {path}: a real PX4 SITL is not supported by this harness yet (docs/real_sitl.md)"
+        vehicle = load_scenario(args.scenario).ownship.vehicle
+        if vehicle not in PX4_AIRFRAMES:
+            problem = (f"--px4: {args.scenario} flies a {vehicle}; the harness flies PX4's SIH "
+                       f"{', '.join(PX4_AIRFRAMES)} ({', '.join(m for _, m in PX4_AIRFRAMES.values())}) only")
+        elif not px4_romfs(Path(path)).is_dir():
+            problem = f"--px4 {path}: no ROMFS at {px4_romfs(Path(path))} (the build's etc/ beside bin/)"
+        elif args.defaults or args.ardupilot_avoidance:
+            problem = "--px4: --defaults and --ardupilot-avoidance are for --ardupilot"
     if problem is None and (args.signing_key_file or args.signing_passphrase):
         problem = f"{flag}: signing is not set up on a real SITL by this harness; fly it unsigned"
     if problem:
@@ -851,10 +1076,14 @@ def cmd_sitl_real(args) -> int:
             print(f"companion: sitl: --defaults {d}: no such file", file=sys.stderr)
             return 2
     speedup = args.speedup if args.speedup is not None else 1.0
-    log_dir = args.log_dir or str(Path("out") / "sitl_ardupilot" / Path(args.scenario).stem)
-    run = RealSitlRun(Path(args.scenario), Path(args.ardupilot), speedup, args.resolver, Path(log_dir),
-                      [Path(d) for d in args.defaults] if args.defaults else None, args.ardupilot_avoidance,
-                      quiet=not args.verbose)
+    log_dir = args.log_dir or str(Path("out") / f"sitl_{'ardupilot' if args.ardupilot else 'px4'}"
+                                  / Path(args.scenario).stem)
+    if args.px4:
+        run = Px4SitlRun(Path(args.scenario), Path(path), speedup, args.resolver, Path(log_dir), quiet=not args.verbose)
+    else:
+        run = RealSitlRun(Path(args.scenario), Path(path), speedup, args.resolver, Path(log_dir),
+                          [Path(d) for d in args.defaults] if args.defaults else None, args.ardupilot_avoidance,
+                          quiet=not args.verbose)
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         run.start()
