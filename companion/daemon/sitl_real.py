@@ -100,7 +100,6 @@ SITL_RCIN_PORT = 5501  # ArduPilot SITL's RC input (AP_RCProtocol_UDP), + 10 x i
 BOOT_TIMEOUT_S = 60.0  # wall: the binary up and its first heartbeat
 PARAM_TIMEOUT_S = 3.0
 MISSION_TIMEOUT_S = 20.0
-ACK_GRACE_S = 1.0  # wall: after the last item, for a refusal to come back where no MISSION_ACK can be decoded
 DAEMON_MISSION_TIMEOUT_S = 30.0
 ARM_TIMEOUT_S = 180.0  # autopilot time: EKF and GPS settle (about 30 s), pre-arm checks pass
 STOP_TIMEOUT_S = 10.0
@@ -527,8 +526,6 @@ class RealSitlRun:
     flag = "--ardupilot"
     label = "ardupilot-sitl"
     home_item = True  # the mission's item 0 is home
-    #: the autopilot's MISSION_ACK and MISSION_CURRENT fit the codec's dialect (see Px4SitlRun)
-    mission_ack_readable = True
     #: read with the plan's parameters: the system id, and the plane's airspeed-sensor settings
     extra_params = ("SYSID_THISMAV", "MAV_SYSID", "ARSPD_TYPE", "ARSPD_USE")
 
@@ -729,13 +726,8 @@ class RealSitlRun:
         deadline = time.monotonic() + MISSION_TIMEOUT_S
         sent_count = -math.inf
         served = 0
-        last_served = math.inf  # when the last item went out
         while gcs.mission_ack is None or gcs.mission_ack.type != 0:
             now = time.monotonic()
-            if not self.mission_ack_readable and now - last_served > ACK_GRACE_S and gcs.mission_ack is None:
-                self._say("no MISSION_ACK decoded (PX4's carries opaque_id, which the codec drops as bad_length); "
-                          "the daemon's read-back of the mission confirms it")
-                break
             if now > deadline:
                 ack = gcs.mission_ack.type if gcs.mission_ack is not None else None
                 raise SitlError(f"mission upload of {len(items)} items not acknowledged (MISSION_ACK {ack})")
@@ -750,8 +742,6 @@ class RealSitlRun:
                 served += 1
                 if 0 <= seq < len(items):
                     gcs.send(replace(items[seq], target_system=gcs.autopilot_ids[0]))
-                if seq == len(items) - 1:
-                    last_served = min(last_served, now)
             self.pump(0.01)
         self._say(f"mission: {len(items)} items, start point item {self.plan.start_seq}, "
                   f"final waypoint item {self.plan.last_seq}")
@@ -980,10 +970,6 @@ class Px4SitlRun(RealSitlRun):
     label = "px4-sitl"
     home_item = False
     extra_params = ("MAV_SYS_ID",)
-    #: PX4 (main, 2026) sends MISSION_ACK with opaque_id and MISSION_CURRENT with mission_id, longer than
-    #: pymavlink 2.4.50's definitions, and the codec drops a payload longer than its definition (bad_length).
-    #: The upload is then confirmed by the daemon's read-back, the progress by MISSION_ITEM_REACHED.
-    mission_ack_readable = False
 
     def open_links(self) -> str:
         for instance in _free_instances(lambda i: [p + i for p in PX4_UDP_PORTS], PX4_INSTANCES):
