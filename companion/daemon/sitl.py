@@ -451,8 +451,15 @@ def cmd_sitl(args) -> int:
         signal.signal(signal.SIGTERM, previous)
     summary, trace, result = run.summary(reached)
     print(format_summary(summary))
+    write_outputs(args, summary, run.scenario, trace, run.resolver, result)
+    run.cleanup()
+    return 0
+
+
+def write_outputs(args, summary: dict, scenario, trace: Trace, resolver: str, result) -> None:
+    """Where the logs are, and the trace, JSON and plot the flags ask for (a sitl run of either kind)."""
     print(f"tlog: {', '.join(summary['tlog'])}\ndecisions: {', '.join(summary['decisions'])}")
-    if args.trace:
+    if args.trace and summary.get("trace"):
         print(f"trace: {summary['trace']}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -461,9 +468,7 @@ def cmd_sitl(args) -> int:
     if args.plot:
         from companion.plots import plot_trajectory
 
-        print(f"plot: {plot_trajectory(run.scenario, trace, run.resolver, args.plot, result)}")
-    run.cleanup()
-    return 0
+        print(f"plot: {plot_trajectory(scenario, trace, resolver, args.plot, result)}")
 
 
 def _signing_key(args) -> bytes | None:

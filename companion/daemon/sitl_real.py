@@ -74,7 +74,7 @@ import numpy as np
 from companion.core import frames
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
-from companion.daemon.sitl import SitlError, _Process, _python_module
+from companion.daemon.sitl import SitlError, _Process, _python_module, write_outputs
 from companion.protocol import (AdsbVehicle, CommandAck, GlobalPositionInt, Heartbeat, MavlinkCodec, MissionAck,
                                 MissionCount, MissionCurrent, MissionItemInt, MissionItemReached, MissionRequest,
                                 MissionRequestInt, ParamRequestRead, ParamSet, ParamValue, StatusText)
@@ -1084,16 +1084,6 @@ def cmd_sitl_real(args) -> int:
     s = result.summary
     print(format_summary(s))
     print(format_daemon_line(s))
-    print(f"tlog: {', '.join(s['tlog'])}\ndecisions: {', '.join(s['decisions'])}")
-    if s["trace"]:
-        print(f"trace: {s['trace']}")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(s, indent=1))
-        print(f"json: {args.json}")
-    if args.plot:
-        from companion.plots import plot_trajectory
-
-        print(f"plot: {plot_trajectory(run.scenario, result.trace, run.resolver, args.plot, result.outcome)}")
+    write_outputs(args, s, run.scenario, result.trace, run.resolver, result.outcome)
     run.cleanup()
     return 0

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from companion.daemon import run
 from companion.protocol import (AdsbVehicle, CommandAck, CommandLong, GlobalPositionInt, MessageInterval, MissionCount,
-                                MissionCurrent, MissionItemInt, MissionRequestList, ParamValue, StatusText)
+                                MissionItemInt, MissionRequestList, ParamValue, StatusText)
 from companion.protocol import constants as C
 from tests.unit.test_daemon_session import feed, hb, make
 
