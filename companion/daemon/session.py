@@ -137,6 +137,7 @@ class Session:
         self.vehicle = guidance_config.vehicle
         # ArduPilot counts home as mission item 0, PX4 does not; each has its own ADS-B avoidance to check.
         self.px4 = guidance_config.autopilot == "px4"
+        self.first_item_seq = 0 if self.px4 else 1  # the first item flown (ArduPilot's item 0 is home)
         self.params: dict[str, float | None] = {}
         self.mission_items: list[MissionItemInt] | None = None
         self.home_alt_amsl_m: float | None = None
@@ -310,7 +311,7 @@ class Session:
         changed = rec.total != self._last_total
         self._last_total = rec.total
         if changed and self.mission_items is not None and rec.total not in (0, 65535) \
-                and rec.total != len(self.mission_items) - (0 if self.px4 else 1) and self._download is None:
+                and rec.total != len(self.mission_items) - self.first_item_seq and self._download is None:
             self._event(wall_s, "mission_total_changed", total=rec.total)
             self._begin_download(wall_s)
         if self.guidance is not None:
@@ -466,7 +467,7 @@ class Session:
         if self.mission_items is not None and _mission_key(items) == _mission_key(self.mission_items):
             return ack  # a poll that found the same mission
         first = self.mission_items is None
-        flown = 0 if self.px4 else 1  # ArduPilot rewrites its item 0, home, when it arms: not a new mission
+        flown = self.first_item_seq  # ArduPilot rewrites its item 0, home, when it arms: not a new mission
         news = first or _mission_key(items[flown:]) != _mission_key(self.mission_items[flown:])
         self.mission_items = items
         if news:
@@ -477,8 +478,7 @@ class Session:
 
     def _protects_a_mission(self) -> bool:
         """Whether the mission read holds a waypoint to fly (ArduPilot's item 0, home, is none)."""
-        first = 0 if self.px4 else 1
-        return any(it.seq >= first and it.command in NAV_WITH_POSITION and not (it.x == 0 and it.y == 0)
+        return any(it.seq >= self.first_item_seq and it.command in NAV_WITH_POSITION and not (it.x == 0 and it.y == 0)
                    for it in self.mission_items or ())
 
     def _install_mission(self) -> None:
