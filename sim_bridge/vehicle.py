@@ -903,15 +903,19 @@ class SimVehicle:
             callsign = r.intruder.callsign or ""
             if callsign:
                 flags |= C.ADSB_FLAGS_VALID_CALLSIGN
-            out.append(AdsbVehicle(int(r.intruder.icao, 16), lat, lon, C.ADSB_ALTITUDE_TYPE_GEOMETRIC, alt, heading,
-                                   r.ground_speed_m_s, r.velocity_up_m_s, callsign, self.options.emitter_type,
-                                   round(r.tslc_s), flags, self.options.squawk))
+            out.append(AdsbVehicle(icao_address=int(r.intruder.icao, 16), lat_deg=lat, lon_deg=lon,
+                                   altitude_type=C.ADSB_ALTITUDE_TYPE_GEOMETRIC, altitude_m=alt, heading_deg=heading,
+                                   horizontal_velocity_m_s=r.ground_speed_m_s, vertical_velocity_m_s=r.velocity_up_m_s,
+                                   callsign=callsign, emitter_type=self.options.emitter_type, tslc_s=round(r.tslc_s),
+                                   flags=flags, squawk=self.options.squawk))
         own_icao = int(self.params.value("ADSB_ICAO_ID"))
         if self.options.adsb_ownship and own_icao:
             s, lat, lon, alt = self._position()
             flags = (C.ADSB_FLAGS_VALID_COORDS | C.ADSB_FLAGS_VALID_ALTITUDE | C.ADSB_FLAGS_VALID_VELOCITY
                      | C.ADSB_FLAGS_VALID_HEADING | C.ADSB_FLAGS_VERTICAL_VELOCITY_VALID | C.ADSB_FLAGS_VALID_SQUAWK)
-            out.append(AdsbVehicle(own_icao, lat, lon, C.ADSB_ALTITUDE_TYPE_GEOMETRIC, alt,
-                                   math.degrees(s.course_rad) % 360.0, s.ground_speed_m_s, s.velocity_up_m_s, "",
-                                   C.ADSB_EMITTER_TYPE_UAV, 0, flags, self.options.squawk))
+            out.append(AdsbVehicle(icao_address=own_icao, lat_deg=lat, lon_deg=lon,
+                                   altitude_type=C.ADSB_ALTITUDE_TYPE_GEOMETRIC, altitude_m=alt,
+                                   heading_deg=math.degrees(s.course_rad) % 360.0,
+                                   horizontal_velocity_m_s=s.ground_speed_m_s, vertical_velocity_m_s=s.velocity_up_m_s,
+                                   emitter_type=C.ADSB_EMITTER_TYPE_UAV, flags=flags, squawk=self.options.squawk))
         return out

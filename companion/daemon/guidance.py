@@ -686,31 +686,34 @@ class Guidance:
         if cfg.vehicle == "copter" or self.px4:  # PX4 offboard: a velocity is a course for a plane too
             climb = max(-cfg.max_climb_rate_m_s, min(cfg.max_climb_rate_m_s, ALTITUDE_GAIN_1_S * (target_alt - fix.alt_m)))
             out.append(SetPositionTargetGlobalInt(
-                int(now * 1000) & 0xFFFFFFFF, self.target_system, self.target_component, C.MAV_FRAME_GLOBAL_INT,
-                VELOCITY_YAW_MASK, 0.0, 0.0, 0.0, cfg.speed_m_s * math.cos(heading_rad),
-                cfg.speed_m_s * math.sin(heading_rad), -climb, 0.0, 0.0, 0.0, float(wrap_angle(heading_rad)), 0.0))
+                time_boot_ms=int(now * 1000) & 0xFFFFFFFF, target_system=self.target_system,
+                target_component=self.target_component, coordinate_frame=C.MAV_FRAME_GLOBAL_INT,
+                type_mask=VELOCITY_YAW_MASK, velocity_north_m_s=cfg.speed_m_s * math.cos(heading_rad),
+                velocity_east_m_s=cfg.speed_m_s * math.sin(heading_rad), velocity_down_m_s=-climb,
+                yaw_rad=float(wrap_angle(heading_rad))))
         elif self.plane_command == "reposition":
             d = cfg.reposition_distance_m or max(400.0, 30.0 * cfg.speed_m_s)
             lat, lon, alt = self._geodetic(fix.north_m + d * math.cos(heading_rad),
                                            fix.east_m + d * math.sin(heading_rad), target_alt)
-            out.append(CommandInt(self.target_system, self.target_component, C.MAV_FRAME_GLOBAL_INT,
-                                  C.MAV_CMD_DO_REPOSITION, 0, 0, -1.0, C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0.0,
-                                  math.nan, lat, lon, alt))
+            out.append(CommandInt(target_system=self.target_system, target_component=self.target_component,
+                                  frame=C.MAV_FRAME_GLOBAL_INT, command=C.MAV_CMD_DO_REPOSITION, param1=-1.0,
+                                  param2=C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, param4=math.nan, x=lat, y=lon, z=alt))
         else:
             course_deg = math.degrees(heading_rad) % 360.0
             if course_deg >= 360.0:
                 course_deg = 0.0
             accel = cfg.speed_m_s * cfg.turn_rate_rad_s  # the centripetal acceleration of the limiting turn
-            out.append(CommandInt(self.target_system, self.target_component, C.MAV_FRAME_GLOBAL_INT,
-                                  C.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 0, HEADING_TYPE_COURSE_OVER_GROUND,
-                                  course_deg, accel, 0.0, 0.0, 0.0, 0.0))
+            out.append(CommandInt(target_system=self.target_system, target_component=self.target_component,
+                                  frame=C.MAV_FRAME_GLOBAL_INT, command=C.MAV_CMD_GUIDED_CHANGE_HEADING,
+                                  param1=HEADING_TYPE_COURSE_OVER_GROUND, param2=course_deg, param3=accel))
             seq = self._leg_seq()
             if self._altitude_sent_for != seq:
                 self._altitude_sent_for = seq
                 _, _, alt = self._geodetic(fix.north_m, fix.east_m, target_alt)
-                out.append(SetPositionTargetGlobalInt(int(now * 1000) & 0xFFFFFFFF, self.target_system,
-                                                      self.target_component, C.MAV_FRAME_GLOBAL_INT,
-                                                      ALTITUDE_ONLY, 0.0, 0.0, alt))  # what ArduPlane takes from it
+                out.append(SetPositionTargetGlobalInt(  # the altitude is what ArduPlane takes from it
+                    time_boot_ms=int(now * 1000) & 0xFFFFFFFF, target_system=self.target_system,
+                    target_component=self.target_component, coordinate_frame=C.MAV_FRAME_GLOBAL_INT,
+                    type_mask=ALTITUDE_ONLY, alt_m=alt))
         return out
 
     def _set_mode(self, custom_mode: int) -> CommandLong:
@@ -736,7 +739,8 @@ class Guidance:
             dz = float(tr.alt_m[j] - fix.alt_m + (tr.climb_m_s[j] - fix.climb_m_s) * tcpa)
         action, level = ((C.MAV_COLLISION_ACTION_NONE, C.MAV_COLLISION_THREAT_LEVEL_NONE) if over else
                          (C.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY, C.MAV_COLLISION_THREAT_LEVEL_HIGH))
-        return [Collision(src, ident, action, level, tcpa, dz, dh)]
+        return [Collision(src=src, id=ident, action=action, threat_level=level, time_to_minimum_delta_s=tcpa,
+                          altitude_minimum_delta_m=dz, horizontal_minimum_delta_m=dh)]
 
     # --- route -------------------------------------------------------------------------
 
