@@ -6,7 +6,7 @@ sim-bridge flies ``configs/soak_loop.toml`` (a plane on a 4 km square, ``--loop-
 DO_JUMP back to the first waypoint for ever) with ``--random-traffic N``: N intruders at a time
 appearing, crossing and leaving, a share of them aimed at the ownship. The daemon (``companion
 run``, its own process) and our observer are started as by ``companion sitl``
-(:class:`companion.daemon.sitl.SitlRun`). Meanwhile this script samples the daemon's resident
+(:class:`companion.sitl.bundled.SitlRun`). Meanwhile this script samples the daemon's resident
 memory (VmRSS from /proc/PID/status) every second of wall time; afterwards it reads the daemon's
 decision log (decisions per simulated second, in ten windows) and the simulator's ground truth
 (losses of separation: the ownship inside an intruder's r1/r2 ellipse, co-altitude).
@@ -32,9 +32,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from companion.core.metrics import CO_ALTITUDE_M, NMAC_HORIZONTAL_M, NMAC_VERTICAL_M  # noqa: E402
-from companion.daemon.sitl import SitlRun  # noqa: E402
+from companion.sitl.bundled import SitlRun  # noqa: E402
 from companion.protocol import constants as C  # noqa: E402
-from companion.traces import read_trace  # noqa: E402
+from companion.evaluation.traces import read_trace  # noqa: E402
 
 SCENARIO = ROOT / "configs" / "soak_loop.toml"
 WINDOWS = 10

@@ -17,7 +17,7 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-from companion.scenario import RESOLVER_MODES, ScenarioError, load_encounters, load_scenario
+from companion.config.scenario import RESOLVER_MODES, ScenarioError, load_encounters, load_scenario
 
 
 def _resolver_list(text: str) -> list[str]:
@@ -38,7 +38,7 @@ def _resolver(text: str) -> str:
 def cmd_simulate(args) -> int:
     from companion.core.metrics import outcome
     from companion.core.simulate import simulate
-    from companion.traces import write_trace
+    from companion.evaluation.traces import write_trace
 
     if args.id is not None:
         scenario = next((s for s in load_encounters(args.scenario) if s.id == args.id), None)
@@ -58,14 +58,14 @@ def cmd_simulate(args) -> int:
                            trace.intruder_nea_m)
         print(f"trace: {path}")
     if args.plot:
-        from companion.plots import plot_trajectory
+        from companion.evaluation.plots import plot_trajectory
 
         print(f"plot: {plot_trajectory(scenario, trace, name, args.plot, result)}")
     return 0
 
 
 def cmd_evaluate(args) -> int:
-    from companion.evaluate import format_table, outcomes_json, run_all, summarise
+    from companion.evaluation.evaluate import format_table, outcomes_json, run_all, summarise
 
     scenarios = load_encounters(args.encounters)
     if not scenarios:
@@ -84,14 +84,14 @@ def cmd_evaluate(args) -> int:
         Path(args.json).write_text(json.dumps(outcomes_json(outcomes_by_resolver, summaries), indent=1))
         print(f"json: {args.json}")
     if args.plot:
-        from companion.plots import plot_evaluation
+        from companion.evaluation.plots import plot_evaluation
 
         print(f"plot: {plot_evaluation(summaries, outcomes_by_resolver, args.plot)}")
     return 0
 
 
 def cmd_generate(args) -> int:
-    from companion.encounters import generate
+    from companion.evaluation.encounters import generate
 
     encounters = generate(args.n, args.seed)
     out = Path(args.output)
@@ -133,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=cmd_generate)
 
     from companion.daemon.run import add_run_parser
-    from companion.daemon.sitl import add_sitl_parser
+    from companion.sitl.bundled import add_sitl_parser
 
     add_run_parser(sub)
     add_sitl_parser(sub)

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from companion.protocol.signing import Signing, key_from_passphrase, load_key_file
-from companion.scenario import ScenarioError, load_scenario
+from companion.config.scenario import ScenarioError, load_scenario
 from sim_bridge.links import ConnectionStringError, open_link, parse_connection
 from sim_bridge.shell import Shell, TraceWriter, local_address
 from sim_bridge.traffic import RandomTrafficSpec, SensorModel

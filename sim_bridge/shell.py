@@ -23,12 +23,12 @@ from pathlib import Path
 
 from sim_bridge.links import Link, TcpClientLink, TcpServerLink, UdpLink, open_link
 from companion.protocol.signing import REFUSED
-from companion.traces import trace_header
+from companion.evaluation.traces import trace_header
 from sim_bridge.vehicle import Outbound, SimVehicle
 
 
 class TraceWriter:
-    """Ground truth as CSV in the core's trace format (:mod:`companion.traces`), written as it comes:
+    """Ground truth as CSV in the core's trace format (:mod:`companion.evaluation.traces`), written as it comes:
     ``t_s,own_north_m,own_east_m,own_alt_m,int0_north_m,...``, three decimals."""
 
     def __init__(self, path: Path, n_intruders: int):

@@ -3,7 +3,7 @@
 Theory of operation
 -------------------
 Every scenario intruder flies its constant-velocity track
-(:meth:`companion.scenario.Intruder.position_at`); :class:`Traffic` gives the
+(:meth:`companion.config.scenario.Intruder.position_at`); :class:`Traffic` gives the
 true state of all of them at a scenario time (the ground truth) and, through
 :class:`SensorModel`, what an ADS-B receiver reports: the state ``latency_s``
 old, with Gaussian position/velocity noise, and each report dropped with
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.scenario import Intruder
+from companion.config.scenario import Intruder
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,7 @@ from companion.protocol import (AdsbVehicle, Attitude, AutopilotVersion, Command
                                 SystemTime, Timesync, VfrHud, message_id, record_type_for_id)
 from companion.protocol import constants as C
 from companion.protocol.commands import POSITION_ONLY
-from companion.scenario import Scenario
+from companion.config.scenario import Scenario
 from sim_bridge.autopilot import Autopilot, Limits, NavItem, wrap_pi
 from sim_bridge.flavour import Target, make_flavour
 from sim_bridge.mission import MissionServer

@@ -44,7 +44,7 @@ class Trace:
 
 
 def simulate(scenario, resolver_name: str | None = None) -> Trace:
-    """Fly one scenario (a :class:`companion.scenario.Scenario`) with the named resolver."""
+    """Fly one scenario (a :class:`companion.config.scenario.Scenario`) with the named resolver."""
     return simulate_batch([scenario], resolver_name)[0]
 
 

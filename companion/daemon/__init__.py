@@ -4,5 +4,5 @@ Pure (time passed in, no sockets): :mod:`traffic` (the traffic table), :mod:`gui
 (MONITOR -> AVOID -> REJOIN -> MONITOR), :mod:`session` (the MAVLink session with one
 autopilot: streams, mission, parameters, link health, wired to traffic and guidance),
 :mod:`config` (VEHICLE.toml). Shell: :mod:`link` (sockets, serial, tlog), :mod:`run`
-(``companion run``), :mod:`sitl` (``companion sitl``).
+(``companion run``). The SITL harness that flies it is :mod:`companion.sitl`.
 """

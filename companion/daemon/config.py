@@ -6,8 +6,8 @@ A vehicle config has the sections ``[link]``, ``[vehicle]``, ``[zone]``, ``[reso
 ``[traffic]``, ``[guidance]``, ``[logs]`` and the optional ``[origin]`` and ``[signing]``
 (MAVLink 2 signing: the key, read and checked here, is never shown); every key carries
 its unit in its name and is documented in docs/config.md. Each section is checked
-against a field table with the helpers of :mod:`companion.scenario` (the same
-:class:`~companion.scenario.ScenarioError`: one line naming the file, the key, the value
+against a field table with the helpers of :mod:`companion.config.scenario` (the same
+:class:`~companion.config.scenario.ScenarioError`: one line naming the file, the key, the value
 and the reason). A mission scenario (the core schema, recognised by its ``[ownship]``
 table) can be given instead: the vehicle, zone, resolver and origin come from it and the
 rest takes its defaults, which is what ``companion sitl`` does.
@@ -24,7 +24,7 @@ from companion.daemon.guidance import ON_EXIT, GuidanceConfig
 from companion.daemon.session import SessionConfig
 from companion.protocol.modes import AUTOPILOTS
 from companion.protocol.signing import key_from_passphrase, load_key_file
-from companion.scenario import (ORIGIN_FIELDS, VEHICLES, Field, ScenarioError, _read_section, icao_address,
+from companion.config.scenario import (ORIGIN_FIELDS, VEHICLES, Field, ScenarioError, _read_section, icao_address,
                                 non_negative, one_of, positive, read_resolver, read_toml, read_zone, resolver_params,
                                 scenario_from_dict, vehicle_model)
 

@@ -44,7 +44,7 @@ from companion.protocol import constants as C
 from companion.protocol import modes
 from companion.protocol.modes import AUTOPILOTS
 from companion.protocol.signing import REFUSED
-from companion.scenario import RESOLVER_MODES
+from companion.config.scenario import RESOLVER_MODES
 
 TICK_S = 0.02
 #: On exit, how long (wall time) to wait for the heartbeat to show the mode handed back, and how

@@ -9,7 +9,7 @@ crash leaves the old file or the new one, never half of one. On start the daemon
 timestamp at or below the stored one, and sends from ``STATE_PERIOD_S`` above it: what it sent
 between the last write and a crash is never sent again, even with a clock that went back.
 A missing file is a first run; a file that cannot be read or is not a state file stops start-up
-(:class:`~companion.scenario.ScenarioError`, naming the config, ``signing.state_file`` and the path).
+(:class:`~companion.config.scenario.ScenarioError`, naming the config, ``signing.state_file`` and the path).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 from companion.daemon.config import SigningConfig
 from companion.protocol import AdsbVehicle, message_id
 from companion.protocol.signing import TIMESTAMP_UNITS_PER_S, Signing
-from companion.scenario import ScenarioError
+from companion.config.scenario import ScenarioError
 
 STATE_PERIOD_S = 10.0
 STATE_KEY = "signing_timestamp_10us"

@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from companion.scenario import load_encounters
-from companion.traces import read_trace
+from companion.config.scenario import load_encounters
+from companion.evaluation.traces import read_trace
 
 
 def companion(*args, timeout=300):

@@ -5,7 +5,7 @@ conflict and said only "DAA: rx 5666 drop 64 trk 0")."""
 
 from __future__ import annotations
 
-from companion.daemon.sitl import SitlRun
+from companion.sitl.bundled import SitlRun
 from companion.protocol import ParamSet
 from companion.protocol import constants as C
 from tests.integration.test_daemon_sitl import decisions, sent_by_daemon, sitl  # noqa: F401 - sitl is the fixture

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from companion.daemon.sitl import SitlRun
+from companion.sitl.bundled import SitlRun
 from companion.protocol import constants as C
 from tests.integration.test_daemon_sitl import decisions, sent_by_daemon, set_modes, sitl  # noqa: F401 - a fixture
 GUIDED = C.PLANE_MODES["GUIDED"]

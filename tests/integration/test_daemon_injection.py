@@ -12,7 +12,7 @@ from __future__ import annotations
 import random
 import re
 
-from companion.daemon.sitl import SitlRun
+from companion.sitl.bundled import SitlRun
 from tests.fuzzing import FrameFuzzer
 from tests.integration.test_daemon_sitl import CONFIGS, decisions
 from tests.integration.test_signed_link import Spoofer, _origin

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from companion.daemon.sitl import SitlError, SitlRun
+from companion.sitl.bundled import SitlError, SitlRun
 from companion.protocol import (MissionAck, MissionClearAll, MissionCount, MissionItemInt, MissionRequestInt,
                                 MissionRequestList)
 from companion.protocol import constants as C

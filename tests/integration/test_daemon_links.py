@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from companion.daemon.sitl import _Process
+from companion.sitl.bundled import _Process
 from tests.integration.test_sim_bridge import free_udp_port
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"

@@ -12,7 +12,7 @@ import signal
 
 import pytest
 
-from companion.daemon.sitl import SitlRun
+from companion.sitl.bundled import SitlRun
 from companion.protocol import ParamSet, px4
 from companion.protocol import constants as C
 from tests.integration.test_daemon_faults import RelayedRun, runs, vehicle_config  # noqa: F401 - runs: a fixture

@@ -1,5 +1,5 @@
 """The full loop over loopback UDP: sim-bridge and `companion run` as their own processes, driven by
-`companion.daemon.sitl.SitlRun` (the machinery of `companion sitl`), checked from the simulator's
+`companion.sitl.bundled.SitlRun` (the machinery of `companion sitl`), checked from the simulator's
 ground truth and from the daemon's tlog (read back with pymavlink, as mavlogdump.py does)."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from companion.daemon.sitl import SitlRun
+from companion.sitl.bundled import SitlRun
 from companion.protocol import constants as C
 from tests.integration.test_sim_bridge import free_udp_port
 

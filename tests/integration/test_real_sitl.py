@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 
 from companion.core import frames
-from companion.daemon.sitl_real import Px4SitlRun, RealSitlRun, adsb_report, build_mission
+from companion.sitl.real import Px4SitlRun, RealSitlRun, adsb_report, build_mission
 from companion.protocol import constants as C
-from companion.scenario import load_scenario
+from companion.config.scenario import load_scenario
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 SPEEDUP = float(os.environ.get("ARDUPILOT_SITL_SPEEDUP", "5"))

@@ -20,7 +20,7 @@ import pytest
 from pymavlink import mavutil
 
 from companion.core import frames
-from companion.daemon.sitl import SitlRun
+from companion.sitl.bundled import SitlRun
 from companion.protocol import (AdsbVehicle, CommandLong, GlobalPositionInt, Heartbeat, MavlinkCodec,
                                 MissionCurrent)
 from companion.protocol import constants as C

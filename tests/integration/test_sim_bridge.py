@@ -215,7 +215,7 @@ def test_held_until_sim_start_then_clock_runs(tmp_path):
         time.sleep(0.5)
     rows = read_trace(tmp_path / "sim_copter_crossing.csv")
     assert rows[0]["t_s"] == 0.0 and rows[0]["own_alt_m"] == 50.0
-    from companion.traces import read_trace as core_read_trace, trace_header
+    from companion.evaluation.traces import read_trace as core_read_trace, trace_header
     header, values = core_read_trace(tmp_path / "sim_copter_crossing.csv")  # the core reads it too
     assert header == trace_header(2) and values.shape[1] == 10
     assert [r["t_s"] for r in rows[:4]] == [0.0, 0.5, 1.0, 1.5]
@@ -357,7 +357,7 @@ def test_bad_scenario_and_bad_connection_string_exit_with_one_line(tmp_path):
 
 
 def test_trace_of_a_commanded_flight_keeps_the_limits_and_the_tracks(tmp_path):
-    from companion.scenario import load_scenario
+    from companion.config.scenario import load_scenario
     scenario = load_scenario(PLANE)
     with SimProcess(PLANE, "--out", "udpin:127.0.0.1:0", "--speedup", "40", "--start-now",
                     "--trace", str(tmp_path)) as sim:

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from companion.daemon.config import config_from_dict, load_config
-from companion.scenario import ScenarioError
+from companion.config.scenario import ScenarioError
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 

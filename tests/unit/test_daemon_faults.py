@@ -9,7 +9,7 @@ from pathlib import Path
 from companion.core.metrics import outcome
 from companion.daemon.guidance import Phase
 from companion.protocol import AdsbVehicle
-from companion.scenario import load_scenario
+from companion.config.scenario import load_scenario
 from sim_bridge.vehicle import SimOptions, SimVehicle
 from tests.unit.test_guidance_loop import Loop
 

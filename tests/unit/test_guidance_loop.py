@@ -19,7 +19,7 @@ from companion.daemon.session import Session
 from companion.protocol import CommandLong, Inbound
 from companion.protocol import constants as C
 from companion.protocol.memory import link_pair
-from companion.scenario import load_scenario, scenario_to_dict
+from companion.config.scenario import load_scenario, scenario_to_dict
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"

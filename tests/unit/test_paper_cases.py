@@ -7,7 +7,7 @@ import pytest
 
 from companion.core.metrics import outcome
 from companion.core.simulate import simulate
-from companion.scenario import load_scenario
+from companion.config.scenario import load_scenario
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 

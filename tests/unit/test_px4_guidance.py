@@ -154,7 +154,7 @@ def test_connection_strings_become_mavsdk_urls():
 
 def test_config_link_autopilot(tmp_path):
     from companion.daemon.config import load_config
-    from companion.scenario import ScenarioError
+    from companion.config.scenario import ScenarioError
 
     good = tmp_path / "v.toml"
     good.write_text('[link]\nautopilot = "px4"\n[vehicle]\ntype = "copter"\nspeed_m_s = 10.0\n')

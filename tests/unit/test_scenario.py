@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from companion.scenario import ScenarioError, iter_encounters, load_scenario, scenario_from_dict, scenario_to_dict
+from companion.config.scenario import ScenarioError, iter_encounters, load_scenario, scenario_from_dict, scenario_to_dict
 
 MINIMAL = {
     "ownship": {"alt_m": 120.0, "speed_m_s": 20.0, "waypoints": [{"north_m": 3000.0, "east_m": 0.0, "alt_m": 120.0}]},

@@ -17,7 +17,7 @@ from companion.daemon.signing import STATE_PERIOD_S, SigningState, read_state, w
 from companion.protocol import AdsbVehicle, Heartbeat, MavlinkCodec, message_id
 from companion.protocol.signing import (SIGNING_EPOCH_UNIX_S, TIMESTAMP_UNITS_PER_S, Signing, key_from_file_bytes,
                                         key_from_passphrase, load_key_file, timestamp_from_unix)
-from companion.scenario import ScenarioError
+from companion.config.scenario import ScenarioError
 from sim_bridge import cli as sim_cli
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"

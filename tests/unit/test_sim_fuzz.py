@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.protocol import RECORD_TYPES, MavlinkCodec
-from companion.scenario import load_scenario
+from companion.config.scenario import load_scenario
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"

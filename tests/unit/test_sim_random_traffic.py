@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from companion.protocol import constants as C
-from companion.scenario import load_scenario
+from companion.config.scenario import load_scenario
 from sim_bridge.traffic import RandomTraffic, RandomTrafficSpec
 from sim_bridge.vehicle import SimOptions, SimVehicle
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from companion.scenario import Intruder
+from companion.config.scenario import Intruder
 from sim_bridge.traffic import SensorModel, Traffic
 
 INTRUDERS = [Intruder("ABC123", 100.0, -200.0, 50.0, 10.0, 20.0, -1.0, "ONE"),

@@ -17,7 +17,7 @@ from companion.protocol import (AdsbVehicle, CommandAck, CommandInt, CommandLong
                                 MavlinkCodec, MissionCurrent, MissionItemReached, ParamRequestList, ParamSet,
                                 ParamValue, SetMode, SetPositionTargetGlobalInt, SetPositionTargetLocalNed)
 from companion.protocol import constants as C
-from companion.scenario import load_scenario
+from companion.config.scenario import load_scenario
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"

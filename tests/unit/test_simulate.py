@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from companion.core.metrics import heading_reversals, outcome
 from companion.core.simulate import simulate, simulate_batch
-from companion.encounters import generate
-from companion.scenario import scenario_from_dict
+from companion.evaluation.encounters import generate
+from companion.config.scenario import scenario_from_dict
 
 
 def transformed(data, angle, dn, de):

@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from companion.core.metrics import Outcome, outcome
 from companion.core.simulate import simulate_batch
-from companion.traces import write_trace
+from companion.evaluation.traces import write_trace
 
 
 #: Encounters flown in lockstep per batch: large enough to amortise numpy's per-call

@@ -53,8 +53,8 @@ from companion.protocol import constants as C
 from companion.protocol import modes, px4
 from companion.protocol.commands import command_long
 from companion.protocol.signing import Signing, key_from_passphrase
-from companion.scenario import RESOLVER_MODES, ScenarioError, load_scenario
-from companion.traces import read_trace
+from companion.config.scenario import RESOLVER_MODES, ScenarioError, load_scenario
+from companion.evaluation.traces import read_trace
 
 OBSERVER_IDS = (255, 190)
 #: The daemon's setpoints (4 Hz of autopilot time) go through MAVSDK one at a time, behind its mode changes,
@@ -421,8 +421,8 @@ def _interrupt(*_):
 
 
 def cmd_sitl(args) -> int:
-    if args.ardupilot or args.px4:  # a real autopilot binary instead of sim-bridge (companion/daemon/sitl_real.py)
-        from companion.daemon.sitl_real import cmd_sitl_real
+    if args.ardupilot or args.px4:  # a real autopilot binary instead of sim-bridge (companion/sitl/real.py)
+        from companion.sitl.real import cmd_sitl_real
 
         return cmd_sitl_real(args)
     if args.speedup is None:
@@ -466,7 +466,7 @@ def write_outputs(args, summary: dict, scenario, trace: Trace, resolver: str, re
         Path(args.json).write_text(json.dumps(summary, indent=1))
         print(f"json: {args.json}")
     if args.plot:
-        from companion.plots import plot_trajectory
+        from companion.evaluation.plots import plot_trajectory
 
         print(f"plot: {plot_trajectory(scenario, trace, resolver, args.plot, result)}")
 

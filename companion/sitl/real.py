@@ -74,15 +74,15 @@ import numpy as np
 from companion.core import frames
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
-from companion.daemon.sitl import SitlError, _Process, _python_module, write_outputs
+from companion.sitl.bundled import SitlError, _Process, _python_module, write_outputs
 from companion.protocol import (AdsbVehicle, CommandAck, GlobalPositionInt, Heartbeat, MavlinkCodec, MissionAck,
                                 MissionCount, MissionCurrent, MissionItemInt, MissionItemReached, MissionRequest,
                                 MissionRequestInt, ParamRequestRead, ParamSet, ParamValue, StatusText)
 from companion.protocol import constants as C
 from companion.protocol import modes, px4
 from companion.protocol.commands import command_long
-from companion.scenario import Scenario, load_scenario
-from companion.traces import write_trace
+from companion.config.scenario import Scenario, load_scenario
+from companion.evaluation.traces import write_trace
 
 GCS_IDS = (255, 190)
 #: the daemon's stdout when it holds a mission: "[mission] count=N" (first) or "[mission_changed] ... N item(s)"
@@ -162,7 +162,7 @@ def parameter_plan(scenario: Scenario, ardupilot_avoidance: bool = False) -> lis
 def defaults_text(plan: list[ParamChoice]) -> str:
     """The plan as an ArduPilot defaults file: every alternative name with its value (the firmware ignores the
     names it does not have), so the values hold from boot, before the daemon first reads them."""
-    lines = ["# written by companion sitl --ardupilot (companion/daemon/sitl_real.py)"]
+    lines = ["# written by companion sitl --ardupilot (companion/sitl/real.py)"]
     lines += [f"{name} {value:g}" for choice in plan for name, value in zip(choice.names, choice.values)]
     return "\n".join(lines) + "\n"
 
@@ -459,7 +459,7 @@ class UdpGroundStation(GroundStation):
 
 
 class _ProcessIn(_Process):
-    """:class:`companion.daemon.sitl._Process` started in a working directory of its own."""
+    """:class:`companion.sitl.bundled._Process` started in a working directory of its own."""
 
     def __init__(self, name: str, argv: list[str], env, cwd: Path):
         self.name = name
@@ -1034,7 +1034,7 @@ def check_binary(path: str, flag: str) -> str | None:
 
 def cmd_sitl_real(args) -> int:
     """``companion sitl --ardupilot PATH`` and ``companion sitl --px4 PATH`` (see the module docstring)."""
-    from companion.daemon.sitl import _interrupt, format_summary
+    from companion.sitl.bundled import _interrupt, format_summary
 
     flag, path = ("--ardupilot", args.ardupilot) if args.ardupilot else ("--px4", args.px4)
     problem = check_binary(path, flag)

@@ -1,0 +1,2 @@
+"""The config schema: scenarios and encounter sets (:mod:`scenario`), read from TOML and JSON Lines
+into validated typed records that the daemon, the evaluator and the SITL harness share."""
