@@ -75,8 +75,8 @@ class FakePlane:
         self.commands: list[tuple[float, object]] = []
         home = geo(0, 0, 0)
         wp = geo(100_000, 0, ALT)
-        self.mission = [MissionItemInt(255, 191, 0, C.MAV_FRAME_GLOBAL, x=home[0], y=home[1], z=home[2]),
-                        MissionItemInt(255, 191, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=wp[0], y=wp[1], z=ALT)]
+        self.mission = [MissionItemInt(target_system=255, target_component=191, seq=0, frame=C.MAV_FRAME_GLOBAL, x=home[0], y=home[1], z=home[2]),
+                        MissionItemInt(target_system=255, target_component=191, seq=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=wp[0], y=wp[1], z=ALT)]
 
     def boot_s(self) -> float:
         return time.monotonic() - self.t0
@@ -96,15 +96,15 @@ class FakePlane:
         t = self.boot_s()
         if t >= self.next["hb"]:
             self.next["hb"] = t + 1.0
-            self.send(Heartbeat(C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                C.MAV_MODE_FLAG_SAFETY_ARMED | C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.mode, 4))
+            self.send(Heartbeat(type=C.MAV_TYPE_FIXED_WING, autopilot=C.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                base_mode=C.MAV_MODE_FLAG_SAFETY_ARMED | C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode=self.mode, system_status=4))
         if t >= self.next["mc"]:
             self.next["mc"] = t + 1.0
-            self.send(MissionCurrent(1, 1, C.MISSION_STATE_ACTIVE, 1))
+            self.send(MissionCurrent(seq=1, total=1, mission_state=C.MISSION_STATE_ACTIVE, mission_mode=1))
         if t >= self.next["gpi"]:
             self.next["gpi"] = t + 0.1
             lat, lon, alt = geo(self.north_m(), 0.0, ALT)
-            self.send(GlobalPositionInt(int(t * 1000), lat, lon, alt, ALT, SPEED, 0.0, 0.0, 0.0))
+            self.send(GlobalPositionInt(time_boot_ms=int(t * 1000), lat_deg=lat, lon_deg=lon, alt_m=alt, relative_alt_m=ALT, velocity_north_m_s=SPEED, velocity_east_m_s=0.0, velocity_down_m_s=0.0, heading_deg=0.0))
 
     def poll(self) -> None:
         while True:
@@ -121,25 +121,25 @@ class FakePlane:
         if isinstance(rec, CommandLong):
             if rec.command == C.MAV_CMD_DO_SET_MODE:
                 self.mode = int(rec.param2)
-            self.send(CommandAck(rec.command, C.MAV_RESULT_ACCEPTED, 0, 0, 1, 191))
+            self.send(CommandAck(command=rec.command, result=C.MAV_RESULT_ACCEPTED, progress=0, result_param2=0, target_system=1, target_component=191))
         elif isinstance(rec, CommandInt):
             self.commands.append((now, rec))
-            self.send(CommandAck(rec.command, C.MAV_RESULT_ACCEPTED, 0, 0, 1, 191))
+            self.send(CommandAck(command=rec.command, result=C.MAV_RESULT_ACCEPTED, progress=0, result_param2=0, target_system=1, target_component=191))
         elif isinstance(rec, MissionRequestList):
-            self.send(MissionCount(255, 191, len(self.mission)))
+            self.send(MissionCount(target_system=255, target_component=191, count=len(self.mission)))
         elif isinstance(rec, MissionRequestInt) and 0 <= rec.seq < len(self.mission):
             self.send(self.mission[rec.seq])
         elif isinstance(rec, ParamRequestRead):
-            self.send(ParamValue(rec.param_id, 0.0, C.MAV_PARAM_TYPE_INT8, 100, 0))
+            self.send(ParamValue(param_id=rec.param_id, param_value=0.0, param_type=C.MAV_PARAM_TYPE_INT8, param_count=100, param_index=0))
         elif isinstance(rec, MissionSetCurrent):
-            self.send(MissionCurrent(rec.seq, 1, C.MISSION_STATE_ACTIVE, 1))
+            self.send(MissionCurrent(seq=rec.seq, total=1, mission_state=C.MISSION_STATE_ACTIVE, mission_mode=1))
 
 
 def adsb(icao: int, n: float, e: float, a: float, vn: float, ve: float) -> AdsbVehicle:
     lat, lon, alt = geo(n, e, a)
     heading = math.degrees(math.atan2(ve, vn)) % 360.0
-    return AdsbVehicle(icao, lat, lon, C.ADSB_ALTITUDE_TYPE_GEOMETRIC, alt, heading, math.hypot(vn, ve), 0.0,
-                       "", C.ADSB_EMITTER_TYPE_LIGHT, 0, ADSB_FLAGS, 1200)
+    return AdsbVehicle(icao_address=icao, lat_deg=lat, lon_deg=lon, altitude_type=C.ADSB_ALTITUDE_TYPE_GEOMETRIC, altitude_m=alt, heading_deg=heading, horizontal_velocity_m_s=math.hypot(vn, ve), vertical_velocity_m_s=0.0,
+                       callsign="", emitter_type=C.ADSB_EMITTER_TYPE_LIGHT, tslc_s=0, flags=ADSB_FLAGS, squawk=1200)
 
 
 def start_daemon(port: int, log_dir: Path) -> subprocess.Popen:

@@ -56,8 +56,8 @@ def reports(round_: int, rng_seed: int = 3) -> list[AdsbVehicle]:
     east = r * np.sin(b) + SPEED_M_S * np.sin(heading) * t
     lat, lon, alt = frames.local_to_geodetic(north, east, np.full(N + 1, 100.0), ORIGIN)
     icaos = np.append(0x100000 + np.arange(N), NEAR)
-    return [AdsbVehicle(int(i), float(a), float(o), 1, float(h), float(math.degrees(g)) % 360.0, SPEED_M_S, 0.0, "",
-                        0, 0, ADSB_FLAGS) for i, a, o, h, g in zip(icaos, np.degrees(lat), np.degrees(lon), alt,
+    return [AdsbVehicle(icao_address=int(i), lat_deg=float(a), lon_deg=float(o), altitude_type=1, altitude_m=float(h), heading_deg=float(math.degrees(g)) % 360.0, horizontal_velocity_m_s=SPEED_M_S, vertical_velocity_m_s=0.0, callsign="",
+                        emitter_type=0, tslc_s=0, flags=ADSB_FLAGS) for i, a, o, h, g in zip(icaos, np.degrees(lat), np.degrees(lon), alt,
                                                                    heading)]
 
 

@@ -134,7 +134,7 @@ class MissionServer:
 
     def handle_request_list(self, mission_type: int, peer, sysid: int, compid: int):
         count = len(self.items) if mission_type == C.MAV_MISSION_TYPE_MISSION else 0
-        return [(MissionCount(sysid, compid, count, mission_type), peer)]
+        return [(MissionCount(target_system=sysid, target_component=compid, count=count, mission_type=mission_type), peer)]
 
     def handle_request(self, msg: MissionRequestInt | MissionRequest, peer, sysid: int, compid: int):
         if msg.mission_type != C.MAV_MISSION_TYPE_MISSION or not 0 <= msg.seq < len(self.items):
@@ -172,11 +172,11 @@ class MissionServer:
 
     @staticmethod
     def _request(up: _Upload) -> MissionRequestInt:
-        return MissionRequestInt(up.system_id, up.component_id, len(up.items), C.MAV_MISSION_TYPE_MISSION)
+        return MissionRequestInt(target_system=up.system_id, target_component=up.component_id, seq=len(up.items), mission_type=C.MAV_MISSION_TYPE_MISSION)
 
     @staticmethod
     def _ack(sysid: int, compid: int, result: int, mission_type: int = 0) -> MissionAck:
-        return MissionAck(sysid, compid, result, mission_type)
+        return MissionAck(target_system=sysid, target_component=compid, type=result, mission_type=mission_type)
 
 
 def _as(cls, item):

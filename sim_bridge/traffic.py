@@ -203,8 +203,8 @@ class RandomTraffic(Traffic):
             heading += math.pi
         icao = f"{(self.ICAO_BASE + self.spawned) & 0xFFFFFF:06X}"
         # Intruder positions are at scenario time 0: back from where it appears now
-        slot.intruder = Intruder(icao, n0 - vn * t_s, e0 - ve * t_s, own.alt_m + alt, vn, ve, 0.0,
-                                 f"RND{self.spawned % 100000}")
+        slot.intruder = Intruder(icao=icao, north_m=n0 - vn * t_s, east_m=e0 - ve * t_s, alt_m=own.alt_m + alt, velocity_north_m_s=vn, velocity_east_m_s=ve, velocity_up_m_s=0.0,
+                                 callsign=f"RND{self.spawned % 100000}")
         slot.born_s, slot.lead_s = t_s, lead
         slot.pause_s = spec.pause_s[0] + u[7] * (spec.pause_s[1] - spec.pause_s[0])
         self.spawned += 1

@@ -207,7 +207,7 @@ class SimVehicle:
 
     def _home_item(self) -> MissionItemInt:
         lat, lon, alt = self.to_geodetic(*self.home)
-        return MissionItemInt(0, 0, 0, C.MAV_FRAME_GLOBAL, C.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, lat, lon, alt)
+        return MissionItemInt(target_system=0, target_component=0, seq=0, frame=C.MAV_FRAME_GLOBAL, command=C.MAV_CMD_NAV_WAYPOINT, current=0, autocontinue=1, param1=0, param2=0, param3=0, param4=0, x=lat, y=lon, z=alt)
 
     def _scenario_mission(self) -> list[MissionItemInt]:
         items = [self._home_item()] if self.flavour.seq_offset == 0 else []
@@ -283,7 +283,7 @@ class SimVehicle:
         if isinstance(rec, SetMode):
             ok = self.flavour.set_mode_message(self, rec.base_mode, rec.custom_mode)
             result = C.MAV_RESULT_ACCEPTED if ok else C.MAV_RESULT_DENIED
-            return [Outbound(CommandAck(11, result, 0, 0, sysid, compid), peer)]
+            return [Outbound(CommandAck(command=11, result=result, progress=0, result_param2=0, target_system=sysid, target_component=compid), peer)]
         if isinstance(rec, MissionCount):
             return self.mission.handle_count(rec, peer, sysid, compid, wall_s)
         if isinstance(rec, (MissionItemInt, MissionItem)):
@@ -325,7 +325,7 @@ class SimVehicle:
             return self._param_set(rec, peer)
         if isinstance(rec, Timesync):
             if rec.tc1 == 0:
-                return [Outbound(Timesync(int(self.boot_s * 1e9), rec.ts1), peer)]
+                return [Outbound(Timesync(tc1=int(self.boot_s * 1e9), ts1=rec.ts1), peer)]
             return []
         if isinstance(rec, RequestDataStream):
             self._request_data_stream(rec, peer)
@@ -349,7 +349,7 @@ class SimVehicle:
             result = self._run_command(rec.command, p, frame, isinstance(rec, CommandInt), extra, peer)
         except (ValueError, OverflowError):
             result = C.MAV_RESULT_DENIED
-        ack = Outbound(CommandAck(rec.command, result, 0, 0, sysid, compid), peer)
+        ack = Outbound(CommandAck(command=rec.command, result=result, progress=0, result_param2=0, target_system=sysid, target_component=compid), peer)
         return [ack] + extra
 
     def _run_command(self, cmd: int, p, frame: int, is_int: bool, extra: list, peer) -> int:
@@ -442,7 +442,7 @@ class SimVehicle:
         if cmd == C.MAV_CMD_GET_MESSAGE_INTERVAL:
             stream = self._peer_streams.get(peer, {}).get(int(p[0])) or self._streams.get(int(p[0]))
             interval = -1 if stream is None or stream.interval_s < 0 else int(stream.interval_s * 1e6)
-            extra.append(Outbound(MessageInterval(int(p[0]), interval if stream else 0), peer))
+            extra.append(Outbound(MessageInterval(message_id=int(p[0]), interval_us=interval if stream else 0), peer))
             return ok
         if cmd == C.MAV_CMD_REQUEST_MESSAGE:
             records = self._request_message(int(p[0]) if math.isfinite(p[0]) else -1)
@@ -518,7 +518,7 @@ class SimVehicle:
             self.flavour.on_reposition(self)
             ap.reposition(north, east, alt)
             result = C.MAV_MISSION_ACCEPTED
-        return [Outbound(MissionAck(sysid, compid, result, 0), peer)]
+        return [Outbound(MissionAck(target_system=sysid, target_component=compid, type=result, mission_type=0), peer)]
 
     # --- guided targets ------------------------------------------------------------------
 
@@ -597,7 +597,7 @@ class SimVehicle:
 
     def _param_value(self, index: int) -> ParamValue:
         p = self.params.at(index)
-        return ParamValue(p.name, self.flavour.encode_param(p.value, p.type), p.type, len(self.params), index)
+        return ParamValue(param_id=p.name, param_value=self.flavour.encode_param(p.value, p.type), param_type=p.type, param_count=len(self.params), param_index=index)
 
     def _param_set(self, rec: ParamSet, peer) -> list[Outbound]:
         p = self.params.get(rec.param_id)
@@ -680,8 +680,8 @@ class SimVehicle:
         return None
 
     def _autopilot_version(self) -> AutopilotVersion:
-        return AutopilotVersion(self.flavour.capabilities, self.flavour.flight_sw_version, 0, 0, 0, tuple(b"simbrdg\x00"), (0,) * 8, (0,) * 8,
-                                0x1209, 0x5741, 0x53494D0000000001)
+        return AutopilotVersion(capabilities=self.flavour.capabilities, flight_sw_version=self.flavour.flight_sw_version, middleware_sw_version=0, os_sw_version=0, board_version=0, flight_custom_version=tuple(b"simbrdg\x00"), middleware_custom_version=(0,) * 8, os_custom_version=(0,) * 8,
+                                vendor_id=0x1209, product_id=0x5741, uid=0x53494D0000000001)
 
     # --- time ----------------------------------------------------------------------------
 
@@ -736,12 +736,12 @@ class SimVehicle:
             if kind == "reached":
                 seq = value - self.flavour.seq_offset
                 if seq >= 0:
-                    out.append(Outbound(MissionItemReached(seq)))
-                    out.append(Outbound(StatusText(C.MAV_SEVERITY_INFO, f"Reached command #{seq}")))
+                    out.append(Outbound(MissionItemReached(seq=seq)))
+                    out.append(Outbound(StatusText(severity=C.MAV_SEVERITY_INFO, text=f"Reached command #{seq}")))
             elif kind == "text":
-                out.append(Outbound(StatusText(C.MAV_SEVERITY_INFO, str(value))))
+                out.append(Outbound(StatusText(severity=C.MAV_SEVERITY_INFO, text=str(value))))
             elif kind == "warning":
-                out.append(Outbound(StatusText(C.MAV_SEVERITY_WARNING, str(value))))
+                out.append(Outbound(StatusText(severity=C.MAV_SEVERITY_WARNING, text=str(value))))
         self.autopilot.events.clear()
         current = (self.autopilot.current_seq, self.autopilot.mission_complete, self.autopilot.mode)
         if current != self._last_mission_current:
@@ -791,14 +791,14 @@ class SimVehicle:
         base, custom = self.flavour.heartbeat_modes(self)
         mav_type = C.MAV_TYPES[self.vehicle]
         status = C.MAV_STATE_ACTIVE if ap.flying else C.MAV_STATE_STANDBY
-        return Heartbeat(mav_type, self.flavour.mav_autopilot, base, custom, status, 3)
+        return Heartbeat(type=mav_type, autopilot=self.flavour.mav_autopilot, base_mode=base, custom_mode=custom, system_status=status, mavlink_version=3)
 
     def _sys_status(self) -> SysStatus:
         health = SENSORS | self.flavour.sys_status_extra_health
-        return SysStatus(SENSORS, SENSORS, health, 150, 12.6, 1.5 if self.autopilot.flying else 0.2, 95)
+        return SysStatus(onboard_control_sensors_present=SENSORS, onboard_control_sensors_enabled=SENSORS, onboard_control_sensors_health=health, load=150, voltage_battery_v=12.6, current_battery_a=1.5 if self.autopilot.flying else 0.2, battery_remaining_pct=95)
 
     def _system_time(self) -> SystemTime:
-        return SystemTime(int((self._epoch + self.boot_s) * 1e6), self.time_boot_ms)
+        return SystemTime(time_unix_usec=int((self._epoch + self.boot_s) * 1e6), time_boot_ms=self.time_boot_ms)
 
     def _position(self):
         s = self.autopilot.state
@@ -808,18 +808,18 @@ class SimVehicle:
 
     def _gps_raw(self) -> GpsRawInt:
         s, lat, lon, alt = self._position()
-        return GpsRawInt(int(self.boot_s * 1e6), C.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 0.8, 1.2,
-                         s.ground_speed_m_s, math.degrees(s.course_rad) % 360.0, 14)
+        return GpsRawInt(time_usec=int(self.boot_s * 1e6), fix_type=C.GPS_FIX_TYPE_3D_FIX, lat_deg=lat, lon_deg=lon, alt_m=alt, hdop=0.8, vdop=1.2,
+                         ground_speed_m_s=s.ground_speed_m_s, course_deg=math.degrees(s.course_rad) % 360.0, satellites_visible=14)
 
     def _global_position(self) -> GlobalPositionInt:
         s, lat, lon, alt = self._position()
-        return GlobalPositionInt(self.time_boot_ms, lat, lon, alt, s.alt_m - self.home[2], s.velocity_north_m_s,
-                                 s.velocity_east_m_s, -s.velocity_up_m_s, math.degrees(s.heading_rad) % 360.0)
+        return GlobalPositionInt(time_boot_ms=self.time_boot_ms, lat_deg=lat, lon_deg=lon, alt_m=alt, relative_alt_m=s.alt_m - self.home[2], velocity_north_m_s=s.velocity_north_m_s,
+                                 velocity_east_m_s=s.velocity_east_m_s, velocity_down_m_s=-s.velocity_up_m_s, heading_deg=math.degrees(s.heading_rad) % 360.0)
 
     def _local_position(self) -> LocalPositionNed:
         s = self.autopilot.state
-        return LocalPositionNed(self.time_boot_ms, s.north_m, s.east_m, -s.alt_m, s.velocity_north_m_s,
-                                s.velocity_east_m_s, -s.velocity_up_m_s)
+        return LocalPositionNed(time_boot_ms=self.time_boot_ms, north_m=s.north_m, east_m=s.east_m, down_m=-s.alt_m, velocity_north_m_s=s.velocity_north_m_s,
+                                velocity_east_m_s=s.velocity_east_m_s, velocity_down_m_s=-s.velocity_up_m_s)
 
     def _attitude(self) -> Attitude:
         s = self.autopilot.state
@@ -827,28 +827,28 @@ class SimVehicle:
         course_rate = self._yaw_rate if self.vehicle == "plane" else 0.0
         roll = math.atan2(v * course_rate, GRAVITY_M_S2) if self.autopilot.flying else 0.0
         pitch = math.atan2(s.velocity_up_m_s, v) if v > 1.0 else 0.0
-        return Attitude(self.time_boot_ms, roll, pitch, s.heading_rad, 0.0, 0.0, self._yaw_rate)
+        return Attitude(time_boot_ms=self.time_boot_ms, roll_rad=roll, pitch_rad=pitch, yaw_rad=s.heading_rad, roll_rate_rad_s=0.0, pitch_rate_rad_s=0.0, yaw_rate_rad_s=self._yaw_rate)
 
     def _vfr_hud(self) -> VfrHud:
         s, _, _, alt = self._position()
         throttle = 45.0 if self.autopilot.flying else 0.0
-        return VfrHud(s.ground_speed_m_s, s.ground_speed_m_s, round(math.degrees(s.heading_rad)) % 360, throttle,
-                      alt, s.velocity_up_m_s)
+        return VfrHud(airspeed_m_s=s.ground_speed_m_s, groundspeed_m_s=s.ground_speed_m_s, heading_deg=round(math.degrees(s.heading_rad)) % 360, throttle_pct=throttle,
+                      alt_m=alt, climb_m_s=s.velocity_up_m_s)
 
     def _home_position(self) -> HomePosition:
         lat, lon, alt = self.to_geodetic(*self.home)
-        return HomePosition(lat, lon, alt, self.home[0], self.home[1], -self.home[2], (1.0, 0.0, 0.0, 0.0),
-                            int(self.boot_s * 1e6))
+        return HomePosition(lat_deg=lat, lon_deg=lon, alt_m=alt, north_m=self.home[0], east_m=self.home[1], down_m=-self.home[2], q=(1.0, 0.0, 0.0, 0.0),
+                            time_usec=int(self.boot_s * 1e6))
 
     def _nav_controller_output(self) -> NavControllerOutput:
         ap, s = self.autopilot, self.autopilot.state
         target = ap.nav_target if ap.flying else None
         course_deg = math.degrees(s.course_rad) % 360.0
         if target is None:
-            return NavControllerOutput(0.0, 0.0, course_deg, course_deg, 0.0, 0.0, 0.0, 0.0)
+            return NavControllerOutput(nav_roll_deg=0.0, nav_pitch_deg=0.0, nav_bearing_deg=course_deg, target_bearing_deg=course_deg, wp_distance_m=0.0, alt_error_m=0.0, airspeed_error_m_s=0.0, crosstrack_error_m=0.0)
         dn, de = target[0] - s.north_m, target[1] - s.east_m
         bearing = math.degrees(math.atan2(de, dn)) % 360.0
-        return NavControllerOutput(0.0, 0.0, course_deg, bearing, math.hypot(dn, de), target[2] - s.alt_m, 0.0, 0.0)
+        return NavControllerOutput(nav_roll_deg=0.0, nav_pitch_deg=0.0, nav_bearing_deg=course_deg, target_bearing_deg=bearing, wp_distance_m=math.hypot(dn, de), alt_error_m=target[2] - s.alt_m, airspeed_error_m_s=0.0, crosstrack_error_m=0.0)
 
     def _position_target(self) -> list[PositionTargetGlobalInt]:
         """What GUIDED is steering for, as ArduPilot reports it (nothing outside GUIDED)."""
@@ -857,7 +857,7 @@ class SimVehicle:
             return []
         lat, lon, alt = self.to_geodetic(*ap.nav_target)
         mask = POSITION_ONLY  # a position target
-        return [PositionTargetGlobalInt(self.time_boot_ms, C.MAV_FRAME_GLOBAL_INT, mask, lat, lon, alt)]
+        return [PositionTargetGlobalInt(time_boot_ms=self.time_boot_ms, coordinate_frame=C.MAV_FRAME_GLOBAL_INT, type_mask=mask, lat_deg=lat, lon_deg=lon, alt_m=alt)]
 
     def _extended_sys_state(self) -> ExtendedSysState:
         ap = self.autopilot
@@ -869,14 +869,14 @@ class SimVehicle:
             landed = C.MAV_LANDED_STATE_LANDING
         else:
             landed = C.MAV_LANDED_STATE_IN_AIR
-        return ExtendedSysState(0, landed)
+        return ExtendedSysState(vtol_state=0, landed_state=landed)
 
     def _mission_current(self) -> MissionCurrent:
         ap = self.autopilot
         n = len(ap.mission)  # home included
         offset = self.flavour.seq_offset
         if n <= 1:
-            return MissionCurrent(0, 65535 if offset == 0 else 0, C.MISSION_STATE_NO_MISSION, int(ap.mode_is("AUTO")))
+            return MissionCurrent(seq=0, total=65535 if offset == 0 else 0, mission_state=C.MISSION_STATE_NO_MISSION, mission_mode=int(ap.mode_is("AUTO")))
         if ap.mission_complete:
             state = C.MISSION_STATE_COMPLETE
         elif ap.mode_is("AUTO") and ap.mission_started and self.started:
@@ -885,7 +885,7 @@ class SimVehicle:
             state = C.MISSION_STATE_PAUSED
         else:
             state = C.MISSION_STATE_NOT_STARTED
-        return MissionCurrent(max(0, ap.current_seq - offset), n - 1, state, int(ap.mode_is("AUTO")))
+        return MissionCurrent(seq=max(0, ap.current_seq - offset), total=n - 1, mission_state=state, mission_mode=int(ap.mode_is("AUTO")))
 
     def _adsb(self) -> list[AdsbVehicle]:
         receiver = self.params.get("ADSB_TYPE")

@@ -268,20 +268,20 @@ def adsb_records(inbound) -> list[AdsbVehicle]:
 
 def fuzz_session(origin: frames.Origin, max_tracks: int = 100) -> Session:
     """A plane's session, for records that come out of the fuzzer."""
-    return Session(SessionConfig(max_tracks=max_tracks), GuidanceConfig("plane", 20.0, math.radians(15.0)),
+    return Session(SessionConfig(max_tracks=max_tracks), GuidanceConfig(vehicle="plane", speed_m_s=20.0, turn_rate_rad_s=math.radians(15.0)),
                    make_resolver("cone", ResolverParams()), origin)
 
 
 def autopilot_says(session: Session, wall_s: float) -> int:
     """The autopilot's heartbeat, position (at 52 N 4 E, flying north) and mission state, so that traffic is taken
     and the resolver decides; the first time also the mission (to 52.9 N). How many records that was."""
-    said = [Heartbeat(C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA, C.MAV_MODE_FLAG_SAFETY_ARMED,
-                      C.PLANE_MODES["AUTO"], 4),
-            GlobalPositionInt(int(1000 * (1000 + wall_s)), 52.0, 4.0, 100.0, 100.0, 20.0)]
+    said = [Heartbeat(type=C.MAV_TYPE_FIXED_WING, autopilot=C.MAV_AUTOPILOT_ARDUPILOTMEGA, base_mode=C.MAV_MODE_FLAG_SAFETY_ARMED,
+                      custom_mode=C.PLANE_MODES["AUTO"], system_status=4),
+            GlobalPositionInt(time_boot_ms=int(1000 * (1000 + wall_s)), lat_deg=52.0, lon_deg=4.0, alt_m=100.0, relative_alt_m=100.0, velocity_north_m_s=20.0)]
     if session.mission_items is None:
-        said += [MissionCount(255, 191, 2), MissionItemInt(255, 191, 0, C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0),
-                 MissionItemInt(255, 191, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.9, y=4.0, z=100.0)]
-    said.append(MissionCurrent(1, 1, C.MISSION_STATE_ACTIVE))
+        said += [MissionCount(target_system=255, target_component=191, count=2), MissionItemInt(target_system=255, target_component=191, seq=0, frame=C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0),
+                 MissionItemInt(target_system=255, target_component=191, seq=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.9, y=4.0, z=100.0)]
+    said.append(MissionCurrent(seq=1, total=1, mission_state=C.MISSION_STATE_ACTIVE))
     for rec in said:
         session.handle(Inbound(1, 1, rec), wall_s)
     return len(said)

@@ -29,8 +29,6 @@ from companion.core.vehicle import CopterModel, PlaneModel, VehicleModel
 RESOLVER_MODES = tuple(RESOLVERS)
 DEFAULT_RESOLVER = "cone"
 VEHICLES = ("plane", "copter")
-#: The example origin of the schema; encounter sets may leave the origin out.
-DEFAULT_ORIGIN = (52.0705, 4.3007, 0.0)
 
 
 class ScenarioError(ValueError):
@@ -41,21 +39,25 @@ class ScenarioError(ValueError):
         super().__init__(f"{source}: {key}: {reason}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Origin:
     lat_deg: float
     lon_deg: float
     alt_m: float  # AMSL
 
 
-@dataclass(frozen=True)
+#: The example origin of the schema; encounter sets may leave the origin out.
+DEFAULT_ORIGIN = Origin(lat_deg=52.0705, lon_deg=4.3007, alt_m=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
 class Waypoint:
     north_m: float
     east_m: float
     alt_m: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Ownship:
     vehicle: str
     north_m: float
@@ -91,7 +93,7 @@ def vehicle_model(vehicle: str, speed_m_s: float, max_turn_rate_deg_s: float, ma
     return PlaneModel(speed_m_s, math.radians(max_turn_rate_deg_s), max_climb_rate_m_s)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Intruder:
     icao: str
     north_m: float
@@ -108,14 +110,14 @@ class Intruder:
                 self.alt_m + self.velocity_up_m_s * t_s)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ZoneSettings:
     r1_m: float = 120.0
     r2_m: float = 60.0
     margin_m: float = 20.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ResolverSettings:
     mode: str = DEFAULT_RESOLVER
     detection_range_m: float = 2000.0
@@ -124,13 +126,13 @@ class ResolverSettings:
     unsafe_check: bool = True  # paper mode only: sec. 4.2
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SimulationSettings:
     dt_s: float = 0.5
     time_limit_s: float | None = None  # None: derived from the route length
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Scenario:
     id: str
     origin: Origin
@@ -162,7 +164,7 @@ class Scenario:
 REQUIRED = object()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Field:
     kind: str  # "number", "string", "bool", "table", "array"
     default: Any = REQUIRED
@@ -200,61 +202,61 @@ def icao_address(v):
 
 
 ORIGIN_FIELDS = {
-    "lat_deg": Field("number", check=latitude),
-    "lon_deg": Field("number", check=longitude),
-    "alt_m": Field("number", 0.0),
+    "lat_deg": Field(kind="number", check=latitude),
+    "lon_deg": Field(kind="number", check=longitude),
+    "alt_m": Field(kind="number", default=0.0),
 }
 WAYPOINT_FIELDS = {
-    "north_m": Field("number"),
-    "east_m": Field("number"),
-    "alt_m": Field("number"),
+    "north_m": Field(kind="number"),
+    "east_m": Field(kind="number"),
+    "alt_m": Field(kind="number"),
 }
 OWNSHIP_FIELDS = {
-    "vehicle": Field("string", "plane", one_of(VEHICLES)),
-    "north_m": Field("number", 0.0),
-    "east_m": Field("number", 0.0),
-    "alt_m": Field("number"),
-    "speed_m_s": Field("number", check=positive),
-    "max_turn_rate_deg_s": Field("number", 15.0, positive),
-    "max_accel_m_s2": Field("number", 3.0, positive),
-    "max_climb_rate_m_s": Field("number", 5.0, positive),
-    "icao": Field("string", None, icao_address),
-    "waypoints": Field("array"),
+    "vehicle": Field(kind="string", default="plane", check=one_of(VEHICLES)),
+    "north_m": Field(kind="number", default=0.0),
+    "east_m": Field(kind="number", default=0.0),
+    "alt_m": Field(kind="number"),
+    "speed_m_s": Field(kind="number", check=positive),
+    "max_turn_rate_deg_s": Field(kind="number", default=15.0, check=positive),
+    "max_accel_m_s2": Field(kind="number", default=3.0, check=positive),
+    "max_climb_rate_m_s": Field(kind="number", default=5.0, check=positive),
+    "icao": Field(kind="string", default=None, check=icao_address),
+    "waypoints": Field(kind="array"),
 }
 INTRUDER_FIELDS = {
-    "icao": Field("string", check=icao_address),
-    "callsign": Field("string", None, lambda v: None if len(v) <= 8 else "must be at most 8 characters"),
-    "north_m": Field("number"),
-    "east_m": Field("number"),
-    "alt_m": Field("number"),
-    "velocity_north_m_s": Field("number"),
-    "velocity_east_m_s": Field("number"),
-    "velocity_up_m_s": Field("number", 0.0),
+    "icao": Field(kind="string", check=icao_address),
+    "callsign": Field(kind="string", default=None, check=lambda v: None if len(v) <= 8 else "must be at most 8 characters"),
+    "north_m": Field(kind="number"),
+    "east_m": Field(kind="number"),
+    "alt_m": Field(kind="number"),
+    "velocity_north_m_s": Field(kind="number"),
+    "velocity_east_m_s": Field(kind="number"),
+    "velocity_up_m_s": Field(kind="number", default=0.0),
 }
 ZONE_FIELDS = {
-    "r1_m": Field("number", 120.0, positive),
-    "r2_m": Field("number", 60.0, positive),
-    "margin_m": Field("number", 20.0, non_negative),
+    "r1_m": Field(kind="number", default=120.0, check=positive),
+    "r2_m": Field(kind="number", default=60.0, check=positive),
+    "margin_m": Field(kind="number", default=20.0, check=non_negative),
 }
 RESOLVER_FIELDS = {
-    "mode": Field("string", DEFAULT_RESOLVER, one_of(RESOLVER_MODES)),
-    "detection_range_m": Field("number", 2000.0, positive),
-    "lookahead_s": Field("number", 90.0, positive),
-    "vertical_separation_m": Field("number", 100.0, non_negative),
-    "unsafe_check": Field("bool", True),
+    "mode": Field(kind="string", default=DEFAULT_RESOLVER, check=one_of(RESOLVER_MODES)),
+    "detection_range_m": Field(kind="number", default=2000.0, check=positive),
+    "lookahead_s": Field(kind="number", default=90.0, check=positive),
+    "vertical_separation_m": Field(kind="number", default=100.0, check=non_negative),
+    "unsafe_check": Field(kind="bool", default=True),
 }
 SIMULATION_FIELDS = {
-    "dt_s": Field("number", 0.5, time_step),
-    "time_limit_s": Field("number", None, positive),
+    "dt_s": Field(kind="number", default=0.5, check=time_step),
+    "time_limit_s": Field(kind="number", default=None, check=positive),
 }
 TOP_FIELDS = {
-    "id": Field("string", None),
-    "origin": Field("table", None),
-    "ownship": Field("table"),
-    "intruders": Field("array", ()),
-    "zone": Field("table", None),
-    "resolver": Field("table", None),
-    "simulation": Field("table", None),
+    "id": Field(kind="string", default=None),
+    "origin": Field(kind="table", default=None),
+    "ownship": Field(kind="table"),
+    "intruders": Field(kind="array", default=()),
+    "zone": Field(kind="table", default=None),
+    "resolver": Field(kind="table", default=None),
+    "simulation": Field(kind="table", default=None),
 }
 
 
@@ -293,7 +295,7 @@ def _read_section(data: Any, spec: dict[str, Field], source: str, where: str) ->
 def scenario_from_dict(data: Any, source: str, default_id: str = "scenario") -> Scenario:
     """Validate one scenario object (a parsed TOML document or JSON line)."""
     top = _read_section(data, TOP_FIELDS, source, "")
-    origin = Origin(*DEFAULT_ORIGIN)
+    origin = DEFAULT_ORIGIN
     if top["origin"] is not None:
         origin = Origin(**_read_section(top["origin"], ORIGIN_FIELDS, source, "origin"))
 
@@ -319,7 +321,7 @@ def scenario_from_dict(data: Any, source: str, default_id: str = "scenario") -> 
     zone = read_zone(top["zone"] or {}, source)
     resolver = read_resolver(top["resolver"] or {}, source)
     simulation = SimulationSettings(**_read_section(top["simulation"] or {}, SIMULATION_FIELDS, source, "simulation"))
-    return Scenario(top["id"] or default_id, origin, ownship, tuple(intruders), zone, resolver, simulation)
+    return Scenario(id=top["id"] or default_id, origin=origin, ownship=ownship, intruders=tuple(intruders), zone=zone, resolver=resolver, simulation=simulation)
 
 
 def read_zone(raw, source: str) -> ZoneSettings:

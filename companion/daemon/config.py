@@ -51,63 +51,63 @@ def _at_least_2_hz(v):
 
 # Defaults are the config classes' own, so that a key left out and a class built without it agree.
 LINK_FIELDS = {
-    "connect": Field("string", None),
-    "autopilot": Field("string", GuidanceConfig.autopilot, one_of(AUTOPILOTS)),
-    "system_id": Field("number", SessionConfig.system_id, _system_id),
-    "component_id": Field("number", SessionConfig.component_id, _system_id),
-    "autopilot_system_id": Field("number", SessionConfig.autopilot_system_id, _system_id_or_zero),
-    "heartbeat_timeout_s": Field("number", SessionConfig.heartbeat_timeout_s, positive),
-    "position_rate_hz": Field("number", SessionConfig.position_rate_hz, _rate),
-    "request_timeout_s": Field("number", SessionConfig.request_timeout_s, positive),
-    "request_retries": Field("number", SessionConfig.request_retries, _count),
-    "mission_poll_s": Field("number", SessionConfig.mission_poll_s, positive),
+    "connect": Field(kind="string", default=None),
+    "autopilot": Field(kind="string", default=GuidanceConfig.autopilot, check=one_of(AUTOPILOTS)),
+    "system_id": Field(kind="number", default=SessionConfig.system_id, check=_system_id),
+    "component_id": Field(kind="number", default=SessionConfig.component_id, check=_system_id),
+    "autopilot_system_id": Field(kind="number", default=SessionConfig.autopilot_system_id, check=_system_id_or_zero),
+    "heartbeat_timeout_s": Field(kind="number", default=SessionConfig.heartbeat_timeout_s, check=positive),
+    "position_rate_hz": Field(kind="number", default=SessionConfig.position_rate_hz, check=_rate),
+    "request_timeout_s": Field(kind="number", default=SessionConfig.request_timeout_s, check=positive),
+    "request_retries": Field(kind="number", default=SessionConfig.request_retries, check=_count),
+    "mission_poll_s": Field(kind="number", default=SessionConfig.mission_poll_s, check=positive),
 }
 VEHICLE_FIELDS = {
-    "type": Field("string", "plane", one_of(VEHICLES)),
-    "speed_m_s": Field("number", check=positive),
-    "max_turn_rate_deg_s": Field("number", 15.0, positive),
-    "max_accel_m_s2": Field("number", 3.0, positive),
-    "max_climb_rate_m_s": Field("number", 5.0, positive),
-    "icao": Field("string", None, icao_address),
+    "type": Field(kind="string", default="plane", check=one_of(VEHICLES)),
+    "speed_m_s": Field(kind="number", check=positive),
+    "max_turn_rate_deg_s": Field(kind="number", default=15.0, check=positive),
+    "max_accel_m_s2": Field(kind="number", default=3.0, check=positive),
+    "max_climb_rate_m_s": Field(kind="number", default=5.0, check=positive),
+    "icao": Field(kind="string", default=None, check=icao_address),
 }
 TRAFFIC_FIELDS = {
-    "stale_s": Field("number", SessionConfig.stale_s, positive),
-    "max_tracks": Field("number", SessionConfig.max_tracks, _count),
-    "cooperative": Field("bool", SessionConfig.cooperative_traffic),
-    "adsb_rate_hz": Field("number", SessionConfig.adsb_rate_hz, _rate),
-    "adsb_silence_s": Field("number", SessionConfig.adsb_silence_s, non_negative),
+    "stale_s": Field(kind="number", default=SessionConfig.stale_s, check=positive),
+    "max_tracks": Field(kind="number", default=SessionConfig.max_tracks, check=_count),
+    "cooperative": Field(kind="bool", default=SessionConfig.cooperative_traffic),
+    "adsb_rate_hz": Field(kind="number", default=SessionConfig.adsb_rate_hz, check=_rate),
+    "adsb_silence_s": Field(kind="number", default=SessionConfig.adsb_silence_s, check=non_negative),
 }
 GUIDANCE_FIELDS = {
-    "command_period_s": Field("number", GuidanceConfig.command_period_s, _at_least_2_hz),
-    "clear_hold_s": Field("number", GuidanceConfig.clear_hold_s, non_negative),
-    "reentry_guard_s": Field("number", GuidanceConfig.reentry_guard_s, non_negative),
-    "reentry_confirm_s": Field("number", GuidanceConfig.reentry_confirm_s, non_negative),
-    "mode_timeout_s": Field("number", GuidanceConfig.mode_timeout_s, positive),
-    "mode_retries": Field("number", GuidanceConfig.mode_retries, _count),
-    "plane_command": Field("string", GuidanceConfig.plane_command, one_of(("change_heading", "reposition"))),
-    "reposition_distance_m": Field("number", GuidanceConfig.reposition_distance_m, positive),
-    "ardupilot_avoidance": Field("string", SessionConfig.ardupilot_avoidance, one_of(("warn", "refuse", "ignore"))),
-    "on_exit": Field("string", GuidanceConfig.on_exit, one_of(ON_EXIT)),
+    "command_period_s": Field(kind="number", default=GuidanceConfig.command_period_s, check=_at_least_2_hz),
+    "clear_hold_s": Field(kind="number", default=GuidanceConfig.clear_hold_s, check=non_negative),
+    "reentry_guard_s": Field(kind="number", default=GuidanceConfig.reentry_guard_s, check=non_negative),
+    "reentry_confirm_s": Field(kind="number", default=GuidanceConfig.reentry_confirm_s, check=non_negative),
+    "mode_timeout_s": Field(kind="number", default=GuidanceConfig.mode_timeout_s, check=positive),
+    "mode_retries": Field(kind="number", default=GuidanceConfig.mode_retries, check=_count),
+    "plane_command": Field(kind="string", default=GuidanceConfig.plane_command, check=one_of(("change_heading", "reposition"))),
+    "reposition_distance_m": Field(kind="number", default=GuidanceConfig.reposition_distance_m, check=positive),
+    "ardupilot_avoidance": Field(kind="string", default=SessionConfig.ardupilot_avoidance, check=one_of(("warn", "refuse", "ignore"))),
+    "on_exit": Field(kind="string", default=GuidanceConfig.on_exit, check=one_of(ON_EXIT)),
 }
 LOGS_FIELDS = {
-    "dir": Field("string", "logs"),
-    "tlog": Field("bool", True),
-    "decisions": Field("bool", True),
+    "dir": Field(kind="string", default="logs"),
+    "tlog": Field(kind="bool", default=True),
+    "decisions": Field(kind="bool", default=True),
 }
 SIGNING_FIELDS = {
-    "key_file": Field("string", None),
-    "passphrase": Field("string", None),
-    "state_file": Field("string", None, lambda v: None if v else "must not be empty"),
-    "accept_unsigned_adsb": Field("bool", False),
+    "key_file": Field(kind="string", default=None),
+    "passphrase": Field(kind="string", default=None),
+    "state_file": Field(kind="string", default=None, check=lambda v: None if v else "must not be empty"),
+    "accept_unsigned_adsb": Field(kind="bool", default=False),
 }
 VEHICLE_TOP_FIELDS = {
-    "link": Field("table", None), "vehicle": Field("table"), "zone": Field("table", None),
-    "resolver": Field("table", None), "traffic": Field("table", None), "guidance": Field("table", None),
-    "logs": Field("table", None), "origin": Field("table", None), "signing": Field("table", None),
+    "link": Field(kind="table", default=None), "vehicle": Field(kind="table"), "zone": Field(kind="table", default=None),
+    "resolver": Field(kind="table", default=None), "traffic": Field(kind="table", default=None), "guidance": Field(kind="table", default=None),
+    "logs": Field(kind="table", default=None), "origin": Field(kind="table", default=None), "signing": Field(kind="table", default=None),
 }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SigningConfig:
     key: bytes = field(repr=False)
     key_source: str  # what the start-up line says: the key file's path, or "passphrase"
@@ -115,7 +115,7 @@ class SigningConfig:
     accept_unsigned_adsb: bool = False
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DaemonConfig:
     source: str
     connect: str | None
@@ -144,7 +144,7 @@ class DaemonConfig:
 
 
 def _guidance_config(vehicle: str, speed, model, climb, g: dict, autopilot: str = "ardupilot") -> GuidanceConfig:
-    return GuidanceConfig(vehicle, speed, model.turn_rate_limit_rad_s(), climb,
+    return GuidanceConfig(vehicle=vehicle, speed_m_s=speed, turn_rate_rad_s=model.turn_rate_limit_rad_s(), max_climb_rate_m_s=climb,
                           command_period_s=g["command_period_s"], clear_hold_s=g["clear_hold_s"],
                           reentry_guard_s=g["reentry_guard_s"], reentry_confirm_s=g["reentry_confirm_s"],
                           mode_timeout_s=g["mode_timeout_s"], mode_retries=int(g["mode_retries"]),
@@ -176,7 +176,7 @@ def _signing_config(raw, source: str) -> SigningConfig | None:
     else:
         return None
     state = Path(sig["state_file"]) if sig["state_file"] is not None else None
-    return SigningConfig(key, key_source, state, sig["accept_unsigned_adsb"])
+    return SigningConfig(key=key, key_source=key_source, state_file=state, accept_unsigned_adsb=sig["accept_unsigned_adsb"])
 
 
 def _defaults(spec: dict) -> dict:
@@ -213,9 +213,9 @@ def config_from_dict(data, source: str) -> DaemonConfig:
                           veh["max_climb_rate_m_s"])
     guidance = _guidance_config(veh["type"], veh["speed_m_s"], model, veh["max_climb_rate_m_s"], guid,
                                 link["autopilot"])
-    return DaemonConfig(source, link["connect"], session, guidance, res.mode, resolver_params(zone, res), origin,
-                        Path(logs["dir"]),
-                        logs["tlog"], logs["decisions"], signing)
+    return DaemonConfig(source=source, connect=link["connect"], session=session, guidance=guidance, resolver_name=res.mode, resolver_params=resolver_params(zone, res), origin=origin,
+                        log_dir=Path(logs["dir"]),
+                        tlog=logs["tlog"], decisions=logs["decisions"], signing=signing)
 
 
 def _from_scenario(scenario, source: str) -> DaemonConfig:
@@ -224,8 +224,8 @@ def _from_scenario(scenario, source: str) -> DaemonConfig:
     session = SessionConfig(own_icao=int(own.icao, 16) if own.icao else None)
     guidance = _guidance_config(own.vehicle, own.speed_m_s, own.model(), own.max_climb_rate_m_s, guid)
     o = scenario.origin
-    return DaemonConfig(source, None, session, guidance, scenario.resolver.mode, scenario.resolver_params(),
-                        frames.Origin.from_degrees(o.lat_deg, o.lon_deg, o.alt_m), Path("logs"))
+    return DaemonConfig(source=source, connect=None, session=session, guidance=guidance, resolver_name=scenario.resolver.mode, resolver_params=scenario.resolver_params(),
+                        origin=frames.Origin.from_degrees(o.lat_deg, o.lon_deg, o.alt_m), log_dir=Path("logs"))
 
 
 def load_config(path: str | Path) -> DaemonConfig:

@@ -149,7 +149,7 @@ class Phase(str, Enum):
     STOOD_DOWN = "STOOD_DOWN"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class GuidanceConfig:
     vehicle: str  # "plane" or "copter"
     speed_m_s: float
@@ -175,7 +175,7 @@ class GuidanceConfig:
         return self.speed_m_s / self.turn_rate_rad_s
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RouteItem:
     """A mission item with a position, in the local frame (altitude above the origin)."""
 
@@ -185,7 +185,7 @@ class RouteItem:
     alt_m: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class OwnshipFix:
     """The ownship from GLOBAL_POSITION_INT, local frame; ``course_rad`` clockwise from north."""
 
@@ -213,7 +213,7 @@ class OwnshipFix:
         return self.heading_rad
 
 
-@dataclass
+@dataclass(kw_only=True)
 class Leg:
     """The part of the mission being flown, as the core's route follower sees it."""
 
@@ -452,7 +452,7 @@ class Guidance:
         # STOOD_DOWN: the mode change we ask for is not someone else's to react to
         out = self._set_phase(Phase.STOOD_DOWN, now_s, text, C.MAV_SEVERITY_WARNING)
         if policy == "mission" and seq is not None:  # unknown just after a silence: AUTO keeps its own item
-            out.append(MissionSetCurrent(self.target_system, self.target_component, seq))
+            out.append(MissionSetCurrent(target_system=self.target_system, target_component=self.target_component, seq=seq))
         if mode is not None:
             out.append(self._set_mode(mode))
         if threat is not None and self._last_snapshot is not None:
@@ -611,7 +611,7 @@ class Guidance:
         out += self._collision(now, snapshot, self._threat, force=True, over=True)
         if self.leg is not None:
             self.current_seq = seq
-        out.append(MissionSetCurrent(self.target_system, self.target_component, seq))
+        out.append(MissionSetCurrent(target_system=self.target_system, target_component=self.target_component, seq=seq))
         out.append(self._request_mode(now, self.modes["AUTO"], 1))
         self._leg_from_vehicle = True
         self.leg = None  # AUTO flies from here to the item: rebuild the leg from the fix
@@ -718,8 +718,9 @@ class Guidance:
 
     def _set_mode(self, custom_mode: int) -> CommandLong:
         self._event(None, "set_mode", mode=self._mode_name(custom_mode))
-        return CommandLong(self.target_system, self.target_component, C.MAV_CMD_DO_SET_MODE, 0,
-                           *modes.set_mode_params(self.config.autopilot, custom_mode))
+        param1, param2, param3 = modes.set_mode_params(self.config.autopilot, custom_mode)
+        return CommandLong(target_system=self.target_system, target_component=self.target_component,
+                           command=C.MAV_CMD_DO_SET_MODE, confirmation=0, param1=param1, param2=param2, param3=param3)
 
     def _collision(self, now, snapshot: TrafficSnapshot, key, force=False, over=False) -> list:
         if key is None or (not force and now - self._last_collision_s < self.config.collision_period_s):
@@ -794,7 +795,7 @@ class Guidance:
         routes = Routes.from_lists([start], [[(i.north_m, i.east_m) for i in ahead]],
                                    mode=getattr(self.resolver, "route_mode", "leg"),
                                    lookahead_m=self.config.route_lookahead_m)
-        return Leg(routes, [i.seq for i in ahead], [i.alt_m for i in ahead])
+        return Leg(routes=routes, seqs=[i.seq for i in ahead], alts_m=[i.alt_m for i in ahead])
 
     def _leg_seq(self) -> int | None:
         return self.leg.seq if self.leg is not None else self.current_seq
@@ -816,7 +817,7 @@ class Guidance:
         return [self._text(text, severity)]
 
     def _text(self, text: str, severity: int) -> StatusText:
-        return StatusText(severity, text[:50])
+        return StatusText(severity=severity, text=text[:50])
 
     def _mode_name(self, custom_mode) -> str:
         return modes.mode_name(self.config.autopilot, self.config.vehicle, custom_mode) or str(custom_mode)

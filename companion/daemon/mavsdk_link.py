@@ -158,7 +158,7 @@ class MavsdkLink:
         self._arrived.set()
 
     def _ack(self, command: int, result: int) -> None:
-        self._put(CommandAck(command, result, 0, 0, self.system_id, self.component_id))
+        self._put(CommandAck(command=command, result=result, progress=0, result_param2=0, target_system=self.system_id, target_component=self.component_id))
 
     async def _main(self) -> None:
         self._stop = asyncio.Event()
@@ -361,7 +361,7 @@ class MavsdkLink:
         """An integer parameter (PX4's avoidance settings are), answered as PARAM_VALUE; none if it is not there
         (the session asks again, then gives up, as with a MAVLink link)."""
         value = await self.param.get_param_int(name)
-        self._put(ParamValue(name, float(value), C.MAV_PARAM_TYPE_INT32))
+        self._put(ParamValue(param_id=name, param_value=float(value), param_type=C.MAV_PARAM_TYPE_INT32))
 
     async def _download(self) -> None:
         self._downloading = True
@@ -372,7 +372,7 @@ class MavsdkLink:
             return
         finally:
             self._downloading = False
-        self._put(MissionCount(0, 0, len(items), C.MAV_MISSION_TYPE_MISSION))
+        self._put(MissionCount(target_system=0, target_component=0, count=len(items), mission_type=C.MAV_MISSION_TYPE_MISSION))
         for item in items:
             self._put(R.mission_item(item))
 

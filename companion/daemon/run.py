@@ -213,7 +213,7 @@ class Daemon:
         if wall < self._next_status_wall:
             return []
         self._next_status_wall = wall + STATUS_PERIOD_S
-        return [StatusText(C.MAV_SEVERITY_INFO, status_summary(counters or self._counters()))]
+        return [StatusText(severity=C.MAV_SEVERITY_INFO, text=status_summary(counters or self._counters()))]
 
     def _save_signing(self) -> None:
         if not self.signing.save() and self.signing.write_errors == 1:
@@ -326,7 +326,7 @@ def cmd_run(args) -> int:
     if args.signing_key_file:
         key = read_key_file(args.signing_key_file, "<command line>", "--signing-key-file")
         signing = replace(config.signing, key=key, key_source=args.signing_key_file) if config.signing else \
-            SigningConfig(key, args.signing_key_file)
+            SigningConfig(key=key, key_source=args.signing_key_file)
         config = replace(config, signing=signing)
     if config.autopilot == "px4" and config.signing is not None:
         print(f"companion: {args.config}: signing: not available with autopilot px4 (the MAVSDK link is unsigned; "

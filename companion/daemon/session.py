@@ -78,7 +78,7 @@ MIN_DECISION_INTERVAL_S = 0.1
 DECISION_SLACK_S = 0.005
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SessionConfig:
     system_id: int = 1
     component_id: int = 191
@@ -98,7 +98,7 @@ class SessionConfig:
     mission_poll_s: float = 10.0  # the mission is read again this often (wall time)
 
 
-@dataclass
+@dataclass(kw_only=True)
 class _Request:
     """A request waiting for its answer: repeated until answered or out of tries."""
 
@@ -107,7 +107,7 @@ class _Request:
     tries: int = 0
 
 
-@dataclass
+@dataclass(kw_only=True)
 class _MissionDownload:
     count: int | None = None
     items: dict = field(default_factory=dict)
@@ -278,7 +278,7 @@ class Session:
                 if self.guidance is not None:
                     self.guidance.stale()
                 self._event(wall_s, "autopilot_back")
-                out.append(StatusText(C.MAV_SEVERITY_NOTICE, "DAA: autopilot back"))
+                out.append(StatusText(severity=C.MAV_SEVERITY_NOTICE, text="DAA: autopilot back"))
         if self.guidance is not None:
             out += self.guidance.on_heartbeat(rec.custom_mode, self.armed, self.autopilot_time_s(wall_s) or 0.0)
         return out
@@ -300,8 +300,8 @@ class Session:
                                            self.origin)
         heading = math.radians(rec.heading_deg) if rec.heading_deg is not None else \
             math.atan2(rec.velocity_east_m_s, rec.velocity_north_m_s)
-        self.fix = OwnshipFix(rec.time_boot_ms / 1000.0, float(n), float(e), float(a), rec.velocity_north_m_s,
-                              rec.velocity_east_m_s, -rec.velocity_down_m_s, heading)
+        self.fix = OwnshipFix(t_s=rec.time_boot_ms / 1000.0, north_m=float(n), east_m=float(e), alt_m=float(a), velocity_north_m_s=rec.velocity_north_m_s,
+                              velocity_east_m_s=rec.velocity_east_m_s, climb_m_s=-rec.velocity_down_m_s, heading_rad=heading)
         self._dirty = True
         return []
 
@@ -366,14 +366,14 @@ class Session:
     def _check_interval(self, msg_id: int) -> None:
         sys, comp = self.target
         self._interval_checks[msg_id] = _Request(
-            lambda: CommandLong(sys, comp, C.MAV_CMD_GET_MESSAGE_INTERVAL, 0, float(msg_id)))
+            make=lambda: CommandLong(target_system=sys, target_component=comp, command=C.MAV_CMD_GET_MESSAGE_INTERVAL, confirmation=0, param1=float(msg_id)))
 
     def _set_adsb_interval(self) -> None:
         sys, comp = self.target
         us = float(int(1e6 / self.config.adsb_rate_hz))
         self._adsb_interval_set = True
         self._streams[ADSB_VEHICLE_ID] = _Request(
-            lambda: CommandLong(sys, comp, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(ADSB_VEHICLE_ID), us))
+            make=lambda: CommandLong(target_system=sys, target_component=comp, command=C.MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=0, param1=float(ADSB_VEHICLE_ID), param2=us))
 
     def _no_interval_answer(self) -> None:
         """The autopilot cannot say what it sends (MAVSDK; old firmware): ask for the rate all the same."""
@@ -402,7 +402,7 @@ class Session:
         """Traffic will not reach us: said on stdout, in the decision log and to the ground station."""
         self.counters[kind] += 1
         self._event(None, kind, text=text)
-        self._pending_out.append(StatusText(C.MAV_SEVERITY_WARNING, short))
+        self._pending_out.append(StatusText(severity=C.MAV_SEVERITY_WARNING, text=short))
 
     def adsb_status(self) -> str:
         """For the periodic summary: "disabled", "stream_off", "silent", "ok", or "unknown" (nothing said yet)."""
@@ -422,10 +422,10 @@ class Session:
         wanted = {message_id(GlobalPositionInt): interval_us, message_id(MissionCurrent): 1_000_000,
                   message_id(HomePosition): 5_000_000}
         self._streams = {
-            m: _Request(lambda m=m, us=us: CommandLong(sys, comp, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(m),
-                                                       float(us)))
+            m: _Request(make=lambda m=m, us=us: CommandLong(target_system=sys, target_component=comp, command=C.MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=0, param1=float(m),
+                                                       param2=float(us)))
             for m, us in wanted.items()}
-        self._param_requests = {name: _Request(lambda name=name: ParamRequestRead(sys, comp, name, -1))
+        self._param_requests = {name: _Request(make=lambda name=name: ParamRequestRead(target_system=sys, target_component=comp, param_id=name, param_index=-1))
                                 for name in (PX4_AVOIDANCE_PARAMS if self.px4 else AVOIDANCE_PARAMS + ADSB_PARAMS)}
         self._interval_checks = {}
         self._adsb_interval_set = False
@@ -449,7 +449,7 @@ class Session:
             d.count, d.items, d.last_wall, d.tries = rec.count, {}, wall_s, 0
             if rec.count == 0:
                 return self._mission_done(wall_s)
-            return [MissionRequestInt(sys, comp, 0, C.MAV_MISSION_TYPE_MISSION)]
+            return [MissionRequestInt(target_system=sys, target_component=comp, seq=0, mission_type=C.MAV_MISSION_TYPE_MISSION)]
         if d.count is None or rec.mission_type != C.MAV_MISSION_TYPE_MISSION or not 0 <= rec.seq < d.count:
             return []
         d.items[rec.seq] = rec
@@ -457,13 +457,13 @@ class Session:
         nxt = d.next_missing()
         if nxt is None:
             return self._mission_done(wall_s)
-        return [MissionRequestInt(sys, comp, nxt, C.MAV_MISSION_TYPE_MISSION)]
+        return [MissionRequestInt(target_system=sys, target_component=comp, seq=nxt, mission_type=C.MAV_MISSION_TYPE_MISSION)]
 
     def _mission_done(self, wall_s: float) -> list:
         d, self._download = self._download, None
         sys, comp = self.target
         items = [d.items[s] for s in range(d.count or 0)]
-        ack = [MissionAck(sys, comp, C.MAV_MISSION_ACCEPTED, C.MAV_MISSION_TYPE_MISSION)]
+        ack = [MissionAck(target_system=sys, target_component=comp, type=C.MAV_MISSION_ACCEPTED, mission_type=C.MAV_MISSION_TYPE_MISSION)]
         if self.mission_items is not None and _mission_key(items) == _mission_key(self.mission_items):
             return ack  # a poll that found the same mission
         first = self.mission_items is None
@@ -501,7 +501,7 @@ class Session:
             else:
                 alt_amsl = it.z + (home_alt if home_alt is not None else self.origin.alt_m)
             n, e, a = frames.geodetic_to_local(math.radians(it.x), math.radians(it.y), alt_amsl, self.origin)
-            items.append(RouteItem(it.seq, float(n), float(e), float(a)))
+            items.append(RouteItem(seq=it.seq, north_m=float(n), east_m=float(e), alt_m=float(a)))
         self.guidance.set_mission(items, jumps=jumps)
 
     def _check_avoidance(self) -> None:
@@ -533,7 +533,7 @@ class Session:
         if policy == "refuse":
             self.fatal = text + f"; refusing to run ({fix} or ardupilot_avoidance = \"warn\")"
         self._event(None, "ardupilot_avoidance", policy=policy, text=text, **fields)
-        self._pending_out.append(StatusText(C.MAV_SEVERITY_WARNING, short))
+        self._pending_out.append(StatusText(severity=C.MAV_SEVERITY_WARNING, text=short))
 
     def _set_origin(self, origin: frames.Origin) -> None:
         self.origin = origin
@@ -562,7 +562,7 @@ class Session:
             self.traffic, self.guidance = None, None
         if self.target is not None:
             self._start_requests(wall_s)
-        return [StatusText(C.MAV_SEVERITY_NOTICE, "DAA: autopilot rebooted, starting over")]
+        return [StatusText(severity=C.MAV_SEVERITY_NOTICE, text="DAA: autopilot rebooted, starting over")]
 
     # --- output ------------------------------------------------------------------------
 
@@ -572,7 +572,7 @@ class Session:
         if wall_s >= self._next_heartbeat_wall:
             self._next_heartbeat_wall = wall_s + 1.0
             status = C.MAV_STATE_ACTIVE if self.alive else C.MAV_STATE_STANDBY
-            out.append(Heartbeat(C.MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, status, 3))
+            out.append(Heartbeat(type=C.MAV_TYPE_ONBOARD_CONTROLLER, autopilot=MAV_AUTOPILOT_INVALID, base_mode=0, custom_mode=0, system_status=status, mavlink_version=3))
         if self.target is None:
             return out
         if self.alive and self._last_heartbeat_wall is not None and \
@@ -611,10 +611,10 @@ class Session:
             else:
                 sys, comp = self.target
                 if d.count is None:
-                    out.append(MissionRequestList(sys, comp, C.MAV_MISSION_TYPE_MISSION))
+                    out.append(MissionRequestList(target_system=sys, target_component=comp, mission_type=C.MAV_MISSION_TYPE_MISSION))
                 else:
                     nxt = d.next_missing() or 0
-                    out.append(MissionRequestInt(sys, comp, nxt, C.MAV_MISSION_TYPE_MISSION))
+                    out.append(MissionRequestInt(target_system=sys, target_component=comp, seq=nxt, mission_type=C.MAV_MISSION_TYPE_MISSION))
         return out
 
     def _watch(self, wall_s: float) -> list:
@@ -631,7 +631,7 @@ class Session:
             self.counters["no_mission"] += 1
             self._event(wall_s, "no_mission", text="armed with no mission on the vehicle to protect: no avoidance "
                         "until one is uploaded (read again every %g s)" % self.config.mission_poll_s)
-            out.append(StatusText(C.MAV_SEVERITY_WARNING, "DAA: armed, no mission: NOT protecting"))
+            out.append(StatusText(severity=C.MAV_SEVERITY_WARNING, text="DAA: armed, no mission: NOT protecting"))
         now = self.autopilot_time_s(wall_s)
         if now is None or self.config.adsb_silence_s <= 0 or self.adsb_status() in ("disabled", "stream_off"):
             return out

@@ -83,7 +83,7 @@ def track_label(key: tuple) -> str:
     return f"{ident:06X}" if kind == "adsb" else f"sys{ident}"
 
 
-@dataclass(slots=True)
+@dataclass(slots=True, kw_only=True)
 class Track:
     """One intruder's latest report (degrees/AMSL as received) and what is derived from it."""
 
@@ -105,7 +105,7 @@ class Track:
         return track_label(self.key)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TrafficSnapshot:
     """Live tracks projected to ``t_s``: the core's arrays plus who each slot is."""
 
@@ -274,7 +274,7 @@ class TrafficTable:
                 old.callsign = callsign
             self.accepted += 1
             return True
-        track = Track(key, lat, lon, alt, vn, ve, climb, observed, callsign, 1, known)
+        track = Track(key=key, lat_deg=lat, lon_deg=lon, alt_amsl_m=alt, velocity_north_m_s=vn, velocity_east_m_s=ve, climb_m_s=climb, observed_s=observed, callsign=callsign, reports=1, velocity_known=known)
         if len(self.tracks) >= self.max_tracks and now_s - self._last_expiry_s > 0.5:
             self._last_expiry_s = now_s
             self.expire(now_s)
@@ -334,7 +334,7 @@ class TrafficTable:
         n = len(tracks)
         if n == 0:
             empty = Traffic(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros(0))
-            return TrafficSnapshot(t_s, empty, (), (), np.zeros(0))
+            return TrafficSnapshot(t_s=t_s, traffic=empty, keys=(), labels=(), age_s=np.zeros(0))
         raw = np.array([(t.lat_deg, t.lon_deg, t.alt_amsl_m, t.velocity_north_m_s, t.velocity_east_m_s,
                          t.climb_m_s, t.observed_s) for t in tracks])
         local = frames.geodetic_to_local(np.radians(raw[:, 0]), np.radians(raw[:, 1]), raw[:, 2], self.origin)
@@ -343,7 +343,7 @@ class TrafficTable:
         position = local[:, :2] + vel * age[:, None]
         alt = local[:, 2] + raw[:, 5] * age
         traffic = Traffic(position, alt, vel.copy(), raw[:, 5].copy())
-        return TrafficSnapshot(t_s, traffic, tuple(t.key for t in tracks), tuple(t.label for t in tracks), age)
+        return TrafficSnapshot(t_s=t_s, traffic=traffic, keys=tuple(t.key for t in tracks), labels=tuple(t.label for t in tracks), age_s=age)
 
     def counters(self) -> dict:
         return {"tracks": len(self.tracks), "accepted": self.accepted, "expired": self.expired,
@@ -381,5 +381,5 @@ def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: flo
         return snapshot
 
     sub = Traffic(tr.position_ne_m[idx], tr.alt_m[idx], tr.velocity_ne_m_s[idx], tr.climb_m_s[idx])
-    return TrafficSnapshot(snapshot.t_s, sub, tuple(snapshot.keys[i] for i in idx),
-                           tuple(snapshot.labels[i] for i in idx), snapshot.age_s[idx])
+    return TrafficSnapshot(t_s=snapshot.t_s, traffic=sub, keys=tuple(snapshot.keys[i] for i in idx),
+                           labels=tuple(snapshot.labels[i] for i in idx), age_s=snapshot.age_s[idx])

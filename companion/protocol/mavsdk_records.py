@@ -47,14 +47,14 @@ def flight_mode_custom_mode(name: str) -> int:
 
 def heartbeat(flight_mode_name: str, armed: bool, vehicle: str) -> Heartbeat:
     base = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (C.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
-    return Heartbeat(C.MAV_TYPES[vehicle], px4.MAV_AUTOPILOT_PX4, base, flight_mode_custom_mode(flight_mode_name),
-                     C.MAV_STATE_ACTIVE)
+    return Heartbeat(type=C.MAV_TYPES[vehicle], autopilot=px4.MAV_AUTOPILOT_PX4, base_mode=base, custom_mode=flight_mode_custom_mode(flight_mode_name),
+                     system_status=C.MAV_STATE_ACTIVE)
 
 
 def attitude(euler) -> Attitude:
     """telemetry.EulerAngle (degrees; ``timestamp_us`` is ATTITUDE's time_boot_ms) as ATTITUDE."""
-    return Attitude((int(euler.timestamp_us) // 1000) & 0xFFFFFFFF, math.radians(euler.roll_deg),
-                    math.radians(euler.pitch_deg), math.radians(euler.yaw_deg))
+    return Attitude(time_boot_ms=(int(euler.timestamp_us) // 1000) & 0xFFFFFFFF, roll_rad=math.radians(euler.roll_deg),
+                    pitch_rad=math.radians(euler.pitch_deg), yaw_rad=math.radians(euler.yaw_deg))
 
 
 def global_position(time_boot_ms: int, position, velocity_ned, heading_deg: float | None) -> GlobalPositionInt:
@@ -63,12 +63,12 @@ def global_position(time_boot_ms: int, position, velocity_ned, heading_deg: floa
     if velocity_ned is not None:
         vn, ve, vd = velocity_ned.north_m_s, velocity_ned.east_m_s, velocity_ned.down_m_s
     heading = heading_deg if heading_deg is not None and math.isfinite(heading_deg) else None
-    return GlobalPositionInt(int(time_boot_ms) & 0xFFFFFFFF, position.latitude_deg, position.longitude_deg,
-                             position.absolute_altitude_m, position.relative_altitude_m, vn, ve, vd, heading)
+    return GlobalPositionInt(time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF, lat_deg=position.latitude_deg, lon_deg=position.longitude_deg,
+                             alt_m=position.absolute_altitude_m, relative_alt_m=position.relative_altitude_m, velocity_north_m_s=vn, velocity_east_m_s=ve, velocity_down_m_s=vd, heading_deg=heading)
 
 
 def home_position(home) -> HomePosition:
-    return HomePosition(home.latitude_deg, home.longitude_deg, home.absolute_altitude_m)
+    return HomePosition(lat_deg=home.latitude_deg, lon_deg=home.longitude_deg, alt_m=home.absolute_altitude_m)
 
 
 def adsb_vehicle(vehicle) -> AdsbVehicle:
@@ -84,18 +84,18 @@ def adsb_vehicle(vehicle) -> AdsbVehicle:
              | (C.ADSB_FLAGS_VALID_VELOCITY if finite(speed) else 0)
              | (C.ADSB_FLAGS_VERTICAL_VELOCITY_VALID if finite(climb) else 0)
              | (C.ADSB_FLAGS_VALID_CALLSIGN if vehicle.callsign else 0))
-    return AdsbVehicle(int(vehicle.icao_address), lat, lon, int(vehicle.altitude_type), alt, heading, speed,
-                       climb if finite(climb) else 0.0, str(vehicle.callsign or "").strip(),
-                       int(vehicle.emitter_type), float(vehicle.tslc_s), flags, int(vehicle.squawk))
+    return AdsbVehicle(icao_address=int(vehicle.icao_address), lat_deg=lat, lon_deg=lon, altitude_type=int(vehicle.altitude_type), altitude_m=alt, heading_deg=heading, horizontal_velocity_m_s=speed,
+                       vertical_velocity_m_s=climb if finite(climb) else 0.0, callsign=str(vehicle.callsign or "").strip(),
+                       emitter_type=int(vehicle.emitter_type), tslc_s=float(vehicle.tslc_s), flags=flags, squawk=int(vehicle.squawk))
 
 
 def mission_item(item) -> MissionItemInt:
     """A mission_raw.MissionItem (x/y in degE7 in the *_INT frames) as the MISSION_ITEM_INT record."""
     frame = int(item.frame)
     scale = 1e-7 if frame in _GLOBAL_INT_FRAMES else 1.0
-    return MissionItemInt(0, 0, int(item.seq), frame, int(item.command), int(item.current), int(item.autocontinue),
-                          item.param1, item.param2, item.param3, item.param4, item.x * scale, item.y * scale, item.z,
-                          int(item.mission_type))
+    return MissionItemInt(target_system=0, target_component=0, seq=int(item.seq), frame=frame, command=int(item.command), current=int(item.current), autocontinue=int(item.autocontinue),
+                          param1=item.param1, param2=item.param2, param3=item.param3, param4=item.param4, x=item.x * scale, y=item.y * scale, z=item.z,
+                          mission_type=int(item.mission_type))
 
 
 def mission_current(current: int, total: int, in_mission: bool) -> MissionCurrent:
@@ -105,4 +105,4 @@ def mission_current(current: int, total: int, in_mission: bool) -> MissionCurren
         state = C.MISSION_STATE_NO_MISSION
     else:
         state = C.MISSION_STATE_ACTIVE if in_mission else C.MISSION_STATE_PAUSED
-    return MissionCurrent(min(max(current, 0), 0xFFFF), total, state)
+    return MissionCurrent(seq=min(max(current, 0), 0xFFFF), total=total, mission_state=state)

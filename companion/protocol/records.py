@@ -44,7 +44,7 @@ def record_fields(cls) -> tuple[str, ...]:
 # --- status and telemetry -------------------------------------------------------------
 
 @message("HEARTBEAT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Heartbeat:
     type: int = 0  # MAV_TYPE
     autopilot: int = 0  # MAV_AUTOPILOT
@@ -55,7 +55,7 @@ class Heartbeat:
 
 
 @message("SYS_STATUS")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class SysStatus:
     onboard_control_sensors_present: int = 0
     onboard_control_sensors_enabled: int = 0
@@ -69,14 +69,14 @@ class SysStatus:
 
 
 @message("SYSTEM_TIME")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class SystemTime:
     time_unix_usec: int = 0
     time_boot_ms: int = 0
 
 
 @message("GPS_RAW_INT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class GpsRawInt:
     time_usec: int = 0
     fix_type: int = 0  # GPS_FIX_TYPE
@@ -91,7 +91,7 @@ class GpsRawInt:
 
 
 @message("GLOBAL_POSITION_INT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class GlobalPositionInt:
     time_boot_ms: int = 0
     lat_deg: float = 0.0
@@ -105,7 +105,7 @@ class GlobalPositionInt:
 
 
 @message("LOCAL_POSITION_NED")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class LocalPositionNed:
     time_boot_ms: int = 0
     north_m: float = 0.0
@@ -117,7 +117,7 @@ class LocalPositionNed:
 
 
 @message("ATTITUDE")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Attitude:
     time_boot_ms: int = 0
     roll_rad: float = 0.0
@@ -129,7 +129,7 @@ class Attitude:
 
 
 @message("VFR_HUD")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class VfrHud:
     airspeed_m_s: float = 0.0
     groundspeed_m_s: float = 0.0
@@ -140,7 +140,7 @@ class VfrHud:
 
 
 @message("HOME_POSITION")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class HomePosition:
     lat_deg: float = 0.0
     lon_deg: float = 0.0
@@ -153,7 +153,7 @@ class HomePosition:
 
 
 @message("NAV_CONTROLLER_OUTPUT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class NavControllerOutput:
     nav_roll_deg: float = 0.0
     nav_pitch_deg: float = 0.0
@@ -166,21 +166,21 @@ class NavControllerOutput:
 
 
 @message("EXTENDED_SYS_STATE")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class ExtendedSysState:
     vtol_state: int = 0  # MAV_VTOL_STATE
     landed_state: int = 0  # MAV_LANDED_STATE
 
 
 @message("STATUSTEXT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class StatusText:
     severity: int = 6  # MAV_SEVERITY_INFO
     text: str = ""
 
 
 @message("AUTOPILOT_VERSION")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class AutopilotVersion:
     capabilities: int = 0
     flight_sw_version: int = 0
@@ -197,14 +197,14 @@ class AutopilotVersion:
 
 
 @message("TIMESYNC")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Timesync:
     tc1: int = 0  # ns
     ts1: int = 0  # ns
 
 
 @message("MESSAGE_INTERVAL")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class MessageInterval:
     message_id: int = 0
     interval_us: int = 0  # -1: disabled, 0: not available
@@ -213,7 +213,7 @@ class MessageInterval:
 # --- traffic ---------------------------------------------------------------------------
 
 @message("ADSB_VEHICLE")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class AdsbVehicle:
     icao_address: int = 0
     lat_deg: float = 0.0
@@ -231,7 +231,7 @@ class AdsbVehicle:
 
 
 @message("COLLISION")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Collision:
     """A threat a collision-avoidance component is acting on (threat level NONE: no longer)."""
 
@@ -247,7 +247,7 @@ class Collision:
 # --- commands --------------------------------------------------------------------------
 
 @message("COMMAND_LONG")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class CommandLong:
     target_system: int = 0
     target_component: int = 0
@@ -263,7 +263,7 @@ class CommandLong:
 
 
 @message("COMMAND_INT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class CommandInt:
     """``x``/``y``: latitude/longitude in degrees in global frames, metres in local frames."""
 
@@ -283,7 +283,7 @@ class CommandInt:
 
 
 @message("COMMAND_ACK")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class CommandAck:
     command: int = 0
     result: int = 0  # MAV_RESULT
@@ -294,7 +294,7 @@ class CommandAck:
 
 
 @message("SET_MODE")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class SetMode:
     target_system: int = 0
     base_mode: int = 0
@@ -302,7 +302,7 @@ class SetMode:
 
 
 @message("REQUEST_DATA_STREAM")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class RequestDataStream:
     target_system: int = 0
     target_component: int = 0
@@ -314,7 +314,7 @@ class RequestDataStream:
 # --- guided targets --------------------------------------------------------------------
 
 @message("SET_POSITION_TARGET_GLOBAL_INT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class SetPositionTargetGlobalInt:
     """NED velocities/accelerations; ``type_mask`` bits set mean "ignore this field"."""
 
@@ -337,7 +337,7 @@ class SetPositionTargetGlobalInt:
 
 
 @message("POSITION_TARGET_GLOBAL_INT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class PositionTargetGlobalInt:
     time_boot_ms: int = 0
     coordinate_frame: int = 6
@@ -356,7 +356,7 @@ class PositionTargetGlobalInt:
 
 
 @message("SET_POSITION_TARGET_LOCAL_NED")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class SetPositionTargetLocalNed:
     time_boot_ms: int = 0
     target_system: int = 0
@@ -379,7 +379,7 @@ class SetPositionTargetLocalNed:
 # --- mission protocol ------------------------------------------------------------------
 
 @message("MISSION_COUNT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class MissionCount:
     target_system: int = 0
     target_component: int = 0
@@ -388,7 +388,7 @@ class MissionCount:
 
 
 @message("MISSION_REQUEST_INT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class MissionRequestInt:
     target_system: int = 0
     target_component: int = 0
@@ -397,7 +397,7 @@ class MissionRequestInt:
 
 
 @message("MISSION_REQUEST")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class MissionRequest:
     """Deprecated float form of MISSION_REQUEST_INT; still sent by old clients."""
 
@@ -408,7 +408,7 @@ class MissionRequest:
 
 
 @message("MISSION_ITEM_INT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class MissionItemInt:
     """``x``/``y``: latitude/longitude in degrees in global frames, metres in local frames."""
 
@@ -430,7 +430,7 @@ class MissionItemInt:
 
 
 @message("MISSION_ITEM")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class MissionItem:
     """Deprecated float form of MISSION_ITEM_INT (x/y are plain floats)."""
 
@@ -452,7 +452,7 @@ class MissionItem:
 
 
 @message("MISSION_ACK")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class MissionAck:
     target_system: int = 0
     target_component: int = 0
@@ -461,7 +461,7 @@ class MissionAck:
 
 
 @message("MISSION_REQUEST_LIST")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class MissionRequestList:
     target_system: int = 0
     target_component: int = 0
@@ -469,7 +469,7 @@ class MissionRequestList:
 
 
 @message("MISSION_CLEAR_ALL")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class MissionClearAll:
     target_system: int = 0
     target_component: int = 0
@@ -477,7 +477,7 @@ class MissionClearAll:
 
 
 @message("MISSION_SET_CURRENT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class MissionSetCurrent:
     target_system: int = 0
     target_component: int = 0
@@ -485,7 +485,7 @@ class MissionSetCurrent:
 
 
 @message("MISSION_CURRENT")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class MissionCurrent:
     seq: int = 0
     total: int = 0
@@ -494,7 +494,7 @@ class MissionCurrent:
 
 
 @message("MISSION_ITEM_REACHED")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class MissionItemReached:
     seq: int = 0
 
@@ -502,14 +502,14 @@ class MissionItemReached:
 # --- parameters ------------------------------------------------------------------------
 
 @message("PARAM_REQUEST_LIST")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class ParamRequestList:
     target_system: int = 0
     target_component: int = 0
 
 
 @message("PARAM_REQUEST_READ")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class ParamRequestRead:
     target_system: int = 0
     target_component: int = 0
@@ -518,7 +518,7 @@ class ParamRequestRead:
 
 
 @message("PARAM_SET")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class ParamSet:
     target_system: int = 0
     target_component: int = 0
@@ -528,7 +528,7 @@ class ParamSet:
 
 
 @message("PARAM_VALUE")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class ParamValue:
     param_id: str = ""
     param_value: float = 0.0

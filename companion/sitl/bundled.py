@@ -158,7 +158,7 @@ class Observer:
         now = time.monotonic()
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0
-            self.send(Heartbeat(C.MAV_TYPE_GCS, C.MAV_AUTOPILOT_INVALID, 0, 0, C.MAV_STATE_ACTIVE, 3))
+            self.send(Heartbeat(type=C.MAV_TYPE_GCS, autopilot=C.MAV_AUTOPILOT_INVALID, base_mode=0, custom_mode=0, system_status=C.MAV_STATE_ACTIVE, mavlink_version=3))
         while True:
             try:
                 data, _ = self.sock.recvfrom(65535)

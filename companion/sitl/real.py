@@ -227,8 +227,9 @@ def build_mission(scenario: Scenario, home_item: bool = True) -> MissionPlan:
     points += [(C.MAV_CMD_NAV_WAYPOINT, p[0], p[1], own.alt_m, 0.0) for p in run_in]
     points.append((C.MAV_CMD_NAV_WAYPOINT, own.north_m, own.east_m, own.alt_m, 0.0))
     points += [(C.MAV_CMD_NAV_WAYPOINT, w.north_m, w.east_m, w.alt_m, 0.0) for w in own.waypoints]
-    items = [MissionItemInt(*AUTOPILOT_IDS, 0, C.MAV_FRAME_GLOBAL_INT, C.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
-                            scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)][:int(home_item)]
+    items = [MissionItemInt(target_system=AUTOPILOT_IDS[0], target_component=AUTOPILOT_IDS[1], seq=0,
+                            frame=C.MAV_FRAME_GLOBAL_INT, command=C.MAV_CMD_NAV_WAYPOINT, current=0, autocontinue=1,
+                            x=scenario.origin.lat_deg, y=scenario.origin.lon_deg, z=scenario.origin.alt_m)][:int(home_item)]
     yaw = 0.0 if home_item else math.nan
     for command, north, east, alt, p1 in points:
         if math.isnan(north) and home_item:
@@ -238,8 +239,9 @@ def build_mission(scenario: Scenario, home_item: bool = True) -> MissionPlan:
         else:
             lat, lon, _ = frames.local_to_geodetic(north, east, alt, origin)
             lat_deg, lon_deg = float(np.degrees(lat)), float(np.degrees(lon))
-        items.append(MissionItemInt(*AUTOPILOT_IDS, len(items), C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command, 0, 1,
-                                    p1, 0.0, 0.0, yaw, lat_deg, lon_deg, alt))
+        items.append(MissionItemInt(target_system=AUTOPILOT_IDS[0], target_component=AUTOPILOT_IDS[1], seq=len(items),
+                                    frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=command, current=0,
+                                    autocontinue=1, param1=p1, param4=yaw, x=lat_deg, y=lon_deg, z=alt))
     start_seq = int(home_item) + 1 + len(run_in)
     return MissionPlan(tuple(items), start_seq - 1, start_seq, len(items) - 1, home_heading, path)
 
@@ -255,10 +257,10 @@ def adsb_report(scenario: Scenario, index: int, t_s: float, origin: frames.Origi
              | C.ADSB_FLAGS_VALID_VELOCITY | C.ADSB_FLAGS_VERTICAL_VELOCITY_VALID)
     if intr.callsign:
         flags |= C.ADSB_FLAGS_VALID_CALLSIGN
-    return AdsbVehicle(int(intr.icao, 16), float(np.degrees(lat)), float(np.degrees(lon)),
-                       C.ADSB_ALTITUDE_TYPE_GEOMETRIC, float(amsl), math.degrees(math.atan2(ve, vn)) % 360.0,
-                       float(math.hypot(vn, ve)), float(vu), intr.callsign or "", C.ADSB_EMITTER_TYPE_LIGHT, 0.0,
-                       flags, 1200)
+    return AdsbVehicle(icao_address=int(intr.icao, 16), lat_deg=float(np.degrees(lat)), lon_deg=float(np.degrees(lon)),
+                       altitude_type=C.ADSB_ALTITUDE_TYPE_GEOMETRIC, altitude_m=float(amsl), heading_deg=math.degrees(math.atan2(ve, vn)) % 360.0,
+                       horizontal_velocity_m_s=float(math.hypot(vn, ve)), vertical_velocity_m_s=float(vu), callsign=intr.callsign or "", emitter_type=C.ADSB_EMITTER_TYPE_LIGHT, tslc_s=0.0,
+                       flags=flags, squawk=1200)
 
 
 class GroundStation:
@@ -345,15 +347,17 @@ class GroundStation:
 
     def param_set(self, name: str, value: float, integer: bool = False) -> None:
         if integer and self.autopilot == "px4":  # bytewise: the int32's bits in the float
-            self.send(ParamSet(*self.autopilot_ids, name, px4.int_to_bytewise(int(value)), C.MAV_PARAM_TYPE_INT32))
+            self.send(ParamSet(target_system=self.autopilot_ids[0], target_component=self.autopilot_ids[1], param_id=name,
+                              param_value=px4.int_to_bytewise(int(value)), param_type=C.MAV_PARAM_TYPE_INT32))
         else:
-            self.send(ParamSet(*self.autopilot_ids, name, float(value), C.MAV_PARAM_TYPE_REAL32))
+            self.send(ParamSet(target_system=self.autopilot_ids[0], target_component=self.autopilot_ids[1], param_id=name,
+                              param_value=float(value), param_type=C.MAV_PARAM_TYPE_REAL32))
 
     def poll(self) -> None:
         now = time.monotonic()
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0
-            self.send(Heartbeat(C.MAV_TYPE_GCS, C.MAV_AUTOPILOT_INVALID, 0, 0, C.MAV_STATE_ACTIVE, 3))
+            self.send(Heartbeat(type=C.MAV_TYPE_GCS, autopilot=C.MAV_AUTOPILOT_INVALID, base_mode=0, custom_mode=0, system_status=C.MAV_STATE_ACTIVE, mavlink_version=3))
         if self.sock is None:
             return
         while True:
@@ -672,7 +676,8 @@ class RealSitlRun:
                 break
             for n in missing:
                 self.gcs.params.pop(n, None)
-                self.gcs.send(ParamRequestRead(*self.gcs.autopilot_ids, n, -1))
+                self.gcs.send(ParamRequestRead(target_system=self.gcs.autopilot_ids[0],
+                                                   target_component=self.gcs.autopilot_ids[1], param_id=n, param_index=-1))
             deadline = time.monotonic() + PARAM_TIMEOUT_S / 3
             while time.monotonic() < deadline and any(n not in self.gcs.params for n in missing):
                 self.pump(0.01)
@@ -735,7 +740,8 @@ class RealSitlRun:
                 raise SitlError(f"the SITL refused the mission: MISSION_ACK type {gcs.mission_ack.type}; "
                                 f"{gcs.last_text() or ''}")
             if not gcs.mission_requests and now - sent_count > 1.0:
-                gcs.send(MissionCount(*gcs.autopilot_ids, len(items), 0))
+                gcs.send(MissionCount(target_system=gcs.autopilot_ids[0], target_component=gcs.autopilot_ids[1],
+                                       count=len(items), mission_type=0))
                 sent_count = now
             while served < len(gcs.mission_requests):
                 seq = gcs.mission_requests[served]

@@ -26,8 +26,8 @@ async def first(gen, cond=lambda x: True, timeout_s: float = 10.0):
 
 
 def mission_item(lat, lon, alt, speed=10.0):
-    return MissionItem(lat, lon, alt, speed, True, math.nan, math.nan, MissionItem.CameraAction.NONE, math.nan, 1.0,
-                       2.0, math.nan, math.nan, MissionItem.VehicleAction.NONE)
+    return MissionItem(target_system=lat, target_component=lon, seq=alt, frame=speed, command=True, current=math.nan, autocontinue=math.nan, param1=MissionItem.CameraAction.NONE, param2=math.nan, param3=1.0,
+                       param4=2.0, x=math.nan, y=math.nan, z=MissionItem.VehicleAction.NONE)
 
 
 async def mission_progress_to_end(mission, timeout_s: float = 25.0) -> list[tuple[int, int]]:

@@ -19,7 +19,7 @@ class ArduPilotWithParams(SitlRun):
     def start_daemon(self):
         for _ in range(3):
             for name, value in self.params.items():
-                self.observer.send(ParamSet(1, 1, name, value, C.MAV_PARAM_TYPE_INT8))
+                self.observer.send(ParamSet(target_system=1, target_component=1, param_id=name, param_value=value, param_type=C.MAV_PARAM_TYPE_INT8))
             self.pump(0.1)
         super().start_daemon()
 

@@ -28,7 +28,7 @@ class LateMission(SitlRun):
         self.observer._handle = lambda inbound: (self.inbox.append(inbound.record), handle(inbound))
         self.wait(lambda: self.observer.mode is not None, timeout_s, "a heartbeat from the simulator")
         items = self._download(timeout_s)
-        self.observer.send(MissionClearAll(1, 1, C.MAV_MISSION_TYPE_MISSION))
+        self.observer.send(MissionClearAll(target_system=1, target_component=1, mission_type=C.MAV_MISSION_TYPE_MISSION))
         self.pump(0.3)
         self.start_daemon()
         self.daemon.wait_line("[mission] count=", timeout_s)  # what it found: nothing to fly
@@ -42,7 +42,7 @@ class LateMission(SitlRun):
         return [r for r in self.inbox if isinstance(r, cls)]
 
     def _download(self, timeout_s: float) -> list[MissionItemInt]:
-        self.observer.send(MissionRequestList(1, 1, C.MAV_MISSION_TYPE_MISSION))
+        self.observer.send(MissionRequestList(target_system=1, target_component=1, mission_type=C.MAV_MISSION_TYPE_MISSION))
         self.wait(lambda: self._records(MissionCount), timeout_s, "MISSION_COUNT")
         count = self._records(MissionCount)[-1].count
         items: dict[int, MissionItemInt] = {}
@@ -51,15 +51,15 @@ class LateMission(SitlRun):
             if time.monotonic() > deadline:
                 raise SitlError("the mission download did not finish")
             seq = min(set(range(count)) - set(items))
-            self.observer.send(MissionRequestInt(1, 1, seq, C.MAV_MISSION_TYPE_MISSION))
+            self.observer.send(MissionRequestInt(target_system=1, target_component=1, seq=seq, mission_type=C.MAV_MISSION_TYPE_MISSION))
             self.pump(0.05)
             items.update({r.seq: r for r in self._records(MissionItemInt)})
-        self.observer.send(MissionAck(1, 1, C.MAV_MISSION_ACCEPTED, C.MAV_MISSION_TYPE_MISSION))
+        self.observer.send(MissionAck(target_system=1, target_component=1, type=C.MAV_MISSION_ACCEPTED, mission_type=C.MAV_MISSION_TYPE_MISSION))
         return [items[s] for s in range(count)]
 
     def _upload(self, items: list[MissionItemInt], timeout_s: float) -> None:
         self.inbox.clear()
-        self.observer.send(MissionCount(1, 1, len(items), C.MAV_MISSION_TYPE_MISSION))
+        self.observer.send(MissionCount(target_system=1, target_component=1, count=len(items), mission_type=C.MAV_MISSION_TYPE_MISSION))
         deadline = time.monotonic() + timeout_s
         answered: set[int] = set()
         while not self._records(MissionAck):

@@ -111,7 +111,7 @@ class AvoidingPx4(SitlRun):
 
     def start_daemon(self):
         for _ in range(3):
-            self.observer.send(ParamSet(1, 1, "NAV_TRAFF_AVOID", px4.int_to_bytewise(2), C.MAV_PARAM_TYPE_INT32))
+            self.observer.send(ParamSet(target_system=1, target_component=1, param_id="NAV_TRAFF_AVOID", param_value=px4.int_to_bytewise(2), param_type=C.MAV_PARAM_TYPE_INT32))
             self.pump(0.1)
         super().start_daemon()
 

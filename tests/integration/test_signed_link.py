@@ -46,8 +46,8 @@ class Spoofer:
         self.gcs = MavlinkCodec(255, 190)  # as the observer's ground station
         self.wrong = MavlinkCodec(1, 1, Signing(WRONG_KEY))
         lat, lon, _ = frames.local_to_geodetic(1500.0, 0.0, 120.0, origin)
-        self.fake = AdsbVehicle(FAKE_ICAO, math.degrees(float(lat)), math.degrees(float(lon)), 1, 120.0 + origin.alt_m,
-                                180.0, 20.0, 0.0, "FAKE", 1, 0.0, 0x1F, 1200)
+        self.fake = AdsbVehicle(icao_address=FAKE_ICAO, lat_deg=math.degrees(float(lat)), lon_deg=math.degrees(float(lon)), altitude_type=1, altitude_m=120.0 + origin.alt_m,
+                                heading_deg=180.0, horizontal_velocity_m_s=20.0, vertical_velocity_m_s=0.0, callsign="FAKE", emitter_type=1, tslc_s=0.0, flags=0x1F, squawk=1200)
         self.captured: list[bytes] = []
         self.sent = 0
         self.stop = threading.Event()
@@ -55,19 +55,19 @@ class Spoofer:
 
     def _frames(self) -> list[bytes]:
         plane = C.PLANE_MODES
-        spoofs = [Heartbeat(C.MAV_TYPE_FIXED_WING, 3, C.MAV_MODE_FLAG_SAFETY_ARMED, plane["LOITER"], 4, 3),
-                  GlobalPositionInt(1000, 10.0, 10.0, 500.0, 500.0),
-                  MissionCurrent(0, 9, 1, 0)]
+        spoofs = [Heartbeat(type=C.MAV_TYPE_FIXED_WING, autopilot=3, base_mode=C.MAV_MODE_FLAG_SAFETY_ARMED, custom_mode=plane["LOITER"], system_status=4, mavlink_version=3),
+                  GlobalPositionInt(time_boot_ms=1000, lat_deg=10.0, lon_deg=10.0, alt_m=500.0, relative_alt_m=500.0),
+                  MissionCurrent(seq=0, total=9, mission_state=1, mission_mode=0)]
         out = [self.unsigned.encode(r) for r in spoofs] + [self.wrong.encode(r) for r in spoofs]
         out.append(self.unsigned.encode(self.fake))
-        out.append(self.gcs.encode(CommandLong(1, 1, C.MAV_CMD_DO_SET_MODE, 0, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                               plane["RTL"])))
-        out.append(self.gcs.encode(CommandLong(1, 191, C.MAV_CMD_DO_SET_MODE, 0, 1.0, plane["MANUAL"])))
+        out.append(self.gcs.encode(CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_DO_SET_MODE, confirmation=0, param1=C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                               param2=plane["RTL"])))
+        out.append(self.gcs.encode(CommandLong(target_system=1, target_component=191, command=C.MAV_CMD_DO_SET_MODE, confirmation=0, param1=1.0, param2=plane["MANUAL"])))
         return out + self.captured[-3:]
 
     def _run(self) -> None:
         # an unsigned heartbeat makes us a peer of the simulator's second link: it streams to us, signed
-        self.sock.sendto(self.gcs.encode(Heartbeat(C.MAV_TYPE_GCS, 8, 0, 0, 4, 3)), self.capture)
+        self.sock.sendto(self.gcs.encode(Heartbeat(type=C.MAV_TYPE_GCS, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3)), self.capture)
         while not self.stop.is_set():
             while True:
                 try:
@@ -217,7 +217,7 @@ def test_daemon_restart_refuses_frames_captured_before_it(tmp_path):
     config.write_text(f'[vehicle]\nspeed_m_s = 20.0\n[logs]\ntlog = false\n'
                       f'[signing]\npassphrase = "integration key"\nstate_file = "{state}"\n')
     autopilot = MavlinkCodec(1, 1, Signing(KEY))
-    beat = Heartbeat(C.MAV_TYPE_FIXED_WING, 3, C.MAV_MODE_FLAG_SAFETY_ARMED, C.PLANE_MODES["AUTO"], 4, 3)
+    beat = Heartbeat(type=C.MAV_TYPE_FIXED_WING, autopilot=3, base_mode=C.MAV_MODE_FLAG_SAFETY_ARMED, custom_mode=C.PLANE_MODES["AUTO"], system_status=4, mavlink_version=3)
     captured = [autopilot.encode(beat) for _ in range(10)]
     first = run_daemon(config, tmp_path / "run1", captured + [MavlinkCodec(1, 1).encode(beat)])
     assert first["link"]["received"] == 10 and first["link"]["unsigned"] == 1 and first["link"]["replayed"] == 0

@@ -31,7 +31,7 @@ def test_the_decision_log_gets_counters_and_the_autopilot_a_summary(tmp_path, mo
     autopilot.settimeout(1.0)
     try:
         to = ("127.0.0.1", daemon.link.local_port)
-        autopilot.sendto(MavlinkCodec(1, 1).encode(Heartbeat(C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA)),
+        autopilot.sendto(MavlinkCodec(1, 1).encode(Heartbeat(type=C.MAV_TYPE_FIXED_WING, autopilot=C.MAV_AUTOPILOT_ARDUPILOTMEGA)),
                          to)
         autopilot.sendto(b"not mavlink at all", to)
         autopilot.sendto(MavlinkCodec(1, 1).encode(Heartbeat())[:7], to)

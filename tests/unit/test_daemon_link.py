@@ -28,7 +28,7 @@ def test_bad_connection_strings(text):
 
 def test_split_packets_keeps_whole_packets_and_the_tail():
     codec = MavlinkCodec(1, 191)
-    a, b = codec.encode(Heartbeat()), codec.encode(StatusText(6, "hello"))
+    a, b = codec.encode(Heartbeat()), codec.encode(StatusText(severity=6, text="hello"))
     packets, rest = split_packets(b"\x00garbage" + a + b + b[:5])
     assert packets == [a, b] and rest == b[:5]
 
@@ -37,8 +37,8 @@ def test_tlog_is_readable_by_pymavlink(tmp_path):
     codec = MavlinkCodec(1, 191)
     path = tmp_path / "x.tlog"
     log = Tlog(path)
-    log.write_packet(codec.encode(Heartbeat(18, 8)), 1000.0)
-    log.write_received(codec.encode(StatusText(6, "a")) + codec.encode(StatusText(6, "b")), 1001.0)
+    log.write_packet(codec.encode(Heartbeat(type=18, autopilot=8)), 1000.0)
+    log.write_received(codec.encode(StatusText(severity=6, text="a")) + codec.encode(StatusText(severity=6, text="b")), 1001.0)
     log.write_packet(codec.encode(Collision(id=0xA1B2C3, threat_level=2)), 1002.0)
     log.close()
     reader = mavutil.mavlink_connection(str(path))
@@ -57,11 +57,11 @@ def test_serial_link_over_a_pseudo_terminal():
     master, slave = os.openpty()
     link = open_link(f"{os.ttyname(slave)},115200", 1, 191)
     try:
-        link.send([Heartbeat(18, 8)])
+        link.send([Heartbeat(type=18, autopilot=8)])
         codec = MavlinkCodec(1, 1)
         got = codec.feed(os.read(master, 1024))
         assert [(i.system_id, i.component_id, i.record.type) for i in got] == [(1, 191, 18)]
-        os.write(master, codec.encode(StatusText(6, "hi")) + codec.encode(Heartbeat(1, 3)))
+        os.write(master, codec.encode(StatusText(severity=6, text="hi")) + codec.encode(Heartbeat(type=1, autopilot=3)))
         records = []
         for _ in range(50):
             if link.wait(0.05):
@@ -87,7 +87,7 @@ def test_udp_link_keeps_to_the_autopilots_address_until_it_falls_silent():
     for s in (autopilot, stranger):
         s.bind(("127.0.0.1", 0))
         s.settimeout(1.0)
-    heartbeat = MavlinkCodec(1, 1).encode(Heartbeat(2, 3, 0, 3, 4))
+    heartbeat = MavlinkCodec(1, 1).encode(Heartbeat(type=2, autopilot=3, base_mode=0, custom_mode=3, system_status=4))
     here = ("127.0.0.1", link.local_port)
 
     def receive(wall_s):
@@ -105,7 +105,7 @@ def test_udp_link_keeps_to_the_autopilots_address_until_it_falls_silent():
         link.set_target(1)
         stranger.sendto(heartbeat, here)  # claims to be system 1 from elsewhere
         assert receive(101.0) == [] and link.decode_stats["other_address"] == 1
-        link.send([StatusText(6, "to the autopilot")])
+        link.send([StatusText(severity=6, text="to the autopilot")])
         assert autopilot.recvfrom(1024)[0] and link.other_address == 1
         stranger.settimeout(0.2)
         with pytest.raises(socket.timeout):

@@ -19,12 +19,12 @@ AP = (1, 1)
 
 def make(**kw):
     cfg = SessionConfig(**kw)
-    g = GuidanceConfig("plane", 20.0, math.radians(15.0))
+    g = GuidanceConfig(vehicle="plane", speed_m_s=20.0, turn_rate_rad_s=math.radians(15.0))
     return Session(cfg, g, make_resolver("cone", ResolverParams()), ORIGIN)
 
 
 def hb(mode=C.PLANE_MODES["AUTO"], mav_type=C.MAV_TYPE_FIXED_WING, autopilot=C.MAV_AUTOPILOT_ARDUPILOTMEGA):
-    return Heartbeat(mav_type, autopilot, C.MAV_MODE_FLAG_SAFETY_ARMED | C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 4)
+    return Heartbeat(type=mav_type, autopilot=autopilot, base_mode=C.MAV_MODE_FLAG_SAFETY_ARMED | C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode=mode, system_status=4)
 
 
 def feed(session, record, wall, src=AP):
@@ -33,7 +33,7 @@ def feed(session, record, wall, src=AP):
 
 def test_finds_the_autopilot_not_a_ground_station_and_asks_for_streams_params_and_mission():
     s = make()
-    feed(s, Heartbeat(C.MAV_TYPE_GCS, C.MAV_AUTOPILOT_INVALID), 0.0, src=(255, 190))
+    feed(s, Heartbeat(type=C.MAV_TYPE_GCS, autopilot=C.MAV_AUTOPILOT_INVALID), 0.0, src=(255, 190))
     assert s.target is None
     feed(s, hb(), 0.0)
     assert s.target == AP
@@ -54,11 +54,11 @@ def test_mission_download_item_by_item():
     s = make()
     feed(s, hb(), 0.0)
     s.tick(0.0)
-    out = feed(s, MissionCount(1, 191, 2), 0.1)
+    out = feed(s, MissionCount(target_system=1, target_component=191, count=2), 0.1)
     assert [r.seq for r in out if isinstance(r, MissionRequestInt)] == [0]
-    out = feed(s, MissionItemInt(1, 191, 0, C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0), 0.2)
+    out = feed(s, MissionItemInt(target_system=1, target_component=191, seq=0, frame=C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0), 0.2)
     assert [r.seq for r in out if isinstance(r, MissionRequestInt)] == [1]
-    feed(s, MissionItemInt(1, 191, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.01, y=4.0, z=100.0), 0.3)
+    feed(s, MissionItemInt(target_system=1, target_component=191, seq=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.01, y=4.0, z=100.0), 0.3)
     assert len(s.mission_items) == 2
 
 
@@ -67,10 +67,10 @@ def test_mission_download_item_by_item():
 def test_ardupilot_avoidance_parameters_warn_or_refuse(policy, action, fatal):
     s = make(ardupilot_avoidance=policy)
     feed(s, hb(), 0.0)
-    feed(s, ParamValue("AVD_ENABLE", 1.0), 0.1)
-    feed(s, ParamValue("AVD_F_ACTION", float(action)), 0.1)
-    feed(s, ParamValue("AVD_F_RCVRY", 1.0), 0.1)  # resume the previous mode: our GUIDED
-    feed(s, ParamValue("AVD_F_RCVRY", 1.0), 0.15)  # a repeated answer is not said again
+    feed(s, ParamValue(param_id="AVD_ENABLE", param_value=1.0), 0.1)
+    feed(s, ParamValue(param_id="AVD_F_ACTION", param_value=float(action)), 0.1)
+    feed(s, ParamValue(param_id="AVD_F_RCVRY", param_value=1.0), 0.1)  # resume the previous mode: our GUIDED
+    feed(s, ParamValue(param_id="AVD_F_RCVRY", param_value=1.0), 0.15)  # a repeated answer is not said again
     assert (s.fatal is not None) == fatal
     warned = [r for r in s.tick(0.2) if isinstance(r, StatusText) and "AVD_F_ACTION" in r.text]
     assert len(warned) == (1 if action >= 2 and policy != "ignore" else 0)
@@ -81,7 +81,7 @@ def test_ardupilot_avoidance_parameters_warn_or_refuse(policy, action, fatal):
 def test_silence_and_return_are_noticed_and_a_reboot_starts_over():
     s = make()
     feed(s, hb(), 0.0)
-    feed(s, GlobalPositionInt(50_000, 52.0, 4.0, 100.0, 100.0), 0.0)
+    feed(s, GlobalPositionInt(time_boot_ms=50_000, lat_deg=52.0, lon_deg=4.0, alt_m=100.0, relative_alt_m=100.0), 0.0)
     s.tick(0.0)
     assert s.alive
     s.tick(4.0)
@@ -89,7 +89,7 @@ def test_silence_and_return_are_noticed_and_a_reboot_starts_over():
     assert s.decide(4.0) == []
     out = feed(s, hb(), 5.0)
     assert s.alive and any(isinstance(r, StatusText) and "back" in r.text for r in out)
-    out = feed(s, GlobalPositionInt(1_000, 52.0, 4.0, 100.0, 100.0), 5.1)  # time_boot_ms went backwards
+    out = feed(s, GlobalPositionInt(time_boot_ms=1_000, lat_deg=52.0, lon_deg=4.0, alt_m=100.0, relative_alt_m=100.0), 5.1)  # time_boot_ms went backwards
     assert s.counters["autopilot_reboots"] == 1
     assert any(isinstance(r, MissionRequestList) for r in s.tick(5.2))
 
@@ -97,8 +97,8 @@ def test_silence_and_return_are_noticed_and_a_reboot_starts_over():
 def test_garbage_values_never_raise():
     s = make()
     feed(s, hb(), 0.0)
-    for rec in (GlobalPositionInt(0, float("nan"), 4.0, 100.0), GlobalPositionInt(0, 95.0, 4.0, 1.0),
-                MissionItemInt(1, 191, 7), MissionCount(1, 191, -1), ParamValue("\x00", float("inf"))):
+    for rec in (GlobalPositionInt(time_boot_ms=0, lat_deg=float("nan"), lon_deg=4.0, alt_m=100.0), GlobalPositionInt(time_boot_ms=0, lat_deg=95.0, lon_deg=4.0, alt_m=1.0),
+                MissionItemInt(target_system=1, target_component=191, seq=7), MissionCount(target_system=1, target_component=191, count=-1), ParamValue(param_id="\x00", param_value=float("inf"))):
         feed(s, rec, 0.1)
     s.tick(0.2)
     s.decide(0.2)
@@ -108,9 +108,9 @@ def test_garbage_values_never_raise():
 def test_other_systems_positions_are_traffic_and_our_own_echo_is_ignored():
     s = make()
     feed(s, hb(), 0.0)
-    feed(s, GlobalPositionInt(1_000, 52.0, 4.0, 100.0, 100.0), 0.0)
-    feed(s, GlobalPositionInt(0, 52.005, 4.0, 100.0, 100.0, -10.0), 0.1, src=(7, 1))
-    feed(s, Heartbeat(18, 8), 0.1, src=(1, 191))  # our own heartbeat, routed back to us
+    feed(s, GlobalPositionInt(time_boot_ms=1_000, lat_deg=52.0, lon_deg=4.0, alt_m=100.0, relative_alt_m=100.0), 0.0)
+    feed(s, GlobalPositionInt(time_boot_ms=0, lat_deg=52.005, lon_deg=4.0, alt_m=100.0, relative_alt_m=100.0, velocity_north_m_s=-10.0), 0.1, src=(7, 1))
+    feed(s, Heartbeat(type=18, autopilot=8), 0.1, src=(1, 191))  # our own heartbeat, routed back to us
     assert s.traffic.snapshot(1.1).labels == ("sys7",)
     assert s.counters["own_echo"] == 1
 
@@ -119,12 +119,12 @@ def test_a_changed_mission_is_read_again_once_and_total_0_means_not_supported():
     s = make()
     feed(s, hb(), 0.0)
     s.tick(0.0)
-    feed(s, MissionCount(1, 191, 1), 0.1)
-    feed(s, MissionItemInt(1, 191, 0, C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0), 0.2)
+    feed(s, MissionCount(target_system=1, target_component=191, count=1), 0.1)
+    feed(s, MissionItemInt(target_system=1, target_component=191, seq=0, frame=C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0), 0.2)
     assert len(s.mission_items) == 1
-    feed(s, MissionCurrent(0, 0, 0, 0), 0.3)  # old firmware: total not supported
+    feed(s, MissionCurrent(seq=0, total=0, mission_state=0, mission_mode=0), 0.3)  # old firmware: total not supported
     assert not any(isinstance(r, MissionRequestList) for r in s.tick(0.4))
-    feed(s, MissionCurrent(1, 3, C.MISSION_STATE_ACTIVE, 1), 0.5)  # someone uploaded 3 items
+    feed(s, MissionCurrent(seq=1, total=3, mission_state=C.MISSION_STATE_ACTIVE, mission_mode=1), 0.5)  # someone uploaded 3 items
     assert any(isinstance(r, MissionRequestList) for r in s.tick(0.6))
 
 

@@ -21,7 +21,7 @@ def intruders(icaos, north_m, east_m, alt_m=100.0) -> list[AdsbVehicle]:
     north_m, east_m = np.asarray(north_m, float), np.asarray(east_m, float)
     lat, lon, alt = frames.local_to_geodetic(north_m, east_m, np.full(len(north_m), alt_m), ORIGIN)
     bearing = np.degrees(np.arctan2(east_m, north_m)) % 360.0
-    return [AdsbVehicle(int(i), float(a), float(o), 1, float(h), float(b), 20.0, 0.0, "", 0, 0, ADSB_FLAGS)
+    return [AdsbVehicle(icao_address=int(i), lat_deg=float(a), lon_deg=float(o), altitude_type=1, altitude_m=float(h), heading_deg=float(b), horizontal_velocity_m_s=20.0, vertical_velocity_m_s=0.0, callsign="", emitter_type=0, tslc_s=0, flags=ADSB_FLAGS)
             for i, a, o, h, b in zip(icaos, np.degrees(lat), np.degrees(lon), alt, bearing)]
 
 

@@ -37,11 +37,11 @@ class ScriptedResolver:
 
 
 def make(vehicle="plane"):
-    cfg = GuidanceConfig(vehicle, 20.0 if vehicle == "plane" else 10.0, math.radians(15.0) if vehicle == "plane" else 0.3)
+    cfg = GuidanceConfig(vehicle=vehicle, speed_m_s=20.0 if vehicle == "plane" else 10.0, turn_rate_rad_s=math.radians(15.0) if vehicle == "plane" else 0.3)
     resolver = ScriptedResolver()
     g = Guidance(cfg, resolver, ORIGIN)
     modes = C.mode_table(vehicle)
-    g.set_mission([RouteItem(0, 0.0, 0.0, 0.0), RouteItem(1, 3000.0, 0.0, 120.0), RouteItem(2, 3000.0, 2000.0, 120.0)])
+    g.set_mission([RouteItem(seq=0, north_m=0.0, east_m=0.0, alt_m=0.0), RouteItem(seq=1, north_m=3000.0, east_m=0.0, alt_m=120.0), RouteItem(seq=2, north_m=3000.0, east_m=2000.0, alt_m=120.0)])
     g.on_mission_current(1, C.MISSION_STATE_ACTIVE)
     g.on_heartbeat(modes["AUTO"], True, 0.0)
     return g, resolver, modes
@@ -49,11 +49,11 @@ def make(vehicle="plane"):
 
 def snapshot(t):
     traffic = Traffic(np.array([[1000.0, 0.0]]), np.array([120.0]), np.array([[-20.0, 0.0]]), np.zeros(1))
-    return TrafficSnapshot(t, traffic, (("adsb", 0xA1B2C3),), ("A1B2C3",), np.zeros(1))
+    return TrafficSnapshot(t_s=t, traffic=traffic, keys=(("adsb", 0xA1B2C3),), labels=("A1B2C3",), age_s=np.zeros(1))
 
 
 def fix(t, north=None):
-    return OwnshipFix(t, 20.0 * t if north is None else north, 0.0, 120.0, 20.0, 0.0, 0.0, 0.0)
+    return OwnshipFix(t_s=t, north_m=20.0 * t if north is None else north, east_m=0.0, alt_m=120.0, velocity_north_m_s=20.0, velocity_east_m_s=0.0, climb_m_s=0.0, heading_rad=0.0)
 
 
 def run(g, t0, t1, dt=0.1, stamped=False):
@@ -364,11 +364,11 @@ def test_hand_back_to_the_mission_just_after_a_silence_leaves_the_item_to_auto()
 
 def test_a_do_jump_loop_is_flown_round_and_a_jump_back_starts_the_leg_at_the_vehicle():
     g, resolver, modes = make()
-    square = [RouteItem(0, 0.0, 0.0, 0.0), RouteItem(1, 3000.0, 0.0, 120.0), RouteItem(2, 3000.0, 2000.0, 120.0),
-              RouteItem(3, 0.0, 2000.0, 120.0)]
+    square = [RouteItem(seq=0, north_m=0.0, east_m=0.0, alt_m=0.0), RouteItem(seq=1, north_m=3000.0, east_m=0.0, alt_m=120.0), RouteItem(seq=2, north_m=3000.0, east_m=2000.0, alt_m=120.0),
+              RouteItem(seq=3, north_m=0.0, east_m=2000.0, alt_m=120.0)]
     g.set_mission(square, jumps={4: 1})  # item 4: DO_JUMP to item 1, for ever
     g.on_mission_current(3, C.MISSION_STATE_ACTIVE)
-    here = OwnshipFix(0.0, 1500.0, 2000.0, 120.0, -20.0, 0.0, 0.0, math.pi)
+    here = OwnshipFix(t_s=0.0, north_m=1500.0, east_m=2000.0, alt_m=120.0, velocity_north_m_s=-20.0, velocity_east_m_s=0.0, climb_m_s=0.0, heading_rad=math.pi)
     g.decide(here, snapshot(0.0))
     # after item 3 the route goes on to item 1 (the loop), not to its end
     assert g.leg.seqs == [3, 1, 2, 3]
@@ -377,7 +377,7 @@ def test_a_do_jump_loop_is_flown_round_and_a_jump_back_starts_the_leg_at_the_veh
     assert route.next_heading_rad == pytest.approx(math.atan2(-2000.0, 3000.0), abs=0.05)  # then to item 1
     # the autopilot jumps back to item 1 near item 3: the leg starts where the vehicle is, not at home
     g.on_mission_current(1, C.MISSION_STATE_ACTIVE)
-    near_3 = OwnshipFix(1.0, 10.0, 1990.0, 120.0, -20.0, 0.0, 0.0, math.pi)
+    near_3 = OwnshipFix(t_s=1.0, north_m=10.0, east_m=1990.0, alt_m=120.0, velocity_north_m_s=-20.0, velocity_east_m_s=0.0, climb_m_s=0.0, heading_rad=math.pi)
     g.decide(near_3, snapshot(1.0))
     assert g.leg.seqs == [1, 2, 3, 1, 2, 3]  # and once more round the loop
     assert g.leg.routes.waypoints_ne_m[0, 0] == pytest.approx([3000.0, 0.0])
@@ -388,17 +388,17 @@ def test_a_session_reads_do_jumps_that_jump_and_ignores_those_that_do_not():
     from companion.daemon.session import Session, SessionConfig
     from companion.protocol import GlobalPositionInt, Heartbeat, Inbound, MissionCount, MissionItemInt
 
-    cfg = GuidanceConfig("plane", 20.0, math.radians(15.0))
+    cfg = GuidanceConfig(vehicle="plane", speed_m_s=20.0, turn_rate_rad_s=math.radians(15.0))
     s = Session(SessionConfig(), cfg, ScriptedResolver(), ORIGIN)
-    s.handle(Inbound(1, 1, Heartbeat(C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA, C.MAV_MODE_FLAG_SAFETY_ARMED,
-                                     C.PLANE_MODES["AUTO"], 4)), 0.0)
-    s.handle(Inbound(1, 1, GlobalPositionInt(1000, 52.0, 4.0, 120.0, 120.0)), 0.0)
-    items = [MissionItemInt(0, 0, 0, C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0),
-             MissionItemInt(0, 0, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.03, y=4.0, z=120.0),
-             MissionItemInt(0, 0, 2, C.MAV_FRAME_MISSION, C.MAV_CMD_DO_JUMP, param1=1.0, param2=0.0),
-             MissionItemInt(0, 0, 3, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.03, y=4.03, z=120.0),
-             MissionItemInt(0, 0, 4, C.MAV_FRAME_MISSION, C.MAV_CMD_DO_JUMP, param1=1.0, param2=-1.0)]
-    s.handle(Inbound(1, 1, MissionCount(0, 0, len(items))), 0.0)
+    s.handle(Inbound(1, 1, Heartbeat(type=C.MAV_TYPE_FIXED_WING, autopilot=C.MAV_AUTOPILOT_ARDUPILOTMEGA, base_mode=C.MAV_MODE_FLAG_SAFETY_ARMED,
+                                     custom_mode=C.PLANE_MODES["AUTO"], system_status=4)), 0.0)
+    s.handle(Inbound(1, 1, GlobalPositionInt(time_boot_ms=1000, lat_deg=52.0, lon_deg=4.0, alt_m=120.0, relative_alt_m=120.0)), 0.0)
+    items = [MissionItemInt(target_system=0, target_component=0, seq=0, frame=C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0),
+             MissionItemInt(target_system=0, target_component=0, seq=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.03, y=4.0, z=120.0),
+             MissionItemInt(target_system=0, target_component=0, seq=2, frame=C.MAV_FRAME_MISSION, command=C.MAV_CMD_DO_JUMP, param1=1.0, param2=0.0),
+             MissionItemInt(target_system=0, target_component=0, seq=3, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.03, y=4.03, z=120.0),
+             MissionItemInt(target_system=0, target_component=0, seq=4, frame=C.MAV_FRAME_MISSION, command=C.MAV_CMD_DO_JUMP, param1=1.0, param2=-1.0)]
+    s.handle(Inbound(1, 1, MissionCount(target_system=0, target_component=0, count=len(items))), 0.0)
     for item in items:
         s.handle(Inbound(1, 1, item), 0.0)
     assert s.guidance.jumps == {4: 1}  # item 2 repeats 0 times: it never jumps

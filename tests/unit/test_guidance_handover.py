@@ -34,10 +34,10 @@ class RouteFollowingResolver(ScriptedResolver):
 
 def straight_copter():
     """A copter flying north: home -> wp1 1000 m north -> wp2 1000 m further (a waypoint on a straight line)."""
-    cfg = GuidanceConfig("copter", 15.0, 0.2)
+    cfg = GuidanceConfig(vehicle="copter", speed_m_s=15.0, turn_rate_rad_s=0.2)
     resolver = RouteFollowingResolver()
     g = Guidance(cfg, resolver, ORIGIN)
-    g.set_mission([RouteItem(0, 0.0, 0.0, 0.0), RouteItem(1, 1000.0, 0.0, 120.0), RouteItem(2, 2000.0, 0.0, 120.0)])
+    g.set_mission([RouteItem(seq=0, north_m=0.0, east_m=0.0, alt_m=0.0), RouteItem(seq=1, north_m=1000.0, east_m=0.0, alt_m=120.0), RouteItem(seq=2, north_m=2000.0, east_m=0.0, alt_m=120.0)])
     g.on_mission_current(1, C.MISSION_STATE_ACTIVE)
     modes = C.mode_table("copter")
     g.on_heartbeat(modes["AUTO"], True, 0.0)
@@ -47,12 +47,12 @@ def straight_copter():
 def corner_copter():
     """home -> wp1 1000 m north -> wp2 1000 m east of wp1."""
     g, resolver, modes = straight_copter()
-    g.set_mission([RouteItem(0, 0.0, 0.0, 0.0), RouteItem(1, 1000.0, 0.0, 120.0), RouteItem(2, 1000.0, 1000.0, 120.0)])
+    g.set_mission([RouteItem(seq=0, north_m=0.0, east_m=0.0, alt_m=0.0), RouteItem(seq=1, north_m=1000.0, east_m=0.0, alt_m=120.0), RouteItem(seq=2, north_m=1000.0, east_m=1000.0, alt_m=120.0)])
     return g, resolver, modes
 
 
 def copter_fix(t, north, east, vn, ve):
-    return OwnshipFix(t, north, east, 120.0, vn, ve, 0.0, math.atan2(ve, vn))
+    return OwnshipFix(t_s=t, north_m=north, east_m=east, alt_m=120.0, velocity_north_m_s=vn, velocity_east_m_s=ve, climb_m_s=0.0, heading_rad=math.atan2(ve, vn))
 
 
 def first_velocity_heading(out) -> float:

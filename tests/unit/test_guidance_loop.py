@@ -44,7 +44,7 @@ class Loop:
         self.rows: list = []
 
     def start(self):
-        out = self.vehicle.handle(Inbound(255, 190, CommandLong(1, 1, C.MAV_CMD_MISSION_START)), None, self.t)
+        out = self.vehicle.handle(Inbound(255, 190, CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_MISSION_START)), None, self.t)
         self._to_daemon([o.record for o in out])
 
     def _to_daemon(self, records):
@@ -127,7 +127,7 @@ def test_pilot_mode_change_during_avoidance_stands_down():
     loop.run(3.0)
     loop.start()
     assert loop.run(200.0, until=lambda l: l.session.phase == Phase.AVOID and l.vehicle.autopilot.mode_is("GUIDED"))
-    loop.vehicle.handle(Inbound(255, 190, CommandLong(1, 1, C.MAV_CMD_DO_SET_MODE, 0, 1, C.PLANE_MODES["LOITER"])),
+    loop.vehicle.handle(Inbound(255, 190, CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_DO_SET_MODE, confirmation=0, param1=1, param2=C.PLANE_MODES["LOITER"])),
                         None, loop.t)
     loop.run(5.0)
     assert loop.session.phase == Phase.STOOD_DOWN

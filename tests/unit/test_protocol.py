@@ -34,7 +34,7 @@ def test_table_names_only_real_fields():
 
 
 def test_scaled_integers_on_the_wire():
-    record = GlobalPositionInt(1000, 52.0705123, 4.3007456, 12.345, 2.0, 10.0, -3.25, 0.5, 271.3)
+    record = GlobalPositionInt(time_boot_ms=1000, lat_deg=52.0705123, lon_deg=4.3007456, alt_m=12.345, relative_alt_m=2.0, velocity_north_m_s=10.0, velocity_east_m_s=-3.25, velocity_down_m_s=0.5, heading_deg=271.3)
     packet = MavlinkCodec(1, 1).encode(record)
     msg = mavlink.MAVLink(None).parse_buffer(packet)[0]
     assert (msg.lat, msg.lon, msg.alt, msg.vx, msg.vy, msg.hdg) == (520705123, 43007456, 12345, 1000, -325, 27130)
@@ -57,7 +57,7 @@ def test_out_of_range_values_are_clamped_not_raised():
 
 
 def test_adsb_record_fields():
-    record = AdsbVehicle(0xABC123, 52.0, 4.0, 1, 300.0, 90.0, 50.0, -1.5, "KLM123", 14, 1, 0x1FF, 0o1200)
+    record = AdsbVehicle(icao_address=0xABC123, lat_deg=52.0, lon_deg=4.0, altitude_type=1, altitude_m=300.0, heading_deg=90.0, horizontal_velocity_m_s=50.0, vertical_velocity_m_s=-1.5, callsign="KLM123", emitter_type=14, tslc_s=1, flags=0x1FF, squawk=0o1200)
     back = round_trip(record)
     assert back == record
     assert isinstance(back.icao_address, int)
@@ -77,7 +77,7 @@ def test_ack_addressing_fields_survive():
 
 
 def test_param_id_text_is_nul_stripped():
-    assert round_trip(ParamValue("SIM_START", 1.0, 9, 5, 2)).param_id == "SIM_START"
+    assert round_trip(ParamValue(param_id="SIM_START", param_value=1.0, param_type=9, param_count=5, param_index=2)).param_id == "SIM_START"
 
 
 def test_garbage_is_counted_as_malformed():
@@ -225,8 +225,8 @@ def test_a_truncated_datagram_does_not_swallow_the_next():
 def test_collision_record():
     from companion.protocol import Collision
     from companion.protocol import constants as C
-    record = Collision(C.MAV_COLLISION_SRC_ADSB, 0xABC123, C.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY,
-                       C.MAV_COLLISION_THREAT_LEVEL_HIGH, 12.5, -30.0, 85.0)
+    record = Collision(src=C.MAV_COLLISION_SRC_ADSB, id=0xABC123, action=C.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY,
+                       threat_level=C.MAV_COLLISION_THREAT_LEVEL_HIGH, time_to_minimum_delta_s=12.5, altitude_minimum_delta_m=-30.0, horizontal_minimum_delta_m=85.0)
     assert round_trip(record) == record
     msg = mavlink.MAVLink(None).parse_buffer(MavlinkCodec(1, 191).encode(record))[0]
     assert (msg.id, msg.time_to_minimum_delta, msg.horizontal_minimum_delta) == (0xABC123, 12.5, 85.0)

@@ -26,11 +26,11 @@ HOLD = px4.custom_mode(px4.MAIN_MODE_AUTO, px4.SUB_MODE_AUTO_LOITER)
 
 
 def make_px4(vehicle="plane"):
-    cfg = GuidanceConfig(vehicle, 20.0, math.radians(15.0), autopilot="px4")
+    cfg = GuidanceConfig(vehicle=vehicle, speed_m_s=20.0, turn_rate_rad_s=math.radians(15.0), autopilot="px4")
     resolver = ScriptedResolver()
     g = Guidance(cfg, resolver, ORIGIN)
     # PX4 numbers the first waypoint 0 (no home item)
-    g.set_mission([RouteItem(0, 3000.0, 0.0, 120.0), RouteItem(1, 3000.0, 2000.0, 120.0)])
+    g.set_mission([RouteItem(seq=0, north_m=3000.0, east_m=0.0, alt_m=120.0), RouteItem(seq=1, north_m=3000.0, east_m=2000.0, alt_m=120.0)])
     g.on_mission_current(0, C.MISSION_STATE_ACTIVE)
     g.on_heartbeat(MISSION, True, 0.0)
     return g, resolver
@@ -84,14 +84,14 @@ def test_px4_failsafe_hold_during_avoidance_stands_down_and_says_so():
 
 
 def test_px4_session_reads_px4s_avoidance_param_and_counts_item_0_as_a_waypoint():
-    cfg = GuidanceConfig("plane", 20.0, math.radians(15.0), autopilot="px4")
+    cfg = GuidanceConfig(vehicle="plane", speed_m_s=20.0, turn_rate_rad_s=math.radians(15.0), autopilot="px4")
     s = Session(SessionConfig(), cfg, ScriptedResolver(), ORIGIN)
     hb = R.heartbeat("MISSION", True, "plane")
     out = s.handle(Inbound(1, 1, hb), 0.0) + s.tick(0.0)
     assert [r.param_id for r in out if isinstance(r, ParamRequestRead)] == ["NAV_TRAFF_AVOID"]  # no AVD_*
     pos = SimpleNamespace(latitude_deg=52.0, longitude_deg=4.0, absolute_altitude_m=120.0, relative_altitude_m=120.0)
     s.handle(Inbound(1, 1, R.global_position(1000, pos, None, 0.0)), 0.0)
-    s.handle(Inbound(1, 1, MissionCount(0, 0, 2, C.MAV_MISSION_TYPE_MISSION)), 0.0)
+    s.handle(Inbound(1, 1, MissionCount(target_system=0, target_component=0, count=2, mission_type=C.MAV_MISSION_TYPE_MISSION)), 0.0)
     for seq, north_m in ((0, 3000.0), (1, 3500.0)):
         item = SimpleNamespace(seq=seq, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_NAV_WAYPOINT,
                                current=int(seq == 0), autocontinue=1, param1=0.0, param2=0.0, param3=0.0, param4=0.0,
@@ -169,10 +169,10 @@ def test_config_link_autopilot(tmp_path):
 @pytest.mark.parametrize("value, policy, warned, fatal", [(1.0, "warn", False, False), (2.0, "warn", True, False),
                                                          (4.0, "refuse", True, True), (3.0, "ignore", False, False)])
 def test_px4s_own_traffic_avoidance_taking_the_vehicle_is_warned_of_or_refused(value, policy, warned, fatal):
-    cfg = GuidanceConfig("copter", 10.0, 0.3, autopilot="px4")
+    cfg = GuidanceConfig(vehicle="copter", speed_m_s=10.0, turn_rate_rad_s=0.3, autopilot="px4")
     s = Session(SessionConfig(ardupilot_avoidance=policy), cfg, ScriptedResolver(), ORIGIN)
     s.handle(Inbound(1, 1, R.heartbeat("MISSION", True, "copter")), 0.0)
-    s.handle(Inbound(1, 1, ParamValue("NAV_TRAFF_AVOID", value, C.MAV_PARAM_TYPE_INT32)), 0.0)
+    s.handle(Inbound(1, 1, ParamValue(param_id="NAV_TRAFF_AVOID", param_value=value, param_type=C.MAV_PARAM_TYPE_INT32)), 0.0)
     texts = [r.text for r in s.tick(0.1) if isinstance(r, StatusText)]
     assert ("DAA: NAV_TRAFF_AVOID>=2 overrides us" in texts) == warned
     assert (s.fatal is not None) == fatal

@@ -23,7 +23,7 @@ from sim_bridge import cli as sim_cli
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 KEY = key_from_passphrase("correct horse battery staple")
 OTHER_KEY = key_from_passphrase("wrong horse")
-HEARTBEAT = Heartbeat(2, 3, 0, 4, 4, 3)
+HEARTBEAT = Heartbeat(type=2, autopilot=3, base_mode=0, custom_mode=4, system_status=4, mavlink_version=3)
 T0 = 1.8e9  # a fixed Unix time: every clock below is this plus a step
 
 

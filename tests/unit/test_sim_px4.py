@@ -32,8 +32,8 @@ def set_mode(link: Link, name: str) -> int:
 
 
 def velocity(link: Link, vn: float, ve: float, yaw_deg: float = 0.0):
-    return link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, VELOCITY_YAW, 0, 0, 0, vn, ve, 0.0,
-                                               0, 0, 0, math.radians(yaw_deg)))
+    return link.send(SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=VELOCITY_YAW, north_m=0, east_m=0, down_m=0, velocity_north_m_s=vn, velocity_east_m_s=ve, velocity_down_m_s=0.0,
+                                               accel_north_m_s2=0, accel_east_m_s2=0, accel_down_m_s2=0, yaw_rad=math.radians(yaw_deg)))
 
 
 def stream(link: Link, seconds: float, vn: float, ve: float, yaw_deg: float = 0.0, every_s: float = 0.2):
@@ -66,7 +66,7 @@ def test_heartbeat_is_px4_hold_while_held_and_mission_once_started():
 
 def test_sim_start_param_releases_the_hold_into_mission():
     link = px4()
-    [value] = link.send(ParamSet(1, 1, "SIM_START", P.int_to_bytewise(1), C.MAV_PARAM_TYPE_INT32))
+    [value] = link.send(ParamSet(target_system=1, target_component=1, param_id="SIM_START", param_value=P.int_to_bytewise(1), param_type=C.MAV_PARAM_TYPE_INT32))
     assert P.bytewise_to_int(value.param_value) == 1 and mode(link) == "MISSION"
 
 
@@ -87,7 +87,7 @@ def test_manual_modes_are_rejected_without_rc_and_unknown_modes_denied():
 
 def test_set_mode_message_takes_px4_custom_mode():
     link = px4(start_now=True)
-    [ack] = link.send(SetMode(1, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, P.custom_mode(4, 3)))
+    [ack] = link.send(SetMode(target_system=1, base_mode=C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode=P.custom_mode(4, 3)))
     assert ack.command == 11 and ack.result == C.MAV_RESULT_ACCEPTED and mode(link) == "HOLD"
 
 
@@ -131,7 +131,7 @@ def test_offboard_velocity_and_yaw_are_followed_while_streaming_then_loss_is_hol
 
 def test_offboard_loss_action_follows_com_obl_rc_act():
     link = px4(start_now=True)
-    link.send(ParamSet(1, 1, "COM_OBL_RC_ACT", P.int_to_bytewise(3), C.MAV_PARAM_TYPE_INT32))
+    link.send(ParamSet(target_system=1, target_component=1, param_id="COM_OBL_RC_ACT", param_value=P.int_to_bytewise(3), param_type=C.MAV_PARAM_TYPE_INT32))
     velocity(link, 0.0, 5.0)
     assert set_mode(link, "OFFBOARD") == C.MAV_RESULT_ACCEPTED
     link.run(1.5)
@@ -142,7 +142,7 @@ def test_offboard_position_target_global_and_local():
     link = px4(start_now=True)
     v = link.vehicle
     lat, lon, _ = v.to_geodetic(100.0, 200.0, 0.0)
-    target = SetPositionTargetGlobalInt(0, 1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, POSITION_ONLY, lat, lon, 40.0)
+    target = SetPositionTargetGlobalInt(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, type_mask=POSITION_ONLY, lat_deg=lat, lon_deg=lon, alt_m=40.0)
     link.send(target)
     assert set_mode(link, "OFFBOARD") == C.MAV_RESULT_ACCEPTED
     for _ in range(60):
@@ -150,7 +150,7 @@ def test_offboard_position_target_global_and_local():
         link.run(0.5)
     s = v.autopilot.state
     assert math.hypot(s.north_m - 100.0, s.east_m - 200.0) < 1.0 and s.alt_m == pytest.approx(40.0, abs=0.5)
-    local = SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, POSITION_ONLY, 120.0, 180.0, -45.0)
+    local = SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=POSITION_ONLY, north_m=120.0, east_m=180.0, down_m=-45.0)
     for _ in range(20):
         link.send(local)
         link.run(0.5)
@@ -166,8 +166,8 @@ def test_plane_offboard_velocity_is_a_course_and_position_is_circled():
     stream(link, 40.0, 0.0, -10.0, every_s=0.5)
     assert ap.state.course_rad == pytest.approx(-math.pi / 2, abs=0.05)
     centre = (ap.state.north_m + 500.0, ap.state.east_m)
-    target = SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, POSITION_ONLY, centre[0], centre[1],
-                                       -ap.state.alt_m)
+    target = SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=POSITION_ONLY, north_m=centre[0], east_m=centre[1],
+                                       down_m=-ap.state.alt_m)
     distances = []
     for i in range(400):
         link.send(target)
@@ -180,9 +180,9 @@ def test_plane_offboard_velocity_is_a_course_and_position_is_circled():
 
 def test_mission_has_no_home_item_and_numbers_from_zero():
     link = px4(start_now=True)
-    [count] = link.send(MissionRequestList(1, 1, 0))
+    [count] = link.send(MissionRequestList(target_system=1, target_component=1, mission_type=0))
     assert count.count == 2  # the scenario's two waypoints, no home
-    [item] = link.send(MissionRequestInt(1, 1, 0, 0))
+    [item] = link.send(MissionRequestInt(target_system=1, target_component=1, seq=0, mission_type=0))
     assert item.command == C.MAV_CMD_NAV_WAYPOINT and item.frame == C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     lat, _, _ = link.vehicle.to_geodetic(600.0, 0.0, 0.0)
     assert item.x == pytest.approx(lat, abs=1e-6)
@@ -197,18 +197,18 @@ def test_mission_upload_item_0_is_flown_and_set_current_uses_client_numbers():
     link = px4()
     v = link.vehicle
     points = [(100.0, 0.0), (100.0, 100.0), (0.0, 100.0)]
-    [req] = link.send(MissionCount(1, 1, len(points), 0))
+    [req] = link.send(MissionCount(target_system=1, target_component=1, count=len(points), mission_type=0))
     assert req.seq == 0
     for k, (n, e) in enumerate(points):
         lat, lon, _ = v.to_geodetic(n, e, 0.0)
-        [reply] = link.send(MissionItemInt(1, 1, k, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_NAV_WAYPOINT,
-                                           0, 1, 0, 0, 0, 0, lat, lon, 50.0))
+        [reply] = link.send(MissionItemInt(target_system=1, target_component=1, seq=k, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_NAV_WAYPOINT,
+                                           current=0, autocontinue=1, param1=0, param2=0, param3=0, param4=0, x=lat, y=lon, z=50.0))
     assert isinstance(reply, MissionAck) and reply.type == C.MAV_MISSION_ACCEPTED
     assert len(v.mission.items) == 3 and len(v.autopilot.mission) == 4  # the autopilot's own home + 3
-    [current] = link.send(MissionSetCurrent(1, 1, 2))
+    [current] = link.send(MissionSetCurrent(target_system=1, target_component=1, seq=2))
     assert current.seq == 2 and v.autopilot.current_seq == 3
-    assert link.send(MissionSetCurrent(1, 1, 3)) == []  # no item 3
-    [current] = link.send(MissionSetCurrent(1, 1, 0))
+    assert link.send(MissionSetCurrent(target_system=1, target_component=1, seq=3)) == []  # no item 3
+    [current] = link.send(MissionSetCurrent(target_system=1, target_component=1, seq=0))
     assert current.seq == 0 and v.autopilot.current_seq == 1
     ack = link.command(C.MAV_CMD_MISSION_START, 0)[0]
     assert ack.result == C.MAV_RESULT_ACCEPTED and mode(link) == "MISSION"
@@ -242,16 +242,16 @@ def test_plane_stays_in_mission_loitering_at_its_end():
 
 def test_parameters_are_px4_names_with_bytewise_integers():
     link = px4()
-    [p] = link.send(ParamRequestRead(1, 1, "MIS_TAKEOFF_ALT", -1))
+    [p] = link.send(ParamRequestRead(target_system=1, target_component=1, param_id="MIS_TAKEOFF_ALT", param_index=-1))
     assert p.param_type == C.MAV_PARAM_TYPE_REAL32 and p.param_value == pytest.approx(2.5)
-    [p] = link.send(ParamRequestRead(1, 1, "CAL_GYRO0_ID", -1))
+    [p] = link.send(ParamRequestRead(target_system=1, target_component=1, param_id="CAL_GYRO0_ID", param_index=-1))
     assert p.param_type == C.MAV_PARAM_TYPE_INT32 and P.bytewise_to_int(p.param_value) != 0
-    assert link.send(ParamRequestRead(1, 1, "WPNAV_SPEED", -1)) == []  # no ArduPilot names
-    [p] = link.send(ParamSet(1, 1, "COM_OBL_RC_ACT", P.int_to_bytewise(5), C.MAV_PARAM_TYPE_INT32))
+    assert link.send(ParamRequestRead(target_system=1, target_component=1, param_id="WPNAV_SPEED", param_index=-1)) == []  # no ArduPilot names
+    [p] = link.send(ParamSet(target_system=1, target_component=1, param_id="COM_OBL_RC_ACT", param_value=P.int_to_bytewise(5), param_type=C.MAV_PARAM_TYPE_INT32))
     assert P.bytewise_to_int(p.param_value) == 5
-    [p] = link.send(ParamSet(1, 1, "COM_OBL_RC_ACT", 4.0, C.MAV_PARAM_TYPE_INT32))  # a casting client: taken too
+    [p] = link.send(ParamSet(target_system=1, target_component=1, param_id="COM_OBL_RC_ACT", param_value=4.0, param_type=C.MAV_PARAM_TYPE_INT32))  # a casting client: taken too
     assert P.bytewise_to_int(p.param_value) == 4
-    [p] = link.send(ParamSet(1, 1, "MPC_XY_CRUISE", 6.0, C.MAV_PARAM_TYPE_REAL32))
+    [p] = link.send(ParamSet(target_system=1, target_component=1, param_id="MPC_XY_CRUISE", param_value=6.0, param_type=C.MAV_PARAM_TYPE_REAL32))
     assert p.param_value == 6.0 and link.vehicle.autopilot.limits.cruise_speed_m_s == 6.0
 
 
@@ -261,7 +261,7 @@ def test_grounded_px4_takes_off_to_mis_takeoff_alt_then_holds():
     assert mode(link) == "HOLD" and not ap.armed
     assert link.command(C.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7)[0].result == C.MAV_RESULT_TEMPORARILY_REJECTED
     link.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    link.send(ParamSet(1, 1, "MIS_TAKEOFF_ALT", 12.0, C.MAV_PARAM_TYPE_REAL32))
+    link.send(ParamSet(target_system=1, target_component=1, param_id="MIS_TAKEOFF_ALT", param_value=12.0, param_type=C.MAV_PARAM_TYPE_REAL32))
     assert link.command(C.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7)[0].result == C.MAV_RESULT_ACCEPTED
     assert mode(link) == "TAKEOFF"
     link.run(15.0)
@@ -281,9 +281,9 @@ def test_ardupilot_flavour_is_unchanged():
     link = make(COPTER)
     hb = Link.latest(Heartbeat, link.run(1.0))
     assert hb.autopilot == C.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == C.COPTER_MODES["AUTO"]
-    [count] = link.send(MissionRequestList(1, 1, 0))
+    [count] = link.send(MissionRequestList(target_system=1, target_component=1, mission_type=0))
     assert count.count == 3  # home + 2
-    [p] = link.send(ParamRequestRead(1, 1, "SIM_START", -1))
+    [p] = link.send(ParamRequestRead(target_system=1, target_component=1, param_id="SIM_START", param_index=-1))
     assert p.param_value == 0.0 and isinstance(p, ParamValue)
     assert isinstance(link.command(C.MAV_CMD_DO_SET_MODE, 1, 4)[0], CommandAck)
 
@@ -291,11 +291,11 @@ def test_ardupilot_flavour_is_unchanged():
 def test_reposition_needs_the_change_mode_flag_and_flies_in_hold():
     link = px4(start_now=True)
     lat, lon, _ = link.vehicle.to_geodetic(50.0, 100.0, 0.0)
-    no_flag = CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0,
-                         math.nan, lat, lon, 30.0)
+    no_flag = CommandInt(target_system=1, target_component=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_DO_REPOSITION, current=0, autocontinue=0, param1=-1, param2=0, param3=0,
+                         param4=math.nan, x=lat, y=lon, z=30.0)
     assert link.send(no_flag)[0].result == C.MAV_RESULT_UNSUPPORTED and mode(link) == "MISSION"
-    flagged = CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1,
-                         C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, lat, lon, 30.0)
+    flagged = CommandInt(target_system=1, target_component=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_DO_REPOSITION, current=0, autocontinue=0, param1=-1,
+                         param2=C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, param3=0, param4=math.nan, x=lat, y=lon, z=30.0)
     assert link.send(flagged)[0].result == C.MAV_RESULT_ACCEPTED and mode(link) == "HOLD"
     link.run(40.0)
     s = link.vehicle.autopilot.state

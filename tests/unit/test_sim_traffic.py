@@ -6,8 +6,8 @@ import pytest
 from companion.config.scenario import Intruder
 from sim_bridge.traffic import SensorModel, Traffic
 
-INTRUDERS = [Intruder("ABC123", 100.0, -200.0, 50.0, 10.0, 20.0, -1.0, "ONE"),
-             Intruder("00BEEF", 0.0, 0.0, 300.0, -5.0, 0.0, 0.0)]
+INTRUDERS = [Intruder(icao="ABC123", north_m=100.0, east_m=-200.0, alt_m=50.0, velocity_north_m_s=10.0, velocity_east_m_s=20.0, velocity_up_m_s=-1.0, callsign="ONE"),
+             Intruder(icao="00BEEF", north_m=0.0, east_m=0.0, alt_m=300.0, velocity_north_m_s=-5.0, velocity_east_m_s=0.0, velocity_up_m_s=0.0)]
 
 
 def test_truth_is_the_constant_velocity_track():

@@ -17,6 +17,7 @@ from companion.protocol import (AdsbVehicle, CommandAck, CommandInt, CommandLong
                                 MavlinkCodec, MissionCurrent, MissionItemReached, ParamRequestList, ParamSet,
                                 ParamValue, SetMode, SetPositionTargetGlobalInt, SetPositionTargetLocalNed)
 from companion.protocol import constants as C
+from companion.protocol.commands import command_long
 from companion.config.scenario import load_scenario
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
@@ -52,8 +53,7 @@ class Link:
         return self._deliver(replies)
 
     def command(self, command: int, *params: float) -> list:
-        p = list(params) + [0.0] * (7 - len(params))
-        return self.send(CommandLong(1, 1, command, 0, *p))
+        return self.send(command_long(command, *params))
 
     def run(self, seconds: float, wall_per_s: float = 1.0) -> list:
         """Advance the boot clock by ``seconds``; everything the vehicle sent meanwhile."""
@@ -76,13 +76,13 @@ def make(path=COPTER, **options) -> Link:
 
 def test_ack_is_addressed_to_the_sender_and_unknown_commands_are_unsupported():
     link = make()
-    acks = link.send(CommandLong(1, 1, 31999), sysid=42, compid=77)
-    assert acks == [CommandAck(31999, C.MAV_RESULT_UNSUPPORTED, 0, 0, 42, 77)]
+    acks = link.send(CommandLong(target_system=1, target_component=1, command=31999), sysid=42, compid=77)
+    assert acks == [CommandAck(command=31999, result=C.MAV_RESULT_UNSUPPORTED, progress=0, result_param2=0, target_system=42, target_component=77)]
 
 
 def test_commands_for_other_systems_are_ignored():
     link = make()
-    assert link.send(CommandLong(7, 1, C.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1.0)) == []
+    assert link.send(CommandLong(target_system=7, target_component=1, command=C.MAV_CMD_COMPONENT_ARM_DISARM, confirmation=0, param1=1.0)) == []
     assert link.vehicle.counters.ignored == 1
 
 
@@ -121,7 +121,7 @@ def test_disarm_in_flight_is_denied_unless_forced():
 
 def test_set_mode_message_is_acked_like_ardupilot():
     link = make()
-    ack, = link.send(SetMode(1, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, C.COPTER_MODES["LOITER"]))
+    ack, = link.send(SetMode(target_system=1, base_mode=C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode=C.COPTER_MODES["LOITER"]))
     assert (ack.command, ack.result) == (11, C.MAV_RESULT_ACCEPTED)
     assert link.vehicle.autopilot.mode == 5
 
@@ -152,8 +152,8 @@ def test_copter_guided_global_position_target():
     link = make(start_now=True)
     link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
     lat, lon, _ = link.vehicle.to_geodetic(-100.0, 200.0, 0.0)
-    link.send(SetPositionTargetGlobalInt(0, 1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, IGNORE_ALL_BUT_POSITION,
-                                         lat, lon, 70.0))
+    link.send(SetPositionTargetGlobalInt(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, type_mask=IGNORE_ALL_BUT_POSITION,
+                                         lat_deg=lat, lon_deg=lon, alt_m=70.0))
     link.run(60.0)
     s = link.vehicle.autopilot.state
     assert (s.north_m, s.east_m, s.alt_m) == pytest.approx((-100.0, 200.0, 70.0), abs=0.5)
@@ -162,7 +162,7 @@ def test_copter_guided_global_position_target():
 def test_copter_guided_velocity_target_times_out_after_3_s():
     link = make(start_now=True)
     link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
-    target = SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, IGNORE_ALL_BUT_VELOCITY,
+    target = SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=IGNORE_ALL_BUT_VELOCITY,
                                        velocity_north_m_s=0.0, velocity_east_m_s=4.0, velocity_down_m_s=-1.0)
     for _ in range(8):  # a client repeats its target, here at 1 Hz
         link.send(target)
@@ -178,7 +178,7 @@ def test_copter_local_offset_and_body_frames():
     link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
     link.run(5.0)
     here = link.vehicle.autopilot.state
-    link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_OFFSET_NED, IGNORE_ALL_BUT_POSITION,
+    link.send(SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_OFFSET_NED, type_mask=IGNORE_ALL_BUT_POSITION,
                                         north_m=0.0, east_m=50.0, down_m=-10.0))
     link.run(30.0)
     s = link.vehicle.autopilot.state
@@ -191,7 +191,7 @@ def test_copter_yaw_target_and_condition_yaw():
     link.run(10.0)
     mask = IGNORE_ALL_BUT_POSITION & ~C.POSITION_TARGET_TYPEMASK_YAW_IGNORE
     s = link.vehicle.autopilot.state
-    link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, mask, s.north_m, s.east_m, -s.alt_m,
+    link.send(SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=mask, north_m=s.north_m, east_m=s.east_m, down_m=-s.alt_m,
                                         yaw_rad=math.radians(-90)))
     link.run(5.0)
     assert link.vehicle.autopilot.state.heading_rad == pytest.approx(math.radians(-90), abs=1e-6)
@@ -204,7 +204,7 @@ def test_copter_yaw_target_and_condition_yaw():
 
 def test_targets_outside_guided_are_ignored():
     link = make(start_now=True)
-    link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, IGNORE_ALL_BUT_VELOCITY,
+    link.send(SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=IGNORE_ALL_BUT_VELOCITY,
                                         velocity_east_m_s=5.0))
     link.run(2.0)
     assert link.vehicle.autopilot.state.velocity_east_m_s == pytest.approx(0.0, abs=1e-9)
@@ -213,8 +213,8 @@ def test_targets_outside_guided_are_ignored():
 def test_copter_reposition_is_denied_outside_guided_without_the_change_mode_flag():
     link = make(start_now=True)
     lat, lon, _ = link.vehicle.to_geodetic(0.0, 100.0, 0.0)
-    cmd = CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, math.nan,
-                     lat, lon, 50.0)
+    cmd = CommandInt(target_system=1, target_component=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_DO_REPOSITION, current=0, autocontinue=0, param1=-1, param2=0, param3=0, param4=math.nan,
+                     x=lat, y=lon, z=50.0)
     assert link.send(cmd)[0].result == C.MAV_RESULT_DENIED
     assert link.send(replace(cmd, param2=1.0))[0].result == C.MAV_RESULT_ACCEPTED
     assert link.vehicle.autopilot.mode == C.COPTER_MODES["GUIDED"]
@@ -227,8 +227,8 @@ def test_plane_guided_uses_only_the_altitude_of_a_global_position_target():
     link = make(PLANE, start_now=True)
     link.command(C.MAV_CMD_DO_SET_MODE, 1, C.PLANE_MODES["GUIDED"])
     lat, lon, _ = link.vehicle.to_geodetic(-5000.0, -5000.0, 0.0)
-    link.send(SetPositionTargetGlobalInt(0, 1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, IGNORE_ALL_BUT_POSITION,
-                                         lat, lon, 200.0))
+    link.send(SetPositionTargetGlobalInt(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, type_mask=IGNORE_ALL_BUT_POSITION,
+                                         lat_deg=lat, lon_deg=lon, alt_m=200.0))
     link.run(60.0)
     s = link.vehicle.autopilot.state
     assert s.alt_m == pytest.approx(200.0, abs=0.5)
@@ -250,8 +250,8 @@ def test_plane_change_heading_only_in_guided_and_not_for_copters():
 def test_plane_reposition_circles_the_point():
     link = make(PLANE, start_now=True)
     lat, lon, _ = link.vehicle.to_geodetic(1000.0, 1000.0, 0.0)
-    ack, = link.send(CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1,
-                                C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, 0, lat, lon, 150.0))
+    ack, = link.send(CommandInt(target_system=1, target_component=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_DO_REPOSITION, current=0, autocontinue=0, param1=-1,
+                                param2=C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, param3=0, param4=0, x=lat, y=lon, z=150.0))
     assert ack.result == C.MAV_RESULT_ACCEPTED
     link.run(150.0)
     radii = []
@@ -293,13 +293,13 @@ def test_do_change_speed_slows_the_copter_within_limits():
 
 def test_params_list_set_and_refuse():
     link = make()
-    values = link.send(ParamRequestList(1, 1))
+    values = link.send(ParamRequestList(target_system=1, target_component=1))
     assert len(values) == values[0].param_count and {v.param_index for v in values} == set(range(len(values)))
-    reply, = link.send(ParamSet(1, 1, "WPNAV_SPEED", 800.0))
+    reply, = link.send(ParamSet(target_system=1, target_component=1, param_id="WPNAV_SPEED", param_value=800.0))
     assert reply.param_value == 800.0 and link.vehicle.autopilot.limits.cruise_speed_m_s == 8.0
-    reply, = link.send(ParamSet(1, 1, "SYSID_THISMAV", 9.0))
+    reply, = link.send(ParamSet(target_system=1, target_component=1, param_id="SYSID_THISMAV", param_value=9.0))
     assert reply.param_value == 1.0
-    assert link.send(ParamSet(1, 1, "NO_SUCH_PARAM", 1.0)) == []
+    assert link.send(ParamSet(target_system=1, target_component=1, param_id="NO_SUCH_PARAM", param_value=1.0)) == []
 
 
 def test_message_interval_and_streams_follow_the_boot_clock():
@@ -341,8 +341,8 @@ def test_trace_follows_vehicle_limits_and_intruder_tracks():
         link.run(40.0)
         link.command(C.MAV_CMD_DO_SET_MODE, 1, C.mode_table(scenario.ownship.vehicle)["GUIDED"])
         lat, lon, _ = link.vehicle.to_geodetic(-800.0, 300.0, 0.0)
-        link.send(CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 0, 0,
-                             lat, lon, 90.0))
+        link.send(CommandInt(target_system=1, target_component=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_DO_REPOSITION, current=0, autocontinue=0, param1=-1, param2=1, param3=0, param4=0,
+                             x=lat, y=lon, z=90.0))
         link.run(60.0)
         rows = np.array(link.vehicle.trace_rows)
         t, own, intruders = rows[:, 0], rows[:, 1:4], rows[:, 4:]
@@ -369,15 +369,15 @@ def test_handle_never_raises_on_odd_values():
     link = make(start_now=True)
     nan, inf = math.nan, math.inf
     odd = [
-        CommandLong(1, 1, C.MAV_CMD_DO_SET_MODE, 0, nan, nan),
-        CommandLong(1, 1, C.MAV_CMD_MISSION_START, 0, inf),
-        CommandLong(1, 1, C.MAV_CMD_REQUEST_MESSAGE, 0, nan),
-        CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, inf, nan),
-        CommandLong(1, 1, C.MAV_CMD_DO_SET_MISSION_CURRENT, 0, nan),
-        CommandInt(1, 1, 99, C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 0, 0, 1e9, 1e9, nan),
-        SetPositionTargetGlobalInt(0, 1, 1, 99, 0, 91.0, 500.0, nan),
-        SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, 0, nan, inf, 3e38),
-        ParamSet(1, 1, "WPNAV_SPEED", nan),
+        CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_DO_SET_MODE, confirmation=0, param1=nan, param2=nan),
+        CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_MISSION_START, confirmation=0, param1=inf),
+        CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_REQUEST_MESSAGE, confirmation=0, param1=nan),
+        CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=0, param1=inf, param2=nan),
+        CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_DO_SET_MISSION_CURRENT, confirmation=0, param1=nan),
+        CommandInt(target_system=1, target_component=1, frame=99, command=C.MAV_CMD_DO_REPOSITION, current=0, autocontinue=0, param1=-1, param2=1, param3=0, param4=0, x=1e9, y=1e9, z=nan),
+        SetPositionTargetGlobalInt(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=99, type_mask=0, lat_deg=91.0, lon_deg=500.0, alt_m=nan),
+        SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=0, north_m=nan, east_m=inf, down_m=3e38),
+        ParamSet(target_system=1, target_component=1, param_id="WPNAV_SPEED", param_value=nan),
     ]
     link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
     for record in odd:
@@ -385,15 +385,15 @@ def test_handle_never_raises_on_odd_values():
     link.run(5.0)
     s = link.vehicle.autopilot.state
     assert all(math.isfinite(v) for v in (s.north_m, s.east_m, s.alt_m, s.heading_rad))
-    assert isinstance(link.send(ParamRequestList(1, 1))[0], ParamValue)
+    assert isinstance(link.send(ParamRequestList(target_system=1, target_component=1))[0], ParamValue)
 
 
 def test_request_data_stream_sets_group_rates():
     from companion.protocol import Attitude, RequestDataStream
     link = make()
-    link.send(RequestDataStream(1, 1, 10, 2, 1))  # EXTRA1 (ATTITUDE) at 2 Hz
+    link.send(RequestDataStream(target_system=1, target_component=1, req_stream_id=10, req_message_rate=2, start_stop=1))  # EXTRA1 (ATTITUDE) at 2 Hz
     assert len([r for r in link.run(5.0) if isinstance(r, Attitude)]) in (10, 11)
-    link.send(RequestDataStream(1, 1, 0, 0, 0))  # all off
+    link.send(RequestDataStream(target_system=1, target_component=1, req_stream_id=0, req_message_rate=0, start_stop=0))  # all off
     records = link.run(3.0)
     assert not any(isinstance(r, (Attitude, GlobalPositionInt)) for r in records)
     assert any(isinstance(r, Heartbeat) for r in records)
@@ -402,9 +402,9 @@ def test_request_data_stream_sets_group_rates():
 def test_acceleration_only_target_keeps_the_present_target():
     link = make(start_now=True)
     link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
-    link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, IGNORE_ALL_BUT_POSITION, 0.0, 300.0, -50.0))
+    link.send(SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=IGNORE_ALL_BUT_POSITION, north_m=0.0, east_m=300.0, down_m=-50.0))
     link.run(5.0)
-    link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, 0b110000111111, accel_north_m_s2=1.0))
+    link.send(SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=0b110000111111, accel_north_m_s2=1.0))
     link.run(60.0)
     s = link.vehicle.autopilot.state
     assert (s.north_m, s.east_m) == pytest.approx((0.0, 300.0), abs=0.5)
@@ -413,8 +413,8 @@ def test_acceleration_only_target_keeps_the_present_target():
 def test_plane_reposition_outside_guided_needs_the_flag():
     link = make(PLANE, start_now=True)
     lat, lon, _ = link.vehicle.to_geodetic(500.0, 0.0, 0.0)
-    ack, = link.send(CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, 0,
-                                lat, lon, 100.0))
+    ack, = link.send(CommandInt(target_system=1, target_component=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_DO_REPOSITION, current=0, autocontinue=0, param1=-1, param2=0, param3=0, param4=0,
+                                x=lat, y=lon, z=100.0))
     assert ack.result == C.MAV_RESULT_FAILED and link.vehicle.autopilot.mode == C.PLANE_MODES["AUTO"]
 
 
@@ -426,9 +426,9 @@ def test_message_intervals_are_per_client():
         inbound = codec.feed(MavlinkCodec(255, 190).encode(record))[0]
         return vehicle.handle(inbound, peer, 0.0)
 
-    handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, -1), "companion")
-    handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 246, 1_000_000), "gcs")
-    handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 246, 100_000), "router")
+    handle(CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=0, param1=33, param2=-1), "companion")
+    handle(CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=0, param1=246, param2=1_000_000), "gcs")
+    handle(CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=0, param1=246, param2=100_000), "router")
     out = vehicle.advance(2.0, 2.0)
     positions = [o for o in out if isinstance(o.record, GlobalPositionInt)]
     assert positions and all(o.peer is None and o.exclude == {"companion"} for o in positions)
@@ -438,17 +438,17 @@ def test_message_intervals_are_per_client():
     assert len(adsb_gcs) == 2 * 3 and len(adsb_all) == 2 * 5  # 1 Hz for the gcs, 2 Hz for the others
     assert len(adsb_router) == 2 * 5  # asked for 10 Hz: no faster than the receiver's 2 Hz (SIM_ADSB_RATE)
     assert all(o.exclude == {"gcs", "router"} for o in adsb_all)
-    ack, = handle(CommandLong(1, 1, C.MAV_CMD_GET_MESSAGE_INTERVAL, 0, 246), "gcs")[1:]
+    ack, = handle(CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_GET_MESSAGE_INTERVAL, confirmation=0, param1=246), "gcs")[1:]
     assert ack.record.interval_us == 1_000_000
-    handle(CommandLong(1, 1, C.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 0), "companion")  # back to the default
+    handle(CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=0, param1=33, param2=0), "companion")  # back to the default
     out = vehicle.advance(3.0, 3.0)
     assert all(o.exclude == frozenset() for o in out if isinstance(o.record, GlobalPositionInt))
 
 
 def test_sim_start_cannot_be_undone():
     link = make()
-    assert link.send(ParamSet(1, 1, "SIM_START", 1.0))[0].param_value == 1.0
-    assert link.send(ParamSet(1, 1, "SIM_START", 0.0))[0].param_value == 1.0
+    assert link.send(ParamSet(target_system=1, target_component=1, param_id="SIM_START", param_value=1.0))[0].param_value == 1.0
+    assert link.send(ParamSet(target_system=1, target_component=1, param_id="SIM_START", param_value=0.0))[0].param_value == 1.0
     link.run(1.0)
     assert link.vehicle.started and link.vehicle.t_s > 0.9
 
@@ -461,13 +461,13 @@ def test_a_daemon_style_avoidance_and_rejoin():
     link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
     mask = 0b100111000111  # ignore position, acceleration and yaw rate
     for _ in range(10):
-        link.send(SetPositionTargetGlobalInt(0, 1, 1, C.MAV_FRAME_GLOBAL_INT, mask, 0, 0, 0,
-                                             0.0, 10.0, 0.0, 0, 0, 0, math.pi / 2, 0.0))
+        link.send(SetPositionTargetGlobalInt(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_GLOBAL_INT, type_mask=mask, lat_deg=0, lon_deg=0, alt_m=0,
+                                             velocity_north_m_s=0.0, velocity_east_m_s=10.0, velocity_down_m_s=0.0, accel_north_m_s2=0, accel_east_m_s2=0, accel_down_m_s2=0, yaw_rad=math.pi / 2, yaw_rate_rad_s=0.0))
         link.run(1.0)
     s = link.vehicle.autopilot.state
     assert s.velocity_east_m_s == pytest.approx(10.0, abs=1e-6) and s.heading_rad == pytest.approx(math.pi / 2)
     assert s.alt_m == pytest.approx(50.0, abs=1e-6)
-    link.send(MissionSetCurrent(1, 1, 1))
+    link.send(MissionSetCurrent(target_system=1, target_component=1, seq=1))
     link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["AUTO"])
     records = link.run(120.0)
     assert [r.seq for r in records if isinstance(r, MissionItemReached)] == [1, 2]
@@ -479,7 +479,7 @@ def test_copter_yaw_rate_target_spins_in_place():
     link.run(8.0)  # brake to a hover
     s = link.vehicle.autopilot.state
     mask = IGNORE_ALL_BUT_POSITION & ~C.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
-    link.send(SetPositionTargetLocalNed(0, 1, 1, C.MAV_FRAME_LOCAL_NED, mask, s.north_m, s.east_m, -s.alt_m,
+    link.send(SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=mask, north_m=s.north_m, east_m=s.east_m, down_m=-s.alt_m,
                                         yaw_rate_rad_s=math.radians(30)))
     before = link.vehicle.autopilot.state.heading_rad
     link.run(2.0)
@@ -492,8 +492,8 @@ def test_nav_controller_output_and_position_target_report_the_guided_point():
     link = make(start_now=True)
     link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
     lat, lon, _ = link.vehicle.to_geodetic(0.0, 400.0, 0.0)
-    link.send(SetPositionTargetGlobalInt(0, 1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, IGNORE_ALL_BUT_POSITION,
-                                         lat, lon, 50.0))
+    link.send(SetPositionTargetGlobalInt(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, type_mask=IGNORE_ALL_BUT_POSITION,
+                                         lat_deg=lat, lon_deg=lon, alt_m=50.0))
     records = link.run(3.0)
     nav = link.latest(NavControllerOutput, records)
     s = link.vehicle.autopilot.state
@@ -510,7 +510,7 @@ def test_ownship_icao_parameter_and_optional_own_adsb_report():
     scenario = load_scenario(COPTER)
     scenario = dataclasses.replace(scenario, ownship=dataclasses.replace(scenario.ownship, icao="C0FFEE"))
     plain = Link(SimVehicle(scenario, SimOptions(start_now=True, epoch_unix_s=0.0)))
-    value, = plain.send(ParamSet(1, 1, "ADSB_ICAO_ID", 5.0))
+    value, = plain.send(ParamSet(target_system=1, target_component=1, param_id="ADSB_ICAO_ID", param_value=5.0))
     assert value.param_value == 0xC0FFEE  # read-only
     assert 0xC0FFEE not in {r.icao_address for r in plain.run(2.0) if isinstance(r, AdsbVehicle)}
     own = Link(SimVehicle(scenario, SimOptions(start_now=True, epoch_unix_s=0.0, adsb_ownship=True)))
@@ -537,8 +537,8 @@ def test_grounded_start_arm_and_mission_start_flies_the_route(path):
 def test_plane_reposition_radius_and_direction():
     link = make(PLANE, start_now=True)
     lat, lon, _ = link.vehicle.to_geodetic(2000.0, 0.0, 0.0)
-    link.send(CommandInt(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, C.MAV_CMD_DO_REPOSITION, 0, 0, -1,
-                         C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 300.0, 1.0, lat, lon, 120.0))
+    link.send(CommandInt(target_system=1, target_component=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_DO_REPOSITION, current=0, autocontinue=0, param1=-1,
+                         param2=C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, param3=300.0, param4=1.0, x=lat, y=lon, z=120.0))
     link.run(200.0)
     samples = []
     for _ in range(40):

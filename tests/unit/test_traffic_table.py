@@ -192,7 +192,7 @@ def test_every_report_is_accepted_or_dropped_for_one_reason():
 def test_global_position_from_another_system_is_cooperative_traffic():
     table = TrafficTable(ORIGIN, ignore_systems={1})
     lat, lon, alt = geo(200.0, 300.0, 80.0)
-    rec = GlobalPositionInt(0, lat, lon, alt, 80.0, 5.0, 0.0, -1.0, 0.0)
+    rec = GlobalPositionInt(time_boot_ms=0, lat_deg=lat, lon_deg=lon, alt_m=alt, relative_alt_m=80.0, velocity_north_m_s=5.0, velocity_east_m_s=0.0, velocity_down_m_s=-1.0, heading_deg=0.0)
     assert not table.ingest_position(1, rec, 0.0)  # our own autopilot
     assert table.ingest_position(7, rec, 0.0)
     snap = table.snapshot(1.0)
@@ -247,7 +247,7 @@ def test_velocity_is_smoothed_over_successive_reports():
     ({"alt_m": 30_000.0}, "bad_altitude"), ({"velocity_north_m_s": 700.0}, "bad_velocity")])
 def test_bad_cooperative_positions_are_counted_and_dropped(changes, reason):
     lat, lon, alt = geo(200.0, 300.0, 80.0)
-    rec = GlobalPositionInt(0, lat, lon, alt, 80.0, 5.0, 0.0, -1.0, 0.0)
+    rec = GlobalPositionInt(time_boot_ms=0, lat_deg=lat, lon_deg=lon, alt_m=alt, relative_alt_m=80.0, velocity_north_m_s=5.0, velocity_east_m_s=0.0, velocity_down_m_s=-1.0, heading_deg=0.0)
     table = TrafficTable(ORIGIN)
     assert not table.ingest_position(7, dataclasses.replace(rec, **changes), 0.0)
     assert table.dropped == {reason: 1}
