@@ -47,7 +47,7 @@ class Origin:
     alt_m: float = 0.0
 
     @classmethod
-    def from_degrees(cls, lat_deg: float, lon_deg: float, alt_m: float = 0.0) -> "Origin":
+    def from_degrees(cls, lat_deg: float, lon_deg: float, alt_m: float = 0.0) -> Origin:
         """The config/MAVLink edge: an origin given in degrees."""
         return cls(float(np.radians(lat_deg)), float(np.radians(lon_deg)), float(alt_m))
 
@@ -143,6 +143,6 @@ def local_to_geodetic(north_m, east_m, alt_m, origin: Origin) -> tuple[np.ndarra
     # Curvature drop of the plane below the sphere as first guess.
     down = -a + (n * n + e * e) / (2.0 * WGS84_A_M)
     for _ in range(4):
-        lat, lon, alt = ned_to_geodetic(np.stack([n, e, down], axis=-1), origin)
+        _lat, _lon, alt = ned_to_geodetic(np.stack([n, e, down], axis=-1), origin)
         down = down + (alt - target)
     return ned_to_geodetic(np.stack([n, e, down], axis=-1), origin)

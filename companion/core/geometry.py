@@ -1,20 +1,25 @@
-"""Ellipse zones, contact points and blocked cones: the pure geometry of the resolvers.
+"""Ellipse zones, contact points, tangent cones and zone entry times: the one geometry of the resolvers.
 
 Theory of operation
 -------------------
 Everything lives in the horizontal plane of a local north-east-down frame. A
-horizontal vector is an array ``[..., 2]`` of ``(north, east)``; a bearing or
-heading is in radians, clockwise from north, so ``bearing = atan2(east, north)``.
+horizontal vector is an array ``[..., 2]`` of ``(north, east)`` in metres (or
+m/s); a bearing or heading is in radians, clockwise from north, so
+``bearing = atan2(east, north)``.
 
-Each intruder carries an ellipse zone (paper eqs. 1-3) centred on it, with
-semi-axis ``a = r1 + margin`` along its velocity and ``b = r2 + margin`` across
-it. Rather than build ``M = V diag(1/a^2, 1/b^2) V^T`` we keep the unit axes
-``u`` (along) and ``w`` (across): the *zone frame* maps a vector ``x`` to
-``((x.u)/a, (x.w)/b)``, in which the zone is the unit disc. Contact points,
-tangents and ray entry times are then circle formulas mapped back.
+Each intruder carries an ellipse zone (paper eqs. 1-3) centred on it and moving
+with it, with semi-axis ``a = r1 + margin`` along its velocity and
+``b = r2 + margin`` across it. Rather than build ``M = V diag(1/a^2, 1/b^2) V^T``
+we keep the unit axes ``u`` (along) and ``w`` (across, ``u`` turned +90 deg):
+a vector's *axis components* are ``(x.u, x.w)`` in metres, and the *zone frame*
+scales them to ``((x.u)/a, (x.w)/b)``, in which the zone is the unit disc.
+Contact points, tangents and entry times are then circle formulas mapped back.
 
-All functions are vectorised over intruders: zone arrays have shape ``(N, ...)``
-and there is no Python loop over intruders.
+Zones come in any batch shape ``Z``: ``(N,)`` intruders for one ownship, or
+``(E, N)`` for E encounters flown in lockstep. Vectors given to a zone method
+have shape ``Z + extra + (2,)`` (the zone's arrays are broadcast over the extra
+axes: candidate paths, segments), and there is no Python loop over intruders.
+Pure numpy: no I/O, no clocks, deterministic.
 """
 
 from __future__ import annotations
@@ -27,120 +32,170 @@ TWO_PI = 2.0 * np.pi
 
 
 def wrap_angle(angle_rad):
-    """Wrap angles to [-pi, pi)."""
+    """Wrap angles (radians) to [-pi, pi)."""
     return (np.asarray(angle_rad) + np.pi) % TWO_PI - np.pi
 
 
-def bearing(vector_ne):
+def bearing(vector_ne) -> np.ndarray:
     """Bearing of ``(north, east)`` vectors, clockwise from north, in radians."""
     v = np.asarray(vector_ne, dtype=float)
     return np.arctan2(v[..., 1], v[..., 0])
 
 
-def unit_vector(heading_rad):
-    """``(north, east)`` unit vectors for headings clockwise from north."""
+def unit_vector(heading_rad) -> np.ndarray:
+    """``(north, east)`` unit vectors for headings (radians clockwise from north), shape ``heading + (2,)``."""
     h = np.asarray(heading_rad, dtype=float)
     return np.stack([np.cos(h), np.sin(h)], axis=-1)
 
 
+def perpendicular(vector_ne) -> np.ndarray:
+    """``(north, east)`` vectors turned +90 deg (clockwise seen from above: north becomes east)."""
+    v = np.asarray(vector_ne, dtype=float)
+    return np.stack([-v[..., 1], v[..., 0]], axis=-1)
+
+
 @dataclass(frozen=True)
 class EllipseZones:
-    """The restricted zones of N intruders (paper sec. 2.1), all arrays over intruders.
+    """The restricted zones of intruders (paper sec. 2.1), arrays over a batch shape ``Z``.
 
     ``axis_along_ne`` is the unit vector of the intruder's course (the major axis);
-    the minor axis is it rotated +90 deg (clockwise seen from above, north to east).
+    the minor axis is it turned +90 deg. The zone moves with its intruder at
+    ``velocity_ne_m_s``, which lies along the major axis (:func:`ellipse_zones`).
     """
 
-    center_ne_m: np.ndarray  # (N, 2)
-    axis_along_ne: np.ndarray  # (N, 2), unit
-    semi_major_m: np.ndarray  # (N,)  a = r1 + margin
-    semi_minor_m: np.ndarray  # (N,)  b = r2 + margin
+    center_ne_m: np.ndarray  # Z + (2,), metres
+    axis_along_ne: np.ndarray  # Z + (2,), unit
+    semi_major_m: np.ndarray  # Z, a = r1 + margin
+    semi_minor_m: np.ndarray  # Z, b = r2 + margin
+    velocity_ne_m_s: np.ndarray  # Z + (2,), the intruder's
+    speed_m_s: np.ndarray  # Z, |velocity|: the zone's speed along its major axis (none across it)
 
     @property
     def axis_across_ne(self) -> np.ndarray:
-        u = self.axis_along_ne
-        return np.stack([-u[..., 1], u[..., 0]], axis=-1)
+        return perpendicular(self.axis_along_ne)
 
     def __len__(self) -> int:
-        return self.center_ne_m.shape[0]
+        return len(self.semi_major_m)
 
-    def scaled(self, factor: float) -> "EllipseZones":
-        """The same zones with both semi-axes multiplied by ``factor``."""
-        return EllipseZones(
-            self.center_ne_m, self.axis_along_ne, self.semi_major_m * factor, self.semi_minor_m * factor
-        )
+    def scaled(self, factor) -> EllipseZones:
+        """The same zones with both semi-axes multiplied by ``factor`` (a float or an array broadcast to Z)."""
+        return EllipseZones(self.center_ne_m, self.axis_along_ne, self.semi_major_m * factor,
+                            self.semi_minor_m * factor, self.velocity_ne_m_s, self.speed_m_s)
+
+    def take(self, rows: np.ndarray) -> EllipseZones:
+        """The zones of ``rows`` (a sorted index array over the first axis); itself when that is every row."""
+        if len(rows) == len(self) and rows[-1] == len(rows) - 1:
+            return self
+        return EllipseZones(self.center_ne_m[rows], self.axis_along_ne[rows], self.semi_major_m[rows],
+                            self.semi_minor_m[rows], self.velocity_ne_m_s[rows], self.speed_m_s[rows])
+
+    def moved(self, dt_s) -> EllipseZones:
+        """The zones ``dt_s`` seconds later (a float, or one per row of the first axis), moved with their intruders."""
+        dt = np.asarray(dt_s, dtype=float).reshape((-1,) + (1,) * self.semi_major_m.ndim) if np.ndim(dt_s) else dt_s
+        return EllipseZones(self.center_ne_m + self.velocity_ne_m_s * dt, self.axis_along_ne, self.semi_major_m,
+                            self.semi_minor_m, self.velocity_ne_m_s, self.speed_m_s)
 
     def shape_matrix(self) -> np.ndarray:
-        """``M`` of paper eq. 1 in centred form, ``(N, 2, 2)``: x in zone iff (x-c)^T M (x-c) <= 1."""
+        """``M`` of paper eq. 1 in centred form, Z + (2, 2): x in zone iff (x-c)^T M (x-c) <= 1."""
         u, w = self.axis_along_ne, self.axis_across_ne
-        a2 = self.semi_major_m[:, None, None] ** 2
-        b2 = self.semi_minor_m[:, None, None] ** 2
-        return u[:, :, None] * u[:, None, :] / a2 + w[:, :, None] * w[:, None, :] / b2
+        a2 = self.semi_major_m[..., None, None] ** 2
+        b2 = self.semi_minor_m[..., None, None] ** 2
+        return u[..., :, None] * u[..., None, :] / a2 + w[..., :, None] * w[..., None, :] / b2
 
-    def to_zone_frame(self, vector_ne: np.ndarray) -> np.ndarray:
-        """Map vectors ``(N, ..., 2)`` (or broadcastable) into each zone's unit-disc frame."""
-        extra = vector_ne.ndim - 2  # number of axes between the intruder axis and the last
-        shape = (len(self),) + (1,) * max(extra, 0) + (2,)
-        u = self.axis_along_ne.reshape(shape)
-        w = self.axis_across_ne.reshape(shape)
-        a = self.semi_major_m.reshape(shape[:-1])
-        b = self.semi_minor_m.reshape(shape[:-1])
-        return np.stack([(vector_ne * u).sum(-1) / a, (vector_ne * w).sum(-1) / b], axis=-1)
+    def _fit(self, values: np.ndarray, ndim: int) -> np.ndarray:
+        """A zone array of shape Z given trailing singleton axes to broadcast against ``ndim``-axis arrays."""
+        extra = ndim - values.ndim
+        return values.reshape(values.shape + (1,) * extra) if extra > 0 else values
+
+    def axis_components(self, vector_ne) -> tuple[np.ndarray, np.ndarray]:
+        """``(x.u, x.w)`` of vectors ``Z + extra + (2,)``, unscaled (metres or m/s), each ``Z + extra``."""
+        v = np.asarray(vector_ne, dtype=float)
+        return self.project(v[..., 0], v[..., 1])
+
+    def project(self, north, east) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`axis_components` of vectors given as their north and east components, ``Z + extra`` each.
+
+        The resolver's hot path keeps the components apart: arithmetic on contiguous arrays is
+        faster than on the strided halves of stacked vectors."""
+        ux = self._fit(self.axis_along_ne[..., 0], np.ndim(north))
+        uy = self._fit(self.axis_along_ne[..., 1], np.ndim(north))
+        return north * ux + east * uy, east * ux - north * uy
+
+    def inverse_semi_axes(self, ndim: int) -> tuple[np.ndarray, np.ndarray]:
+        """``1/a`` and ``1/b`` (1/metres), shaped to broadcast against ``ndim``-axis arrays of axis components.
+
+        The zone frame multiplies by these rather than dividing by ``a`` and ``b``: one division
+        per zone instead of one per element of the resolver's (E, N, segments, headings) arrays."""
+        return self._fit(1.0 / self.semi_major_m, ndim), self._fit(1.0 / self.semi_minor_m, ndim)
+
+    def to_zone_frame(self, vector_ne) -> np.ndarray:
+        """Vectors ``Z + extra + (2,)`` in each zone's unit-disc frame: ``((x.u)/a, (x.w)/b)``."""
+        along, across = self.axis_components(vector_ne)
+        inv_a, inv_b = self.inverse_semi_axes(along.ndim)
+        return np.stack([along * inv_a, across * inv_b], axis=-1)
 
     def from_zone_frame(self, vector_zf: np.ndarray) -> np.ndarray:
-        """Inverse of :meth:`to_zone_frame` for ``(N, 2)`` vectors."""
+        """Inverse of :meth:`to_zone_frame` for ``Z + (2,)`` vectors."""
         return (
-            vector_zf[..., 0:1] * self.semi_major_m[:, None] * self.axis_along_ne
-            + vector_zf[..., 1:2] * self.semi_minor_m[:, None] * self.axis_across_ne
+            vector_zf[..., 0:1] * self.semi_major_m[..., None] * self.axis_along_ne
+            + vector_zf[..., 1:2] * self.semi_minor_m[..., None] * self.axis_across_ne
         )
 
 
 def ellipse_zones(position_ne_m, velocity_ne_m_s, r1_m, r2_m, margin_m) -> EllipseZones:
-    """Zones of intruders at ``position_ne_m`` (N, 2) flying ``velocity_ne_m_s`` (N, 2).
+    """Zones of intruders at ``position_ne_m`` (Z + (2,), metres) flying ``velocity_ne_m_s`` (m/s).
 
-    A stationary intruder has no course; its zone is laid north-south.
+    ``r1_m``, ``r2_m`` and ``margin_m`` are floats or arrays broadcast to Z. A single
+    intruder (2,) becomes Z = (1,). A stationary intruder has no course; its zone is laid
+    north-south.
     """
-    pos = np.atleast_2d(np.asarray(position_ne_m, dtype=float))
-    vel = np.atleast_2d(np.asarray(velocity_ne_m_s, dtype=float))
-    speed = np.hypot(vel[:, 0], vel[:, 1])
+    pos = np.asarray(position_ne_m, dtype=float)
+    vel = np.asarray(velocity_ne_m_s, dtype=float)
+    if pos.ndim == 1:
+        pos, vel = pos[None], np.atleast_2d(vel)
+    speed = np.hypot(vel[..., 0], vel[..., 1])
     moving = speed > 1e-9
-    along = np.where(moving[:, None], vel / np.where(moving, speed, 1.0)[:, None], np.array([1.0, 0.0]))
-    n = pos.shape[0]
-    a = np.broadcast_to(np.asarray(r1_m, dtype=float) + margin_m, (n,)).astype(float)
-    b = np.broadcast_to(np.asarray(r2_m, dtype=float) + margin_m, (n,)).astype(float)
-    return EllipseZones(pos, along, a, b)
+    along = np.where(moving[..., None], vel / np.where(moving, speed, 1.0)[..., None], np.array([1.0, 0.0]))
+    shape = pos.shape[:-1]
+    a, b = (np.asarray(r, dtype=float) + margin_m for r in (r1_m, r2_m))
+    # np.full for the common scalar settings: broadcast_to costs more than the rest of the function.
+    a = np.full(shape, a) if a.ndim == 0 else np.broadcast_to(a, shape)
+    b = np.full(shape, b) if b.ndim == 0 else np.broadcast_to(b, shape)
+    return EllipseZones(pos, along, a, b, vel, speed)
 
 
 def zone_distance_sq(zones: EllipseZones, point_ne_m) -> np.ndarray:
-    """``(x-c)^T M (x-c)`` for a point (2,) or one point per zone (N, 2): <= 1 means inside."""
-    rel = np.asarray(point_ne_m, dtype=float) - zones.center_ne_m
-    zf = zones.to_zone_frame(rel)
-    return (zf**2).sum(-1)
+    """``(x-c)^T M (x-c)`` (dimensionless) for points broadcast to Z + (2,): <= 1 means inside."""
+    along, across = zones.axis_components(np.asarray(point_ne_m, dtype=float) - zones.center_ne_m)
+    inv_a, inv_b = zones.inverse_semi_axes(along.ndim)
+    pu, pw = along * inv_a, across * inv_b  # the zone frame
+    return pu * pu + pw * pw
 
 
 def contact_points(zones: EllipseZones, normal_ne) -> tuple[np.ndarray, np.ndarray]:
     """The two points where lines of normal ``g`` touch each zone (paper eqs. 4-5).
 
-    Returns ``(x_min, x_max)``, each (N, 2): ``x_min = argmin_{x in E} g.x =
+    Returns ``(x_min, x_max)``, each Z + (2,) metres: ``x_min = argmin_{x in E} g.x =
     c - M^-1 g / sqrt(g^T M^-1 g)`` and ``x_max`` its mirror through the centre.
-    ``normal_ne`` is (2,) or (N, 2) and need not be normalised.
+    ``normal_ne`` is (2,) or Z + (2,) and need not be normalised. ``M^-1 g`` is
+    ``a^2 (g.u) u + b^2 (g.w) w``: no matrix inverse.
     """
     g = np.broadcast_to(np.asarray(normal_ne, dtype=float), zones.center_ne_m.shape)
     u, w = zones.axis_along_ne, zones.axis_across_ne
     a2, b2 = zones.semi_major_m**2, zones.semi_minor_m**2
     gu = (g * u).sum(-1)
     gw = (g * w).sum(-1)
-    m_inv_g = (a2 * gu)[:, None] * u + (b2 * gw)[:, None] * w
-    scale = np.sqrt(a2 * gu**2 + b2 * gw**2)[:, None]
+    m_inv_g = (a2 * gu)[..., None] * u + (b2 * gw)[..., None] * w
+    scale = np.sqrt(a2 * gu**2 + b2 * gw**2)[..., None]
     offset = m_inv_g / scale
     return zones.center_ne_m - offset, zones.center_ne_m + offset
 
 
 @dataclass(frozen=True)
 class BlockedCone:
-    """Headings from the ownship whose straight line meets a zone, per intruder.
+    """Headings from the ownship whose straight line meets a zone held still, per intruder.
 
-    The cone runs clockwise from ``left_rad`` to ``left_rad + width_rad``. An
+    The cone runs clockwise from ``left_rad`` to ``left_rad + width_rad`` (radians). An
     ownship inside a zone is blocked in every direction: ``width_rad = 2 pi``.
     """
 
@@ -156,23 +211,24 @@ class BlockedCone:
 
 
 def blocked_cone(zones: EllipseZones, own_ne_m) -> BlockedCone:
-    """The true tangent cone of each zone as seen from the ownship at ``own_ne_m``.
+    """The true tangent cone of each of N zones as seen from the ownship at ``own_ne_m`` (2,).
 
     In the zone frame the zone is the unit disc and the ownship a point P at
     distance d; the tangent points are ``(P +- sqrt(d^2-1) P_perp) / d^2``
     (they satisfy T.P = 1 and |T| = 1). Mapped back, their bearings bound the cone.
+    This is what :func:`ray_entry_time` decides exactly for a zone at rest: a ray hits
+    the zone iff its direction lies in the cone (property-tested).
     """
-    rel_zf = zones.to_zone_frame(zones.center_ne_m - np.asarray(own_ne_m, dtype=float))  # centre seen from own
+    own = np.asarray(own_ne_m, dtype=float)
+    rel_zf = zones.to_zone_frame(zones.center_ne_m - own)  # centre seen from own
     d2 = (rel_zf**2).sum(-1)
     inside = d2 <= 1.0
-    # P is the ownship seen from the centre.
-    p = -rel_zf
-    p_perp = np.stack([-p[:, 1], p[:, 0]], axis=-1)
-    root = np.sqrt(np.maximum(d2 - 1.0, 0.0))[:, None]
-    d2s = np.where(inside, 1.0, d2)[:, None]
+    p = -rel_zf  # the ownship seen from the centre
+    p_perp = perpendicular(p)
+    root = np.sqrt(np.maximum(d2 - 1.0, 0.0))[..., None]
+    d2s = np.where(inside, 1.0, d2)[..., None]
     tangent_a = zones.center_ne_m + zones.from_zone_frame((p + root * p_perp) / d2s)
     tangent_b = zones.center_ne_m + zones.from_zone_frame((p - root * p_perp) / d2s)
-    own = np.asarray(own_ne_m, dtype=float)
     bearing_a = bearing(tangent_a - own)
     bearing_b = bearing(tangent_b - own)
     bearing_c = bearing(zones.center_ne_m - own)
@@ -184,23 +240,25 @@ def blocked_cone(zones: EllipseZones, own_ne_m) -> BlockedCone:
     return BlockedCone(np.where(inside, 0.0, left), np.where(inside, TWO_PI, width))
 
 
-def ray_entry_time(zones: EllipseZones, start_ne_m: np.ndarray, velocity_ne_m_s: np.ndarray) -> np.ndarray:
-    """When a point starting at ``start`` and moving at ``velocity`` enters each zone.
+def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s) -> np.ndarray:
+    """Seconds until a point moving at constant velocity relative to each zone enters it.
 
-    ``start_ne_m`` and ``velocity_ne_m_s`` are relative to the zone frame's origin
-    *offset by the zone centre*: pass the ownship position minus the intruder position
-    and the ownship velocity minus the intruder velocity, shaped (N, ..., 2). Returns
-    (N, ...) seconds: 0 if already inside and not leaving, ``inf`` if never entered.
-    An ownship inside a zone and moving outward counts as leaving (``inf``), so an
+    ``start_uw_m`` is the point relative to the zone centre and ``velocity_uw_m_s`` its
+    velocity relative to the zone (ownship minus intruder), both given as
+    ``(along, across)`` axis components (:meth:`EllipseZones.axis_components`, metres and
+    m/s), arrays of shape ``Z + extra``. Taking components rather than vectors lets a
+    caller build them by linearity without stacking large arrays (the resolver's hot
+    path). In the zone frame entry is the smaller root of ``|p + v t|^2 = 1``.
+
+    Returns ``Z + extra`` seconds: 0 if already inside and not leaving, ``inf`` if never
+    entered. A point inside a zone and moving outward counts as leaving (``inf``), so an
     escape heading is never blocked by the zone it is escaping.
     """
-    p = zones.to_zone_frame(start_ne_m)
-    v = zones.to_zone_frame(velocity_ne_m_s)
-    return unit_disc_entry_time(p[..., 0], p[..., 1], v[..., 0], v[..., 1])
-
-
-def unit_disc_entry_time(pu, pw, vu, vw) -> np.ndarray:
-    """:func:`ray_entry_time` on zone-frame components: start ``(pu, pw)``, velocity ``(vu, vw)``."""
+    start_u, start_w = start_uw_m
+    vel_u, vel_w = velocity_uw_m_s
+    inv_a, inv_b = zones.inverse_semi_axes(max(np.ndim(start_u), np.ndim(vel_u)))
+    pu, pw = start_u * inv_a, start_w * inv_b
+    vu, vw = vel_u * inv_a, vel_w * inv_b
     a = vu * vu + vw * vw
     half_b = pu * vu + pw * vw
     c = pu * pu + pw * pw - 1.0
@@ -214,8 +272,8 @@ def unit_disc_entry_time(pu, pw, vu, vw) -> np.ndarray:
 
 
 def closest_reachable_m(relative_ne_m, intruder_velocity_ne_m_s, own_speed_m_s, horizon_s) -> np.ndarray:
-    """How close an ownship flying anywhere at ``own_speed_m_s`` can come to each intruder within
-    ``horizon_s``: ``min over t in [0, T] of |r0 + v t| - w t`` (negative: it can reach it).
+    """How close (metres) an ownship flying anywhere at ``own_speed_m_s`` can come to each intruder
+    within ``horizon_s`` seconds: ``min over t in [0, T] of |r0 + v t| - w t`` (negative: it can reach it).
 
     ``relative_ne_m`` is the intruder seen from the ownship, (..., 2). The function of t is convex
     (a norm minus a line), so its minimum on the interval is at the stationary point clamped to
@@ -237,9 +295,10 @@ def closest_reachable_m(relative_ne_m, intruder_velocity_ne_m_s, own_speed_m_s, 
 
 def vertical_threat(own_alt_m, intruder_alt_m, vertical_separation_m, own_climb_m_s=0.0,
                     intruder_climb_m_s=0.0, horizon_s=0.0) -> np.ndarray:
-    """Whether intruders come within ``vertical_separation_m`` vertically in [0, horizon_s].
+    """Whether intruders come within ``vertical_separation_m`` vertically in [0, horizon_s] seconds.
 
-    With ``horizon_s = 0`` this is the plain gate on the current altitude difference.
+    Altitudes in metres, climb rates in m/s. With ``horizon_s = 0`` this is the plain gate on
+    the current altitude difference.
     """
     dz = np.asarray(intruder_alt_m, dtype=float) - own_alt_m
     if horizon_s == 0.0:

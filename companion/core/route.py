@@ -46,7 +46,7 @@ class Routes:
     acceptance_m: float = 30.0
 
     @classmethod
-    def from_lists(cls, starts, waypoint_lists, **kwargs) -> "Routes":
+    def from_lists(cls, starts, waypoint_lists, **kwargs) -> Routes:
         padded = pad_to_longest(waypoint_lists)
         return cls(np.asarray(starts, dtype=float).reshape(-1, 2), padded.reshape(len(waypoint_lists), -1, 2),
                    np.array([len(w) for w in waypoint_lists]), **kwargs)

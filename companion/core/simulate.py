@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -63,7 +64,7 @@ def simulate_batch(scenarios, resolver_name: str | None = None, route_lookahead_
         resolver = make_resolver(name, params, **resolver_options)
         for i, trace in zip(members, _fly(resolver, dt, [scenarios[i] for i in members], route_lookahead_m)):
             traces[i] = trace
-    return traces
+    return cast("list[Trace]", traces)  # every slot filled: each scenario is in one group
 
 
 def _where_state(mask, new: VehicleState, old: VehicleState) -> VehicleState:
@@ -74,7 +75,7 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
     e = len(scenarios)
     owns = [s.ownship for s in scenarios]
     limits = VehicleLimits.stack([o.evaluation_model().limits() for o in owns])
-    speed = limits.speed_m_s.astype(float)
+    speed = np.asarray(limits.speed_m_s).astype(float)
     turn_rate = limits.turn_rate_limit_rad_s().astype(float)
     turn_radius = speed / turn_rate
     routes = Routes.from_lists([(o.north_m, o.east_m) for o in owns],
@@ -82,7 +83,7 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
                                mode=resolver.route_mode, lookahead_m=route_lookahead_m)
     wp_alt = pad_to_longest([[w.alt_m for w in o.waypoints] for o in owns])
     final = np.array([[o.waypoints[-1].north_m, o.waypoints[-1].east_m, o.waypoints[-1].alt_m] for o in owns])
-    limit_steps = np.array([int(math.ceil(s.time_limit_s() / dt)) + 1 for s in scenarios])
+    limit_steps = np.array([math.ceil(s.time_limit_s() / dt) + 1 for s in scenarios])
     steps = int(limit_steps.max())
 
     n = max(1, max(len(s.intruders) for s in scenarios))
@@ -122,11 +123,14 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
             break
         act = np.flatnonzero(active)
         index[act] = routes.advance(pos, index, turn_radius)[act]
-        desired = routes.heading(pos, state.heading_rad, index, turn_radius)
+        # The batch state holds (E,) arrays (np.asarray only tells the type checker so; it copies nothing).
+        heading_now, alt_now, climb_now = (np.asarray(x) for x in (state.heading_rad, state.alt_m,
+                                                                     state.velocity_up_m_s))
+        desired = routes.heading(pos, heading_now, index, turn_radius)
         t = k * dt
-        kin = OwnshipKinematics(pos[act], state.alt_m[act], np.stack([state.velocity_north_m_s,
-                                                                      state.velocity_east_m_s], axis=-1)[act],
-                                state.velocity_up_m_s[act], state.heading_rad[act], speed[act], turn_rate[act])
+        kin = OwnshipKinematics(pos[act], alt_now[act], np.stack([state.velocity_north_m_s,
+                                                                  state.velocity_east_m_s], axis=-1)[act],
+                                climb_now[act], heading_now[act], speed[act], turn_rate[act])
         traffic = Traffic(p0[act, :, :2] + vel_ne[act] * t, p0[act, :, 2] + climb[act] * t, vel_ne[act], climb[act],
                           valid[act])
         wp = routes.waypoints_ne_m[rows_all, index]
@@ -145,8 +149,8 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
     for i, s in enumerate(scenarios):
         rows = rows_used[i]
         m = len(s.intruders)
-        t = t_all[:rows]
-        intr = p0[i, None, :m] + t[:, None, None] * v[i, None, :m]
-        traces.append(Trace(t, own[:rows, i].copy(), heading[:rows, i].copy(), intr, avoiding[:rows, i].copy(),
+        t_s = t_all[:rows]
+        intr = p0[i, None, :m] + t_s[:, None, None] * v[i, None, :m]
+        traces.append(Trace(t_s, own[:rows, i].copy(), heading[:rows, i].copy(), intr, avoiding[:rows, i].copy(),
                             aim[:rows, i].copy(), bool(reached[i]), dt))
     return traces

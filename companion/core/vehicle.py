@@ -34,13 +34,13 @@ class VehicleState:
 
     Fields are floats for one vehicle, or arrays of shape (E,) for a batch."""
 
-    north_m: float
-    east_m: float
-    alt_m: float
-    velocity_north_m_s: float
-    velocity_east_m_s: float
-    velocity_up_m_s: float
-    heading_rad: float  # plane: course; copter: the course it flies (yaw follows it)
+    north_m: float | np.ndarray
+    east_m: float | np.ndarray
+    alt_m: float | np.ndarray
+    velocity_north_m_s: float | np.ndarray
+    velocity_east_m_s: float | np.ndarray
+    velocity_up_m_s: float | np.ndarray
+    heading_rad: float | np.ndarray  # plane: course; copter: the course it flies (yaw follows it)
 
     @property
     def ground_speed_m_s(self):
@@ -56,11 +56,11 @@ class VehicleState:
 
 @dataclass(frozen=True, slots=True)
 class Setpoint:
-    """What guidance asks for: a course to fly, a speed and an altitude."""
+    """What guidance asks for: a course to fly, a speed and an altitude (floats, or (E,) arrays for a batch)."""
 
-    course_rad: float
-    speed_m_s: float
-    alt_m: float
+    course_rad: float | np.ndarray
+    speed_m_s: float | np.ndarray
+    alt_m: float | np.ndarray
 
 
 @dataclass(frozen=True)
@@ -73,14 +73,15 @@ class VehicleLimits:
     max_accel_m_s2: float | np.ndarray  # copters
     max_climb_rate_m_s: float | np.ndarray
 
-    def turn_rate_limit_rad_s(self):
+    def turn_rate_limit_rad_s(self) -> np.ndarray:
+        """rad/s: the turn-rate limit at full speed, per vehicle."""
         # At full speed a copter turns as fast as its lateral acceleration allows, and no faster
         # than its course-rate cap where it has one.
         copter = np.minimum(self.max_accel_m_s2 / self.speed_m_s, self.max_turn_rate_rad_s)
         return np.where(self.is_copter, copter, self.max_turn_rate_rad_s)
 
     @classmethod
-    def stack(cls, limits: list["VehicleLimits"]) -> "VehicleLimits":
+    def stack(cls, limits: list[VehicleLimits]) -> VehicleLimits:
         return cls(*(np.array([getattr(v, f) for v in limits]) for f in
                      ("is_copter", "speed_m_s", "max_turn_rate_rad_s", "max_accel_m_s2", "max_climb_rate_m_s")))
 

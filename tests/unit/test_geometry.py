@@ -1,4 +1,7 @@
-"""The ellipse-zone geometry: contact points, tangent cones, entry times, gating."""
+"""The ellipse-zone geometry: contact points, tangent cones, entry times, gating.
+
+These test :mod:`companion.core.geometry`, the one implementation the resolvers use
+(``cone`` through :mod:`companion.core.detection`, ``paper`` directly)."""
 
 import math
 
@@ -7,8 +10,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.core.geometry import (blocked_cone, bearing, closest_reachable_m, contact_points, ellipse_zones, ray_entry_time,
-                                     unit_vector, vertical_threat, wrap_angle, zone_distance_sq)
+from companion.core.geometry import (
+    bearing,
+    blocked_cone,
+    closest_reachable_m,
+    contact_points,
+    ellipse_zones,
+    ray_entry_time,
+    unit_vector,
+    vertical_threat,
+    wrap_angle,
+    zone_distance_sq,
+)
 
 coord = st.floats(-5000, 5000)
 speed = st.floats(0.5, 60)
@@ -16,6 +29,11 @@ angle = st.floats(-math.pi, math.pi)
 r1 = st.floats(20, 500)
 ratio = st.floats(0.1, 1.0)
 margin = st.floats(0, 50)
+
+
+def entry(zones, start_ne_m, velocity_ne_m_s):
+    """:func:`ray_entry_time` of NE vectors (relative start and velocity, shaped (N, ..., 2))."""
+    return ray_entry_time(zones, zones.axis_components(start_ne_m), zones.axis_components(velocity_ne_m_s))
 
 
 def boundary_points(zones, count=3600):
@@ -97,8 +115,8 @@ def test_blocked_cone_edges_are_tangent(zn, own_n, own_e):
     still = np.zeros((1, 1, 2))
     inside_dirs = unit_vector(np.array([left + 0.02 * width, left + 0.5 * width, left + 0.98 * width]))
     outside_dirs = unit_vector(np.array([left - 0.02, left + width + 0.02]))
-    hit = ray_entry_time(zones, (own - zones.center_ne_m)[:, None, :] + still, inside_dirs[None] * 10.0)
-    miss = ray_entry_time(zones, (own - zones.center_ne_m)[:, None, :] + still, outside_dirs[None] * 10.0)
+    hit = entry(zones, (own - zones.center_ne_m)[:, None, :] + still, inside_dirs[None] * 10.0)
+    miss = entry(zones, (own - zones.center_ne_m)[:, None, :] + still, outside_dirs[None] * 10.0)
     assert np.isfinite(hit).all() and np.isinf(miss).all()
     assert cone.contains(np.array([left + 0.5 * width]))[0]
 
@@ -113,12 +131,53 @@ def test_blocked_cone_inside_a_zone_blocks_everything():
 def test_ray_entry_time_head_on():
     zones = ellipse_zones([[0.0, 0.0]], [[-10.0, 0.0]], 120.0, 60.0, 20.0)  # a = 140 along north
     # Ownship 1140 m south of the centre closing at 20 + 10 m/s: enters after 1000 / 30 s.
-    t = ray_entry_time(zones, np.array([[[-1140.0, 0.0]]]), np.array([[[30.0, 0.0]]]))
+    t = entry(zones, np.array([[[-1140.0, 0.0]]]), np.array([[[30.0, 0.0]]]))
     assert t[0, 0] == pytest.approx(1000.0 / 30.0)
     # Moving away: never; inside moving outward: not blocked; inside moving in: now.
-    assert np.isinf(ray_entry_time(zones, np.array([[[-1140.0, 0.0]]]), np.array([[[-30.0, 0.0]]])))[0, 0]
-    assert np.isinf(ray_entry_time(zones, np.array([[[-10.0, 0.0]]]), np.array([[[-5.0, 0.0]]])))[0, 0]
-    assert ray_entry_time(zones, np.array([[[-10.0, 0.0]]]), np.array([[[5.0, 0.0]]]))[0, 0] == 0.0
+    assert np.isinf(entry(zones, np.array([[[-1140.0, 0.0]]]), np.array([[[-30.0, 0.0]]])))[0, 0]
+    assert np.isinf(entry(zones, np.array([[[-10.0, 0.0]]]), np.array([[[-5.0, 0.0]]])))[0, 0]
+    assert entry(zones, np.array([[[-10.0, 0.0]]]), np.array([[[5.0, 0.0]]]))[0, 0] == 0.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(zones_and_normal(n=2), coord, coord, angle, speed, st.floats(0, 200))
+def test_ray_entry_time_is_the_first_time_inside(zn, own_n, own_e, course, v, t_probe):
+    # Against the definition: the zone-distance of the moving point first reaches 1 at the entry time.
+    zones, _ = zn
+    start = np.array([own_n, own_e]) - zones.center_ne_m  # (N, 2)
+    velocity = np.broadcast_to(unit_vector(course) * v, start.shape)
+    t = entry(zones, start, velocity)
+    if zone_distance_sq(zones, zones.center_ne_m + start).min() <= 1.0:
+        return  # starting inside: covered by the head-on case
+    for i in range(len(zones)):
+        one = ellipse_zones(zones.center_ne_m[i], zones.velocity_ne_m_s[i], zones.semi_major_m[i],
+                            zones.semi_minor_m[i], 0.0)
+        path = lambda time: zone_distance_sq(one, zones.center_ne_m[i] + start[i] + velocity[i] * time)[0]  # noqa: E731
+        if np.isfinite(t[i]):
+            assert path(t[i]) == pytest.approx(1.0, rel=1e-6)
+            assert path(t[i] * (1 - 1e-6)) > 1.0 - 1e-9
+        else:
+            assert path(t_probe) > 1.0 - 1e-9
+
+
+def test_zones_over_a_batch_of_encounters_equal_zones_of_each():
+    # (E, N) zones behave as E sets of (N,) zones: the resolver flies encounters in lockstep.
+    rng = np.random.default_rng(11)
+    pos, vel = rng.uniform(-1000, 1000, (3, 4, 2)), rng.uniform(-20, 20, (3, 4, 2))
+    vel[1, 2] = 0.0  # a stationary one
+    batch = ellipse_zones(pos, vel, 120.0, 60.0, 20.0).scaled(np.array([[1.0], [1.05], [2.0]]))
+    point = rng.uniform(-1000, 1000, (3, 1, 2))
+    start, velocity = rng.uniform(-500, 500, (3, 4, 5, 2)), rng.uniform(-30, 30, (3, 4, 5, 2))
+    t_batch = entry(batch, start, velocity)
+    for e, factor in enumerate((1.0, 1.05, 2.0)):
+        row = ellipse_zones(pos[e], vel[e], 120.0, 60.0, 20.0).scaled(factor)
+        np.testing.assert_array_equal(zone_distance_sq(batch, point)[e], zone_distance_sq(row, point[e]))
+        np.testing.assert_array_equal(t_batch[e], entry(row, start[e], velocity[e]))
+        np.testing.assert_array_equal(contact_points(batch, [1.0, 2.0])[0][e], contact_points(row, [1.0, 2.0])[0])
+        np.testing.assert_allclose(batch.shape_matrix()[e], row.shape_matrix())
+    moved = batch.moved(np.array([0.0, 1.0, 10.0]))
+    np.testing.assert_allclose(moved.center_ne_m[2], pos[2] + 10.0 * vel[2])
+    np.testing.assert_array_equal(batch.take(np.array([1])).center_ne_m, pos[1:2])
 
 
 @pytest.mark.parametrize("own_alt, intr_alt, own_climb, intr_climb, horizon, expected", [

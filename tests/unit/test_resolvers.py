@@ -1,12 +1,22 @@
 """Resolvers on hand-made geometries: the paper's rules, the default's promises, and the batch contract."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from companion.core.resolvers import (ConeResolver, NoneResolver, OwnshipKinematics, PaperResolver, ResolverParams,
-                                      RouteTarget, Traffic, make_resolver)
+from companion.core import detection
+from companion.core.resolvers import (
+    ConeResolver,
+    NoneResolver,
+    OwnshipKinematics,
+    PaperResolver,
+    ResolverParams,
+    RouteTarget,
+    Traffic,
+    make_resolver,
+)
 from companion.core.resolvers.paper import PaperResolver as Paper
 
 
@@ -96,8 +106,7 @@ def test_cone_turns_right_head_on_and_clears_the_zone():
     d, state = r.decide(own_at(), traffic((1500.0, 0.0, -20.0, 0.0)), NORTH)
     assert d.avoiding and d.heading_rad > 0 and state.side[0] == 1
     # The commanded heading is free of the zone for the whole lookahead.
-    entry = r.entry_times(_batch_own(own_at()), _batch_traffic((1500.0, 0.0, -20.0, 0.0)), np.array([[d.heading_rad]]),
-                          1.0)
+    entry = _entry_times(r, own_at(), d.heading_rad, (1500.0, 0.0, -20.0, 0.0))
     assert entry.min() >= r.params.lookahead_s
 
 
@@ -108,6 +117,12 @@ def _batch_own(own):
 def _batch_traffic(*intruders):
     t = traffic(*intruders)
     return Traffic.one(t.position_ne_m, t.alt_m, t.velocity_ne_m_s, t.climb_m_s, np.ones(len(t.alt_m), bool))
+
+
+def _entry_times(r, own, heading, *intruders):
+    """(1, N, 1) entry times of one ownship turning onto ``heading``, as ``r`` tests it (zones not inflated)."""
+    zones = detection.intruder_zones(_batch_traffic(*intruders), r.params)
+    return detection.entry_times(_batch_own(own), zones, np.array([[heading]]), r.options["arc_pieces"])
 
 
 def test_cone_leaves_a_route_alone_when_the_intruder_passes_clear():
@@ -131,8 +146,7 @@ def test_cone_resolves_two_intruders_at_once():
     t = traffic((1500.0, 0.0, -20.0, 0.0), (800.0, 900.0, 0.0, -15.0))
     d, _ = r.decide(own_at(), t, NORTH)
     assert d.avoiding
-    entry = r.entry_times(_batch_own(own_at()), _batch_traffic((1500.0, 0.0, -20.0, 0.0), (800.0, 900.0, 0.0, -15.0)),
-                          np.array([[d.heading_rad]]), 1.0)
+    entry = _entry_times(r, own_at(), d.heading_rad, (1500.0, 0.0, -20.0, 0.0), (800.0, 900.0, 0.0, -15.0))
     assert entry.min() >= r.params.lookahead_s
 
 
@@ -167,6 +181,31 @@ def test_decide_is_deterministic_and_batch_equals_single():
     for i, single in enumerate(singles):
         assert batch.heading_rad[i] == pytest.approx(single.heading_rad)
         assert bool(batch.avoiding[i]) == single.avoiding
+
+
+@pytest.mark.parametrize("name", ["cone", "paper", "none"])
+def test_without_margin_keeps_the_class_the_settings_and_the_design_constants(name):
+    params = ResolverParams(r1_m=150.0, margin_m=35.0, lookahead_s=60.0, unsafe_check=False)
+    options = {"heading_step_deg": 10.0, "exit_inflation": 0.2, "arc_pieces": 2} if name == "cone" else {}
+    r = make_resolver(name, params, **options)
+    tight = r.without_margin()
+    assert type(tight) is type(r) and tight is not r
+    assert tight.params == dataclasses.replace(params, margin_m=0.0)
+    assert tight.options == r.options and r.params.margin_m == 35.0  # the original is untouched
+    # It decides as the same resolver built afresh with no margin would.
+    fresh = make_resolver(name, dataclasses.replace(params, margin_m=0.0), **options)
+    t = traffic((1500.0, 0.0, -20.0, 0.0), (800.0, 900.0, 0.0, -15.0))
+    assert tight.decide(own_at(), t, NORTH)[0] == fresh.decide(own_at(), t, NORTH)[0]
+
+
+def test_without_margin_of_cone_flies_the_smaller_zones():
+    # An intruder passing 150 m abeam: inside the margin of a 60 + 100 m zone, clear of the bare 60 m one.
+    r = ConeResolver(ResolverParams(margin_m=100.0), heading_step_deg=3.0)
+    t = traffic((1500.0, 150.0, -20.0, 0.0))
+    assert r.decide(own_at(), t, NORTH)[0].avoiding
+    tight = r.without_margin()
+    assert not tight.decide(own_at(), t, NORTH)[0].avoiding
+    assert tight.options["heading_step_deg"] == 3.0
 
 
 def test_none_resolver_ignores_everything():

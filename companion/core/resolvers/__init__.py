@@ -1,7 +1,15 @@
 """Resolvers behind one interface: ``cone`` (the default), ``paper`` and ``none``."""
 
-from companion.core.resolvers.base import (BatchResolver, Decision, Decisions, NoneResolver, OwnshipKinematics,
-                                           ResolverParams, RouteTarget, Traffic)
+from companion.core.resolvers.base import (
+    BatchResolver,
+    Decision,
+    Decisions,
+    NoneResolver,
+    OwnshipKinematics,
+    ResolverParams,
+    RouteTarget,
+    Traffic,
+)
 from companion.core.resolvers.cone import ConeResolver
 from companion.core.resolvers.paper import PaperResolver
 
@@ -15,5 +23,17 @@ def make_resolver(name: str, params: ResolverParams, **options) -> BatchResolver
     return RESOLVERS[name](params, **options)
 
 
-__all__ = ["BatchResolver", "ConeResolver", "Decision", "Decisions", "NoneResolver", "OwnshipKinematics", "PaperResolver",
-           "ResolverParams", "RouteTarget", "Traffic", "RESOLVERS", "make_resolver"]
+__all__ = [
+    "RESOLVERS",
+    "BatchResolver",
+    "ConeResolver",
+    "Decision",
+    "Decisions",
+    "NoneResolver",
+    "OwnshipKinematics",
+    "PaperResolver",
+    "ResolverParams",
+    "RouteTarget",
+    "Traffic",
+    "make_resolver",
+]

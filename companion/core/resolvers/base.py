@@ -17,13 +17,17 @@ rather than kept, so a caller can snapshot, replay or batch it.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Any, ClassVar, Self
 
 import numpy as np
 
 
 class Batch:
     """Row selection over the leading axis, for any dataclass of arrays."""
+
+    __dataclass_fields__: ClassVar[dict[str, Any]]  # every Batch is a dataclass
 
     def _values(self) -> list:
         return [getattr(self, name) for name in self.__dataclass_fields__]
@@ -32,13 +36,13 @@ class Batch:
     def size(self) -> int:
         return len(getattr(self, next(iter(self.__dataclass_fields__))))
 
-    def take(self, rows):
+    def take(self, rows: np.ndarray) -> Self:
         """The batch of ``rows`` (a sorted index array); itself when that is every row, as for one ownship."""
         if len(rows) == self.size and rows[-1] == len(rows) - 1:
             return self
         return type(self)(*(None if v is None else np.asarray(v)[rows] for v in self._values()))
 
-    def put(self, rows, other) -> "Batch":
+    def put(self, rows: np.ndarray, other: Self) -> Self:
         """A copy with ``rows`` replaced by ``other``'s rows (``other`` itself when that is every row)."""
         if len(rows) == self.size and rows[-1] == len(rows) - 1:
             return other
@@ -82,12 +86,12 @@ class Traffic(Batch):
     def slots(self) -> int:
         return self.alt_m.shape[1]
 
-    def columns(self, cols) -> "Traffic":
+    def columns(self, cols) -> Traffic:
         """Keep intruder slots ``cols`` (an index array over axis 1) in every row."""
         if len(cols) == self.slots:
             return self
         return Traffic(self.position_ne_m[:, cols], self.alt_m[:, cols], self.velocity_ne_m_s[:, cols],
-                       self.climb_m_s[:, cols], self.valid[:, cols])
+                       self.climb_m_s[:, cols], None if self.valid is None else self.valid[:, cols])
 
 
 @dataclass(frozen=True)
@@ -110,7 +114,7 @@ class Decisions(Batch):
     aim_ne_m: np.ndarray  # (E, 2) a contact point aimed at (for plots), NaN for none
 
     @classmethod
-    def follow_route(cls, route: RouteTarget) -> "Decisions":
+    def follow_route(cls, route: RouteTarget) -> Decisions:
         e = route.desired_heading_rad.shape[0]
         return cls(np.array(route.desired_heading_rad, dtype=float), np.zeros(e, bool), np.full(e, -1),
                    np.full((e, 2), np.nan))
@@ -146,7 +150,7 @@ class NoState(Batch):
     rows: np.ndarray
 
     @classmethod
-    def initial(cls, e: int) -> "NoState":
+    def initial(cls, e: int) -> NoState:
         return cls(np.zeros(e, bool))
 
 
@@ -157,10 +161,23 @@ class BatchResolver:
     #: How the route follower steers to the next waypoint for this resolver: "leg" (back onto the
     #: leg, cross-track) or "direct" (straight at the waypoint, as the paper does).
     route_mode = "leg"
-    state_type: type = NoState
+    state_type: Any = NoState  # a Batch dataclass with a classmethod initial(e)
 
     def __init__(self, params: ResolverParams | None = None):
         self.params = params or ResolverParams()
+        #: The design constants given to the constructor (its keyword arguments besides ``params``),
+        #: so that :meth:`with_params` can build the same resolver again. A subclass with
+        #: constants sets it in its ``__init__``.
+        self.options: dict[str, Any] = {}
+
+    def with_params(self, params: ResolverParams) -> BatchResolver:
+        """The same resolver (same class, same design constants) with other ``params``."""
+        return type(self)(params, **self.options)
+
+    def without_margin(self) -> BatchResolver:
+        """The same resolver with ``margin_m = 0``: the zones without their safety margin, every
+        other setting and design constant kept (the daemon's test of a real conflict)."""
+        return self.with_params(dataclasses.replace(self.params, margin_m=0.0))
 
     def initial_state(self, e: int = 1):
         return self.state_type.initial(e)
@@ -181,14 +198,6 @@ class BatchResolver:
         d, state = self.decide_batch(own_b, traffic_b, route_b, state if state is not None else self.initial_state(1))
         aim = None if np.isnan(d.aim_ne_m[0]).any() else (float(d.aim_ne_m[0, 0]), float(d.aim_ne_m[0, 1]))
         return Decision(float(d.heading_rad[0]), bool(d.avoiding[0]), int(d.threat_index[0]), aim), state
-
-
-def in_detection_range(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams) -> np.ndarray:
-    """Intruders the sensors see and that are not vertically clear right now, (E, N) bool."""
-    rel = traffic.position_ne_m - own.position_ne_m[:, None, :]
-    horizontal = np.einsum("enk,enk->en", rel, rel) <= params.detection_range_m**2
-    vertical = np.abs(traffic.alt_m - own.alt_m[:, None]) <= params.vertical_separation_m
-    return horizontal & vertical & traffic.valid
 
 
 class NoneResolver(BatchResolver):

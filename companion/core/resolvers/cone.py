@@ -33,8 +33,12 @@ zone, so this is the paper's blocked-cone idea made exact and moving.
 * Leaving AVOID hands back to the route follower, which rejoins the leg.
 
 All intruders are handled at once: an ``(E, N, H)`` array of entry times,
-min over N. A cheap prefilter drops intruders that cannot reach a zone around
-the ownship within the lookahead, which keeps 1000 far intruders fast.
+min over N. Which intruders take part (a cheap prefilter drops those that cannot
+reach a zone around the ownship within the lookahead, which keeps 1000 far
+intruders fast) and when each path enters each zone is detection
+(:mod:`companion.core.detection`); this module only chooses the heading.
+
+Units: SI (metres, seconds), headings in radians clockwise from north.
 """
 
 from __future__ import annotations
@@ -44,8 +48,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.core.geometry import closest_reachable_m, unit_disc_entry_time, vertical_threat, wrap_angle
-from companion.core.resolvers.base import Batch, BatchResolver, Decisions, OwnshipKinematics, RouteTarget, Traffic
+from companion.core import detection
+from companion.core.geometry import EllipseZones, wrap_angle
+from companion.core.resolvers.base import (
+    Batch,
+    BatchResolver,
+    Decisions,
+    OwnshipKinematics,
+    ResolverParams,
+    RouteTarget,
+    Traffic,
+)
+
+#: One fan: (offsets from the route heading in radians, clockwise positive; the side of each,
+#: +1 / -1 / 0 for the route heading and its reverse; the column of the route heading itself).
+Fan = tuple[np.ndarray, np.ndarray, int]
 
 
 @dataclass(frozen=True)
@@ -55,7 +72,7 @@ class ConeState(Batch):
     heading_rad: np.ndarray  # (E,) the heading commanded last while avoiding
 
     @classmethod
-    def initial(cls, e: int) -> "ConeState":
+    def initial(cls, e: int) -> ConeState:
         return cls(np.zeros(e, bool), np.zeros(e, int), np.full(e, np.nan))
 
 
@@ -65,29 +82,30 @@ def _next_heading(route: RouteTarget, rows: np.ndarray) -> np.ndarray:
     return route.next_heading_rad[rows]
 
 
-def _rows_of(arrays: tuple, rows: np.ndarray) -> tuple:
-    """``rows`` of each array; the arrays themselves when that is all of them."""
-    if len(rows) == len(arrays[0]):
-        return arrays
-    return tuple(a[rows] for a in arrays)
-
-
 class ConeResolver(BatchResolver):
+    """The heading fan and its choice; threats and entry times come from :mod:`companion.core.detection`.
+
+    The keyword arguments are the design constants measured in docs/resolver.md (degrees
+    where named so, fractions otherwise); the defaults are the measured choices.
+    """
+
     name = "cone"
     state_type = ConeState
 
-    def __init__(self, params=None, heading_step_deg: float = 5.0, exit_inflation: float = 0.05,
-                 choice_inflation: float | None = None, turn_weight: float = 0.1, settle_deg: float = 5.0,
-                 progress_limit_deg: float = 90.0, arc_pieces: int = 4):
+    def __init__(self, params: ResolverParams | None = None, heading_step_deg: float = 5.0,
+                 exit_inflation: float = 0.05, choice_inflation: float | None = None, turn_weight: float = 0.1,
+                 settle_deg: float = 5.0, progress_limit_deg: float = 90.0, arc_pieces: int = 4):
         super().__init__(params)
-        count = int(round(180.0 / heading_step_deg))
+        self.options = {"heading_step_deg": heading_step_deg, "exit_inflation": exit_inflation,
+                        "choice_inflation": choice_inflation, "turn_weight": turn_weight, "settle_deg": settle_deg,
+                        "progress_limit_deg": progress_limit_deg, "arc_pieces": arc_pieces}
+        count = round(180.0 / heading_step_deg)
         # Offsets from the route heading, clockwise positive; 0 and 180 deg are included.
         offsets = np.arange(-count + 1, count + 1) * (math.pi / count)
         side_of = np.sign(offsets) * (np.abs(offsets) < math.pi - 1e-9)
         near = np.abs(offsets) <= math.radians(45.0) + 1e-9
-        # (offsets, their sides, the column of the route heading itself) of both fans.
-        self._whole = (offsets, side_of, count - 1)
-        self._inner = (offsets[near], side_of[near], int(np.flatnonzero(offsets[near] == 0.0)[0]))
+        self._whole: Fan = (offsets, side_of, count - 1)
+        self._inner: Fan = (offsets[near], side_of[near], int(np.flatnonzero(offsets[near] == 0.0)[0]))
         self._exit_inflation = exit_inflation
         self._arc_pieces = arc_pieces
         self._choice_inflation = exit_inflation if choice_inflation is None else choice_inflation
@@ -96,86 +114,10 @@ class ConeResolver(BatchResolver):
         self._progress_limit_rad = math.radians(progress_limit_deg)
 
     def threats(self, own: OwnshipKinematics, traffic: Traffic) -> np.ndarray:
-        """(E, N): intruders seen that the ownship could bring inside a zone within the lookahead.
-
-        Wherever it flew at its speed (turns ignored, so this is a superset), could it come within
-        the zone's largest semi-axis, inflated as far as avoidance ever inflates it?
-        """
-        p = self.params
-        rel = traffic.position_ne_m - own.position_ne_m[:, None, :]
-        seen = np.einsum("enk,enk->en", rel, rel) <= p.detection_range_m ** 2
-        reach = (p.r1_m + p.margin_m) * (1.0 + max(self._exit_inflation, self._choice_inflation, 0.0))
-        near = closest_reachable_m(rel, traffic.velocity_ne_m_s, own.speed_m_s[:, None], p.lookahead_s) <= reach
-        vertical = vertical_threat(own.alt_m[:, None], traffic.alt_m, p.vertical_separation_m,
-                                   own.climb_m_s[:, None], traffic.climb_m_s, p.lookahead_s)
-        return seen & near & vertical & traffic.valid
-
-    @staticmethod
-    def zone_axes(traffic: Traffic) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(E, N, 1) unit course components ``ux``, ``uy`` and (E, N) speeds of the intruders."""
-        vel = traffic.velocity_ne_m_s
-        speed = np.hypot(vel[..., 0], vel[..., 1])
-        moving = speed > 1e-9
-        safe = np.where(moving, speed, 1.0)
-        ux = np.where(moving, vel[..., 0] / safe, 1.0)[..., None]  # a stationary intruder's zone lies north-south
-        uy = np.where(moving, vel[..., 1] / safe, 0.0)[..., None]
-        return ux, uy, speed
-
-    def entry_times(self, own: OwnshipKinematics, traffic: Traffic, headings_rad: np.ndarray,
-                    inflation, axes=None) -> np.ndarray:
-        """(E, N, H) seconds until each ownship flying each heading (E, H) enters each zone.
-
-        The path to a heading is the rate-limited turn, an arc of radius v / omega, then the
-        straight line. The arc is flown as ``arc_pieces`` chords (each with the same ends and
-        time as its piece of arc), so a path is ``arc_pieces + 1`` rays, each a ray-disc test
-        in zone-frame components (:func:`geometry.ray_entry_time` is the plain form). The
-        intruder's velocity lies along its zone's major axis, which saves half the products.
-        This is the hot path: arrays are (E, N, segments, H).
-        """
-        p = self.params
-        ux, uy, speed_i = axes if axes is not None else self.zone_axes(traffic)
-        ux, uy = ux[..., None], uy[..., None]  # (E, N, 1, 1)
-        inflation = np.asarray(inflation, dtype=float).reshape(-1, 1, 1, 1)
-        inv_a = 1.0 / ((p.r1_m + p.margin_m) * inflation)
-        inv_b = 1.0 / ((p.r2_m + p.margin_m) * inflation)
-        pieces = self._arc_pieces
-        speed = own.speed_m_s[:, None, None]
-        piece = wrap_angle(headings_rad - own.heading_rad[:, None])[:, None, :] / pieces  # (E, 1, H) signed
-        piece_s = np.abs(piece) / own.turn_rate_rad_s[:, None, None]
-        half = 0.5 * np.abs(piece)
-        chord_speed = speed * np.where(half > 1e-6, np.sin(half) / np.where(half > 1e-6, half, 1.0), 1.0)
-        chord = own.heading_rad[:, None, None] + (np.arange(pieces)[None, :, None] + 0.5) * piece  # (E, P, H)
-        vn = np.concatenate([chord_speed * np.cos(chord), speed * np.cos(headings_rad)[:, None, :]], axis=1)
-        ve = np.concatenate([chord_speed * np.sin(chord), speed * np.sin(headings_rad)[:, None, :]], axis=1)
-        vn, ve = vn[:, None], ve[:, None]  # (E, 1, S, H)
-        piece_s = piece_s[:, None]  # (E, 1, 1, H)
-        steps = np.arange(pieces + 1)[None, None, :, None] * piece_s  # segment start times (E, 1, S, H)
-        # Where the ownship is at the start of each segment, from where it is now.
-        own_n = np.concatenate([np.zeros_like(vn[:, :, :1]), np.cumsum(vn[:, :, :-1], axis=2)], axis=2) * piece_s
-        own_e = np.concatenate([np.zeros_like(ve[:, :, :1]), np.cumsum(ve[:, :, :-1], axis=2)], axis=2) * piece_s
-        # In each zone's frame (u along the intruder's course, w across): the intruder moves along u only.
-        rel = own.position_ne_m[:, None, :] - traffic.position_ne_m  # ownship seen from each intruder
-        rel_u = (rel[..., 0] * ux[..., 0, 0] + rel[..., 1] * uy[..., 0, 0])[..., None, None]
-        rel_w = (rel[..., 1] * ux[..., 0, 0] - rel[..., 0] * uy[..., 0, 0])[..., None, None]
-        speed_i = speed_i[..., None, None]
-        pu = (rel_u + own_n * ux + own_e * uy - speed_i * steps) * inv_a
-        pw = (rel_w + own_e * ux - own_n * uy) * inv_b
-        vu = (vn * ux + ve * uy - speed_i) * inv_a
-        vw = (ve * ux - vn * uy) * inv_b
-        entry = unit_disc_entry_time(pu, pw, vu, vw)
-        last = np.arange(pieces + 1)[None, None, :, None] == pieces  # the straight line runs on
-        within = last | (entry < piece_s)
-        return np.where(within, steps + entry, np.inf).min(axis=2)
-
-    def zone_depth(self, own: OwnshipKinematics, traffic: Traffic, inflation, axes) -> np.ndarray:
-        """(E, N) ``(x-c)^T M (x-c)`` of the ownship in each (inflated) zone: <= 1 is inside."""
-        p = self.params
-        ux, uy, _ = axes
-        inflation = np.asarray(inflation, dtype=float).reshape(-1, 1)
-        rel = own.position_ne_m[:, None, :] - traffic.position_ne_m
-        along = (rel[..., 0] * ux[..., 0] + rel[..., 1] * uy[..., 0]) / ((p.r1_m + p.margin_m) * inflation)
-        across = (rel[..., 1] * ux[..., 0] - rel[..., 0] * uy[..., 0]) / ((p.r2_m + p.margin_m) * inflation)
-        return along * along + across * across
+        """(E, N): the intruders this resolver weighs (:func:`detection.threats`, with the zones
+        inflated as far as avoidance ever inflates them)."""
+        max_inflation = 1.0 + max(self._exit_inflation, self._choice_inflation, 0.0)
+        return detection.threats(own, traffic, self.params, max_inflation)
 
     def decide_batch(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget, state: ConeState):
         out = Decisions.follow_route(route)
@@ -189,8 +131,9 @@ class ConeResolver(BatchResolver):
         cols = np.flatnonzero(threat_rows.any(axis=0))
         own_r, traffic_r, old = own.take(rows), traffic.take(rows).columns(cols), state.take(rows)
         threat_r = threat_rows[:, cols]
-        axes = self.zone_axes(traffic_r)
+        zones = detection.intruder_zones(traffic_r, self.params)
         lookahead = self.params.lookahead_s
+        pieces = self._arc_pieces
         route_heading = route.desired_heading_rad[rows]
 
         route_r = RouteTarget(route_heading, route.waypoint_ne_m[rows], _next_heading(route, rows))
@@ -202,34 +145,36 @@ class ConeResolver(BatchResolver):
         fan = np.array(old.avoiding)
         if not fan.all():
             m = np.flatnonzero(~fan)
-            own_m, traffic_m, axes_m = own_r.take(m), traffic_r.take(m), _rows_of(axes, m)
-            first = self.route_entry_times(own_m, traffic_m, route_r.take(m), inflation[m], axes_m)
-            inside = self.zone_depth(own_m, traffic_m, 1.0, axes_m) <= 1.0
+            own_m, zones_m = own_r.take(m), zones.take(m)  # rows not avoiding: zones not inflated
+            first = detection.route_entry_times(own_m, zones_m, route_r.take(m), lookahead, pieces)
+            inside = detection.inside(own_m, zones_m)
             fan[m] = ((np.where(threat_r[m], first, np.inf) < lookahead) | (inside & threat_r[m])).any(axis=1)
             if not fan.any():
                 return out, new_state
         f = np.flatnonzero(fan)
-        rows, own_f, traffic_f, threat_f, old = rows[f], own_r.take(f), traffic_r.take(f), threat_r[f], old.take(f)
-        route_f, inflation, axes = route_r.take(f), inflation[f], _rows_of(axes, f)
+        rows, own_f, threat_f, old = rows[f], own_r.take(f), threat_r[f], old.take(f)
+        route_f, inflation, zones = route_r.take(f), inflation[f], zones.take(f)
         route_heading = route_f.desired_heading_rad
 
         # AVOID: the fan around the route heading, plus last cycle's command; the inner fan
         # (+-45 deg) first, the whole one only for rows whose answer is not in it.
         previous = np.where(old.avoiding, old.heading_rad, route_heading)
-        choice = np.where(old.avoiding, 1.0 + self._choice_inflation, 1.0)
-        inner = self._choose(self._inner, own_f, traffic_f, threat_f, route_heading, previous, old, choice, axes)
+        choice = zones.scaled(np.where(old.avoiding, 1.0 + self._choice_inflation, 1.0)[:, None])
+        inner = self._choose(self._inner, own_f, choice, threat_f, route_heading, previous, old)
         heading, chosen_side, found, straight = inner
         if not found.all():
             o = np.flatnonzero(~found)
-            whole = self._choose(self._whole, own_f.take(o), traffic_f.take(o), threat_f[o], route_heading[o],
-                                 previous[o], old.take(o), choice[o], _rows_of(axes, o))
+            whole = self._choose(self._whole, own_f.take(o), choice.take(o), threat_f[o], route_heading[o],
+                                 previous[o], old.take(o))
             heading[o], chosen_side[o] = whole[0], whole[1]
-        if self._choice_inflation != self._exit_inflation:
-            straight = None
-        first_route = self.route_entry_times(own_f, traffic_f, route_f, inflation, axes, straight)
+        exit_zones = zones.scaled(inflation[:, None])
+        # The route column of the fan was tested against the choice zones: reusable only when those
+        # are the exit zones.
+        reuse = straight if self._choice_inflation == self._exit_inflation else None
+        first_route = detection.route_entry_times(own_f, exit_zones, route_f, lookahead, pieces, reuse)
         first_route = np.where(threat_f, first_route, np.inf)
         # The conflict is over when the route is free and the ownship outside every zone.
-        inside = (self.zone_depth(own_f, traffic_f, inflation, axes) <= 1.0) & threat_f
+        inside = detection.inside(own_f, exit_zones) & threat_f
         still = ((first_route < lookahead) | inside).any(axis=1)
 
         changed = (chosen_side != 0) & (chosen_side != old.side)
@@ -241,19 +186,20 @@ class ConeResolver(BatchResolver):
         return out, new_state.put(rows, ConeState(still, np.where(still, new_side, 0),
                                                   np.where(still, heading, np.nan)))
 
-    def _choose(self, fan, own, traffic, threat, route_heading, previous, old, choice, axes):
-        """The heading to fly from one fan of offsets, per row.
+    def _choose(self, fan: Fan, own: OwnshipKinematics, zones: EllipseZones, threat: np.ndarray,
+                route_heading: np.ndarray, previous: np.ndarray, old: ConeState):
+        """The heading to fly from one fan of offsets, per row, with ``zones`` already inflated.
 
         Returns the heading, its side, whether the kept side had a free heading in this fan
         (when it did, a wider fan cannot do better: cost grows with the offset faster than the
-        turn term can shrink), and the entry times along the route heading itself.
+        turn term can shrink), and the (F, N) entry times along the route heading itself.
         """
         offsets_grid, side_grid, route_k = fan
         headings = np.concatenate([route_heading[:, None] + offsets_grid, previous[:, None]], axis=1)
         offsets = wrap_angle(headings - route_heading[:, None])
         side_of = np.concatenate([np.broadcast_to(side_grid, (len(headings), len(offsets_grid))),
                                   np.sign(offsets[:, -1:])], axis=1)
-        entry = np.where(threat[..., None], self.entry_times(own, traffic, headings, choice, axes), np.inf)
+        entry = np.where(threat[..., None], detection.entry_times(own, zones, headings, self._arc_pieces), np.inf)
         first_entry = entry.min(axis=1)  # (F, H)
         free = first_entry >= self.params.lookahead_s
         side = old.side[:, None]
@@ -266,39 +212,9 @@ class ConeResolver(BatchResolver):
         cost = np.where(allowed, np.abs(offsets) + self._turn_weight * turn - 1e-6 * (side_of > 0), np.inf)
         r = np.arange(len(headings))
         k = np.argmin(cost, axis=1)
+        # Settling: keep last cycle's command unless a heading settle_deg cheaper has come free.
         keep_previous = allowed[:, -1] & (cost[:, -1] < cost[r, k] + self._settle_rad)
         k = np.where(keep_previous, headings.shape[1] - 1, k)
+        # Boxed in: the heading whose first entry is latest.
         k = np.where(allowed.any(axis=1), k, np.argmax(first_entry, axis=1))
         return wrap_angle(headings[r, k]), side_of[r, k].astype(int), found, entry[:, :, route_k]
-
-    def route_entry_times(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget,
-                          inflation: np.ndarray, axes, straight: np.ndarray | None = None) -> np.ndarray:
-        """(E, N) first zone entry flying the route: its heading up to the waypoint, then the next leg.
-
-        Without a next leg, or beyond the lookahead, this is the straight line along the route
-        heading. The turn at the waypoint is taken as instant: the zones' margin covers the
-        corner that the turn cuts. ``straight`` is the entry along the route heading when the
-        caller has it already.
-        """
-        if straight is None:
-            straight = self.entry_times(own, traffic, route.desired_heading_rad[:, None], inflation, axes)[..., 0]
-        to_waypoint = route.waypoint_ne_m - own.position_ne_m
-        t_turn = np.hypot(to_waypoint[:, 0], to_waypoint[:, 1]) / own.speed_m_s
-        turning = np.isfinite(route.next_heading_rad) & (t_turn < self.params.lookahead_s)
-        t_turn = np.where(turning, t_turn, np.inf)
-        first = np.where(straight < t_turn[:, None], straight, np.inf)
-        if turning.any():
-            t = np.flatnonzero(turning)
-            dt = t_turn[t]
-            heading = route.next_heading_rad[t]
-            at_turn = OwnshipKinematics(
-                route.waypoint_ne_m[t], own.alt_m[t] + own.climb_m_s[t] * dt,
-                own.speed_m_s[t, None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1), own.climb_m_s[t],
-                heading, own.speed_m_s[t], own.turn_rate_rad_s[t])
-            later = traffic.take(t)
-            later = Traffic(later.position_ne_m + later.velocity_ne_m_s * dt[:, None, None],
-                            later.alt_m + later.climb_m_s * dt[:, None], later.velocity_ne_m_s, later.climb_m_s,
-                            later.valid)
-            next_leg = self.entry_times(at_turn, later, heading[:, None], inflation[t], _rows_of(axes, t))[..., 0]
-            first[t] = np.minimum(first[t], next_leg + dt[:, None])
-        return first

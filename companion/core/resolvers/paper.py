@@ -29,8 +29,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.core.geometry import bearing, contact_points, ellipse_zones, wrap_angle
-from companion.core.resolvers.base import BatchResolver, Decisions, Traffic, in_detection_range
+from companion.core.detection import in_detection_range
+from companion.core.geometry import bearing, contact_points, ellipse_zones, perpendicular, unit_vector, wrap_angle
+from companion.core.resolvers.base import BatchResolver, Decisions, Traffic
 
 
 class PaperResolver(BatchResolver):
@@ -52,7 +53,7 @@ class PaperResolver(BatchResolver):
 
         # Eqs. 4-8: contact points for the normal of the ownship velocity.
         h = own.heading_rad[rows]
-        g = np.stack([-np.sin(h), np.cos(h)], axis=-1)
+        g = perpendicular(unit_vector(h))
         x1, x2 = contact_points(zones, g)
         v_g = np.stack([x1, x2], axis=1) - own_ne[:, None, :]  # (R, 2 points, 2)
         v_gn = v_g / np.linalg.norm(v_g, axis=-1, keepdims=True)
@@ -72,7 +73,7 @@ class PaperResolver(BatchResolver):
     def _path_blocked(zones, own_ne: np.ndarray, psi_wp: np.ndarray) -> np.ndarray:
         """Eqs. 9-13: is the waypoint bearing between the zone's extremes across the line of sight?"""
         v_c = zones.center_ne_m - own_ne
-        g1 = np.stack([-v_c[:, 1], v_c[:, 0]], axis=-1)  # V_c rotated by +90 deg; g2 = -g1
+        g1 = perpendicular(v_c)  # V_c rotated by +90 deg; g2 = -g1
         xs1, xs2 = contact_points(zones, g1)  # argmin along g1, and along g2
         los = bearing(v_c)
         u1 = wrap_angle(bearing(xs1 - own_ne) - los)

@@ -1,0 +1,140 @@
+"""Detection (:mod:`companion.core.detection`): threats and zone entry times along turning paths.
+
+The entry times are checked against their definition by flying the same path (the turn as
+chords, then the straight line) in small time steps beside the moving zone; the threat filter
+against the entry times it is meant to bound.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.core import detection
+from companion.core.geometry import ellipse_zones, ray_entry_time, unit_vector, wrap_angle, zone_distance_sq
+from companion.core.resolvers import OwnshipKinematics, ResolverParams, RouteTarget, Traffic
+
+PARAMS = ResolverParams()
+PIECES = 4
+
+
+def own_batch(north, east, heading, speed, turn_deg):
+    return OwnshipKinematics(np.array([[north, east]]), np.array([100.0]),
+                             speed * unit_vector(np.array([heading])), np.zeros(1), np.array([heading]),
+                             np.array([speed]), np.array([math.radians(turn_deg)]))
+
+
+def traffic_batch(intruders):
+    a = np.asarray(intruders, dtype=float).reshape(1, -1, 4)
+    n = a.shape[1]
+    return Traffic(a[..., :2], np.full((1, n), 100.0), a[..., 2:], np.zeros((1, n)), np.ones((1, n), bool))
+
+
+def flown(own, heading, times):
+    """Where the ownship is at ``times`` (T,) on the modelled path: PIECES chords of the turn, then straight."""
+    h0, v, rate = own.heading_rad[0], own.speed_m_s[0], own.turn_rate_rad_s[0]
+    piece = float(wrap_angle(heading - h0)) / PIECES
+    piece_s = abs(piece) / rate
+    half = abs(piece) / 2
+    chord_v = v * (math.sin(half) / half if half > 1e-6 else 1.0)
+    p = np.broadcast_to(own.position_ne_m[0], (len(times), 2)).copy()
+    for k in range(PIECES):
+        dt = np.clip(times - k * piece_s, 0.0, piece_s)
+        p += chord_v * dt[:, None] * unit_vector(h0 + (k + 0.5) * piece)
+    return p + v * np.maximum(times - PIECES * piece_s, 0.0)[:, None] * unit_vector(heading)
+
+
+vel = st.floats(-25, 25)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.floats(0, 60), st.floats(-250, 250), st.floats(-250, 250), vel, vel, st.floats(-math.pi, math.pi),
+       st.floats(-3.0, 3.0), st.floats(8, 25), st.floats(3, 25), st.sampled_from([1.0, 1.05]))
+def test_entry_time_is_the_first_time_the_flown_path_is_inside(t_cpa, miss_n, miss_e, vn, ve, h0, turn, speed, rate,
+                                                              inflation):
+    # The intruder would pass within (miss_n, miss_e) of the ownship flying straight on at t_cpa:
+    # most of the turns below enter its zone, some graze it, some miss.
+    own = own_batch(0.0, 0.0, h0, speed, rate)
+    n, e = speed * t_cpa * unit_vector(h0) + np.array([miss_n, miss_e]) - np.array([vn, ve]) * t_cpa
+    zones = detection.intruder_zones(traffic_batch([(n, e, vn, ve)]), PARAMS).scaled(inflation)
+    if detection.inside(own, zones)[0, 0]:
+        return  # starting inside: "leaving" is not blocked, a different rule (test_geometry)
+    heading = h0 + turn
+    t_entry = detection.entry_times(own, zones, np.array([[heading]]), PIECES)[0, 0, 0]
+    # In the intruder's frame: the zone held where it starts, the path less the intruder's motion.
+    zone = ellipse_zones(np.array([n, e]), np.array([vn, ve]), PARAMS.r1_m * inflation, PARAMS.r2_m * inflation,
+                         PARAMS.margin_m * inflation)
+
+    def depth(times):
+        return zone_distance_sq(zone, flown(own, heading, times) - np.array([vn, ve]) * times[:, None])
+
+    times = np.linspace(0.0, 300.0, 30001)
+    before = times < t_entry  # all of them when it never enters
+    assert (depth(times[before]) > 1.0 - 1e-6).all()
+    if np.isfinite(t_entry):
+        assert depth(np.array([t_entry]))[0] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_straight_ahead_is_the_plain_relative_ray():
+    rng = np.random.default_rng(4)
+    own = own_batch(10.0, -20.0, 0.7, 18.0, 12.0)
+    intruders = [(*rng.uniform(-1500, 1500, 2), *rng.uniform(-25, 25, 2)) for _ in range(20)]
+    tr = traffic_batch(intruders)
+    zones = detection.intruder_zones(tr, PARAMS)
+    got = detection.entry_times(own, zones, own.heading_rad[:, None], PIECES)[..., 0]
+    start = own.position_ne_m[:, None, :] - tr.position_ne_m
+    velocity = own.velocity_ne_m_s[:, None, :] - tr.velocity_ne_m_s
+    want = ray_entry_time(zones, zones.axis_components(start), zones.axis_components(velocity))
+    assert np.isfinite(want).sum() >= 2  # some of them are in the way
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_threats_include_every_intruder_that_blocks_some_heading(seed):
+    rng = np.random.default_rng(seed)
+    e, n = 8, 12
+    heading = rng.uniform(-math.pi, math.pi, e)
+    speed = rng.uniform(8, 25, e)
+    own = OwnshipKinematics(rng.uniform(-200, 200, (e, 2)), rng.uniform(60, 150, e),
+                            speed[:, None] * unit_vector(heading), np.zeros(e), heading, speed,
+                            np.radians(rng.uniform(3, 25, e)))
+    tr = Traffic(rng.uniform(-4000, 4000, (e, n, 2)), rng.uniform(60, 150, (e, n)), rng.uniform(-30, 30, (e, n, 2)),
+                 np.zeros((e, n)), rng.random((e, n)) < 0.9)
+    inflation = 1.05
+    threat = detection.threats(own, tr, PARAMS, inflation)
+    headings = heading[:, None] + np.radians(np.arange(-180, 180, 5))[None]
+    entry = detection.entry_times(own, detection.intruder_zones(tr, PARAMS).scaled(inflation), headings, PIECES)
+    blocks = (entry < PARAMS.lookahead_s).any(axis=2)
+    seen = detection.in_detection_range(own, tr, PARAMS)
+    assert not (blocks & seen & ~threat).any()
+
+
+def test_route_entry_looks_past_the_waypoint():
+    # An intruder sitting on the next leg (east of the waypoint), nowhere near the first one (north).
+    own = own_batch(0.0, 0.0, 0.0, 20.0, 15.0)
+    zones = detection.intruder_zones(traffic_batch([(1000.0, 700.0, 0.0, 0.0)]), PARAMS)
+    straight = detection.entry_times(own, zones, own.heading_rad[:, None], PIECES)[..., 0]
+    assert np.isinf(straight).all()
+    last_leg = RouteTarget(np.zeros(1), np.array([[1000.0, 0.0]]), np.full(1, np.nan))
+    np.testing.assert_array_equal(detection.route_entry_times(own, zones, last_leg, 90.0, PIECES), straight)
+    dogleg = RouteTarget(np.zeros(1), np.array([[1000.0, 0.0]]), np.full(1, math.pi / 2))
+    t = detection.route_entry_times(own, zones, dogleg, 90.0, PIECES)[0, 0]
+    # 50 s to the waypoint, then (700 - 80) m at 20 m/s: a stationary zone lies north-south, so
+    # eastwards it reaches r2 + margin = 80 m from its centre.
+    assert t == pytest.approx(50.0 + 620.0 / 20.0)
+    # Beyond the lookahead the turn is not looked at.
+    assert np.isinf(detection.route_entry_times(own, zones, dogleg, 45.0, PIECES)).all()
+
+
+def test_vertical_and_range_gates():
+    own = own_batch(0.0, 0.0, 0.0, 20.0, 15.0)
+    tr = Traffic(np.array([[[1500.0, 0.0], [2500.0, 0.0], [1500.0, 0.0]]]), np.array([[100.0, 100.0, 300.0]]),
+                 np.array([[[-20.0, 0.0], [-20.0, 0.0], [-20.0, 0.0]]]), np.array([[0.0, 0.0, -5.0]]),
+                 np.ones((1, 3), bool))
+    # Beyond the detection range: not seen. 200 m above but descending through our level: a threat,
+    # though not in the paper's gate on the current altitude.
+    np.testing.assert_array_equal(detection.threats(own, tr, PARAMS), [[True, False, True]])
+    np.testing.assert_array_equal(detection.in_detection_range(own, tr, PARAMS), [[True, False, False]])
