@@ -328,7 +328,7 @@ class MavlinkCodec:
             raise TypeError(f"no MAVLink message for {type(record).__name__}")
         msg = spec.msg_cls(**spec.encode_kwargs(record))
         mav = self._mav
-        if self._signer is not None:
+        if self._signer is not None and self.signing is not None:
             mav = self._signer
             mav.signing.timestamp = self.signing.next_timestamp()
         data = msg.pack(mav)

@@ -24,15 +24,9 @@ ALTITUDE_ONLY = _ALL_IGNORED & ~C.POSITION_TARGET_TYPEMASK_Z_IGNORE
 def command_long(command: int, *params: float, target_system: int = 1, target_component: int = 1) -> CommandLong:
     if len(params) > 7:
         raise ValueError(f"COMMAND_LONG {command}: {len(params)} params, at most 7")
-    named = dict(zip(("param1", "param2", "param3", "param4", "param5", "param6", "param7"), params))
-    return CommandLong(target_system=target_system, target_component=target_component, command=command, **named)
-
-
-def set_mode(vehicle: str, mode: str, target_system: int = 1) -> CommandLong:
-    """MAV_CMD_DO_SET_MODE with ArduPilot's custom mode number (``vehicle`` "copter" or "plane")."""
-    number = C.mode_table(vehicle)[mode]
-    return command_long(C.MAV_CMD_DO_SET_MODE, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number,
-                        target_system=target_system)
+    p = [float(v) for v in params] + [0.0] * (7 - len(params))
+    return CommandLong(target_system=target_system, target_component=target_component, command=command,
+                       param1=p[0], param2=p[1], param3=p[2], param4=p[3], param5=p[4], param6=p[5], param7=p[6])
 
 
 def reposition(lat_deg: float, lon_deg: float, alt_m: float, frame: int = C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,

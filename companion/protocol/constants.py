@@ -1,8 +1,8 @@
-"""MAVLink enum values and ArduPilot's custom flight modes, in one place.
+"""MAVLink enum values, in one place.
 
-The numbers come from pymavlink's generated dialect so they cannot drift; the
-ArduPilot mode tables are those of ArduCopter (``Copter::Mode::Number``) and
-ArduPlane (``Mode::Number``).
+The numbers come from pymavlink's generated dialect so they cannot drift. What is one
+autopilot's own (flight modes, parameters) is in :mod:`companion.protocol.ardupilot` and
+:mod:`companion.protocol.px4`; :mod:`companion.protocol.autopilots` models both families.
 """
 
 from __future__ import annotations
@@ -67,6 +67,11 @@ _NAMES = [
 ]
 globals().update({name: getattr(_m, name) for name in _NAMES})
 
+
+def __getattr__(name: str) -> int:
+    """Only for type checkers, which cannot see the names set from ``_NAMES``: each is an int."""
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 #: POSITION_TARGET_TYPEMASK bits: set means "ignore".
 POSITION_TARGET_TYPEMASK_X_IGNORE = 1
 POSITION_TARGET_TYPEMASK_Y_IGNORE = 2
@@ -81,33 +86,5 @@ POSITION_TARGET_TYPEMASK_FORCE_SET = 512
 POSITION_TARGET_TYPEMASK_YAW_IGNORE = 1024
 POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE = 2048
 
-#: ArduCopter custom modes (Copter::Mode::Number).
-COPTER_MODES = {
-    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "CIRCLE": 7,
-    "LAND": 9, "DRIFT": 11, "SPORT": 13, "FLIP": 14, "AUTOTUNE": 15, "POSHOLD": 16, "BRAKE": 17,
-    "THROW": 18, "AVOID_ADSB": 19, "GUIDED_NOGPS": 20, "SMART_RTL": 21, "FLOWHOLD": 22, "FOLLOW": 23,
-    "ZIGZAG": 24, "SYSTEMID": 25, "AUTOROTATE": 26, "AUTO_RTL": 27,
-}
-#: ArduPlane custom modes (Mode::Number).
-PLANE_MODES = {
-    "MANUAL": 0, "CIRCLE": 1, "STABILIZE": 2, "TRAINING": 3, "ACRO": 4, "FLY_BY_WIRE_A": 5,
-    "FLY_BY_WIRE_B": 6, "CRUISE": 7, "AUTOTUNE": 8, "AUTO": 10, "RTL": 11, "LOITER": 12, "TAKEOFF": 13,
-    "AVOID_ADSB": 14, "GUIDED": 15, "QSTABILIZE": 17, "QHOVER": 18, "QLOITER": 19, "QLAND": 20,
-    "QRTL": 21, "QAUTOTUNE": 22, "QACRO": 23, "THERMAL": 24,
-}
-
-
 #: The MAV_TYPE of each vehicle kind the project flies.
 MAV_TYPES = {"plane": _m.MAV_TYPE_FIXED_WING, "copter": _m.MAV_TYPE_QUADROTOR}
-
-
-def mode_table(vehicle: str) -> dict[str, int]:
-    """ArduPilot's custom mode numbers for ``"copter"`` or ``"plane"``."""
-    return COPTER_MODES if vehicle == "copter" else PLANE_MODES
-
-
-def mode_name(vehicle: str, custom_mode: int) -> str | None:
-    for name, number in mode_table(vehicle).items():
-        if number == custom_mode:
-            return name
-    return None

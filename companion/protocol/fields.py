@@ -225,10 +225,10 @@ FIELD_TABLE: dict[str, dict[str, tuple[str, Scale]]] = {
 }
 
 
-def field_map(message_name: str, record_fields) -> list[tuple[str, str, Scale]]:
-    """``(record field, MAVLink field, scale)`` for every field of a record."""
+def field_map(message_name: str, record_fields) -> list[tuple[str, str, Scale | None]]:
+    """``(record field, MAVLink field, scale)`` for every field of a record (scale None: as it is)."""
     table = FIELD_TABLE.get(message_name, {})
-    out = []
+    out: list[tuple[str, str, Scale | None]] = []
     for name in record_fields:
         mav_name, scale = table.get(name, (name, None))
         out.append((name, mav_name, scale))

@@ -74,7 +74,10 @@ def mode_name(main_mode: int, sub_mode: int = 0) -> str | None:
     return None
 
 
-#: The daemon's modes on a PX4 (companion.protocol.modes): GUIDED is OFFBOARD, AUTO is MISSION, HOLD is Hold.
+#: PX4's own traffic avoidance (0 off, 1 warn, 2 Return, 3 Land, 4 Hold): from 2 on it takes the vehicle.
+AVOIDANCE_PARAMS = ("NAV_TRAFF_AVOID",)
+
+#: The daemon's modes on a PX4 (companion.protocol.autopilots): GUIDED is OFFBOARD, AUTO is MISSION, HOLD is Hold.
 DAA_MODES = {"GUIDED": custom_mode(MAIN_MODE_OFFBOARD), "AUTO": custom_mode(MAIN_MODE_AUTO, SUB_MODE_AUTO_MISSION),
              "HOLD": custom_mode(MAIN_MODE_AUTO, SUB_MODE_AUTO_LOITER)}
 

@@ -9,13 +9,6 @@ from companion.protocol import commands, constants as C
 from companion.protocol.memory import link_pair
 
 
-def test_set_mode_uses_ardupilot_numbers():
-    assert commands.set_mode("copter", "GUIDED") == CommandLong(target_system=1, target_component=1, command=176, confirmation=0, param1=1.0, param2=4.0, param3=0, param4=0, param5=0, param6=0, param7=0)
-    assert commands.set_mode("plane", "GUIDED").param2 == 15
-    with pytest.raises(KeyError):
-        commands.set_mode("plane", "NO_SUCH_MODE")
-
-
 def test_altitude_target_ignores_everything_but_z():
     target = commands.altitude_target(150.0)
     mask = target.type_mask
