@@ -5,7 +5,8 @@
                                         [--plot OUT.png] [--workers N]
     companion encounters generate --n N --seed S -o FILE
 
-Bad input ends with one line on stderr naming the file, the key and the reason, and exit status 2.
+Bad input ends with one line on stderr naming the file, the key and the reason (a ``ConfigError``), or
+``<command line>``, the flag and the reason (a ``FlagError``), and exit status 2.
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-from companion.config.scenario import RESOLVER_MODES, ScenarioError, load_encounters, load_scenario
+from companion.config.scenario import RESOLVER_MODES, load_encounters, load_scenario
+from companion.config.schema import ConfigError, FlagError
+from companion.extras import MissingExtra
 
 
 def _resolver_list(text: str) -> list[str]:
@@ -43,7 +46,7 @@ def cmd_simulate(args) -> int:
     if args.id is not None:
         scenario = next((s for s in load_encounters(args.scenario) if s.id == args.id), None)
         if scenario is None:
-            raise ScenarioError(args.scenario, "id", f"no encounter with id {args.id!r}")
+            raise ConfigError(args.scenario, "id", f"no encounter with id {args.id!r}")
     else:
         scenario = load_scenario(args.scenario)
     name = args.resolver or scenario.resolver.mode
@@ -69,7 +72,7 @@ def cmd_evaluate(args) -> int:
 
     scenarios = load_encounters(args.encounters)
     if not scenarios:
-        raise ScenarioError(args.encounters, "<file>", "holds no encounters")
+        raise ConfigError(args.encounters, "<file>", "holds no encounters")
     outcomes_by_resolver = defaultdict(list)
     for name in args.resolver or [None]:
         trace_dir = None
@@ -133,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=cmd_generate)
 
     from companion.daemon.run import add_run_parser
-    from companion.sitl.bundled import add_sitl_parser
+    from companion.sitl.cli import add_sitl_parser
 
     add_run_parser(sub)
     add_sitl_parser(sub)
@@ -144,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ScenarioError as exc:
+    except (ConfigError, FlagError, MissingExtra) as exc:
         print(f"companion: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

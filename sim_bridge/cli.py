@@ -6,9 +6,12 @@ import argparse
 import sys
 from pathlib import Path
 
+from companion.protocol.autopilots import AUTOPILOTS
 from companion.protocol.signing import Signing, key_from_passphrase, load_key_file
-from companion.config.scenario import ScenarioError, load_scenario
-from sim_bridge.links import ConnectionStringError, open_link, parse_connection
+from companion.config.scenario import load_scenario
+from companion.config.schema import ConfigError, FlagError
+from companion.protocol.endpoints import ConnectionStringError, parse_connection
+from sim_bridge.links import open_link
 from sim_bridge.shell import Shell, TraceWriter, local_address
 from sim_bridge.traffic import RandomTrafficSpec, SensorModel
 from sim_bridge.vehicle import SimOptions, SimVehicle
@@ -56,10 +59,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"connection string: udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT, tcp:HOST:PORT; "
                         f"repeat for several clients (default {DEFAULT_OUT})")
     p.add_argument("--speedup", type=_positive, default=1.0, metavar="K", help="run K times faster than real time")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the sensor model (default 0)")
+    p.add_argument("--seed", type=int, default=SimOptions.seed, metavar="S",
+                   help=f"seed of the sensor model (default {SimOptions.seed})")
     p.add_argument("--trace", type=Path, metavar="DIR", help="write the ground truth to DIR/<scenario stem>.csv")
-    p.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot",
-                   help="autopilot semantics: modes, parameters, mission numbering, guided/offboard (default ardupilot)")
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default=SimOptions.autopilot,
+                   help=f"autopilot semantics: modes, parameters, mission numbering, guided/offboard "
+                        f"(default {SimOptions.autopilot})")
     start = p.add_mutually_exclusive_group()
     start.add_argument("--start-now", action="store_true",
                        help="start the scenario clock at once instead of holding at t = 0 "
@@ -67,14 +72,15 @@ def build_parser() -> argparse.ArgumentParser:
     start.add_argument("--start-grounded", action="store_true",
                        help="start disarmed on the ground at home (clock running) for an arm/takeoff flow")
     p.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds of scenario time")
-    p.add_argument("--adsb-rate", type=_positive, default=2.0, metavar="HZ", help="ADSB_VEHICLE rate per intruder")
-    p.add_argument("--adsb-position-sigma", type=_non_negative, default=0.0, metavar="M",
+    p.add_argument("--adsb-rate", type=_positive, default=SimOptions.adsb_rate_hz, metavar="HZ",
+                   help="ADSB_VEHICLE rate per intruder")
+    p.add_argument("--adsb-position-sigma", type=_non_negative, default=SensorModel.position_sigma_m, metavar="M",
                    help="ADS-B position noise, standard deviation per axis (m)")
-    p.add_argument("--adsb-velocity-sigma", type=_non_negative, default=0.0, metavar="M_S",
+    p.add_argument("--adsb-velocity-sigma", type=_non_negative, default=SensorModel.velocity_sigma_m_s, metavar="M_S",
                    help="ADS-B velocity noise, standard deviation per axis (m/s)")
-    p.add_argument("--adsb-dropout", type=_probability, default=0.0, metavar="P",
+    p.add_argument("--adsb-dropout", type=_probability, default=SensorModel.dropout, metavar="P",
                    help="probability that an ADS-B report is lost")
-    p.add_argument("--adsb-latency", type=_non_negative, default=0.0, metavar="S",
+    p.add_argument("--adsb-latency", type=_non_negative, default=SensorModel.latency_s, metavar="S",
                    help="age of the state an ADS-B report carries (s)")
     p.add_argument("--adsb-ownship", action="store_true",
                    help="also send the ownship's own ADS-B Out as ADSB_VEHICLE (needs ownship.icao in the scenario)")
@@ -87,8 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--random-traffic", type=int, default=0, metavar="N",
                    help="besides the scenario's intruders, N at a time of an endless random stream: each appears, "
                         "crosses and leaves, then another takes its place (seeded by --seed; default 0: none)")
-    p.add_argument("--random-conflicts", type=_share, default=0.3, metavar="P",
-                   help="share of the random intruders aimed at the ownship (default 0.3)")
+    p.add_argument("--random-conflicts", type=_share, default=RandomTrafficSpec.conflict_share, metavar="P",
+                   help=f"share of the random intruders aimed at the ownship (default {RandomTrafficSpec.conflict_share})")
     p.add_argument("--loop-mission", action="store_true",
                    help="end the scenario's mission with a DO_JUMP back to its first waypoint, repeated for ever")
     p.add_argument("--quiet", action="store_true", help="no start-up line")
@@ -100,11 +106,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
-    except ScenarioError as exc:
+    except ConfigError as exc:
         print(f"sim-bridge: {exc}", file=sys.stderr)
         return 2
     try:
-        endpoints = [parse_connection(c) for c in (args.out or [DEFAULT_OUT])]
+        endpoints = [parse_connection(c, serial=False) for c in (args.out or [DEFAULT_OUT])]
     except ConnectionStringError as exc:
         print(f"sim-bridge: {exc}", file=sys.stderr)
         return 2
@@ -113,8 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         signing = _signing(args)
-    except ValueError as exc:
-        print(f"sim-bridge: {exc}", file=sys.stderr)
+    except FlagError as exc:
+        print(f"sim-bridge: {exc.flag}: {exc.reason}", file=sys.stderr)
         return 2
     sensor = SensorModel(args.adsb_position_sigma, args.adsb_velocity_sigma, args.adsb_dropout, args.adsb_latency)
     options = SimOptions(start_now=args.start_now, start_grounded=args.start_grounded, adsb_rate_hz=args.adsb_rate,
@@ -143,17 +149,17 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _signing(args) -> Signing | None:
-    """The signing state the flags ask for; ValueError naming the flag (never the key) if they are bad."""
+    """The signing state the flags ask for; a FlagError (never showing the key) if they are bad."""
     if args.signing_passphrase is not None:
         try:
             key = key_from_passphrase(args.signing_passphrase)
         except ValueError as exc:
-            raise ValueError(f"--signing-passphrase: {exc}, got <hidden>") from None
+            raise FlagError("--signing-passphrase", f"{exc}, got <hidden>") from None
     elif args.signing_key_file is not None:
         try:
             key = load_key_file(args.signing_key_file)
         except ValueError as exc:
-            raise ValueError(f"--signing-key-file: {exc}, got {str(args.signing_key_file)!r}") from None
+            raise FlagError("--signing-key-file", f"{exc}, got {str(args.signing_key_file)!r}") from None
     else:
         return None
     return Signing(key, allow_unsigned=UNSIGNED_ACCEPTED_IDS)

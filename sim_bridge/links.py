@@ -2,6 +2,8 @@
 
 Theory of operation
 -------------------
+Connection strings are parsed by :func:`companion.protocol.endpoints.parse_connection` (the
+daemon's parser; serial devices are not taken here).
 ``udpout:HOST:PORT`` sends to a fixed address from an ephemeral port and
 listens for the replies there; ``udpin:HOST:PORT`` (also ``udp:``) binds and
 talks to every address it has heard from; ``tcpin:HOST:PORT`` accepts any
@@ -21,48 +23,17 @@ import socket
 from dataclasses import dataclass, field
 
 from companion.protocol import MavlinkCodec
+from companion.protocol.endpoints import Endpoint
 from companion.protocol.signing import Signing
 
 SYSTEM_ID, COMPONENT_ID = 1, 1
-SCHEMES = ("udpout", "udpin", "udp", "tcpin", "tcp")
-
-
-class ConnectionStringError(ValueError):
-    pass
-
-
-@dataclass(frozen=True)
-class Endpoint:
-    scheme: str
-    host: str
-    port: int
-
-    def __str__(self) -> str:
-        return f"{self.scheme}:{self.host}:{self.port}"
-
-
-def parse_connection(text: str) -> Endpoint:
-    """``udpout:127.0.0.1:14550`` -> Endpoint; raises ConnectionStringError with the reason."""
-    parts = text.strip().split(":")
-    if len(parts) != 3 or parts[0] not in SCHEMES:
-        raise ConnectionStringError(f"{text!r}: expected SCHEME:HOST:PORT with SCHEME one of {', '.join(SCHEMES)}")
-    scheme, host, port_text = parts
-    try:
-        port = int(port_text)
-    except ValueError:
-        raise ConnectionStringError(f"{text!r}: port must be an integer") from None
-    if not 0 <= port <= 65535 or (port == 0 and scheme in ("udpout", "tcp")):
-        raise ConnectionStringError(f"{text!r}: port out of range")
-    if scheme == "udp":
-        scheme = "udpin"
-    return Endpoint(scheme, host or "127.0.0.1", port)
 
 
 @dataclass(eq=False)
 class Peer:
     """One remote end: where to send, and the codec for its byte stream."""
 
-    link: "Link"
+    link: "SimLink"
     address: tuple
     sock: socket.socket | None = None  # TCP only
     codec: MavlinkCodec | None = None  # None: a new one, with the link's signing
@@ -77,8 +48,9 @@ class Peer:
         return f"Peer({self.link.endpoint}, {self.address})"
 
 
-class Link:
-    """Base: a transport with peers. ``fileobjs()`` are registered for reading."""
+class SimLink:
+    """Base of the simulator's transports (the daemon's is :class:`companion.daemon.link.Link`): a transport
+    with peers. ``fileobjs()`` are registered for reading."""
 
     MAX_TCP_BUFFER = 1 << 20
 
@@ -92,7 +64,7 @@ class Link:
         raise NotImplementedError
 
 
-class UdpLink(Link):
+class UdpLink(SimLink):
     #: A udpin link keeps this many peers; a new one replaces the one silent longest.
     MAX_PEERS = 16
 
@@ -152,7 +124,7 @@ class UdpLink(Link):
         self.sock.close()
 
 
-class TcpServerLink(Link):
+class TcpServerLink(SimLink):
     def __init__(self, endpoint: Endpoint, signing: Signing | None = None):
         super().__init__(endpoint, signing)
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -235,7 +207,7 @@ class TcpServerLink(Link):
         self.server.close()
 
 
-class TcpClientLink(Link):
+class TcpClientLink(SimLink):
     """``tcp:HOST:PORT``: connect out, reconnect when the server goes away."""
 
     def __init__(self, endpoint: Endpoint, signing: Signing | None = None):
@@ -287,7 +259,7 @@ class TcpClientLink(Link):
             self.sock.close()
 
 
-def open_link(endpoint: Endpoint, signing: Signing | None = None) -> Link:
+def open_link(endpoint: Endpoint, signing: Signing | None = None) -> SimLink:
     if endpoint.scheme in ("udpin", "udpout"):
         return UdpLink(endpoint, signing)
     if endpoint.scheme == "tcpin":

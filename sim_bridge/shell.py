@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from sim_bridge.links import Link, TcpClientLink, TcpServerLink, UdpLink, open_link
+from sim_bridge.links import SimLink, TcpClientLink, TcpServerLink, UdpLink, open_link
 from companion.protocol.signing import REFUSED
 from companion.evaluation.traces import trace_header
 from sim_bridge.vehicle import Outbound, SimVehicle
@@ -46,7 +46,7 @@ class TraceWriter:
 
 
 class Shell:
-    def __init__(self, vehicle: SimVehicle, links: list[Link], speedup: float = 1.0,
+    def __init__(self, vehicle: SimVehicle, links: list[SimLink], speedup: float = 1.0,
                  trace: TraceWriter | None = None, duration_s: float | None = None, log=sys.stderr,
                  verbose: bool = False):
         self.verbose = verbose
@@ -157,7 +157,7 @@ class Shell:
               file=self.log)
 
 
-def local_address(link: Link) -> str:
+def local_address(link: SimLink) -> str:
     """What a link is bound to, for the start-up line (useful with port 0)."""
     if isinstance(link, UdpLink):
         return f"{link.endpoint.scheme}:{link.endpoint.host}:{link.endpoint.port} (local port {link.local_port})"

@@ -3,7 +3,7 @@
 Theory of operation
 -------------------
 Every scenario intruder flies its constant-velocity track
-(:meth:`companion.config.scenario.Intruder.position_at`); :class:`Traffic` gives the
+(:meth:`companion.config.scenario.Intruder.position_at`); :class:`TrafficSource` gives the
 true state of all of them at a scenario time (the ground truth) and, through
 :class:`SensorModel`, what an ADS-B receiver reports: the state ``latency_s``
 old, with Gaussian position/velocity noise, and each report dropped with
@@ -12,7 +12,7 @@ seeded from ``--seed`` and is drawn in a fixed order (report by report,
 intruder by intruder), so the same seed and the same report times give the
 same reports.
 
-Random traffic (:class:`RandomTraffic`, ``--random-traffic N``) adds N slots to the scripted
+Random traffic (:class:`RandomTrafficSource`, ``--random-traffic N``) adds N slots to the scripted
 intruders for an endless stream: each slot holds one intruder at a time, which appears, crosses
 and, once past its closest approach and farther than ``radius_m``, leaves; after a pause the slot
 takes a new intruder with a new ICAO address. A share of them (``conflict_share``) is aimed at
@@ -71,8 +71,9 @@ class TrafficReport:
         return math.atan2(self.velocity_east_m_s, self.velocity_north_m_s)
 
 
-class Traffic:
-    """The intruders of a scenario: ground truth and sensed reports."""
+class TrafficSource:
+    """The intruders of a scenario: ground truth and sensed reports (the simulator's source of traffic; the
+    core's resolvers take a batch :class:`companion.core.resolvers.Traffic`)."""
 
     def __init__(self, intruders, sensor: SensorModel = SensorModel(), seed: int = 0):
         self.intruders = tuple(intruders)
@@ -145,7 +146,7 @@ class _Slot:
     pause_s: float = 0.0
 
 
-class RandomTraffic(Traffic):
+class RandomTrafficSource(TrafficSource):
     """Scripted intruders plus ``spec.count`` slots of endless random traffic."""
 
     ICAO_BASE = 0xE00000

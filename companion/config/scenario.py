@@ -6,8 +6,11 @@ A scenario is one ownship with its route, the intruders on constant-velocity
 tracks, the zone and resolver settings. The same schema is read from a TOML
 file (one scenario) and from a JSON Lines file (one scenario object per line
 plus an ``"id"``). Each section is checked against a field table: unknown keys,
-missing keys, wrong types and impossible values raise :class:`ScenarioError`,
-whose message is one line naming the file, the key, the value and the reason.
+missing keys, wrong types and impossible values raise
+:class:`~companion.config.schema.ConfigError`, whose message is one line naming the
+file, the key, the value and the reason (the field tables' machinery is in
+:mod:`companion.config.schema`). Defaults are written once: the zone's and the
+resolver's are the core's :class:`~companion.core.resolvers.base.ResolverParams`.
 Units are in the key names; degrees appear here only because configs use them,
 and are turned into radians by the consumers that need them.
 """
@@ -16,12 +19,13 @@ from __future__ import annotations
 
 import json
 import math
-import re
-import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Iterator
 
+from companion.config.schema import (ConfigError, Field, icao_address, latitude, longitude, non_negative, one_of,
+                                     positive, read_section, read_text, read_toml, time_step)
+from companion.core import frames
 from companion.core.resolvers import RESOLVERS
 from companion.core.resolvers.base import ResolverParams
 from companion.core.vehicle import CopterModel, PlaneModel, VehicleModel
@@ -31,23 +35,20 @@ DEFAULT_RESOLVER = "cone"
 VEHICLES = ("plane", "copter")
 
 
-class ScenarioError(ValueError):
-    """A scenario that cannot be used; ``str()`` is the one line to show the user."""
-
-    def __init__(self, source: str, key: str, reason: str):
-        self.source, self.key, self.reason = source, key, reason
-        super().__init__(f"{source}: {key}: {reason}")
-
-
 @dataclass(frozen=True, kw_only=True)
-class Origin:
+class OriginDeg:
+    """A scenario's or a config's origin as written, in degrees (the core's :class:`frames.Origin` is in radians)."""
+
     lat_deg: float
     lon_deg: float
     alt_m: float  # AMSL
 
+    def to_radians(self) -> frames.Origin:
+        return frames.Origin.from_degrees(self.lat_deg, self.lon_deg, self.alt_m)
+
 
 #: The example origin of the schema; encounter sets may leave the origin out.
-DEFAULT_ORIGIN = Origin(lat_deg=52.0705, lon_deg=4.3007, alt_m=0.0)
+DEFAULT_ORIGIN = OriginDeg(lat_deg=52.0705, lon_deg=4.3007, alt_m=0.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -112,18 +113,18 @@ class Intruder:
 
 @dataclass(frozen=True, kw_only=True)
 class ZoneSettings:
-    r1_m: float = 120.0
-    r2_m: float = 60.0
-    margin_m: float = 20.0
+    r1_m: float = ResolverParams.r1_m
+    r2_m: float = ResolverParams.r2_m
+    margin_m: float = ResolverParams.margin_m
 
 
 @dataclass(frozen=True, kw_only=True)
 class ResolverSettings:
     mode: str = DEFAULT_RESOLVER
-    detection_range_m: float = 2000.0
-    lookahead_s: float = 90.0
-    vertical_separation_m: float = 100.0
-    unsafe_check: bool = True  # paper mode only: sec. 4.2
+    detection_range_m: float = ResolverParams.detection_range_m
+    lookahead_s: float = ResolverParams.lookahead_s
+    vertical_separation_m: float = ResolverParams.vertical_separation_m
+    unsafe_check: bool = ResolverParams.unsafe_check  # paper mode only: sec. 4.2
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -135,7 +136,7 @@ class SimulationSettings:
 @dataclass(frozen=True, kw_only=True)
 class Scenario:
     id: str
-    origin: Origin
+    origin: OriginDeg
     ownship: Ownship
     intruders: tuple[Intruder, ...]
     zone: ZoneSettings = field(default_factory=ZoneSettings)
@@ -160,46 +161,6 @@ class Scenario:
 
 
 # --- field tables ---------------------------------------------------------------------
-
-REQUIRED = object()
-
-
-@dataclass(frozen=True, kw_only=True)
-class Field:
-    kind: str  # "number", "string", "bool", "table", "array"
-    default: Any = REQUIRED
-    check: Callable[[Any], str | None] | None = None  # returns the reason it is wrong, or None
-
-
-def positive(v):
-    return None if v > 0 else "must be > 0"
-
-
-def non_negative(v):
-    return None if v >= 0 else "must be >= 0"
-
-
-def one_of(options):
-    return lambda v: None if v in options else f"must be one of {', '.join(map(repr, options))}"
-
-
-def time_step(v):
-    return None if 0 < v <= 1.0 else "must be > 0 and <= 1 s"
-
-
-def latitude(v):
-    return None if -90 <= v <= 90 else "must be within [-90, 90]"
-
-
-def longitude(v):
-    return None if -180 <= v <= 180 else "must be within [-180, 180]"
-
-
-def icao_address(v):
-    if not re.fullmatch(r"[0-9A-Fa-f]{1,6}", v):
-        return "must be 1 to 6 hex digits"
-    return None if int(v, 16) != 0 else "must not be 0"
-
 
 ORIGIN_FIELDS = {
     "lat_deg": Field(kind="number", check=latitude),
@@ -234,20 +195,20 @@ INTRUDER_FIELDS = {
     "velocity_up_m_s": Field(kind="number", default=0.0),
 }
 ZONE_FIELDS = {
-    "r1_m": Field(kind="number", default=120.0, check=positive),
-    "r2_m": Field(kind="number", default=60.0, check=positive),
-    "margin_m": Field(kind="number", default=20.0, check=non_negative),
+    "r1_m": Field(kind="number", default=ZoneSettings.r1_m, check=positive),
+    "r2_m": Field(kind="number", default=ZoneSettings.r2_m, check=positive),
+    "margin_m": Field(kind="number", default=ZoneSettings.margin_m, check=non_negative),
 }
 RESOLVER_FIELDS = {
-    "mode": Field(kind="string", default=DEFAULT_RESOLVER, check=one_of(RESOLVER_MODES)),
-    "detection_range_m": Field(kind="number", default=2000.0, check=positive),
-    "lookahead_s": Field(kind="number", default=90.0, check=positive),
-    "vertical_separation_m": Field(kind="number", default=100.0, check=non_negative),
-    "unsafe_check": Field(kind="bool", default=True),
+    "mode": Field(kind="string", default=ResolverSettings.mode, check=one_of(RESOLVER_MODES)),
+    "detection_range_m": Field(kind="number", default=ResolverSettings.detection_range_m, check=positive),
+    "lookahead_s": Field(kind="number", default=ResolverSettings.lookahead_s, check=positive),
+    "vertical_separation_m": Field(kind="number", default=ResolverSettings.vertical_separation_m, check=non_negative),
+    "unsafe_check": Field(kind="bool", default=ResolverSettings.unsafe_check),
 }
 SIMULATION_FIELDS = {
-    "dt_s": Field(kind="number", default=0.5, check=time_step),
-    "time_limit_s": Field(kind="number", default=None, check=positive),
+    "dt_s": Field(kind="number", default=SimulationSettings.dt_s, check=time_step),
+    "time_limit_s": Field(kind="number", default=SimulationSettings.time_limit_s, check=positive),
 }
 TOP_FIELDS = {
     "id": Field(kind="string", default=None),
@@ -260,50 +221,18 @@ TOP_FIELDS = {
 }
 
 
-def _type_ok(kind: str, value: Any) -> bool:
-    if kind == "number":
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    return isinstance(value, {"string": str, "bool": bool, "table": dict, "array": (list, tuple)}[kind])
-
-
-def _read_section(data: Any, spec: dict[str, Field], source: str, where: str) -> dict[str, Any]:
-    """Check one table against its field table; returns the values with defaults filled in."""
-    if not isinstance(data, dict):
-        raise ScenarioError(source, where or "<top>", f"must be a table, got {data!r}")
-    prefix = f"{where}." if where else ""
-    unknown = sorted(set(data) - set(spec))
-    if unknown:
-        raise ScenarioError(source, prefix + unknown[0], f"unknown key (known: {', '.join(spec)})")
-    values = {}
-    for key, fld in spec.items():
-        if key not in data:
-            if fld.default is REQUIRED:
-                raise ScenarioError(source, prefix + key, "missing")
-            values[key] = fld.default
-            continue
-        value = data[key]
-        if not _type_ok(fld.kind, value):
-            wanted = "a finite number" if fld.kind == "number" else f"a {fld.kind}"
-            raise ScenarioError(source, prefix + key, f"must be {wanted}, got {value!r}")
-        reason = fld.check(value) if fld.check else None
-        if reason:
-            raise ScenarioError(source, prefix + key, f"{reason}, got {value!r}")
-        values[key] = float(value) if fld.kind == "number" else value
-    return values
-
-
 def scenario_from_dict(data: Any, source: str, default_id: str = "scenario") -> Scenario:
     """Validate one scenario object (a parsed TOML document or JSON line)."""
-    top = _read_section(data, TOP_FIELDS, source, "")
+    top = read_section(data, TOP_FIELDS, source, "")
     origin = DEFAULT_ORIGIN
     if top["origin"] is not None:
-        origin = Origin(**_read_section(top["origin"], ORIGIN_FIELDS, source, "origin"))
+        origin = OriginDeg(**read_section(top["origin"], ORIGIN_FIELDS, source, "origin"))
 
-    own = _read_section(top["ownship"], OWNSHIP_FIELDS, source, "ownship")
+    own = read_section(top["ownship"], OWNSHIP_FIELDS, source, "ownship")
     if not own["waypoints"]:
-        raise ScenarioError(source, "ownship.waypoints", "must hold at least one waypoint")
+        raise ConfigError(source, "ownship.waypoints", "must hold at least one waypoint")
     own["waypoints"] = tuple(
-        Waypoint(**_read_section(w, WAYPOINT_FIELDS, source, f"ownship.waypoints[{i}]"))
+        Waypoint(**read_section(w, WAYPOINT_FIELDS, source, f"ownship.waypoints[{i}]"))
         for i, w in enumerate(own["waypoints"])
     )
     if own["icao"] is not None:
@@ -312,46 +241,35 @@ def scenario_from_dict(data: Any, source: str, default_id: str = "scenario") -> 
 
     intruders = []
     for i, raw in enumerate(top["intruders"]):
-        values = _read_section(raw, INTRUDER_FIELDS, source, f"intruders[{i}]")
+        values = read_section(raw, INTRUDER_FIELDS, source, f"intruders[{i}]")
         values["icao"] = values["icao"].upper()
         if any(values["icao"] == other.icao for other in intruders):
-            raise ScenarioError(source, f"intruders[{i}].icao", f"duplicate ICAO address {values['icao']!r}")
+            raise ConfigError(source, f"intruders[{i}].icao", f"duplicate ICAO address {values['icao']!r}")
         intruders.append(Intruder(**values))
 
     zone = read_zone(top["zone"] or {}, source)
     resolver = read_resolver(top["resolver"] or {}, source)
-    simulation = SimulationSettings(**_read_section(top["simulation"] or {}, SIMULATION_FIELDS, source, "simulation"))
+    simulation = SimulationSettings(**read_section(top["simulation"] or {}, SIMULATION_FIELDS, source, "simulation"))
     return Scenario(id=top["id"] or default_id, origin=origin, ownship=ownship, intruders=tuple(intruders), zone=zone, resolver=resolver, simulation=simulation)
 
 
 def read_zone(raw, source: str) -> ZoneSettings:
     """A ``[zone]`` table (of a scenario or a vehicle config), checked."""
-    zone = ZoneSettings(**_read_section(raw, ZONE_FIELDS, source, "zone"))
+    zone = ZoneSettings(**read_section(raw, ZONE_FIELDS, source, "zone"))
     if zone.r2_m > zone.r1_m:
-        raise ScenarioError(source, "zone.r2_m", f"must not exceed r1_m = {zone.r1_m:g}, got {zone.r2_m:g}")
+        raise ConfigError(source, "zone.r2_m", f"must not exceed r1_m = {zone.r1_m:g}, got {zone.r2_m:g}")
     return zone
 
 
 def read_resolver(raw, source: str) -> ResolverSettings:
     """A ``[resolver]`` table, checked."""
-    return ResolverSettings(**_read_section(raw, RESOLVER_FIELDS, source, "resolver"))
+    return ResolverSettings(**read_section(raw, RESOLVER_FIELDS, source, "resolver"))
 
 
 def resolver_params(zone: ZoneSettings, resolver: ResolverSettings) -> ResolverParams:
     """The zone and resolver settings as the core's resolvers take them."""
     return ResolverParams(zone.r1_m, zone.r2_m, zone.margin_m, resolver.detection_range_m, resolver.lookahead_s,
                           resolver.vertical_separation_m, resolver.unsafe_check)
-
-
-def read_toml(path: str | Path) -> dict:
-    """A TOML file's contents; an unreadable or malformed file is a :class:`ScenarioError`."""
-    path = Path(path)
-    try:
-        return tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ScenarioError(str(path), "<file>", exc.strerror or str(exc)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(path), "<toml>", str(exc)) from None
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -363,10 +281,7 @@ def iter_encounters(path: str | Path) -> Iterator[Scenario]:
     """Read an encounter set: one JSON scenario object with an ``"id"`` per line."""
     path = Path(path)
     seen: set[str] = set()
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as exc:
-        raise ScenarioError(str(path), "<file>", exc.strerror or str(exc)) from None
+    lines = read_text(path).splitlines()
     for number, line in enumerate(lines, start=1):
         if not line.strip():
             continue
@@ -374,11 +289,11 @@ def iter_encounters(path: str | Path) -> Iterator[Scenario]:
         try:
             data = json.loads(line)
         except json.JSONDecodeError as exc:
-            raise ScenarioError(source, "<json>", exc.msg) from None
+            raise ConfigError(source, "<json>", exc.msg) from None
         if not isinstance(data, dict) or not isinstance(data.get("id"), str) or not data["id"]:
-            raise ScenarioError(source, "id", "missing: every encounter needs a non-empty string id")
+            raise ConfigError(source, "id", "missing: every encounter needs a non-empty string id")
         if data["id"] in seen:
-            raise ScenarioError(source, "id", f"duplicate id {data['id']!r}")
+            raise ConfigError(source, "id", f"duplicate id {data['id']!r}")
         seen.add(data["id"])
         yield scenario_from_dict(data, source)
 

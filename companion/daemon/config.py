@@ -6,9 +6,10 @@ A vehicle config has the sections ``[link]``, ``[vehicle]``, ``[zone]``, ``[reso
 ``[traffic]``, ``[guidance]``, ``[logs]`` and the optional ``[origin]`` and ``[signing]``
 (MAVLink 2 signing: the key, read and checked here, is never shown); every key carries
 its unit in its name and is documented in docs/config.md. Each section is checked
-against a field table with the helpers of :mod:`companion.config.scenario` (the same
-:class:`~companion.config.scenario.ScenarioError`: one line naming the file, the key, the value
-and the reason). A mission scenario (the core schema, recognised by its ``[ownship]``
+against a field table with the machinery of :mod:`companion.config.schema` (its
+:class:`~companion.config.schema.ConfigError`: one line naming the file, the key, the value
+and the reason); the tables a scenario shares (``[vehicle]``'s keys with ``[ownship]``,
+``[zone]``, ``[resolver]``, ``[origin]``) are the scenario schema's, defaults included. A mission scenario (the core schema, recognised by its ``[ownship]``
 table) can be given instead: the vehicle, zone, resolver and origin come from it and the
 rest takes its defaults, which is what ``companion sitl`` does.
 """
@@ -22,68 +23,45 @@ from companion.core import frames
 from companion.core.resolvers import ResolverParams, make_resolver
 from companion.daemon.guidance import ON_EXIT, GuidanceConfig
 from companion.daemon.session import SessionConfig
-from companion.protocol.modes import AUTOPILOTS
+from companion.protocol.autopilots import AUTOPILOTS
 from companion.protocol.signing import key_from_passphrase, load_key_file
-from companion.config.scenario import (ORIGIN_FIELDS, VEHICLES, Field, ScenarioError, _read_section, icao_address,
-                                non_negative, one_of, positive, read_resolver, read_toml, read_zone, resolver_params,
-                                scenario_from_dict, vehicle_model)
-
-
-def _system_id(v):
-    return None if float(v).is_integer() and 1 <= v <= 255 else "must be an integer within [1, 255]"
-
-
-def _system_id_or_zero(v):
-    return None if float(v).is_integer() and 0 <= v <= 255 else "must be an integer within [0, 255] (0: any)"
-
-
-def _count(v):
-    return None if float(v).is_integer() and v >= 1 else "must be an integer >= 1"
-
-
-def _rate(v):
-    return None if 0 < v <= 50 else "must be > 0 and <= 50 Hz"
-
-
-def _at_least_2_hz(v):
-    return None if 0 < v <= 0.5 else "must be > 0 and <= 0.5 s (commands at >= 2 Hz)"
+from companion.config.scenario import (ORIGIN_FIELDS, OWNSHIP_FIELDS, OriginDeg, read_resolver, read_zone,
+                                       resolver_params, scenario_from_dict, vehicle_model)
+from companion.config.schema import (ConfigError, Field, FlagError, at_least_2_hz, count, defaults, non_empty,
+                                     non_negative, one_of, positive, rate_hz, read_section, read_toml, system_id,
+                                     system_id_or_zero)
 
 
 # Defaults are the config classes' own, so that a key left out and a class built without it agree.
 LINK_FIELDS = {
     "connect": Field(kind="string", default=None),
     "autopilot": Field(kind="string", default=GuidanceConfig.autopilot, check=one_of(AUTOPILOTS)),
-    "system_id": Field(kind="number", default=SessionConfig.system_id, check=_system_id),
-    "component_id": Field(kind="number", default=SessionConfig.component_id, check=_system_id),
-    "autopilot_system_id": Field(kind="number", default=SessionConfig.autopilot_system_id, check=_system_id_or_zero),
+    "system_id": Field(kind="number", default=SessionConfig.system_id, check=system_id),
+    "component_id": Field(kind="number", default=SessionConfig.component_id, check=system_id),
+    "autopilot_system_id": Field(kind="number", default=SessionConfig.autopilot_system_id, check=system_id_or_zero),
     "heartbeat_timeout_s": Field(kind="number", default=SessionConfig.heartbeat_timeout_s, check=positive),
-    "position_rate_hz": Field(kind="number", default=SessionConfig.position_rate_hz, check=_rate),
+    "position_rate_hz": Field(kind="number", default=SessionConfig.position_rate_hz, check=rate_hz),
     "request_timeout_s": Field(kind="number", default=SessionConfig.request_timeout_s, check=positive),
-    "request_retries": Field(kind="number", default=SessionConfig.request_retries, check=_count),
+    "request_retries": Field(kind="number", default=SessionConfig.request_retries, check=count),
     "mission_poll_s": Field(kind="number", default=SessionConfig.mission_poll_s, check=positive),
 }
-VEHICLE_FIELDS = {
-    "type": Field(kind="string", default="plane", check=one_of(VEHICLES)),
-    "speed_m_s": Field(kind="number", check=positive),
-    "max_turn_rate_deg_s": Field(kind="number", default=15.0, check=positive),
-    "max_accel_m_s2": Field(kind="number", default=3.0, check=positive),
-    "max_climb_rate_m_s": Field(kind="number", default=5.0, check=positive),
-    "icao": Field(kind="string", default=None, check=icao_address),
-}
+#: A scenario's ``[ownship]`` keys but its position and route; its ``vehicle`` is ``type`` here.
+VEHICLE_FIELDS = {"type": OWNSHIP_FIELDS["vehicle"]} | {
+    key: OWNSHIP_FIELDS[key] for key in ("speed_m_s", "max_turn_rate_deg_s", "max_accel_m_s2", "max_climb_rate_m_s", "icao")}
 TRAFFIC_FIELDS = {
     "stale_s": Field(kind="number", default=SessionConfig.stale_s, check=positive),
-    "max_tracks": Field(kind="number", default=SessionConfig.max_tracks, check=_count),
+    "max_tracks": Field(kind="number", default=SessionConfig.max_tracks, check=count),
     "cooperative": Field(kind="bool", default=SessionConfig.cooperative_traffic),
-    "adsb_rate_hz": Field(kind="number", default=SessionConfig.adsb_rate_hz, check=_rate),
+    "adsb_rate_hz": Field(kind="number", default=SessionConfig.adsb_rate_hz, check=rate_hz),
     "adsb_silence_s": Field(kind="number", default=SessionConfig.adsb_silence_s, check=non_negative),
 }
 GUIDANCE_FIELDS = {
-    "command_period_s": Field(kind="number", default=GuidanceConfig.command_period_s, check=_at_least_2_hz),
+    "command_period_s": Field(kind="number", default=GuidanceConfig.command_period_s, check=at_least_2_hz),
     "clear_hold_s": Field(kind="number", default=GuidanceConfig.clear_hold_s, check=non_negative),
     "reentry_guard_s": Field(kind="number", default=GuidanceConfig.reentry_guard_s, check=non_negative),
     "reentry_confirm_s": Field(kind="number", default=GuidanceConfig.reentry_confirm_s, check=non_negative),
     "mode_timeout_s": Field(kind="number", default=GuidanceConfig.mode_timeout_s, check=positive),
-    "mode_retries": Field(kind="number", default=GuidanceConfig.mode_retries, check=_count),
+    "mode_retries": Field(kind="number", default=GuidanceConfig.mode_retries, check=count),
     "plane_command": Field(kind="string", default=GuidanceConfig.plane_command, check=one_of(("change_heading", "reposition"))),
     "reposition_distance_m": Field(kind="number", default=GuidanceConfig.reposition_distance_m, check=positive),
     "ardupilot_avoidance": Field(kind="string", default=SessionConfig.ardupilot_avoidance, check=one_of(("warn", "refuse", "ignore"))),
@@ -97,7 +75,7 @@ LOGS_FIELDS = {
 SIGNING_FIELDS = {
     "key_file": Field(kind="string", default=None),
     "passphrase": Field(kind="string", default=None),
-    "state_file": Field(kind="string", default=None, check=lambda v: None if v else "must not be empty"),
+    "state_file": Field(kind="string", default=None, check=non_empty),
     "accept_unsigned_adsb": Field(kind="bool", default=False),
 }
 VEHICLE_TOP_FIELDS = {
@@ -112,7 +90,7 @@ class SigningConfig:
     key: bytes = field(repr=False)
     key_source: str  # what the start-up line says: the key file's path, or "passphrase"
     state_file: Path | None = None  # None: signing-state.json in the log directory
-    accept_unsigned_adsb: bool = False
+    accept_unsigned_adsb: bool = SIGNING_FIELDS["accept_unsigned_adsb"].default
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -125,8 +103,8 @@ class DaemonConfig:
     resolver_params: ResolverParams
     origin: frames.Origin | None
     log_dir: Path
-    tlog: bool = True
-    decisions: bool = True
+    tlog: bool = LOGS_FIELDS["tlog"].default
+    decisions: bool = LOGS_FIELDS["decisions"].default
     signing: SigningConfig | None = None
 
     def make_resolver(self):
@@ -143,7 +121,8 @@ class DaemonConfig:
         return replace(self, guidance=replace(self.guidance, autopilot=name))
 
 
-def _guidance_config(vehicle: str, speed, model, climb, g: dict, autopilot: str = "ardupilot") -> GuidanceConfig:
+def _guidance_config(vehicle: str, speed, model, climb, g: dict,
+                     autopilot: str = GuidanceConfig.autopilot) -> GuidanceConfig:
     return GuidanceConfig(vehicle=vehicle, speed_m_s=speed, turn_rate_rad_s=model.turn_rate_limit_rad_s(), max_climb_rate_m_s=climb,
                           command_period_s=g["command_period_s"], clear_hold_s=g["clear_hold_s"],
                           reentry_guard_s=g["reentry_guard_s"], reentry_confirm_s=g["reentry_confirm_s"],
@@ -153,53 +132,62 @@ def _guidance_config(vehicle: str, speed, model, climb, g: dict, autopilot: str 
 
 
 def read_key_file(path: str, source: str, key: str) -> bytes:
-    """The signing key in a key file; a :class:`ScenarioError` (never showing the key) if there is none."""
+    """The signing key in a key file named by a config's ``key``; a :class:`ConfigError` (never showing the
+    key) if there is none."""
     try:
         return load_key_file(path)
     except ValueError as exc:
-        raise ScenarioError(source, key, f"{exc}, got {path!r}") from None
+        raise ConfigError(source, key, _key_file_reason(exc, path)) from None
+
+
+def key_file_flag(path: str, flag: str) -> bytes:
+    """The signing key in a key file named by a command-line flag; a :class:`FlagError` (never showing the
+    key) if there is none."""
+    try:
+        return load_key_file(path)
+    except ValueError as exc:
+        raise FlagError(flag, _key_file_reason(exc, path)) from None
+
+
+def _key_file_reason(exc: ValueError, path) -> str:
+    return f"{exc}, got {str(path)!r}"
 
 
 def _signing_config(raw, source: str) -> SigningConfig | None:
     # checked before the table so that a passphrase of the wrong type is not echoed either
     if isinstance(raw, dict) and "passphrase" in raw and not (isinstance(raw["passphrase"], str) and raw["passphrase"]):
-        raise ScenarioError(source, "signing.passphrase", "must be a non-empty string, got <hidden>")
-    sig = _read_section(raw, SIGNING_FIELDS, source, "signing")
+        raise ConfigError(source, "signing.passphrase", "must be a non-empty string, got <hidden>")
+    sig = read_section(raw, SIGNING_FIELDS, source, "signing")
     if sig["key_file"] is not None and sig["passphrase"] is not None:
-        raise ScenarioError(source, "signing.passphrase", "give key_file or passphrase, not both, got <hidden>")
+        raise ConfigError(source, "signing.passphrase", "give key_file or passphrase, not both, got <hidden>")
     if sig["key_file"] is not None:
         key, key_source = read_key_file(sig["key_file"], source, "signing.key_file"), sig["key_file"]
     elif sig["passphrase"] is not None:
         key, key_source = key_from_passphrase(sig["passphrase"]), "passphrase"
     elif sig["state_file"] is not None or sig["accept_unsigned_adsb"]:
-        raise ScenarioError(source, "signing", "key_file or passphrase missing (without one the link is unsigned)")
+        raise ConfigError(source, "signing", "key_file or passphrase missing (without one the link is unsigned)")
     else:
         return None
     state = Path(sig["state_file"]) if sig["state_file"] is not None else None
     return SigningConfig(key=key, key_source=key_source, state_file=state, accept_unsigned_adsb=sig["accept_unsigned_adsb"])
 
 
-def _defaults(spec: dict) -> dict:
-    return {k: f.default for k, f in spec.items()}
-
-
 def config_from_dict(data, source: str) -> DaemonConfig:
     """A vehicle config, or a scenario (with ``[ownship]``), validated."""
     if isinstance(data, dict) and "ownship" in data:
         return _from_scenario(scenario_from_dict(data, source, Path(source).stem), source)
-    top = _read_section(data, VEHICLE_TOP_FIELDS, source, "")
-    link = _read_section(top["link"] or {}, LINK_FIELDS, source, "link")
-    veh = _read_section(top["vehicle"], VEHICLE_FIELDS, source, "vehicle")
+    top = read_section(data, VEHICLE_TOP_FIELDS, source, "")
+    link = read_section(top["link"] or {}, LINK_FIELDS, source, "link")
+    veh = read_section(top["vehicle"], VEHICLE_FIELDS, source, "vehicle")
     zone = read_zone(top["zone"] or {}, source)
     res = read_resolver(top["resolver"] or {}, source)
-    traffic = _read_section(top["traffic"] or {}, TRAFFIC_FIELDS, source, "traffic")
-    guid = _read_section(top["guidance"] or {}, GUIDANCE_FIELDS, source, "guidance")
-    logs = _read_section(top["logs"] or {}, LOGS_FIELDS, source, "logs")
+    traffic = read_section(top["traffic"] or {}, TRAFFIC_FIELDS, source, "traffic")
+    guid = read_section(top["guidance"] or {}, GUIDANCE_FIELDS, source, "guidance")
+    logs = read_section(top["logs"] or {}, LOGS_FIELDS, source, "logs")
     signing = _signing_config(top["signing"], source) if top["signing"] is not None else None
     origin = None
     if top["origin"] is not None:
-        o = _read_section(top["origin"], ORIGIN_FIELDS, source, "origin")
-        origin = frames.Origin.from_degrees(o["lat_deg"], o["lon_deg"], o["alt_m"])
+        origin = OriginDeg(**read_section(top["origin"], ORIGIN_FIELDS, source, "origin")).to_radians()
     session = SessionConfig(system_id=int(link["system_id"]), component_id=int(link["component_id"]),
                             autopilot_system_id=int(link["autopilot_system_id"]),
                             heartbeat_timeout_s=link["heartbeat_timeout_s"], position_rate_hz=link["position_rate_hz"],
@@ -220,12 +208,11 @@ def config_from_dict(data, source: str) -> DaemonConfig:
 
 def _from_scenario(scenario, source: str) -> DaemonConfig:
     own = scenario.ownship
-    guid = _defaults(GUIDANCE_FIELDS)
+    guid = defaults(GUIDANCE_FIELDS)
     session = SessionConfig(own_icao=int(own.icao, 16) if own.icao else None)
     guidance = _guidance_config(own.vehicle, own.speed_m_s, own.model(), own.max_climb_rate_m_s, guid)
-    o = scenario.origin
     return DaemonConfig(source=source, connect=None, session=session, guidance=guidance, resolver_name=scenario.resolver.mode, resolver_params=scenario.resolver_params(),
-                        origin=frames.Origin.from_degrees(o.lat_deg, o.lon_deg, o.alt_m), log_dir=Path("logs"))
+                        origin=scenario.origin.to_radians(), log_dir=Path(LOGS_FIELDS["dir"].default))
 
 
 def load_config(path: str | Path) -> DaemonConfig:

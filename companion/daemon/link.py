@@ -2,7 +2,8 @@
 
 Theory of operation
 -------------------
-:func:`open_link` takes a pymavlink-style connection string:
+:func:`open_link` takes a pymavlink-style connection string (parsed by
+:func:`companion.protocol.endpoints.parse_connection`, as the simulator's are):
 
 ==========================  =====================================================================
 ``udpin:HOST:PORT``         bind HOST:PORT and wait for the autopilot to talk (``udp:`` too)
@@ -43,65 +44,16 @@ import socket
 import struct
 import termios
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 from companion.protocol import CodecStats, Inbound, MavlinkCodec
+from companion.protocol.endpoints import Endpoint, parse_connection
 from companion.protocol.signing import Signing
 
-DEFAULT_BAUD = 57600
 MAX_DATAGRAMS_PER_READ = 512
 UDP_RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024
 #: How long the autopilot's UDP address must be silent before another address may speak for it (s, wall).
 ADDRESS_HOLD_S = 3.0
-
-
-class ConnectionStringError(ValueError):
-    pass
-
-
-@dataclass(frozen=True)
-class Endpoint:
-    scheme: str  # udpin, udpout, tcp, tcpin, serial
-    host: str = ""
-    port: int = 0
-    device: str = ""
-    baud: int = DEFAULT_BAUD
-
-    def __str__(self) -> str:
-        if self.scheme == "serial":
-            return f"{self.device},{self.baud}"
-        return f"{self.scheme}:{self.host}:{self.port}"
-
-
-def parse_connection(text: str) -> Endpoint:
-    """A connection string as :class:`Endpoint`; :class:`ConnectionStringError` says what is wrong."""
-    text = text.strip()
-    scheme, sep, rest = text.partition(":")
-    if sep and scheme in ("udpin", "udp", "udpout", "tcp", "tcpin"):
-        host, sep2, port_text = rest.rpartition(":")
-        if not sep2 or not host:
-            raise ConnectionStringError(f"{text!r}: expected {scheme}:HOST:PORT")
-        try:
-            port = int(port_text)
-        except ValueError:
-            raise ConnectionStringError(f"{text!r}: port {port_text!r} is not a number") from None
-        if not 0 <= port <= 65535 or (port == 0 and scheme in ("udpout", "tcp")):
-            raise ConnectionStringError(f"{text!r}: port must be within [1, 65535]")
-        return Endpoint("udpin" if scheme == "udp" else scheme, host, port)
-    if text.startswith("/") or text.upper().startswith("COM"):
-        device, _, baud_text = text.partition(",")
-        baud = DEFAULT_BAUD
-        if baud_text:
-            try:
-                baud = int(baud_text)
-            except ValueError:
-                raise ConnectionStringError(f"{text!r}: baud {baud_text!r} is not a number") from None
-        if not hasattr(termios, f"B{baud}"):
-            raise ConnectionStringError(f"{text!r}: unsupported baud rate {baud}")
-        return Endpoint("serial", device=device, baud=baud)
-    raise ConnectionStringError(f"{text!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-                                f"tcpin:HOST:PORT or DEVICE[,BAUD]")
 
 
 class Tlog:

@@ -9,7 +9,7 @@ crash leaves the old file or the new one, never half of one. On start the daemon
 timestamp at or below the stored one, and sends from ``STATE_PERIOD_S`` above it: what it sent
 between the last write and a crash is never sent again, even with a clock that went back.
 A missing file is a first run; a file that cannot be read or is not a state file stops start-up
-(:class:`~companion.config.scenario.ScenarioError`, naming the config, ``signing.state_file`` and the path).
+(:class:`~companion.config.schema.ConfigError`, naming the config, ``signing.state_file`` and the path).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 from companion.daemon.config import SigningConfig
 from companion.protocol import AdsbVehicle, message_id
 from companion.protocol.signing import TIMESTAMP_UNITS_PER_S, Signing
-from companion.config.scenario import ScenarioError
+from companion.config.schema import ConfigError
 
 STATE_PERIOD_S = 10.0
 STATE_KEY = "signing_timestamp_10us"
@@ -63,7 +63,7 @@ class SigningState:
         try:
             floor = read_state(self.path)
         except ValueError as exc:
-            raise ScenarioError(source, "signing.state_file", f"{exc}, got {str(self.path)!r}") from None
+            raise ConfigError(source, "signing.state_file", f"{exc}, got {str(self.path)!r}") from None
         allow = {message_id(AdsbVehicle)} if config.accept_unsigned_adsb else set()
         self.signing = Signing(config.key, floor=floor, allow_unsigned=allow)
         if floor:

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from companion.daemon.config import config_from_dict, load_config
-from companion.config.scenario import ScenarioError
+from companion.config.schema import ConfigError
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -51,7 +51,7 @@ def test_scenario_can_stand_in_for_a_vehicle_config():
     ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"on_exit": "rtl"}}, "guidance.on_exit", "must be one of"),
 ])
 def test_bad_config_stops_with_one_line(data, key, words):
-    with pytest.raises(ScenarioError, match=r"^v\.toml: ") as err:
+    with pytest.raises(ConfigError, match=r"^v\.toml: ") as err:
         config_from_dict(data, "v.toml")
     message = str(err.value)
     assert "\n" not in message and err.value.key == key and words in message
@@ -60,20 +60,19 @@ def test_bad_config_stops_with_one_line(data, key, words):
 def test_unreadable_file(tmp_path):
     bad = tmp_path / "v.toml"
     bad.write_text("[vehicle\nspeed_m_s = 1")
-    with pytest.raises(ScenarioError, match="<toml>"):
+    with pytest.raises(ConfigError, match="<toml>"):
         load_config(bad)
 
 
-def test_companion_run_with_a_bad_config_exits_2_with_one_line(tmp_path):
-    import subprocess
-    import sys
+def test_companion_run_with_a_bad_config_exits_2_with_one_line(tmp_path, capsys):
+    from companion import cli  # in-process: the config is refused before any link is opened
 
     bad = tmp_path / "v.toml"
     bad.write_text("[vehicle]\ntype = 'plane'\nspeed_m_s = -5\n")
-    done = subprocess.run([sys.executable, "-m", "companion.cli", "run", "--config", str(bad), "--connect",
-                           "udpin:127.0.0.1:0"], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 2 and done.stdout == ""
-    assert done.stderr.strip().splitlines() == [f"companion: {bad}: vehicle.speed_m_s: must be > 0, got -5"]
+    status = cli.main(["run", "--config", str(bad), "--connect", "udpin:127.0.0.1:0"])
+    out, err = capsys.readouterr()
+    assert status == 2 and out == ""
+    assert err.strip().splitlines() == [f"companion: {bad}: vehicle.speed_m_s: must be > 0, got -5"]
 
 
 def test_on_exit_defaults_to_hold_and_is_read():

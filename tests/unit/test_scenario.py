@@ -6,7 +6,8 @@ import sys
 
 import pytest
 
-from companion.config.scenario import ScenarioError, iter_encounters, load_scenario, scenario_from_dict, scenario_to_dict
+from companion.config.scenario import iter_encounters, load_scenario, scenario_from_dict, scenario_to_dict
+from companion.config.schema import ConfigError
 
 MINIMAL = {
     "ownship": {"alt_m": 120.0, "speed_m_s": 20.0, "waypoints": [{"north_m": 3000.0, "east_m": 0.0, "alt_m": 120.0}]},
@@ -60,7 +61,7 @@ def test_bad_values_name_the_key_and_the_reason(path, value, key, reason):
     data = with_change(path, value)
     if path[0] == "origin":
         data["origin"].setdefault("lon_deg", 4.0)
-    with pytest.raises(ScenarioError, match=None) as info:
+    with pytest.raises(ConfigError, match=None) as info:
         scenario_from_dict(data, "mission.toml")
     message = str(info.value)
     assert message.startswith(f"mission.toml: {key}: ")
@@ -71,16 +72,16 @@ def test_bad_values_name_the_key_and_the_reason(path, value, key, reason):
 def test_duplicate_icao_rejected():
     data = json.loads(json.dumps(MINIMAL))
     data["intruders"].append(dict(data["intruders"][0]))
-    with pytest.raises(ScenarioError, match=r"intruders\[1\]\.icao: duplicate ICAO"):
+    with pytest.raises(ConfigError, match=r"intruders\[1\]\.icao: duplicate ICAO"):
         scenario_from_dict(data, "x.toml")
 
 
 def test_toml_file_errors(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[ownship\n")
-    with pytest.raises(ScenarioError, match=r"bad\.toml: <toml>: "):
+    with pytest.raises(ConfigError, match=r"bad\.toml: <toml>: "):
         load_scenario(bad)
-    with pytest.raises(ScenarioError, match=r"missing\.toml: <file>: "):
+    with pytest.raises(ConfigError, match=r"missing\.toml: <file>: "):
         load_scenario(tmp_path / "missing.toml")
 
 
@@ -88,13 +89,13 @@ def test_encounter_set_errors(tmp_path):
     path = tmp_path / "set.jsonl"
     good = json.dumps({**MINIMAL, "id": "crossing-1"})
     path.write_text(good + "\n" + json.dumps(MINIMAL) + "\n")
-    with pytest.raises(ScenarioError, match=r"set\.jsonl:2: id: missing"):
+    with pytest.raises(ConfigError, match=r"set\.jsonl:2: id: missing"):
         list(iter_encounters(path))
     path.write_text(good + "\n" + good + "\n")
-    with pytest.raises(ScenarioError, match=r"set\.jsonl:2: id: duplicate id 'crossing-1'"):
+    with pytest.raises(ConfigError, match=r"set\.jsonl:2: id: duplicate id 'crossing-1'"):
         list(iter_encounters(path))
     path.write_text(good + "\n{not json\n")
-    with pytest.raises(ScenarioError, match=r"set\.jsonl:2: <json>: "):
+    with pytest.raises(ConfigError, match=r"set\.jsonl:2: <json>: "):
         list(iter_encounters(path))
 
 

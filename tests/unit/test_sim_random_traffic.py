@@ -8,7 +8,7 @@ import numpy as np
 
 from companion.protocol import constants as C
 from companion.config.scenario import load_scenario
-from sim_bridge.traffic import RandomTraffic, RandomTrafficSpec
+from sim_bridge.traffic import RandomTrafficSource, RandomTrafficSpec
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -37,7 +37,7 @@ def fly(traffic, seconds, dt=0.5):
 
 
 def test_an_endless_stream_appears_crosses_and_leaves_with_some_real_conflicts():
-    traffic = RandomTraffic([], RandomTrafficSpec(6), seed=3)
+    traffic = RandomTrafficSource([], RandomTrafficSpec(6), seed=3)
     rows, closest = fly(traffic, 3600.0)
     active = [np.isfinite(truth[:, 0]).sum() for _, truth in rows]
     assert max(active) <= 6 and np.mean(active[len(active) // 10:]) > 3  # slots keep filling
@@ -50,15 +50,15 @@ def test_an_endless_stream_appears_crosses_and_leaves_with_some_real_conflicts()
 
 
 def test_the_same_seed_and_flight_give_the_same_traffic_another_seed_other():
-    a = fly(RandomTraffic([], RandomTrafficSpec(4), seed=11), 600.0)[0]
-    b = fly(RandomTraffic([], RandomTrafficSpec(4), seed=11), 600.0)[0]
-    c = fly(RandomTraffic([], RandomTrafficSpec(4), seed=12), 600.0)[0]
+    a = fly(RandomTrafficSource([], RandomTrafficSpec(4), seed=11), 600.0)[0]
+    b = fly(RandomTrafficSource([], RandomTrafficSpec(4), seed=11), 600.0)[0]
+    c = fly(RandomTrafficSource([], RandomTrafficSpec(4), seed=12), 600.0)[0]
     np.testing.assert_array_equal(np.array([t for _, t in a]), np.array([t for _, t in b]))
     assert not np.array_equal(np.nan_to_num(np.array([t for _, t in a])), np.nan_to_num(np.array([t for _, t in c])))
 
 
 def test_reports_are_only_for_intruders_present():
-    traffic = RandomTraffic([], RandomTrafficSpec(3), seed=1)
+    traffic = RandomTrafficSource([], RandomTrafficSpec(3), seed=1)
     fly(traffic, 120.0)
     present = {i.icao for i in traffic.current() if i is not None}
     assert {r.intruder.icao for r in traffic.reports(120.0)} == present
