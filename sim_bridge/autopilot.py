@@ -5,28 +5,48 @@ Theory of operation
 :class:`Autopilot` owns the ownship's :class:`VehicleState` and steps it with
 the core's vehicle model (:class:`PlaneModel` or :class:`CopterModel`), so the
 ground truth can never exceed the scenario's limits. Each step it turns the
-current flight mode into a :class:`Setpoint` (course, speed, altitude), the
-way ArduPilot's mode logic would:
+current flight mode into a :class:`Setpoint` (course, speed, altitude).
 
-* AUTO flies the mission (:class:`NavItem` list; item 0 is home, as in
-  ArduPilot), reporting each reached item in :attr:`Autopilot.events`.
+Its modes are its own: a :class:`Mode` says what the simulated vehicle does,
+not what any autopilot calls it. Each flavour (:mod:`sim_bridge.flavours`)
+maps its autopilot family's custom modes onto them and back; several custom
+modes may fly as one :class:`Mode` (ArduCopter's LOITER, CIRCLE, BRAKE and
+POSHOLD all hold where they were entered), and the flavour may tag the mode it
+asked for with an opaque ``variant`` (its own custom mode), which the autopilot
+keeps until the mode changes and drops when it changes mode by itself.
+
+* MISSION flies the mission (:class:`NavItem` list; item 0 is home, always),
+  reporting each reached item in :attr:`Autopilot.events`.
 * GUIDED: a copter flies to a position target, or at a velocity target (which
-  times out after 3 s as in ArduCopter), with an optional yaw target; a plane
-  loiters about its guided point, or holds a commanded course, and takes only
-  the altitude from SET_POSITION_TARGET_GLOBAL_INT.
-* LOITER holds (copter) or circles (plane) where it was entered; RTL returns
-  to home (copter lands and disarms, plane circles home at RTL altitude); LAND
-  descends and disarms; TAKEOFF (plane) climbs out on its heading.
+  times out after :attr:`FlightRules.guided_velocity_timeout_s`), with an
+  optional yaw target; a plane loiters about its guided point, or holds a
+  commanded course, and takes only the altitude from position targets.
+* LOITER holds (copter) or circles (plane) where it was entered; BRAKE is
+  LOITER about where a copter braking now comes to rest; RTL returns to home
+  (copter lands and disarms, plane circles home at RTL altitude); LAND
+  descends (a copter disarms on the ground); TAKEOFF (plane) climbs out on its
+  heading.
+* LEVEL, COAST and ORBIT are the modes whose own logic is not simulated (no
+  RC, no attitude control): a copter holds, a plane flies wings level (LEVEL,
+  COAST) or circles (ORBIT); LEVEL takes the point where it was entered, COAST
+  and ORBIT keep the last one.
 
 Everything is in the scenario's local level frame: ``north_m``, ``east_m`` and
 ``alt_m`` above the origin; angles in radians. The MAVLink side
 (:mod:`sim_bridge.vehicle`) converts lat/lon and degrees before calling in.
+
+This file is over 400 lines because it is one state machine over one
+:class:`VehicleState`: every mode reads and writes the same fields
+(``loiter_center``, ``guided``, ``current_seq``, the yaw targets), and the
+mission (AUTO) logic steers with the same helpers as the other modes; split,
+each part would take the whole state anyway.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from enum import StrEnum
 
 from companion.core.vehicle import ALTITUDE_GAIN_1_S, CopterModel, PlaneModel, Setpoint, VehicleState
 from companion.protocol import constants as C
@@ -42,6 +62,35 @@ LAND_SPEED_M_S = 1.0
 NAV_COMMANDS = {C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_SPLINE_WAYPOINT, C.MAV_CMD_NAV_TAKEOFF, C.MAV_CMD_NAV_LAND,
                 C.MAV_CMD_NAV_RETURN_TO_LAUNCH, C.MAV_CMD_NAV_LOITER_UNLIM, C.MAV_CMD_NAV_LOITER_TIME,
                 C.MAV_CMD_NAV_LOITER_TURNS, C.MAV_CMD_NAV_LOITER_TO_ALT}
+
+
+class Mode(StrEnum):
+    """What the simulated vehicle does: the autopilot's own modes, no autopilot family's numbers."""
+
+    MISSION = "MISSION"  # fly the mission
+    GUIDED = "GUIDED"  # fly the guided target (position, velocity, course, yaw)
+    LOITER = "LOITER"  # copter: hold where entered; plane: circle there
+    BRAKE = "BRAKE"  # copter: brake, then hold where it comes to rest; plane: as LOITER
+    LEVEL = "LEVEL"  # not simulated: copter holds where entered, plane flies wings level at that altitude
+    COAST = "COAST"  # not simulated: copter holds the last hold point, plane flies wings level at its altitude
+    ORBIT = "ORBIT"  # not simulated: copter holds the last hold point, plane circles it
+    RTL = "RTL"  # return home (copter: land there and disarm; plane: circle it at RTL altitude)
+    LAND = "LAND"  # descend where it is (copter: disarm on the ground)
+    TAKEOFF = "TAKEOFF"  # plane: climb out on its heading to the takeoff altitude
+
+
+#: Modes that hold (copter) or circle (plane) a point.
+_HOLDING = (Mode.LOITER, Mode.BRAKE, Mode.ORBIT)
+
+
+@dataclass(frozen=True)
+class FlightRules:
+    """How an autopilot family flies where the families differ (the flavour gives them)."""
+
+    #: A copter's GUIDED velocity target stops after this long without a new one (s).
+    guided_velocity_timeout_s: float = GUIDED_VELOCITY_TIMEOUT_S
+    #: A plane switches to RTL at the end of its mission (ArduPlane) instead of loitering there (PX4).
+    plane_rtl_at_mission_end: bool = True
 
 
 def wrap_pi(angle_rad: float) -> float:
@@ -93,13 +142,13 @@ class Limits:
 
 
 class Autopilot:
-    """One ownship flown as ArduPilot would fly it, within the vehicle model's limits."""
+    """One ownship flown in :class:`Mode` s, within the vehicle model's limits."""
 
     def __init__(self, vehicle: str, model: PlaneModel | CopterModel, state: VehicleState,
                  home: tuple[float, float, float], limits: Limits, max_accel_m_s2: float,
-                 armed: bool = True, landed: bool = False):
+                 armed: bool = True, landed: bool = False, mode: Mode = Mode.MISSION,
+                 rules: FlightRules = FlightRules()):
         self.vehicle = vehicle
-        self.modes = C.mode_table(vehicle)
         self.model = model
         self.state = state
         self.home = home
@@ -108,7 +157,9 @@ class Autopilot:
         self.armed = armed
         self.landed = landed
         self.taking_off_to_m: float | None = None
-        self.mode = self.modes["AUTO"]
+        self.mode = Mode.MISSION
+        #: The flavour's tag of the mode it asked for (opaque here); None once the autopilot changes mode itself.
+        self.mode_variant: object = None
         self.mission: list[NavItem] = []
         self.current_seq = 0
         self.mission_complete = False
@@ -125,11 +176,8 @@ class Autopilot:
         self._jumps_done: dict[int, int] = {}  # DO_JUMP item seq -> jumps made
         self.nav_target: tuple[float, float, float] | None = None  # the point steered for in the last step
         self.events: list[tuple[str, object]] = []  # ("reached", seq), ("text", message), ("warning", message)
-        # Flavour knobs (sim_bridge.flavour): ArduPilot's behaviour by default.
-        #: A copter's GUIDED velocity target stops after this long without a new one (s).
-        self.guided_velocity_timeout_s = GUIDED_VELOCITY_TIMEOUT_S
-        #: A plane switches to RTL at the end of its mission (ArduPlane) instead of loitering there (PX4).
-        self.plane_rtl_at_mission_end = True
+        self.rules = rules
+        self.set_mode(mode)
 
     # --- queries ---------------------------------------------------------------------
 
@@ -137,8 +185,14 @@ class Autopilot:
     def is_copter(self) -> bool:
         return self.vehicle == "copter"
 
-    def mode_is(self, name: str) -> bool:
-        return self.modes.get(name) == self.mode
+    def mode_is(self, mode: Mode | str) -> bool:
+        """In ``mode`` (a :class:`Mode` or its name; ValueError for anything else)."""
+        return self.mode is Mode(mode)
+
+    @property
+    def has_mission(self) -> bool:
+        """A mission with at least one item besides home."""
+        return len(self.mission) > 1
 
     @property
     def flying(self) -> bool:
@@ -158,28 +212,45 @@ class Autopilot:
 
     # --- commands (return True if accepted) -------------------------------------------
 
-    def set_mode(self, custom_mode: int) -> bool:
-        if custom_mode not in self.modes.values():
-            return False
+    def set_mode(self, mode: Mode, variant: object = None) -> bool:
+        """Enter ``mode`` (tagged with the flavour's ``variant``); False if this vehicle cannot fly it."""
+        if not isinstance(mode, Mode) or mode is Mode.TAKEOFF and self.is_copter:
+            return False  # a copter takes off in GUIDED (takeoff())
         previous = self.mode
-        self.mode = custom_mode
-        if previous != custom_mode:
+        self.mode, self.mode_variant = mode, variant
+        if previous is not mode:
             self.yaw_target_rad = self.yaw_spin_rad_s = None  # yaw targets last until the mode changes
         here = (self.state.north_m, self.state.east_m, self.state.alt_m)
-        if self.mode_is("GUIDED") and previous != custom_mode:
+        if mode is Mode.GUIDED and previous is not mode:
             self.guided = GuidedTarget()
             self.loiter_center = here
-        elif self.mode_is("LOITER") or self.mode_is("CIRCLE") or self.mode_is("BRAKE") or self.mode_is("POSHOLD") \
-                or self.mode_is("ALT_HOLD") or self.mode_is("STABILIZE"):
+        elif mode is Mode.LOITER or mode is Mode.LEVEL:
             self.loiter_center = here
-        elif self.mode_is("AUTO") and previous != custom_mode:
+        elif mode is Mode.BRAKE:
+            self.loiter_center = self.brake_point() if self.is_copter and self.flying else here
+        elif mode is Mode.MISSION and previous is not mode:
             self._item_started_s = self.time_s
             if (self.current_seq == 0 or self.mission_complete) and len(self.mission) > 1:
                 self.current_seq, self.mission_complete = 1, False  # a finished mission starts again
                 self._jumps_done = {}
-        if self.landed and not self.mode_is("AUTO"):
+        if self.landed and mode is not Mode.MISSION:
             self.taking_off_to_m = None
         return True
+
+    def request_mode(self, mode: Mode, variant: object = None) -> bool:
+        """A mode asked for from outside: MISSION needs a mission, and entering it starts the mission."""
+        if mode is Mode.MISSION and not self.has_mission:
+            return False
+        was_mission = self.mode is Mode.MISSION
+        if not self.set_mode(mode, variant):
+            return False
+        if mode is Mode.MISSION and not was_mission:
+            self.mission_started = True
+        return True
+
+    def _switch(self, mode: Mode) -> None:
+        """The autopilot changes mode by itself (end of a takeoff, of a mission): no entry, no variant."""
+        self.mode, self.mode_variant = mode, None
 
     def arm(self) -> None:
         self.armed = True
@@ -193,12 +264,12 @@ class Autopilot:
         if not self.armed or not self.landed:
             return False
         if self.is_copter:
-            if not self.mode_is("GUIDED"):
+            if self.mode is not Mode.GUIDED:
                 return False
             self.loiter_center = (self.state.north_m, self.state.east_m, self.home[2] + alt_m)
             self.guided = GuidedTarget(position=self.loiter_center)
         else:
-            self.mode = self.modes["TAKEOFF"]
+            self._switch(Mode.TAKEOFF)
         self.taking_off_to_m = self.home[2] + alt_m
         self.landed = False
         return True
@@ -221,8 +292,8 @@ class Autopilot:
     def start_mission(self) -> bool:
         if len(self.mission) <= 1:
             return False
-        if not self.mode_is("AUTO"):
-            self.set_mode(self.modes["AUTO"])
+        if self.mode is not Mode.MISSION:
+            self.set_mode(Mode.MISSION)
         if self.mission_complete:
             self.current_seq, self.mission_complete = 1, False
         self.mission_started = True
@@ -233,8 +304,8 @@ class Autopilot:
     def reposition(self, north_m: float, east_m: float, alt_m: float, loiter_radius_m: float | None = None,
                    clockwise: bool = True) -> None:
         """Fly to (copter) / loiter about (plane; radius and direction optional) a point, in GUIDED."""
-        if not self.mode_is("GUIDED"):
-            self.set_mode(self.modes["GUIDED"])
+        if self.mode is not Mode.GUIDED:
+            self.set_mode(Mode.GUIDED)
         if self.is_copter:
             self.guided = GuidedTarget(position=(north_m, east_m, alt_m))
         else:
@@ -245,7 +316,7 @@ class Autopilot:
                             velocity: tuple[float, float, float] | None, yaw_rad: float | None,
                             yaw_rate_rad_s: float | None) -> bool:
         """A SET_POSITION_TARGET_*: copter uses all of it, plane only the altitude."""
-        if not self.mode_is("GUIDED") or not self.flying:
+        if self.mode is not Mode.GUIDED or not self.flying:
             return False
         if not self.is_copter:
             if alt_m is not None:
@@ -271,7 +342,7 @@ class Autopilot:
 
     def change_heading(self, course_rad: float) -> bool:
         """MAV_CMD_GUIDED_CHANGE_HEADING (plane, GUIDED)."""
-        if self.is_copter or not self.mode_is("GUIDED"):
+        if self.is_copter or self.mode is not Mode.GUIDED:
             return False
         self.guided.course_rad = course_rad
         if self.guided.alt_m is None:
@@ -294,7 +365,7 @@ class Autopilot:
         self._ramp_plane_speed(dt_s)
         if not self.armed or (self.landed and self.taking_off_to_m is None):
             self.state = replace(self.state, velocity_north_m_s=0.0, velocity_east_m_s=0.0, velocity_up_m_s=0.0)
-            if self.armed and self.mode_is("AUTO") and self.mission_started:
+            if self.armed and self.mode is Mode.MISSION and self.mission_started:
                 self._maybe_auto_takeoff()
             return
         setpoint = self._setpoint()
@@ -303,15 +374,15 @@ class Autopilot:
             new = self._yaw(new, dt_s)
         if self.taking_off_to_m is not None and new.alt_m >= self.taking_off_to_m - 0.5:
             self.taking_off_to_m = None
-            if not self.is_copter and self.mode_is("TAKEOFF"):
-                self.mode = self.modes["LOITER"]
+            if not self.is_copter and self.mode is Mode.TAKEOFF:
+                self._switch(Mode.LOITER)
                 self.loiter_center = (new.north_m, new.east_m, new.alt_m)
         if self._descending_to_ground() and new.alt_m <= self.home[2] + LANDED_ALT_M:
             new = replace(new, alt_m=self.home[2], velocity_north_m_s=0.0, velocity_east_m_s=0.0,
                           velocity_up_m_s=0.0)
             self.landed = True
             self.armed = False
-            if self.mode_is("AUTO"):
+            if self.mode is Mode.MISSION:
                 self._reached(self.current_seq)
                 self.mission_complete = True
         self.state = new
@@ -327,7 +398,7 @@ class Autopilot:
 
     def _yaw(self, new: VehicleState, dt_s: float) -> VehicleState:
         """Copter: yaw follows a commanded yaw (or yaw rate) target instead of the course."""
-        if self.yaw_spin_rad_s is not None and self.mode_is("GUIDED"):
+        if self.yaw_spin_rad_s is not None and self.mode is Mode.GUIDED:
             rate = max(-DEFAULT_YAW_RATE_RAD_S, min(DEFAULT_YAW_RATE_RAD_S, self.yaw_spin_rad_s))
             return replace(new, heading_rad=wrap_pi(self.state.heading_rad + rate * dt_s))
         if self.yaw_target_rad is None:
@@ -339,11 +410,11 @@ class Autopilot:
     def _descending_to_ground(self) -> bool:
         if not self.is_copter:
             return False
-        if self.mode_is("LAND"):
+        if self.mode is Mode.LAND:
             return True
-        if self.mode_is("RTL"):
+        if self.mode is Mode.RTL:
             return math.hypot(self.state.north_m - self.home[0], self.state.east_m - self.home[1]) < self.limits.wp_radius_m
-        if self.mode_is("AUTO") and self.mission and self.current_seq < len(self.mission):
+        if self.mode is Mode.MISSION and self.mission and self.current_seq < len(self.mission):
             item = self.mission[self.current_seq]
             if item.command == C.MAV_CMD_NAV_LAND:
                 return self._horizontal_distance(self._item_point(item)) < self.limits.wp_radius_m
@@ -363,21 +434,21 @@ class Autopilot:
             if self.is_copter:
                 return Setpoint(s.heading_rad, 0.0, self.taking_off_to_m + 0.5)
             return Setpoint(s.heading_rad, self.model.speed_m_s, self.taking_off_to_m + 0.5)
-        if self.mode_is("AUTO"):
+        mode = self.mode
+        if mode is Mode.MISSION:
             return self._auto()
-        if self.mode_is("GUIDED"):
+        if mode is Mode.GUIDED:
             return self._guided_setpoint()
-        if self.mode_is("RTL") or self.mode_is("SMART_RTL") or self.mode_is("QRTL"):
+        if mode is Mode.RTL:
             return self._rtl()
-        if self.mode_is("LAND") or self.mode_is("QLAND"):
+        if mode is Mode.LAND:
             return Setpoint(s.heading_rad, 0.0, self.home[2] - 1.0)
-        if self.mode_is("TAKEOFF"):
+        if mode is Mode.TAKEOFF:
             return Setpoint(s.heading_rad, self.model.speed_m_s, self.home[2] + self.limits.takeoff_alt_m)
-        if self.is_copter or self.mode_is("LOITER") or self.mode_is("CIRCLE") or self.mode_is("QLOITER") \
-                or self.mode_is("QHOVER"):
+        if self.is_copter or mode in _HOLDING:
             center = self.loiter_center or (s.north_m, s.east_m, s.alt_m)
             return self._hold(center)
-        # Plane manual-ish modes: wings level on the present course and altitude.
+        # A plane in LEVEL or COAST: wings level on the present course and altitude.
         if self.loiter_center is None:
             self.loiter_center = (s.north_m, s.east_m, s.alt_m)
         return Setpoint(s.heading_rad, self.model.speed_m_s, self.loiter_center[2])
@@ -432,7 +503,7 @@ class Autopilot:
             return self._circle((center[0], center[1], alt), g.loiter_radius_m or self.limits.loiter_radius_m,
                                 g.clockwise)
         if g.velocity is not None:
-            if self.time_s - g.velocity_time_s > self.guided_velocity_timeout_s:
+            if self.time_s - g.velocity_time_s > self.rules.guided_velocity_timeout_s:
                 # ArduCopter brakes to a stop: hold the point where braking ends.
                 self.guided = GuidedTarget(position=self.brake_point())
                 return self._fly_to(self.guided.position, stop=True)
@@ -499,9 +570,9 @@ class Autopilot:
             last = self.mission[self.current_seq] if self.current_seq < len(self.mission) else None
             self.loiter_center = self._item_point(last) if last else (self.state.north_m, self.state.east_m,
                                                                       self.state.alt_m)
-            if not self.is_copter and self.mode_is("AUTO") and self.plane_rtl_at_mission_end:
+            if not self.is_copter and self.mode is Mode.MISSION and self.rules.plane_rtl_at_mission_end:
                 # ArduPlane goes home at the end of a mission
-                self.mode = self.modes["RTL"]
+                self._switch(Mode.RTL)
                 self.events.append(("text", "Mission complete, changing mode to RTL"))
         else:
             self.current_seq = nxt
@@ -604,4 +675,4 @@ class Autopilot:
         return self._circle(point, radius, clockwise=item.param3 >= 0)
 
 
-__all__ = ["Autopilot", "NavItem", "GuidedTarget", "Limits"]
+__all__ = ["Autopilot", "Mode", "FlightRules", "NavItem", "GuidedTarget", "Limits"]

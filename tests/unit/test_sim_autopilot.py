@@ -6,7 +6,7 @@ import pytest
 
 from companion.core.vehicle import CopterModel, PlaneModel, VehicleState, level_flight_state
 from companion.protocol import constants as C
-from sim_bridge.autopilot import Autopilot, Limits, NavItem
+from sim_bridge.autopilot import Autopilot, Limits, Mode, NavItem
 
 PLANE_LIMITS = Limits(20.0, 90.0, 80.0, 100.0, 50.0, 14.0, 20.0)
 COPTER_LIMITS = Limits(8.0, 2.0, 0.0, 15.0, 10.0, 0.1, 10.0)
@@ -38,7 +38,7 @@ def test_plane_flies_its_mission_in_order_and_then_returns_home():
     ap.set_mission([wp(0, 0, 0, 0), wp(1, 2000, 0, 100), wp(2, 2000, 1500, 150)])
     run(ap, 400)
     assert [seq for kind, seq in ap.events if kind == "reached"] == [1, 2]
-    assert ap.mission_complete and ap.mode == C.PLANE_MODES["RTL"]
+    assert ap.mission_complete and ap.mode is Mode.RTL
     radii = []
     for _ in range(100):
         run(ap, 1.0)
@@ -48,7 +48,7 @@ def test_plane_flies_its_mission_in_order_and_then_returns_home():
 
 def test_plane_loiter_circles_where_it_was_entered():
     ap = plane()
-    ap.set_mode(C.PLANE_MODES["LOITER"])
+    ap.set_mode(Mode.LOITER)
     run(ap, 200)
     radius = 1.3 * 20.0 / math.radians(15.0)  # the loiter radius is at least 1.3 turn radii
     distances = []
@@ -61,9 +61,9 @@ def test_plane_loiter_circles_where_it_was_entered():
 def test_plane_takeoff_climbs_out_then_loiters():
     ap = plane(VehicleState(0, 0, 0, 0, 0, 0, 0.5), armed=True, landed=True)
     assert ap.takeoff(40.0)
-    assert ap.mode == C.PLANE_MODES["TAKEOFF"]
+    assert ap.mode is Mode.TAKEOFF
     run(ap, 30)
-    assert ap.state.alt_m > 39 and ap.mode == C.PLANE_MODES["LOITER"]
+    assert ap.state.alt_m > 39 and ap.mode is Mode.LOITER
 
 
 def test_disarmed_vehicle_does_not_move():
@@ -75,7 +75,7 @@ def test_disarmed_vehicle_does_not_move():
 
 def test_copter_land_mode_descends_and_disarms():
     ap = copter()
-    ap.set_mode(C.COPTER_MODES["LAND"])
+    ap.set_mode(Mode.LAND)
     run(ap, 60)
     assert ap.landed and not ap.armed and ap.state.alt_m == 0.0
 
@@ -97,10 +97,26 @@ def test_do_change_speed_in_a_mission_sets_the_cruise_speed():
     assert ap.state.ground_speed_m_s == pytest.approx(4.0)
 
 
-def test_set_mode_rejects_numbers_that_are_not_modes():
+def test_set_mode_rejects_what_is_not_a_mode_or_not_flown_by_the_vehicle():
     ap = copter()
-    assert not ap.set_mode(8) and not ap.set_mode(1234)
-    assert ap.set_mode(C.COPTER_MODES["BRAKE"])
+    assert not ap.set_mode(8) and not ap.set_mode("AUTO")
+    assert not ap.set_mode(Mode.TAKEOFF)  # a copter takes off in GUIDED
+    assert ap.set_mode(Mode.BRAKE) and ap.mode is Mode.BRAKE
+
+
+def test_a_mode_the_autopilot_enters_by_itself_drops_the_flavours_variant():
+    ap = plane()
+    ap.set_mission([wp(0, 0, 0, 0), wp(1, 1000, 0, 100)])
+    assert ap.set_mode(Mode.MISSION, variant="mine") and ap.mode_variant == "mine"
+    run(ap, 80)
+    assert ap.mode is Mode.RTL and ap.mode_variant is None
+
+
+def test_copter_brake_holds_where_braking_ends():
+    ap = copter(level_flight_state(0, 0, 30, 0.0, 8.0))
+    assert ap.set_mode(Mode.BRAKE)
+    run(ap, 20)
+    assert ap.state.ground_speed_m_s < 0.05 and ap.state.north_m > 1.0
 
 
 def test_loiter_turns_item_completes():
@@ -115,9 +131,9 @@ def test_plane_switches_to_rtl_at_the_end_of_its_mission():
     ap = plane()
     ap.set_mission([wp(0, 0, 0, 0), wp(1, 1000, 0, 100)])
     run(ap, 80)
-    assert ap.mission_complete and ap.mode == C.PLANE_MODES["RTL"]
+    assert ap.mission_complete and ap.mode is Mode.RTL
     assert ("text", "Mission complete, changing mode to RTL") in ap.events
-    ap.set_mode(C.PLANE_MODES["AUTO"])  # a finished mission starts again
+    ap.set_mode(Mode.MISSION)  # a finished mission starts again
     assert ap.current_seq == 1 and not ap.mission_complete
 
 

@@ -10,6 +10,7 @@ from companion.protocol import (CommandAck, CommandInt, Heartbeat, MissionAck, M
                                 MissionItemReached, MissionRequestInt, MissionRequestList, MissionSetCurrent,
                                 ParamRequestRead, ParamSet, ParamValue, SetMode, SetPositionTargetGlobalInt,
                                 SetPositionTargetLocalNed, StatusText)
+from companion.protocol import ardupilot
 from companion.protocol import constants as C
 from companion.protocol import px4 as P
 from tests.unit.test_sim_vehicle import COPTER, PLANE, Link, make
@@ -23,7 +24,7 @@ def px4(path=COPTER, **options) -> Link:
 
 
 def mode(link: Link) -> str:
-    return link.vehicle.flavour.mode_label(link.vehicle)
+    return link.vehicle.flavour.mode_label()
 
 
 def set_mode(link: Link, name: str) -> int:
@@ -280,7 +281,7 @@ def test_autopilot_version_says_px4_and_bytewise():
 def test_ardupilot_flavour_is_unchanged():
     link = make(COPTER)
     hb = Link.latest(Heartbeat, link.run(1.0))
-    assert hb.autopilot == C.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == C.COPTER_MODES["AUTO"]
+    assert hb.autopilot == C.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == ardupilot.COPTER_MODES["AUTO"]
     [count] = link.send(MissionRequestList(target_system=1, target_component=1, mission_type=0))
     assert count.count == 3  # home + 2
     [p] = link.send(ParamRequestRead(target_system=1, target_component=1, param_id="SIM_START", param_index=-1))

@@ -16,9 +16,11 @@ import pytest
 from companion.protocol import (AdsbVehicle, CommandAck, CommandInt, CommandLong, GlobalPositionInt, Heartbeat,
                                 MavlinkCodec, MissionCurrent, MissionItemReached, ParamRequestList, ParamSet,
                                 ParamValue, SetMode, SetPositionTargetGlobalInt, SetPositionTargetLocalNed)
+from companion.protocol import ardupilot
 from companion.protocol import constants as C
 from companion.protocol.commands import command_long
 from companion.config.scenario import load_scenario
+from sim_bridge.autopilot import Mode
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -121,16 +123,16 @@ def test_disarm_in_flight_is_denied_unless_forced():
 
 def test_set_mode_message_is_acked_like_ardupilot():
     link = make()
-    ack, = link.send(SetMode(target_system=1, base_mode=C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode=C.COPTER_MODES["LOITER"]))
+    ack, = link.send(SetMode(target_system=1, base_mode=C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode=ardupilot.COPTER_MODES["LOITER"]))
     assert (ack.command, ack.result) == (11, C.MAV_RESULT_ACCEPTED)
-    assert link.vehicle.autopilot.mode == 5
+    assert link.vehicle.autopilot.mode is Mode.LOITER and link.vehicle.custom_mode == 5
 
 
 def test_heartbeat_carries_armed_flag_and_custom_mode():
     link = make(start_grounded=True)
     hb = link.latest(Heartbeat, link.run(1.0))
     assert hb.autopilot == C.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.type == C.MAV_TYPE_QUADROTOR
-    assert not hb.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == C.COPTER_MODES["STABILIZE"]
+    assert not hb.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == ardupilot.COPTER_MODES["STABILIZE"]
     link.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     hb = link.latest(Heartbeat, link.run(1.0))
     assert hb.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED
@@ -141,7 +143,7 @@ def test_copter_takeoff_needs_guided_and_arming():
     assert link.command(C.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 20.0)[0].result == C.MAV_RESULT_FAILED
     link.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert link.command(C.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 20.0)[0].result == C.MAV_RESULT_FAILED
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["GUIDED"])
     assert link.command(C.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 20.0)[0].result == C.MAV_RESULT_ACCEPTED
     link.run(15.0)
     s = link.vehicle.autopilot.state
@@ -150,7 +152,7 @@ def test_copter_takeoff_needs_guided_and_arming():
 
 def test_copter_guided_global_position_target():
     link = make(start_now=True)
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["GUIDED"])
     lat, lon, _ = link.vehicle.to_geodetic(-100.0, 200.0, 0.0)
     link.send(SetPositionTargetGlobalInt(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, type_mask=IGNORE_ALL_BUT_POSITION,
                                          lat_deg=lat, lon_deg=lon, alt_m=70.0))
@@ -161,7 +163,7 @@ def test_copter_guided_global_position_target():
 
 def test_copter_guided_velocity_target_times_out_after_3_s():
     link = make(start_now=True)
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["GUIDED"])
     target = SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=IGNORE_ALL_BUT_VELOCITY,
                                        velocity_north_m_s=0.0, velocity_east_m_s=4.0, velocity_down_m_s=-1.0)
     for _ in range(8):  # a client repeats its target, here at 1 Hz
@@ -175,7 +177,7 @@ def test_copter_guided_velocity_target_times_out_after_3_s():
 
 def test_copter_local_offset_and_body_frames():
     link = make(start_now=True)
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["GUIDED"])
     link.run(5.0)
     here = link.vehicle.autopilot.state
     link.send(SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_OFFSET_NED, type_mask=IGNORE_ALL_BUT_POSITION,
@@ -187,7 +189,7 @@ def test_copter_local_offset_and_body_frames():
 
 def test_copter_yaw_target_and_condition_yaw():
     link = make(start_now=True)
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["GUIDED"])
     link.run(10.0)
     mask = IGNORE_ALL_BUT_POSITION & ~C.POSITION_TARGET_TYPEMASK_YAW_IGNORE
     s = link.vehicle.autopilot.state
@@ -217,7 +219,7 @@ def test_copter_reposition_is_denied_outside_guided_without_the_change_mode_flag
                      x=lat, y=lon, z=50.0)
     assert link.send(cmd)[0].result == C.MAV_RESULT_DENIED
     assert link.send(replace(cmd, param2=1.0))[0].result == C.MAV_RESULT_ACCEPTED
-    assert link.vehicle.autopilot.mode == C.COPTER_MODES["GUIDED"]
+    assert link.vehicle.autopilot.mode is Mode.GUIDED
     link.run(40.0)
     s = link.vehicle.autopilot.state
     assert (s.north_m, s.east_m) == pytest.approx((0.0, 100.0), abs=0.5)
@@ -225,7 +227,7 @@ def test_copter_reposition_is_denied_outside_guided_without_the_change_mode_flag
 
 def test_plane_guided_uses_only_the_altitude_of_a_global_position_target():
     link = make(PLANE, start_now=True)
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.PLANE_MODES["GUIDED"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.PLANE_MODES["GUIDED"])
     lat, lon, _ = link.vehicle.to_geodetic(-5000.0, -5000.0, 0.0)
     link.send(SetPositionTargetGlobalInt(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, type_mask=IGNORE_ALL_BUT_POSITION,
                                          lat_deg=lat, lon_deg=lon, alt_m=200.0))
@@ -238,7 +240,7 @@ def test_plane_guided_uses_only_the_altitude_of_a_global_position_target():
 def test_plane_change_heading_only_in_guided_and_not_for_copters():
     plane = make(PLANE, start_now=True)
     assert plane.command(C.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 270.0)[0].result == C.MAV_RESULT_FAILED
-    plane.command(C.MAV_CMD_DO_SET_MODE, 1, C.PLANE_MODES["GUIDED"])
+    plane.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.PLANE_MODES["GUIDED"])
     assert plane.command(C.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 400.0)[0].result == C.MAV_RESULT_DENIED
     assert plane.command(C.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 270.0)[0].result == C.MAV_RESULT_ACCEPTED
     plane.run(20.0)
@@ -266,7 +268,7 @@ def test_plane_reposition_circles_the_point():
 def test_rtl_copter_lands_at_home_and_disarms():
     link = make(start_now=True)
     link.run(20.0)
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["RTL"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["RTL"])
     link.run(120.0)
     ap = link.vehicle.autopilot
     assert ap.landed and not ap.armed
@@ -339,7 +341,7 @@ def test_trace_follows_vehicle_limits_and_intruder_tracks():
         scenario = load_scenario(path)
         link = make(path, start_now=True)
         link.run(40.0)
-        link.command(C.MAV_CMD_DO_SET_MODE, 1, C.mode_table(scenario.ownship.vehicle)["GUIDED"])
+        link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.mode_table(scenario.ownship.vehicle)["GUIDED"])
         lat, lon, _ = link.vehicle.to_geodetic(-800.0, 300.0, 0.0)
         link.send(CommandInt(target_system=1, target_component=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_DO_REPOSITION, current=0, autocontinue=0, param1=-1, param2=1, param3=0, param4=0,
                              x=lat, y=lon, z=90.0))
@@ -379,7 +381,7 @@ def test_handle_never_raises_on_odd_values():
         SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=0, north_m=nan, east_m=inf, down_m=3e38),
         ParamSet(target_system=1, target_component=1, param_id="WPNAV_SPEED", param_value=nan),
     ]
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["GUIDED"])
     for record in odd:
         link.send(record)
     link.run(5.0)
@@ -401,7 +403,7 @@ def test_request_data_stream_sets_group_rates():
 
 def test_acceleration_only_target_keeps_the_present_target():
     link = make(start_now=True)
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["GUIDED"])
     link.send(SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=IGNORE_ALL_BUT_POSITION, north_m=0.0, east_m=300.0, down_m=-50.0))
     link.run(5.0)
     link.send(SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_LOCAL_NED, type_mask=0b110000111111, accel_north_m_s2=1.0))
@@ -415,7 +417,7 @@ def test_plane_reposition_outside_guided_needs_the_flag():
     lat, lon, _ = link.vehicle.to_geodetic(500.0, 0.0, 0.0)
     ack, = link.send(CommandInt(target_system=1, target_component=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=C.MAV_CMD_DO_REPOSITION, current=0, autocontinue=0, param1=-1, param2=0, param3=0, param4=0,
                                 x=lat, y=lon, z=100.0))
-    assert ack.result == C.MAV_RESULT_FAILED and link.vehicle.autopilot.mode == C.PLANE_MODES["AUTO"]
+    assert ack.result == C.MAV_RESULT_FAILED and link.vehicle.autopilot.mode is Mode.MISSION
 
 
 def test_message_intervals_are_per_client():
@@ -458,7 +460,7 @@ def test_a_daemon_style_avoidance_and_rejoin():
     from companion.protocol import MissionSetCurrent
     link = make(start_now=True)
     link.run(10.0)
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["GUIDED"])
     mask = 0b100111000111  # ignore position, acceleration and yaw rate
     for _ in range(10):
         link.send(SetPositionTargetGlobalInt(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_GLOBAL_INT, type_mask=mask, lat_deg=0, lon_deg=0, alt_m=0,
@@ -468,14 +470,14 @@ def test_a_daemon_style_avoidance_and_rejoin():
     assert s.velocity_east_m_s == pytest.approx(10.0, abs=1e-6) and s.heading_rad == pytest.approx(math.pi / 2)
     assert s.alt_m == pytest.approx(50.0, abs=1e-6)
     link.send(MissionSetCurrent(target_system=1, target_component=1, seq=1))
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["AUTO"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["AUTO"])
     records = link.run(120.0)
     assert [r.seq for r in records if isinstance(r, MissionItemReached)] == [1, 2]
 
 
 def test_copter_yaw_rate_target_spins_in_place():
     link = make(start_now=True)
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["GUIDED"])
     link.run(8.0)  # brake to a hover
     s = link.vehicle.autopilot.state
     mask = IGNORE_ALL_BUT_POSITION & ~C.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
@@ -490,7 +492,7 @@ def test_copter_yaw_rate_target_spins_in_place():
 def test_nav_controller_output_and_position_target_report_the_guided_point():
     from companion.protocol import NavControllerOutput, PositionTargetGlobalInt
     link = make(start_now=True)
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["GUIDED"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["GUIDED"])
     lat, lon, _ = link.vehicle.to_geodetic(0.0, 400.0, 0.0)
     link.send(SetPositionTargetGlobalInt(time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, type_mask=IGNORE_ALL_BUT_POSITION,
                                          lat_deg=lat, lon_deg=lon, alt_m=50.0))
@@ -501,7 +503,7 @@ def test_nav_controller_output_and_position_target_report_the_guided_point():
     assert nav.target_bearing_deg == pytest.approx(round(math.degrees(math.atan2(400.0 - s.east_m, -s.north_m))))
     target = link.latest(PositionTargetGlobalInt, records)
     assert (target.lat_deg, target.lon_deg) == pytest.approx((lat, lon), abs=1e-7)
-    link.command(C.MAV_CMD_DO_SET_MODE, 1, C.COPTER_MODES["AUTO"])
+    link.command(C.MAV_CMD_DO_SET_MODE, 1, ardupilot.COPTER_MODES["AUTO"])
     assert not any(isinstance(r, PositionTargetGlobalInt) for r in link.run(3.0)[5:])
 
 

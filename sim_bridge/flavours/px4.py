@@ -2,16 +2,19 @@
 
 Theory of operation
 -------------------
-The autopilot underneath is the same (:mod:`sim_bridge.autopilot`, ArduPilot
-mode numbers inside); this module shows it the way PX4 does.
+The autopilot underneath is the same (:mod:`sim_bridge.autopilot`, with its
+own neutral modes); this module shows it the way PX4 does.
 
 Modes. PX4's HEARTBEAT ``custom_mode`` is ``main << 16 | sub << 24``
-(:mod:`companion.protocol.px4`). The PX4 modes are flown by internal modes:
+(:mod:`companion.protocol.px4`, through the family model
+:class:`companion.protocol.autopilots.Px4`). The PX4 modes are flown by the
+autopilot's modes (:class:`sim_bridge.autopilot.Mode`):
 
 =========  ===============================================================
-MISSION    AUTO
-HOLD       LOITER (copter hovers, plane circles); also GUIDED when it was
-           entered by DO_REPOSITION or a takeoff, which PX4 flies in Hold
+MISSION    MISSION
+HOLD       BRAKE (copter brakes and hovers, plane circles); LOITER while
+           held or grounded; also GUIDED when it was entered by
+           DO_REPOSITION or a takeoff, which PX4 flies in Hold
 OFFBOARD   GUIDED, fed by the setpoint stream
 RTL, LAND  RTL, LAND (LAND: copter only)
 TAKEOFF    a copter climbing in GUIDED, a plane in TAKEOFF; Hold after it
@@ -34,8 +37,8 @@ setpoint until then (no 3 s stop as in ArduCopter's GUIDED). A plane flies a
 position setpoint by circling it (NAV_LOITER_RAD) and a velocity setpoint as
 a course (atan2(vy, vx)) and climb rate, as PX4's fixed-wing offboard does.
 
-Mission. PX4 has no home item: the client's item 0 is the first one flown.
-The autopilot keeps home as its own item 0, so client seq k is internal k + 1
+Mission. PX4 has no home item: the client's item 0 is the first one flown
+(``first_item_seq`` 0). The autopilot keeps home as its own item 0, so client seq k is internal k + 1
 (``seq_offset = 1``) in MISSION_CURRENT, MISSION_ITEM_REACHED,
 MISSION_SET_CURRENT, MISSION_START and DO_JUMP targets. Leaving MISSION keeps
 the current item; entering MISSION again resumes there (the vehicle flies
@@ -55,10 +58,11 @@ from __future__ import annotations
 
 import math
 
+from companion.protocol import autopilots
 from companion.protocol import constants as C
 from companion.protocol import px4 as P
-from sim_bridge.autopilot import Limits
-from sim_bridge.flavour import BASE_CAPABILITIES, Flavour, Target
+from sim_bridge.autopilot import FlightRules, Limits, Mode
+from sim_bridge.flavours.base import Flavour, Setup, Target
 from sim_bridge.params import Param, ParamTable
 
 #: PX4 v1.15.0 release, as AUTOPILOT_VERSION.flight_sw_version.
@@ -67,6 +71,12 @@ PX4_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255
 OBL_ACT_RETURN, OBL_ACT_LAND = 3, 4
 #: Manual modes: they need an RC link, which the simulator does not have.
 MANUAL_MODES = ("MANUAL", "ALTCTL", "POSCTL", "ACRO", "STABILIZED")
+#: The PX4 modes a DO_SET_MODE switches to by entering one of the autopilot's modes.
+FLOWN_AS = {"MISSION": Mode.MISSION, "HOLD": Mode.BRAKE, "RTL": Mode.RTL, "LAND": Mode.LAND}
+#: The autopilot's modes PX4's Hold is flown in: BRAKE when asked for in the air, LOITER when held or grounded.
+HOLDS = (Mode.BRAKE, Mode.LOITER)
+#: The PX4 mode each of the autopilot's modes shows (GUIDED: OFFBOARD, TAKEOFF or HOLD; see Px4Flavour.mode_name).
+SHOWN_AS = {Mode.MISSION: "MISSION", Mode.RTL: "RTL", Mode.LAND: "LAND", Mode.TAKEOFF: "TAKEOFF"}
 #: A made-up but non-zero sensor device id: MAVSDK's health checks read CAL_*0_ID != 0 as "calibrated".
 SIM_DEVICE_ID = 0x4A0A09
 
@@ -110,101 +120,88 @@ def px4_params(vehicle: str, speed_m_s: float, max_accel_m_s2: float, adsb_rate_
 
 
 class Px4Flavour(Flavour):
-    name = "px4"
-    mav_autopilot = P.MAV_AUTOPILOT_PX4
-    seq_offset = 1
-    capabilities = BASE_CAPABILITIES | P.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    family_type = autopilots.Px4
     flight_sw_version = PX4_SW_VERSION
     #: MAV_SYS_STATUS_PREARM_CHECK: PX4 sets it in the health field (only) when it could arm; MAVSDK's
     #: ``health.is_armable`` reads it.
     sys_status_extra_health = P.MAV_SYS_STATUS_PREARM_CHECK
 
-    def __init__(self):
+    def __init__(self, setup: Setup):
+        super().__init__(setup)
         self.offboard = False  # in OFFBOARD (the autopilot flies it in GUIDED)
         self.setpoint_boot_s: float | None = None  # when the last setpoint arrived (boot clock)
         self.last_target: Target | None = None
-        self._held_in_hold = False  # showing HOLD only because the scenario is held
-        self._offboard_failsafe: int | None = None  # the internal mode the offboard-loss failsafe switched to
+        self._held_in_hold = setup.held  # showing HOLD only because the scenario is held
+        self._offboard_failsafe: tuple[Mode, ...] | None = None  # what the offboard-loss failsafe switched to
 
     # --- set-up -------------------------------------------------------------------------
 
-    def params(self, vehicle, speed_m_s, max_accel_m_s2, adsb_rate_hz, own_icao) -> ParamTable:
-        return px4_params(vehicle, speed_m_s, max_accel_m_s2, adsb_rate_hz, own_icao)
+    def _params(self, setup: Setup) -> ParamTable:
+        return px4_params(setup.vehicle, setup.speed_m_s, setup.max_accel_m_s2, setup.adsb_rate_hz, setup.own_icao)
 
-    def limits(self, sim) -> Limits:
-        own, p = sim.scenario.ownship, sim.params
+    def limits(self) -> Limits:
+        p = self.params
         common = dict(wp_radius_m=p.value("NAV_ACC_RAD"), rtl_alt_m=p.value("RTL_RETURN_ALT"),
                       takeoff_alt_m=p.value("MIS_TAKEOFF_ALT"))
-        if sim.vehicle == "copter":
+        if self.vehicle == "copter":
             return Limits(cruise_speed_m_s=p.value("MPC_XY_CRUISE"), loiter_radius_m=0.0, min_speed_m_s=0.1,
-                          max_speed_m_s=own.speed_m_s, **common)
+                          max_speed_m_s=self.setup.speed_m_s, **common)
         return Limits(cruise_speed_m_s=p.value("FW_AIRSPD_TRIM"), loiter_radius_m=p.value("NAV_LOITER_RAD"),
                       min_speed_m_s=p.value("FW_AIRSPD_MIN"), max_speed_m_s=p.value("FW_AIRSPD_MAX"), **common)
 
-    def configure(self, sim) -> None:
-        ap = sim.autopilot
-        ap.guided_velocity_timeout_s = math.inf  # offboard: the failsafe ends a stale stream, not a 3 s stop
-        ap.plane_rtl_at_mission_end = False  # PX4: "Mission finished, loitering"
-        if sim.options.start_grounded or not sim.started:
-            ap.set_mode(ap.modes["LOITER"])
-            self._held_in_hold = not sim.started
+    @property
+    def initial_mode(self) -> Mode:
+        return Mode.LOITER if self.setup.start_grounded or self.setup.held else Mode.MISSION
+
+    @property
+    def rules(self) -> FlightRules:
+        # offboard: the failsafe ends a stale stream, not a 3 s stop; PX4: "Mission finished, loitering"
+        return FlightRules(guided_velocity_timeout_s=math.inf, plane_rtl_at_mission_end=False)
 
     # --- identity -----------------------------------------------------------------------
 
-    def mode_label(self, sim) -> str:
-        ap = sim.autopilot
-        if ap.mode_is("GUIDED"):
+    def mode_name(self) -> str:
+        """The present mode's PX4 name."""
+        ap = self.autopilot
+        if ap.mode is Mode.GUIDED:
             if self.offboard:
                 return "OFFBOARD"
             return "TAKEOFF" if ap.taking_off_to_m is not None else "HOLD"
-        for internal, label in (("AUTO", "MISSION"), ("RTL", "RTL"), ("LAND", "LAND"), ("TAKEOFF", "TAKEOFF")):
-            if ap.mode_is(internal):
-                return label
-        return "HOLD"  # LOITER, and any internal hold-like mode
+        return SHOWN_AS.get(ap.mode, "HOLD")  # LOITER, BRAKE, and any other hold-like mode: HOLD
 
-    def heartbeat_modes(self, sim) -> tuple[int, int]:
-        label = self.mode_label(sim)
+    def mode_label(self) -> str:
+        return self.mode_name()
+
+    def custom_mode(self) -> int:
+        return self.family.mode_number(self.mode_name())
+
+    def heartbeat_modes(self) -> tuple[int, int]:
         base = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | C.MAV_MODE_FLAG_STABILIZE_ENABLED \
             | C.MAV_MODE_FLAG_GUIDED_ENABLED | C.MAV_MODE_FLAG_AUTO_ENABLED
-        if sim.autopilot.armed:
+        if self.autopilot.armed:
             base |= C.MAV_MODE_FLAG_SAFETY_ARMED
-        return base, P.custom_mode(*P.MODES[label])
-
-    # --- parameters ---------------------------------------------------------------------
-
-    def encode_param(self, value: float, param_type: int) -> float:
-        if param_type == C.MAV_PARAM_TYPE_REAL32:
-            return value
-        return P.int_to_bytewise(int(value))
-
-    def decode_param(self, value: float, param_type: int) -> float | None:
-        if param_type == C.MAV_PARAM_TYPE_REAL32:
-            return value
-        if P.looks_cast(value):  # a client that casts (a pymavlink script): be lenient
-            return float(value)
-        number = P.bytewise_to_int(value)
-        return None if number is None else float(number)
+        return base, self.custom_mode()
 
     # --- modes --------------------------------------------------------------------------
 
-    def do_set_mode(self, sim, p) -> int:
+    def do_set_mode(self, p) -> int:
         """As PX4's commander decodes it: param1 base mode, param2 main mode, param3 sub mode."""
         if not all(math.isfinite(v) for v in p[:3]):
             return C.MAV_RESULT_DENIED
-        return self._set_mode(sim, int(p[0]) & 0xFF, int(p[1]) & 0xFF, int(p[2]) & 0xFF)
+        return self._set_mode(int(p[0]) & 0xFF, int(p[1]) & 0xFF, int(p[2]) & 0xFF)
 
-    def set_mode_message(self, sim, base_mode, custom_mode) -> bool:
+    def set_mode_message(self, base_mode, custom_mode) -> bool:
         main, sub = P.split_custom_mode(custom_mode)  # PX4 turns SET_MODE into DO_SET_MODE
-        return self._set_mode(sim, base_mode, main, sub) == C.MAV_RESULT_ACCEPTED
+        return self._set_mode(base_mode, main, sub) == C.MAV_RESULT_ACCEPTED
 
-    def _set_mode(self, sim, base_mode: int, main: int, sub: int) -> int:
+    def _set_mode(self, base_mode: int, main: int, sub: int) -> int:
         """PX4 (Commander::handle_command, DO_SET_MODE): AUTO without a sub mode is MISSION; an unknown AUTO
         sub mode is rejected; an unknown main mode changes nothing and is acked ACCEPTED; without
         CUSTOM_MODE_ENABLED the base mode's AUTO flag means MISSION and MANUAL_INPUT a manual mode."""
         if base_mode & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             if main == P.MAIN_MODE_AUTO and sub == 0:
                 sub = P.SUB_MODE_AUTO_MISSION
-            name = P.mode_name(main, sub)
+            name = self.family.mode_name(P.custom_mode(main, sub))
             if name is None:
                 known_main = any(m == main for m, _ in P.MODES.values())
                 return C.MAV_RESULT_TEMPORARILY_REJECTED if known_main else C.MAV_RESULT_ACCEPTED
@@ -214,98 +211,90 @@ class Px4Flavour(Flavour):
             name = "MANUAL"
         else:
             return C.MAV_RESULT_ACCEPTED
-        return self.switch(sim, name)
+        return self.switch(name)
 
-    def switch(self, sim, name: str) -> int:
+    def switch(self, name: str) -> int:
         """Switch to the PX4 mode ``name``; MAV_RESULT as PX4's commander answers DO_SET_MODE."""
-        ap = sim.autopilot
+        ap = self.autopilot
         self._offboard_failsafe = None  # a mode asked for: the user's intention is no longer OFFBOARD
         rejected = C.MAV_RESULT_TEMPORARILY_REJECTED
         if name in MANUAL_MODES or name == "READY":
             return rejected  # no manual control (no RC) in the simulator
-        if name == self.mode_label(sim):
+        if name == self.mode_name():
             return C.MAV_RESULT_ACCEPTED
         if name == "OFFBOARD":
-            if not self.offboard_signal(sim):
+            if not self.offboard_signal():
                 return rejected
-            if not ap.set_mode(ap.modes["GUIDED"]):
+            if not ap.set_mode(Mode.GUIDED):
                 return rejected
             self.offboard = True
             if self.last_target is not None:
-                self._fly(sim, self.last_target)
+                self._fly(self.last_target)
             return C.MAV_RESULT_ACCEPTED
         if name == "TAKEOFF":
-            return self._takeoff(sim, math.nan)
-        internal = {"MISSION": "AUTO", "HOLD": "LOITER", "RTL": "RTL", "LAND": "LAND"}[name]
-        if internal not in ap.modes:
-            return rejected  # e.g. LAND for a plane: no landing approach simulated
-        if not sim.set_internal_mode(ap.modes[internal]):
+            return self._takeoff(math.nan)
+        mode = FLOWN_AS[name]
+        if mode is Mode.LAND and not ap.is_copter:
+            return rejected  # no landing approach simulated for a plane
+        if not ap.request_mode(mode):  # HOLD is BRAKE: a copter holds where braking ends, not where Hold was entered
             return rejected  # MISSION without a mission
         self.offboard = False
         self._held_in_hold = False
-        if name == "HOLD":
-            self._brake(ap)
         if name == "MISSION":
-            sim.start()  # MAVSDK's start_mission against PX4 is this mode switch
+            self.host.start()  # MAVSDK's start_mission against PX4 is this mode switch
         return C.MAV_RESULT_ACCEPTED
 
-    @staticmethod
-    def _brake(ap) -> None:
-        """PX4's Hold: a copter stops and holds where braking ends (not where Hold was entered)."""
-        if ap.is_copter and ap.flying:
-            ap.loiter_center = ap.brake_point()
-
-    def reposition_refusal(self, sim, flags: int) -> int | None:
+    def reposition_refusal(self, flags: int) -> int | None:
         """PX4 flies DO_REPOSITION in Hold and needs the CHANGE_MODE flag (and no other) for it."""
         if flags != C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
             return C.MAV_RESULT_UNSUPPORTED
         return None
 
-    def on_reposition(self, sim) -> None:
+    def on_reposition(self) -> None:
         self.offboard = False  # DO_REPOSITION flies in Hold; MISSION_START in Mission
         self._held_in_hold = False
 
-    def takeoff(self, sim, p) -> int:
-        return self._takeoff(sim, p[6])
+    def takeoff(self, p) -> int:
+        return self._takeoff(p[6])
 
-    def _takeoff(self, sim, alt: float) -> int:
+    def _takeoff(self, alt: float) -> int:
         """NAV_TAKEOFF (param7 NaN: MIS_TAKEOFF_ALT) from the ground in any mode: TAKEOFF, then HOLD."""
-        ap = sim.autopilot
+        ap = self.autopilot
         if math.isnan(alt):
-            alt = sim.params.value("MIS_TAKEOFF_ALT")
+            alt = self.params.value("MIS_TAKEOFF_ALT")
         if not math.isfinite(alt) or not 0.0 < alt <= 10_000.0:
             return C.MAV_RESULT_DENIED
         if not ap.armed or not ap.landed:
             return C.MAV_RESULT_TEMPORARILY_REJECTED
         self.offboard = False
         if ap.is_copter:
-            ap.set_mode(ap.modes["GUIDED"])
+            ap.set_mode(Mode.GUIDED)
         return C.MAV_RESULT_ACCEPTED if ap.takeoff(alt) else C.MAV_RESULT_FAILED
 
     # --- offboard -----------------------------------------------------------------------
 
-    def offboard_signal(self, sim) -> bool:
+    def offboard_signal(self) -> bool:
         """A setpoint came within COM_OF_LOSS_T (simulated time)."""
-        return self.setpoint_boot_s is not None and sim.boot_s - self.setpoint_boot_s <= sim.params.value(
+        return self.setpoint_boot_s is not None and self.host.boot_s - self.setpoint_boot_s <= self.params.value(
             "COM_OF_LOSS_T")
 
-    def setpoint(self, sim, target: Target) -> bool:
-        self.setpoint_boot_s = sim.boot_s
+    def setpoint(self, target: Target) -> bool:
+        self.setpoint_boot_s = self.host.boot_s
         self.last_target = target
-        ap = sim.autopilot
-        if self._offboard_failsafe is not None and ap.mode == self._offboard_failsafe and ap.flying:
+        ap = self.autopilot
+        if self._offboard_failsafe is not None and ap.mode in self._offboard_failsafe and ap.flying:
             self._offboard_failsafe = None  # the signal is back: PX4 returns to the intended mode
-            ap.set_mode(ap.modes["GUIDED"])
+            ap.set_mode(Mode.GUIDED)
             self.offboard = True
             ap.events.append(("text", "Offboard signal regained, back to OFFBOARD"))
-        if self.offboard and sim.autopilot.mode_is("GUIDED"):
-            self._fly(sim, target)
+        if self.offboard and ap.mode is Mode.GUIDED:
+            self._fly(target)
         return True  # kept for a later switch to offboard, as PX4 does
 
-    def _fly(self, sim, target: Target) -> None:
-        ap = sim.autopilot
+    def _fly(self, target: Target) -> None:
+        ap = self.autopilot
         if ap.is_copter:
-            sim.fly_guided_target(target)
+            self.fly_guided_target(target)
             return
         if not ap.flying:
             return
@@ -319,32 +308,29 @@ class Px4Flavour(Flavour):
         elif target.alt_m is not None:
             ap.set_guided_position(None, None, target.alt_m, None, None, None)
 
-    def step(self, sim) -> None:
-        ap = sim.autopilot
-        if self.offboard and not ap.mode_is("GUIDED"):
+    def step(self) -> None:
+        ap = self.autopilot
+        if self.offboard and ap.mode is not Mode.GUIDED:
             self.offboard = False  # the autopilot left it (e.g. landed and disarmed)
-        if self.offboard and not self.offboard_signal(sim):
+        if self.offboard and not self.offboard_signal():
             self.offboard = False
-            action = int(sim.params.value("COM_OBL_RC_ACT"))
+            action = int(self.params.value("COM_OBL_RC_ACT"))
             if action == OBL_ACT_RETURN:
-                target, label = "RTL", "Return"
-            elif action == OBL_ACT_LAND and "LAND" in ap.modes:
-                target, label = "LAND", "Land"
+                target, label = Mode.RTL, "Return"
+            elif action == OBL_ACT_LAND and ap.is_copter:
+                target, label = Mode.LAND, "Land"
             else:
-                target, label = "LOITER", "Hold"
-            ap.set_mode(ap.modes[target])
-            self._offboard_failsafe = ap.mode
-            if target == "LOITER":
-                self._brake(ap)
+                target, label = Mode.BRAKE, "Hold"
+            ap.set_mode(target)
+            self._offboard_failsafe = HOLDS if target is Mode.BRAKE else (target,)
             ap.events.append(("warning", f"Failsafe activated: no offboard signal, {label}"))
 
     # --- start --------------------------------------------------------------------------
 
-    def on_start(self, sim) -> None:
-        ap = sim.autopilot
-        if self._held_in_hold and ap.mode_is("LOITER") and sim.has_mission:
-            sim.set_internal_mode(ap.modes["AUTO"])
+    def on_start(self) -> None:
+        ap = self.autopilot
+        if self._held_in_hold and ap.mode in HOLDS and ap.has_mission:
+            ap.request_mode(Mode.MISSION)
         self._held_in_hold = False
-
 
 __all__ = ["Px4Flavour", "px4_params", "PX4_SW_VERSION"]
