@@ -7,16 +7,8 @@ mission and the current item, command acks) and, at every decision, the ownship 
 the traffic projected to that time; it returns the records to send. Time is the
 autopilot's clock in seconds, passed in; there are no sockets and no clocks here.
 
-Route. The route heading comes from :class:`companion.core.route.Routes` on the leg the
-autopilot flies: from the previous mission item with a position (item 0 is home) to the
-current one, then the rest of the mission, which at a DO_JUMP goes on where it jumps
-(once round a loop). After a return to AUTO, and after a jump back to an earlier item, the
-leg starts where the vehicle is, since that is where the navigator starts it. At every
-decision, in every phase, the leg index is advanced by ``Routes.advance`` once the vehicle
-is past the leg's waypoint (or within its acceptance radius), and at once on
-MISSION_ITEM_REACHED: MISSION_CURRENT comes at 1 Hz, and a decision on the leg just
-passed would steer back towards its waypoint (a copter's first command pointed 180 deg
-off the route beside a real ArduCopter).
+Route. The route judged is the leg the autopilot flies, and the rest of the mission after it; the leg
+moves on as the vehicle passes its waypoint (:mod:`companion.daemon.guidance_route`).
 
 Phases.
 
@@ -91,13 +83,21 @@ So one conflict costs exactly one entry into GUIDED and one return to AUTO. Each
 change is reported with a STATUSTEXT; a threat being acted on with COLLISION (247) at
 ``collision_period_s`` and once more with threat level NONE when it is over. Every
 decision and event is appended to :attr:`Guidance.events` for the decision log.
+
+Layout. What is not the state machine lives beside it: the route and the records it is judged on in
+:mod:`~companion.daemon.guidance_route`, the records sent in :mod:`~companion.daemon.guidance_commands`,
+the bookkeeping of the mode asked for (:class:`~companion.daemon.pending.PendingMode`), the refusals
+and their back-off (:class:`~companion.daemon.pending.Refusals`), the hand-overs and the re-entry guard
+as small values in :mod:`~companion.daemon.pending`. The state machine itself stays in this one file
+(some 690 lines, 100 of them this docstring, most of the rest the transitions): every handler
+(heartbeat, ack, decision, silence, exit) reads and moves the same phase, pending mode and hand-over,
+and a transition split from the others would be read out of order.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
@@ -105,30 +105,20 @@ import numpy as np
 from companion.core import frames
 from companion.core.geometry import wrap_angle
 from companion.core.resolvers import BatchResolver, OwnshipKinematics, RouteTarget
-from companion.core.route import Routes
+from companion.daemon import guidance_commands as commands
+from companion.daemon.guidance_route import Leg, OwnshipFix, RouteItem, build_leg, route_target
+from companion.daemon.pending import RETRY_BACKOFF_S, Handover, PendingMode, ReentryGuard, Refusals
 from companion.daemon.traffic import TrafficSnapshot, track_label, within_reach
-from companion.protocol import (Collision, CommandInt, CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt,
-                                StatusText)
+from companion.protocol import CommandLong, MissionSetCurrent, StatusText
 from companion.protocol import constants as C
-from companion.protocol import modes
-from companion.protocol.commands import ALTITUDE_ONLY
+from companion.protocol.autopilots import autopilot
 
-#: Copter: use vx vy vz and yaw; ignore position, acceleration and yaw rate.
-VELOCITY_YAW_MASK = (C.POSITION_TARGET_TYPEMASK_X_IGNORE | C.POSITION_TARGET_TYPEMASK_Y_IGNORE
-                     | C.POSITION_TARGET_TYPEMASK_Z_IGNORE | C.POSITION_TARGET_TYPEMASK_AX_IGNORE
-                     | C.POSITION_TARGET_TYPEMASK_AY_IGNORE | C.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-                     | C.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
-HEADING_TYPE_COURSE_OVER_GROUND = 0
-ALTITUDE_GAIN_1_S = 0.5
+__all__ = ["HANDOVER_AUTOPILOT_AVOIDANCE", "HANDOVER_OUR_SILENCE", "MAX_RESOLVER_TRACKS", "ON_EXIT", "RETRY_BACKOFF_S",
+           "SETPOINT_LAPSE_S", "Guidance", "GuidanceConfig", "Leg", "OwnshipFix", "Phase", "RouteItem"]
+
 #: The resolver weighs at most this many tracks (the nearest of those within reach): its cost grows
 #: with the count, and a decision must stay within a few milliseconds whatever the sky holds.
 MAX_RESOLVER_TRACKS = 32
-#: Mission commands with a position that the navigator flies to.
-NAV_WITH_POSITION = frozenset({C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_SPLINE_WAYPOINT, C.MAV_CMD_NAV_LOITER_UNLIM,
-                               C.MAV_CMD_NAV_LOITER_TURNS, C.MAV_CMD_NAV_LOITER_TIME, C.MAV_CMD_NAV_LOITER_TO_ALT,
-                               C.MAV_CMD_NAV_LAND})
-#: The first wait before a refused command is sent again; it doubles with each refusal.
-RETRY_BACKOFF_S = 0.5
 REFUSED = frozenset({C.MAV_RESULT_DENIED, C.MAV_RESULT_TEMPORARILY_REJECTED, C.MAV_RESULT_FAILED})
 HEADING_COMMANDS = frozenset({C.MAV_CMD_GUIDED_CHANGE_HEADING, C.MAV_CMD_DO_REPOSITION})
 ON_EXIT = ("hold", "mission", "loiter", "none")
@@ -175,58 +165,6 @@ class GuidanceConfig:
         return self.speed_m_s / self.turn_rate_rad_s
 
 
-@dataclass(frozen=True, kw_only=True)
-class RouteItem:
-    """A mission item with a position, in the local frame (altitude above the origin)."""
-
-    seq: int
-    north_m: float
-    east_m: float
-    alt_m: float
-
-
-@dataclass(frozen=True, kw_only=True)
-class OwnshipFix:
-    """The ownship from GLOBAL_POSITION_INT, local frame; ``course_rad`` clockwise from north."""
-
-    t_s: float
-    north_m: float
-    east_m: float
-    alt_m: float
-    velocity_north_m_s: float
-    velocity_east_m_s: float
-    climb_m_s: float
-    heading_rad: float
-
-    @property
-    def position_ne_m(self) -> np.ndarray:
-        return np.array([self.north_m, self.east_m])
-
-    @property
-    def ground_speed_m_s(self) -> float:
-        return math.hypot(self.velocity_north_m_s, self.velocity_east_m_s)
-
-    @property
-    def course_rad(self) -> float:
-        if self.ground_speed_m_s > 1.0:
-            return math.atan2(self.velocity_east_m_s, self.velocity_north_m_s)
-        return self.heading_rad
-
-
-@dataclass(kw_only=True)
-class Leg:
-    """The part of the mission being flown, as the core's route follower sees it."""
-
-    routes: Routes
-    seqs: list[int]
-    alts_m: list[float]
-    index: np.ndarray = field(default_factory=lambda: np.zeros(1, int))
-
-    @property
-    def seq(self) -> int:
-        return self.seqs[int(self.index[0])]
-
-
 class Guidance:
     """See the module docstring. ``origin`` is the local frame's origin (for lat/lon commands)."""
 
@@ -237,10 +175,9 @@ class Guidance:
         self.resolver_state = resolver.initial_state()
         self.origin = origin
         self.target_system, self.target_component = target_system, target_component
-        self.px4 = config.autopilot == "px4"
-        self.modes = modes.daa_modes(config.autopilot, config.vehicle)
-        # ArduPilot's mission item 0 is home; PX4's is the first item to fly.
-        self.first_item_seq = 0 if self.px4 else 1
+        self.autopilot = autopilot(config.autopilot, config.vehicle)
+        self.modes = self.autopilot.modes
+        # what the autopilot says
         self.phase = Phase.MONITOR
         self.mode: int | None = None
         self.armed = False
@@ -248,42 +185,33 @@ class Guidance:
         self.jumps: dict[int, int] = {}
         self.current_seq: int | None = None
         self.mission_active = False
+        self.last_fix: OwnshipFix | None = None
+        self._last_snapshot: TrafficSnapshot | None = None
+        # the route judged
         self.leg: Leg | None = None
-        self.plane_command = config.plane_command
+        self._leg_from_vehicle = False  # the next leg starts where the vehicle is (see guidance_route)
+        # the record
         self.events: list[dict] = []
         self.guided_entries = 0
         self.auto_returns = 0
-        self.last_fix: OwnshipFix | None = None
+        # the conflict acted on
         self._threat: tuple | None = None
         self._threat_label = ""
-        self._mode_sent_s: float | None = None  # a mode change is outstanding; sent again at _mode_retry_s
-        self._mode_retry_s = math.inf
-        self._mode_refused = False  # the outstanding mode change has been refused
-        self._mode_tries = 0
-        self._command_refusals = 0
-        self._command_hold_s = -math.inf  # no heading command before this (after a refusal)
-        self._command_since_refusal = False
-        self._guided_seen = False
-        self._clear_since_s: float | None = None
+        self._clear_since_s: float | None = None  # the resolver has said "clear" since
+        self._last_collision_s = -math.inf
+        # what we asked for, and what was refused
+        self._pending = PendingMode()
+        self._guided_seen = False  # the GUIDED we asked for (AVOID) is in the heartbeat
+        self._refusals = Refusals()  # a plane's heading commands
+        # the commands that steer
+        self.plane_command = config.plane_command
         self._last_command_s = -math.inf
         self._last_command_heading: float | None = None
-        self._last_collision_s = -math.inf
-        self._leg_from_vehicle = False
-        self._altitude_sent_for: int | None = None
-        self._last_snapshot: TrafficSnapshot | None = None
-        self._auto_since_s = -math.inf  # when we last handed the vehicle back to AUTO
-        if isinstance(resolver, BatchResolver):  # the same resolver, zone without its margin
-            self._tight_resolver = type(resolver)(dataclasses.replace(resolver.params, margin_m=0.0))
-        else:
-            self._tight_resolver = resolver
-        self._tight_state = self._tight_resolver.initial_state()
-        self._avoiding_since_s: float | None = None
-        self._guard = False  # a return to AUTO is recent (see decide)
-        self._silent_in_control = False  # the link or the daemon went silent while we held the vehicle
-        self._handover: str | None = None  # a HANDOVER_* while stood down after a hand-over we were party to
-        self._take_up = False  # take the vehicle up again at the next decision (see "Hand-overs")
-        self._entered_from: int | None = None  # the mode the vehicle was in when we asked for GUIDED
-        self._deferring = False  # handing back to AUTO a conflict the autopilot's own avoidance has taken
+        self._altitude_sent_for: int | None = None  # the leg (seq) whose altitude ArduPlane has been given
+        # after a return to AUTO, and after a hand-over
+        tight = resolver.without_margin() if isinstance(resolver, BatchResolver) else resolver
+        self._guard = ReentryGuard(resolver=tight)
+        self._handover = Handover()
 
     # --- what the autopilot says ---------------------------------------------------------
 
@@ -321,38 +249,38 @@ class Guidance:
             if custom_mode == guided:
                 if not self._guided_seen:
                     self._guided_seen = True
-                    self._mode_sent_s = None
+                    self._pending.settle()
                     self._event(now_s, "guided_confirmed")
-            elif custom_mode in (auto, self._entered_from) and not self._guided_seen:
+            elif custom_mode in (auto, self._pending.entered_from) and not self._guided_seen:
                 pass  # our switch is on its way (heartbeats queued behind it may still show where it comes from)
             else:
-                if self.px4 and self._guided_seen and now_s - self._last_command_s > SETPOINT_LAPSE_S:
-                    self._silent_in_control = True  # our setpoints had lapsed: whatever stopped us, PX4 noticed
+                if self.autopilot.setpoint_loss_failsafe and self._guided_seen and \
+                        now_s - self._last_command_s > SETPOINT_LAPSE_S:
+                    # our setpoints had lapsed: whatever stopped us, it noticed
+                    self._handover.silent_in_control = True
                 out += self._stand_down(now_s, f"mode changed to {self._mode_name(custom_mode)}",
                                         handover=self._handover_kind(custom_mode))
-        elif self.phase == Phase.STOOD_DOWN and self._handover is not None and custom_mode != previous:
-            if self._handover == HANDOVER_AUTOPILOT_AVOIDANCE and custom_mode == guided \
+        elif self.phase == Phase.STOOD_DOWN and self._handover.kind is not None and custom_mode != previous:
+            if self._handover.kind == HANDOVER_AUTOPILOT_AVOIDANCE and custom_mode == guided \
                     and previous == self.modes["AVOID"]:
-                self._take_up = True
-                self._event(now_s, "take_up", after=self._handover,
+                self._handover.take_up = True
+                self._event(now_s, "take_up", after=self._handover.kind,
                             text="the autopilot's avoidance put the vehicle back in GUIDED: taking it up again")
             else:
-                self._handover, self._take_up = None, False  # a mode someone chose: theirs
+                self._handover.kind, self._handover.take_up = None, False  # a mode someone chose: theirs
         elif self.phase == Phase.REJOIN:
             if custom_mode == auto:
-                self._mode_sent_s = None
+                self._pending.settle()
                 self.auto_returns += 1
-                self._auto_since_s = now_s
-                self._avoiding_since_s = None
-                self._guard = True
-                if self._deferring:  # the autopilot's avoidance keeps this conflict: watched again once clear
-                    self._deferring, self._clear_since_s = False, None
+                self._guard.returned(now_s)
+                if self._handover.deferring:  # the autopilot's avoidance keeps this conflict: watched again once clear
+                    self._handover.deferring, self._clear_since_s = False, None
                     out += self._set_phase(Phase.STOOD_DOWN, now_s, f"DAA: {self._mode_name(auto)}, "
                                            f"{self._mode_name(self.modes['AVOID'])} keeps this conflict")
                 else:
                     out += self._set_phase(Phase.MONITOR, now_s, f"DAA: clear, mission resumed at item {self.current_seq}")
             elif custom_mode != guided:
-                self._deferring = False
+                self._handover.deferring = False
                 out += self._stand_down(now_s, f"mode changed to {self._mode_name(custom_mode)}",
                                         handover=self._handover_kind(custom_mode))
         return out
@@ -368,30 +296,26 @@ class Guidance:
         elif command in HEADING_COMMANDS and self.phase == Phase.AVOID:
             out += self._heading_ack(result, now_s)
         elif command == C.MAV_CMD_DO_SET_MODE and result != C.MAV_RESULT_ACCEPTED:
-            self._event(now_s, "mode_refused", result=result, phase=self.phase.value, attempt=self._mode_tries)
-            if result in REFUSED and self._mode_sent_s is not None and not self._mode_refused:
-                self._mode_refused = True  # a duplicate or late ack is not another refusal
+            self._event(now_s, "mode_refused", result=result, phase=self.phase.value, attempt=self._pending.tries)
+            # a duplicate or late ack is not another refusal; one that counts is sent again after the back-off
+            if result in REFUSED and self._pending.refuse(now_s) and self._pending.tries >= self.config.mode_retries:
                 wanted = self.modes["GUIDED"] if self.phase == Phase.AVOID else self.modes["AUTO"]
-                if self._mode_tries >= self.config.mode_retries:
-                    out += self._stand_down(now_s, f"{self._mode_name(wanted)} refused ({_result_name(result)})")
-                else:
-                    self._mode_retry_s = now_s + _backoff_s(self._mode_tries)
+                out += self._stand_down(now_s, f"{self._mode_name(wanted)} refused ({_result_name(result)})")
         return out
 
     def _heading_ack(self, result: int, now_s: float) -> list:
+        refusals = self._refusals
         if result == C.MAV_RESULT_ACCEPTED:
-            self._command_refusals = 0
+            refusals.accepted()
             return []
         # Commands sent before GUIDED landed are refused by design (ArduPlane: FAILED outside GUIDED),
         # and the acks of commands already in flight repeat the refusal just counted.
-        if result not in REFUSED or not self._command_since_refusal:
+        if result not in REFUSED or not refusals.refuse():
             return []
-        self._command_since_refusal = False
-        self._command_refusals += 1
-        self._event(now_s, "command_refused", result=result, attempt=self._command_refusals)
-        if self._command_refusals >= self.config.mode_retries:
+        self._event(now_s, "command_refused", result=result, attempt=refusals.count)
+        if refusals.count >= self.config.mode_retries:
             return self._stand_down(now_s, f"heading refused ({_result_name(result)})")
-        self._command_hold_s = now_s + _backoff_s(self._command_refusals)
+        refusals.back_off(now_s)
         self._last_command_s = -math.inf  # the first command after the pause goes at once
         return []
 
@@ -400,14 +324,15 @@ class Guidance:
         :meth:`stale`)."""
         self._event(now_s, "link_lost", phase=self.phase.value)
         if self.phase in (Phase.AVOID, Phase.REJOIN):
-            self._silent_in_control = True
+            self._handover.silent_in_control = True
         return []
 
     def _handover_kind(self, custom_mode: int) -> str | None:
         """Whether a mode that took the vehicle from us is a hand-over we were party to (HANDOVER_*)."""
         if custom_mode is not None and custom_mode == self.modes["AVOID"]:
             return HANDOVER_AUTOPILOT_AVOIDANCE
-        if self.px4 and self._silent_in_control and custom_mode == self.modes["HOLD"]:  # PX4's offboard loss
+        if self.autopilot.setpoint_loss_failsafe and self._handover.silent_in_control and \
+                custom_mode == self.modes["HOLD"]:
             return HANDOVER_OUR_SILENCE
         return None
 
@@ -420,13 +345,11 @@ class Guidance:
         self.mode = None  # the mode too: a failsafe may have changed it meanwhile
         self.leg = None
         self.resolver_state = self.resolver.initial_state()
-        self._tight_state = self._tight_resolver.initial_state()
+        self._guard.forget()
         self._clear_since_s = None
-        self._avoiding_since_s = None
         self._last_command_s = -math.inf
         self._last_command_heading = None
-        if self._mode_sent_s is not None:
-            self._mode_retry_s = -math.inf  # the mode change may have been lost with the link: again at once
+        self._pending.resend_now()  # the mode change may have been lost with the link: again at once
 
     def hand_back(self, now_s: float) -> tuple[list, int | None]:
         """The daemon is stopping: if we hold the vehicle (AVOID, REJOIN, or about to take it up again), give it
@@ -435,7 +358,7 @@ class Guidance:
         mission may lead straight back into it), "loiter" or "none".
         Returns the records and the mode asked for (None: nothing to hand back)."""
         policy = self.config.on_exit
-        if self.phase not in (Phase.AVOID, Phase.REJOIN) and not self._take_up:
+        if self.phase not in (Phase.AVOID, Phase.REJOIN) and not self._handover.take_up:
             self._event(now_s, "hand_back", phase=self.phase.value, on_exit=policy, mode=None)
             return [], None
         threat, mode, seq = self._threat, None, self._leg_seq()
@@ -457,8 +380,9 @@ class Guidance:
             out.append(self._set_mode(mode))
         if threat is not None and self._last_snapshot is not None:
             out += self._collision(now_s, self._last_snapshot, threat, force=True, over=True)
-        self._threat, self._mode_sent_s = None, None
-        self._handover, self._take_up = None, False
+        self._threat = None
+        self._pending.settle()
+        self._handover.kind, self._handover.take_up = None, False
         return out, mode
 
     def reset(self, now_s: float, reason: str) -> None:
@@ -469,8 +393,8 @@ class Guidance:
         self.mission_active = False
         self.resolver_state = self.resolver.initial_state()
         self._threat = None
-        self._mode_sent_s = None
-        self._silent_in_control, self._handover, self._take_up, self._deferring = False, None, False, False
+        self._pending.settle()
+        self._handover.clear()
         self._event(now_s, "reset", reason=reason)
 
     # --- decisions ---------------------------------------------------------------------
@@ -510,37 +434,38 @@ class Guidance:
         out: list = []
         auto = self.modes["AUTO"]
 
-        if (self.phase not in (Phase.AVOID, Phase.REJOIN) and not self._take_up) or self.mode == self.modes["GUIDED"]:
-            self._silent_in_control = False  # steering again (the mode is fresh: stale() forgot it)
+        if (self.phase not in (Phase.AVOID, Phase.REJOIN) and not self._handover.take_up) or \
+                self.mode == self.modes["GUIDED"]:
+            self._handover.silent_in_control = False  # steering again (the mode is fresh: stale() forgot it)
         if self.phase == Phase.MONITOR:
             # The guard lasts reentry_guard_s after a return to AUTO, and on for as long as the
             # resolver keeps seeing (what it takes for) the same conflict.
-            if self._guard and not decision.avoiding and now - self._auto_since_s >= cfg.reentry_guard_s:
-                self._guard = False
-            recent = self._guard
+            guard = self._guard
+            if guard.active and not decision.avoiding and now - guard.auto_since_s >= cfg.reentry_guard_s:
+                guard.active = False
+            recent = guard.active
             conflict = decision.avoiding
             if recent and conflict:
                 # Just after a return to AUTO the route must be blocked by the protected zone itself
                 # (no margin), for reentry_confirm_s, before we take the vehicle again: the margin is
                 # what noisy reports wander across, and one wander must not cost another GUIDED entry.
-                tight, self._tight_state = self._tight_resolver.decide(own, snapshot.traffic, route,
-                                                                        self._tight_state)
+                tight, guard.state = guard.resolver.decide(own, snapshot.traffic, route, guard.state)
                 conflict = tight.avoiding
             if conflict and self.mode == auto and self.armed and self.mission_active:
-                if self._avoiding_since_s is None:
-                    self._avoiding_since_s = now
-                if not recent or now - self._avoiding_since_s >= cfg.reentry_confirm_s:
+                if guard.confirm_since_s is None:
+                    guard.confirm_since_s = now
+                if not recent or now - guard.confirm_since_s >= cfg.reentry_confirm_s:
                     out += self._enter_avoid(now, decision, threat, snapshot)
             else:
-                self._avoiding_since_s = None
+                guard.confirm_since_s = None
         elif self.phase == Phase.AVOID:
             out += self._avoid(now, decision, threat, triggers, snapshot)
         elif self.phase == Phase.REJOIN:
             # AUTO is on its way: a conflict now is judged in MONITOR once it has landed (with the
             # re-entry guard), never by switching back mid-way, which would be a flap of its own.
-            if self._mode_sent_s is not None and now >= self._mode_retry_s:
+            if self._pending.due(now):
                 out += self._retry_mode(now, auto)
-        elif self.phase == Phase.STOOD_DOWN and self._take_up:
+        elif self.phase == Phase.STOOD_DOWN and self._handover.take_up:
             out += self._take_up_again(now, decision, threat, snapshot)
         elif self.phase == Phase.STOOD_DOWN:
             # Whoever took over keeps that conflict: we watch again once the vehicle is in AUTO and
@@ -565,17 +490,17 @@ class Guidance:
         """Into AVOID: GUIDED asked for (one more GUIDED entry), unless the vehicle is in it already."""
         if request_mode:
             self.guided_entries += 1
-        self._entered_from = self.mode
+        self._pending.entered_from = self.mode
         self._guided_seen = not request_mode
         self._clear_since_s = None
-        self._command_refusals, self._command_hold_s, self._command_since_refusal = 0, -math.inf, False
+        self._refusals.reset()
         self._threat, self._threat_label = threat, self._label(threat)
         out = self._set_phase(Phase.AVOID, now, f"DAA: avoiding {self._threat_label}, hdg "
                                                 f"{math.degrees(decision.heading_rad) % 360:.0f}")
         if request_mode:
             out.append(self._request_mode(now, self.modes["GUIDED"], 1))
         else:
-            self._mode_sent_s = None
+            self._pending.settle()
         out += self._collision(now, snapshot, threat, force=True)
         out += self._command(now, decision.heading_rad, force=True)
         return out
@@ -583,7 +508,7 @@ class Guidance:
     def _avoid(self, now, decision, threat, triggers, snapshot) -> list:
         cfg = self.config
         out: list = []
-        if not self._guided_seen and self._mode_sent_s is not None and now >= self._mode_retry_s:
+        if not self._guided_seen and self._pending.due(now):
             out += self._retry_mode(now, self.modes["GUIDED"])
             if self.phase != Phase.AVOID:
                 return out
@@ -619,21 +544,21 @@ class Guidance:
         return out
 
     def _retry_mode(self, now, mode) -> list:
-        if self._mode_tries >= self.config.mode_retries:
+        tries = self._pending.tries
+        if tries >= self.config.mode_retries:
             return self._stand_down(now, f"autopilot did not take {self._mode_name(mode)}")
-        self._event(now, "mode_retry", mode=self._mode_name(mode), attempt=self._mode_tries + 1)
-        return [self._request_mode(now, mode, self._mode_tries + 1)]
+        self._event(now, "mode_retry", mode=self._mode_name(mode), attempt=tries + 1)
+        return [self._request_mode(now, mode, tries + 1)]
 
     def _request_mode(self, now, mode, attempt: int) -> CommandLong:
         """The mode change, outstanding from now on: sent again after ``mode_timeout_s`` unless answered."""
-        self._mode_tries = attempt
-        self._mode_sent_s, self._mode_retry_s, self._mode_refused = now, now + self.config.mode_timeout_s, False
+        self._pending.send(mode, now, attempt, self.config.mode_timeout_s)
         return self._set_mode(mode)
 
     def _stand_down(self, now, why: str, handover: str | None = None) -> list:
-        self._mode_sent_s = None
+        self._pending.settle()
         self._clear_since_s = None
-        self._handover, self._take_up = handover, handover == HANDOVER_OUR_SILENCE
+        self._handover.kind, self._handover.take_up = handover, handover == HANDOVER_OUR_SILENCE
         text = f"DAA: {why}, standing down"
         if handover == HANDOVER_OUR_SILENCE:
             text = f"DAA: {self._mode_name(self.mode)} after our silence, taking it up again"
@@ -653,15 +578,15 @@ class Guidance:
         GUIDED again from AUTO, fights it (beside ArduCopter with AVD_F_ACTION = 4 that flipped GUIDED <->
         AVOID_ADSB three to five times in one conflict). After our silence: judged from scratch, avoid or back
         to AUTO."""
-        handover = self._handover
-        self._take_up, self._handover = False, None
-        self._silent_in_control = False
+        handover = self._handover.kind
+        self._handover.take_up, self._handover.kind = False, None
+        self._handover.silent_in_control = False
         in_guided = self.mode == self.modes["GUIDED"]
         if decision.avoiding and handover != HANDOVER_AUTOPILOT_AVOIDANCE:
             return self._enter_avoid(now, decision, threat, snapshot, request_mode=not in_guided)
         self._threat = None
-        self._deferring = handover == HANDOVER_AUTOPILOT_AVOIDANCE
-        self._threat_label = self._mode_name(self.modes["AVOID"]) if self._deferring else "our silence"
+        self._handover.deferring = handover == HANDOVER_AUTOPILOT_AVOIDANCE
+        self._threat_label = self._mode_name(self.modes["AVOID"]) if self._handover.deferring else "our silence"
         return self._rejoin(now, snapshot)
 
     # --- commands ----------------------------------------------------------------------
@@ -671,131 +596,58 @@ class Guidance:
         since = now - self._last_command_s
         if since < cfg.min_command_interval_s and not force:  # forced: new threat information (its report rate)
             return []
-        if now < self._command_hold_s:  # the autopilot refused the last one: backing off
+        if self._refusals.holds(now):  # the autopilot refused the last one: backing off
             return []
         changed = (self._last_command_heading is None
-                   or abs(float(wrap_angle(heading_rad - self._last_command_heading))) > math.radians(cfg.heading_deadband_deg))
+                   or abs(float(wrap_angle(heading_rad - self._last_command_heading)))
+                   > math.radians(cfg.heading_deadband_deg))
         if not (force or changed or since >= cfg.command_period_s):
             return []
         self._last_command_s = now
         self._last_command_heading = heading_rad
-        self._command_since_refusal = self._command_since_refusal or self._guided_seen
-        fix = self.last_fix
+        self._refusals.sent(counts=self._guided_seen)
+        fix, sys, comp = self.last_fix, self.target_system, self.target_component
         target_alt = self._target_alt_m(fix)
-        out: list = []
-        if cfg.vehicle == "copter" or self.px4:  # PX4 offboard: a velocity is a course for a plane too
-            climb = max(-cfg.max_climb_rate_m_s, min(cfg.max_climb_rate_m_s, ALTITUDE_GAIN_1_S * (target_alt - fix.alt_m)))
-            out.append(SetPositionTargetGlobalInt(
-                time_boot_ms=int(now * 1000) & 0xFFFFFFFF, target_system=self.target_system,
-                target_component=self.target_component, coordinate_frame=C.MAV_FRAME_GLOBAL_INT,
-                type_mask=VELOCITY_YAW_MASK, velocity_north_m_s=cfg.speed_m_s * math.cos(heading_rad),
-                velocity_east_m_s=cfg.speed_m_s * math.sin(heading_rad), velocity_down_m_s=-climb,
-                yaw_rad=float(wrap_angle(heading_rad))))
-        elif self.plane_command == "reposition":
+        if self.autopilot.velocity_steers:  # else a heading command (ArduPlane)
+            climb = commands.climb_rate(target_alt, fix.alt_m, cfg.max_climb_rate_m_s)
+            return [commands.velocity_target(now, heading_rad, cfg.speed_m_s, climb, sys, comp)]
+        if self.plane_command == "reposition":
             d = cfg.reposition_distance_m or max(400.0, 30.0 * cfg.speed_m_s)
             lat, lon, alt = self._geodetic(fix.north_m + d * math.cos(heading_rad),
                                            fix.east_m + d * math.sin(heading_rad), target_alt)
-            out.append(CommandInt(target_system=self.target_system, target_component=self.target_component,
-                                  frame=C.MAV_FRAME_GLOBAL_INT, command=C.MAV_CMD_DO_REPOSITION, param1=-1.0,
-                                  param2=C.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, param4=math.nan, x=lat, y=lon, z=alt))
-        else:
-            course_deg = math.degrees(heading_rad) % 360.0
-            if course_deg >= 360.0:
-                course_deg = 0.0
-            accel = cfg.speed_m_s * cfg.turn_rate_rad_s  # the centripetal acceleration of the limiting turn
-            out.append(CommandInt(target_system=self.target_system, target_component=self.target_component,
-                                  frame=C.MAV_FRAME_GLOBAL_INT, command=C.MAV_CMD_GUIDED_CHANGE_HEADING,
-                                  param1=HEADING_TYPE_COURSE_OVER_GROUND, param2=course_deg, param3=accel))
-            seq = self._leg_seq()
-            if self._altitude_sent_for != seq:
-                self._altitude_sent_for = seq
-                _, _, alt = self._geodetic(fix.north_m, fix.east_m, target_alt)
-                out.append(SetPositionTargetGlobalInt(  # the altitude is what ArduPlane takes from it
-                    time_boot_ms=int(now * 1000) & 0xFFFFFFFF, target_system=self.target_system,
-                    target_component=self.target_component, coordinate_frame=C.MAV_FRAME_GLOBAL_INT,
-                    type_mask=ALTITUDE_ONLY, alt_m=alt))
+            return [commands.reposition(lat, lon, alt, sys, comp)]
+        accel = cfg.speed_m_s * cfg.turn_rate_rad_s  # the centripetal acceleration of the limiting turn
+        out = [commands.change_heading(heading_rad, accel, sys, comp)]
+        seq = self._leg_seq()
+        if self._altitude_sent_for != seq:
+            self._altitude_sent_for = seq
+            _, _, alt = self._geodetic(fix.north_m, fix.east_m, target_alt)
+            out.append(commands.altitude_target(now, alt, sys, comp))  # the altitude is what ArduPlane takes from it
         return out
 
     def _set_mode(self, custom_mode: int) -> CommandLong:
         self._event(None, "set_mode", mode=self._mode_name(custom_mode))
-        param1, param2, param3 = modes.set_mode_params(self.config.autopilot, custom_mode)
-        return CommandLong(target_system=self.target_system, target_component=self.target_component,
-                           command=C.MAV_CMD_DO_SET_MODE, confirmation=0, param1=param1, param2=param2, param3=param3)
+        return self.autopilot.set_mode_command(custom_mode, self.target_system, self.target_component)
 
     def _collision(self, now, snapshot: TrafficSnapshot, key, force=False, over=False) -> list:
         if key is None or (not force and now - self._last_collision_s < self.config.collision_period_s):
             return []
         self._last_collision_s = now
-        kind, ident = key
-        src = C.MAV_COLLISION_SRC_ADSB if kind == "adsb" else C.MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT
-        tcpa = dz = dh = 0.0
-        if key in snapshot.keys and self.last_fix is not None:
-            j = snapshot.keys.index(key)
-            tr, fix = snapshot.traffic, self.last_fix
-            p = tr.position_ne_m[j] - fix.position_ne_m
-            v = tr.velocity_ne_m_s[j] - np.array([fix.velocity_north_m_s, fix.velocity_east_m_s])
-            vv = float(v @ v)
-            tcpa = max(0.0, -float(p @ v) / vv) if vv > 1e-9 else 0.0
-            dh = float(np.hypot(*(p + v * tcpa)))
-            dz = float(tr.alt_m[j] - fix.alt_m + (tr.climb_m_s[j] - fix.climb_m_s) * tcpa)
-        action, level = ((C.MAV_COLLISION_ACTION_NONE, C.MAV_COLLISION_THREAT_LEVEL_NONE) if over else
-                         (C.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY, C.MAV_COLLISION_THREAT_LEVEL_HIGH))
-        return [Collision(src=src, id=ident, action=action, threat_level=level, time_to_minimum_delta_s=tcpa,
-                          altitude_minimum_delta_m=dz, horizontal_minimum_delta_m=dh)]
+        return [commands.collision(key, snapshot, self.last_fix, over=over)]
 
     # --- route -------------------------------------------------------------------------
 
     def _route_target(self, fix: OwnshipFix) -> RouteTarget | None:
+        """What the resolver judges (see guidance_route); None: no mission left to fly."""
         if self.leg is None:
-            self.leg = self._build_leg(fix)
+            # as the fast-time evaluator does: each resolver says how its route is followed
+            self.leg = build_leg(self.mission, self.jumps, self.current_seq, fix,
+                                 first_item_seq=self.autopilot.first_item_seq, from_vehicle=self._leg_from_vehicle,
+                                 route_mode=getattr(self.resolver, "route_mode", "leg"),
+                                 lookahead_m=self.config.route_lookahead_m)
             if self.leg is None:
                 return None
-        leg, cfg = self.leg, self.config
-        pos = fix.position_ne_m[None, :]
-        radius = np.array([cfg.turn_radius_m])
-        routes = leg.routes
-        # past the leg's waypoint (MISSION_CURRENT may be a second late): the next leg, never back to it
-        leg.index = routes.advance(pos, leg.index, radius)
-        index = leg.index
-        if self.phase != Phase.MONITOR:
-            # Off the route: the leg being flown still says which item is next (a waypoint passed
-            # while avoiding is not flown back to), but the heading to judge is the one AUTO will fly
-            # once resumed, from here straight to that item. Judging the old leg instead would call a
-            # heading "clear" that AUTO then does not fly, and the conflict would come back.
-            i = int(leg.index[0])
-            routes = Routes.from_lists([fix.position_ne_m], [routes.waypoints_ne_m[0, i:int(routes.count[0])]],
-                                       mode=routes.mode, lookahead_m=routes.lookahead_m)
-            index = np.zeros(1, int)
-        desired = routes.heading(pos, np.array([fix.course_rad]), index, radius)
-        wp = routes.waypoints_ne_m[0, int(index[0])]
-        return RouteTarget(float(desired[0]), wp.copy(), float(routes.next_heading(index)[0]))
-
-    def _ahead(self, seq: int) -> list[RouteItem]:
-        """The items with positions from ``seq`` on, in the order they are flown: at the first DO_JUMP after
-        ``seq`` the route goes where it jumps (once round a loop: enough to look ahead)."""
-        ahead = [i for i in self.mission if i.seq >= max(seq, self.first_item_seq)]
-        jump = min((j for j in self.jumps if j > seq), default=None)
-        if jump is None:
-            return ahead
-        target = self.jumps[jump]
-        then = [i for i in self.mission if (target <= i.seq < jump if target < jump else i.seq >= target)]
-        return [i for i in ahead if i.seq < jump] + then
-
-    def _build_leg(self, fix: OwnshipFix) -> Leg | None:
-        seq = self.current_seq
-        ahead = self._ahead(seq)
-        if not ahead:
-            return None
-        before = [i for i in self.mission if i.seq < ahead[0].seq]
-        if self._leg_from_vehicle or not before:
-            start = (fix.north_m, fix.east_m)
-        else:
-            start = (before[-1].north_m, before[-1].east_m)
-        # as the fast-time evaluator does: each resolver says how its route is followed
-        routes = Routes.from_lists([start], [[(i.north_m, i.east_m) for i in ahead]],
-                                   mode=getattr(self.resolver, "route_mode", "leg"),
-                                   lookahead_m=self.config.route_lookahead_m)
-        return Leg(routes=routes, seqs=[i.seq for i in ahead], alts_m=[i.alt_m for i in ahead])
+        return route_target(self.leg, fix, self.config.turn_radius_m, on_route=self.phase == Phase.MONITOR)
 
     def _leg_seq(self) -> int | None:
         return self.leg.seq if self.leg is not None else self.current_seq
@@ -820,7 +672,7 @@ class Guidance:
         return StatusText(severity=severity, text=text[:50])
 
     def _mode_name(self, custom_mode) -> str:
-        return modes.mode_name(self.config.autopilot, self.config.vehicle, custom_mode) or str(custom_mode)
+        return self.autopilot.mode_label(custom_mode)
 
     @staticmethod
     def _label(key) -> str:
@@ -828,12 +680,6 @@ class Guidance:
 
     def _event(self, now, kind: str, **fields) -> None:
         self.events.append({"t_s": None if now is None else round(now, 3), "event": kind, **fields})
-
-
-def _backoff_s(attempt: int) -> float:
-    """The wait after the ``attempt``-th refusal: 0.5, 1, 2, ... s."""
-    return RETRY_BACKOFF_S * 2.0 ** (attempt - 1)
-
 
 def _result_name(result: int) -> str:
     # short: the STATUSTEXT that carries it holds 50 characters

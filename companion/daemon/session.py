@@ -38,6 +38,14 @@ guidance timeouts) is the autopilot's clock, ``time_boot_ms`` of its latest mess
 extrapolated by wall time for at most a second, so a SITL run at ``--speedup K`` sees the
 same behaviour in simulated time. Messages that make no sense are counted in
 :attr:`Session.counters` and dropped; nothing received raises.
+
+Layout. The parts with state of their own are beside it: the requests repeated until answered in
+:mod:`~companion.daemon.requests`, the mission download and the mission's conversion for guidance in
+:mod:`~companion.daemon.mission`, the ADS-B feed checks in :mod:`~companion.daemon.adsb_feed`. What
+stays here (some 570 lines, 50 of them this docstring) is one file because it is the one place that
+routes each message to its part and keeps what they all share: the clocks, the link's health, the
+autopilot's identity, the counters and the events; split further, a message's path from the link to
+guidance would run through several files.
 """
 
 from __future__ import annotations
@@ -45,32 +53,25 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from companion.core import frames
-from companion.daemon.guidance import NAV_WITH_POSITION, Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem
+from companion.daemon.adsb_feed import ADSB_VEHICLE_ID, AdsbFeed
+from companion.daemon.guidance import Guidance, GuidanceConfig, OwnshipFix, Phase
+from companion.daemon.mission import MissionDownload, mission_key, protects_a_mission, route_items
+from companion.daemon.requests import Request, Requests
 from companion.daemon.traffic import TrafficTable
 from companion.protocol import (AdsbVehicle, CommandAck, CommandLong, GlobalPositionInt, Heartbeat, HomePosition,
                                 Inbound, MessageInterval, MissionAck, MissionCount, MissionCurrent, MissionItemInt,
-                                MissionItemReached, MissionRequestInt, MissionRequestList, ParamRequestRead,
-                                ParamValue, StatusText, message_id)
+                                MissionItemReached, ParamRequestRead, ParamValue, StatusText, message_id)
 from companion.protocol import constants as C
+from companion.protocol.autopilots import autopilot
 
 #: MAV_TYPEs that are not autopilots (GCS, onboard controller, gimbal, ADS-B, camera, ...).
 NOT_AUTOPILOT_TYPES = frozenset({6, 18, 26, 27, 30, 31})
 MAV_AUTOPILOT_INVALID = 8
-GLOBAL_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT})
-RELATIVE_ALT_FRAMES = frozenset({C.MAV_FRAME_GLOBAL_RELATIVE_ALT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                 C.MAV_FRAME_GLOBAL_TERRAIN_ALT, C.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
-AVOIDANCE_PARAMS = ("AVD_ENABLE", "AVD_F_ACTION", "AVD_F_RCVRY")
-#: ArduPilot's ADS-B receiver (ADSB_TYPE 0: disabled, so the autopilot relays no ADSB_VEHICLE; named ADSB_ENABLE
-#: before 4.1), and the radius it forwards traffic within (2000 m on a copter by default).
-ADSB_PARAMS = ("ADSB_TYPE", "ADSB_LIST_RADIUS")
-ADSB_VEHICLE_ID = message_id(AdsbVehicle)
 #: How often (wall time) the vehicle being armed with no mission to protect is said again.
 NO_MISSION_PERIOD_S = 30.0
-#: PX4's own traffic avoidance (0 off, 1 warn, 2 Return, 3 Land, 4 Hold): from 2 on it takes the vehicle.
-PX4_AVOIDANCE_PARAMS = ("NAV_TRAFF_AVOID",)
 #: Decisions are at least this far apart in autopilot time (10 Hz, the position rate), unless a report
 #: of the threat being avoided arrives (decided at once): a flood of traffic cannot make the daemon
 #: decide per message.
@@ -98,28 +99,6 @@ class SessionConfig:
     mission_poll_s: float = 10.0  # the mission is read again this often (wall time)
 
 
-@dataclass(kw_only=True)
-class _Request:
-    """A request waiting for its answer: repeated until answered or out of tries."""
-
-    make: object  # () -> record
-    sent_wall: float = -math.inf
-    tries: int = 0
-
-
-@dataclass(kw_only=True)
-class _MissionDownload:
-    count: int | None = None
-    items: dict = field(default_factory=dict)
-    started_wall: float = 0.0
-    last_wall: float = -math.inf
-    tries: int = 0
-
-    def next_missing(self) -> int | None:
-        """The lowest seq not received yet."""
-        return next((s for s in range(self.count) if s not in self.items), None)
-
-
 class Session:
     """See the module docstring."""
 
@@ -136,8 +115,8 @@ class Session:
         self.target: tuple[int, int] | None = None
         self.vehicle = guidance_config.vehicle
         # ArduPilot counts home as mission item 0, PX4 does not; each has its own ADS-B avoidance to check.
-        self.px4 = guidance_config.autopilot == "px4"
-        self.first_item_seq = 0 if self.px4 else 1  # the first item flown (ArduPilot's item 0 is home)
+        self.autopilot = autopilot(guidance_config.autopilot, guidance_config.vehicle)
+        self.first_item_seq = self.autopilot.first_item_seq
         self.params: dict[str, float | None] = {}
         self.mission_items: list[MissionItemInt] | None = None
         self.home_alt_amsl_m: float | None = None
@@ -146,21 +125,20 @@ class Session:
         self.fix: OwnshipFix | None = None
         self.alive = False
         self.armed = False
-        self.adsb_interval_us: int | None = None  # what the autopilot says it sends us (MESSAGE_INTERVAL)
-        self._last_adsb_s: float | None = None  # autopilot time of the last ADS-B report, or of the watch's start
-        self._adsb_silence_said = False
         self._had_fix = False
-        self._next_mission_poll_wall = math.inf
-        self._next_no_mission_wall = 0.0
-        self._interval_checks: dict[int, _Request] = {}
-        self._adsb_interval_set = False
         self._last_heartbeat_wall: float | None = None
         self._next_heartbeat_wall = 0.0
         self._boot_s: float | None = None
         self._boot_wall = 0.0
-        self._streams: dict[int, _Request] = {}
-        self._param_requests: dict[str, _Request] = {}
-        self._download: _MissionDownload | None = None
+        # what we ask the autopilot for, repeated until answered
+        self._streams = Requests()  # message id -> SET_MESSAGE_INTERVAL
+        self._param_requests = Requests()  # parameter name -> PARAM_REQUEST_READ
+        self._download: MissionDownload | None = None
+        self._next_mission_poll_wall = math.inf
+        self._next_no_mission_wall = 0.0
+        self._adsb = AdsbFeed(rate_hz=config.adsb_rate_hz, silence_s=config.adsb_silence_s,
+                              stream_setting=self.autopilot.adsb_stream_setting, streams=self._streams,
+                              event=self._event, blind=self._blind)
         self._dirty = False
         self._triggers: set = set()
         self._last_decision_s = -math.inf
@@ -204,7 +182,7 @@ class Session:
             self.counters["adsb"] += 1
             if self.traffic is not None and self._boot_s is not None:
                 now = self.autopilot_time_s(wall_s)
-                self._last_adsb_s, self._adsb_silence_said = now, False
+                self._adsb.report(now)
                 if self.traffic.ingest_adsb(rec, now):
                     self._dirty = True
                     self._triggers.add(("adsb", rec.icao_address))
@@ -233,7 +211,7 @@ class Session:
             if self.guidance is not None:
                 self.guidance.on_item_reached(rec.seq)
         elif isinstance(rec, MessageInterval):
-            self._message_interval(rec, wall_s)
+            self._adsb.message_interval(rec, wall_s)
         elif isinstance(rec, HomePosition):
             self.home_alt_amsl_m = rec.alt_m
             if self.origin is None:
@@ -323,18 +301,16 @@ class Session:
             return []
         if rec.command == C.MAV_CMD_SET_MESSAGE_INTERVAL:
             # acks do not say which message: the oldest outstanding one is answered
-            for msg_id, req in list(self._streams.items()):
-                if req.tries:
-                    del self._streams[msg_id]
-                    if rec.result != C.MAV_RESULT_ACCEPTED:
-                        self._event(wall_s, "stream_refused", message_id=msg_id, result=rec.result)
-                    if msg_id == ADSB_VEHICLE_ID:
-                        self._check_interval(msg_id)  # what does it send now?
-                    break
+            msg_id = self._streams.answer_oldest_sent()
+            if msg_id is not None:
+                if rec.result != C.MAV_RESULT_ACCEPTED:
+                    self._event(wall_s, "stream_refused", message_id=msg_id, result=rec.result)
+                if msg_id == ADSB_VEHICLE_ID:
+                    self._adsb.check_interval(msg_id)  # what does it send now?
             return []
         if rec.command == C.MAV_CMD_GET_MESSAGE_INTERVAL:
-            if rec.result != C.MAV_RESULT_ACCEPTED and self._interval_checks.pop(ADSB_VEHICLE_ID, None):
-                self._no_interval_answer()
+            if rec.result != C.MAV_RESULT_ACCEPTED:
+                self._adsb.interval_refused()
             return []
         if self.guidance is not None:
             return self.guidance.on_ack(rec.command, rec.result, self.autopilot_time_s(wall_s) or 0.0)
@@ -346,57 +322,15 @@ class Session:
             del self._param_requests[name]
         if self.params.get(name) == rec.param_value:
             return  # a repeated answer is not news; a changed value (ArduPilot broadcasts every PARAM_SET) is
-        if name in AVOIDANCE_PARAMS + PX4_AVOIDANCE_PARAMS:
+        if name in self.autopilot.avoidance_params:
             self.params[name] = rec.param_value
             self._check_avoidance()
         elif name == "ADSB_LIST_RADIUS":
             self.params[name] = rec.param_value
-            reach = self.resolver.params.detection_range_m
-            if 0 < rec.param_value < reach:
-                self._blind("adsb_radius_short", f"the autopilot forwards traffic within ADSB_LIST_RADIUS="
-                            f"{rec.param_value:g} m only, less than the resolver's detection range of {reach:g} m: "
-                            f"set ADSB_LIST_RADIUS >= {reach:g}", f"DAA: ADSB_LIST_RADIUS {rec.param_value:g}m < {reach:g}m")
-        elif name in ADSB_PARAMS:
+            self._adsb.list_radius(rec.param_value, self.resolver.params.detection_range_m)
+        elif name in self.autopilot.adsb_params:
             self.params[name] = rec.param_value
-            if rec.param_value < 1:
-                self._blind("adsb_disabled", f"ADS-B is disabled on the autopilot ({name}={rec.param_value:g}): it "
-                            f"relays no ADSB_VEHICLE; set {name} (1: MAVLink receiver) for traffic to reach us",
-                            f"DAA: {name}=0, no ADS-B relayed to us")
-
-    def _check_interval(self, msg_id: int) -> None:
-        sys, comp = self.target
-        self._interval_checks[msg_id] = _Request(
-            make=lambda: CommandLong(target_system=sys, target_component=comp, command=C.MAV_CMD_GET_MESSAGE_INTERVAL, confirmation=0, param1=float(msg_id)))
-
-    def _set_adsb_interval(self) -> None:
-        sys, comp = self.target
-        us = float(int(1e6 / self.config.adsb_rate_hz))
-        self._adsb_interval_set = True
-        self._streams[ADSB_VEHICLE_ID] = _Request(
-            make=lambda: CommandLong(target_system=sys, target_component=comp, command=C.MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=0, param1=float(ADSB_VEHICLE_ID), param2=us))
-
-    def _no_interval_answer(self) -> None:
-        """The autopilot cannot say what it sends (MAVSDK; old firmware): ask for the rate all the same."""
-        if not self._adsb_interval_set:
-            self._set_adsb_interval()
-
-    def _message_interval(self, rec: MessageInterval, wall_s: float) -> None:
-        """ADSB_VEHICLE's interval on this link: asked first, so that a rate the user set higher (ArduPilot sends
-        one aircraft per tick) is kept; raised to ``adsb_rate_hz`` when lower or off; checked once more after."""
-        if rec.message_id != ADSB_VEHICLE_ID or self._interval_checks.pop(rec.message_id, None) is None:
-            return
-        wanted_us = 1e6 / self.config.adsb_rate_hz
-        if not self._adsb_interval_set and (rec.interval_us <= 0 or rec.interval_us > wanted_us):
-            self._event(wall_s, "adsb_stream_raise", interval_us=rec.interval_us, wanted_us=int(wanted_us))
-            self._set_adsb_interval()
-            return
-        self.adsb_interval_us = rec.interval_us
-        self._event(wall_s, "adsb_stream", interval_us=rec.interval_us)
-        if rec.interval_us <= 0:
-            port = "MAVn_ADSB (n = SERIALn + 1; SRn_ADSB on 4.x stable)" if not self.px4 else "its ADSB_VEHICLE stream"
-            self._blind("adsb_stream_off", f"the autopilot sends no ADSB_VEHICLE on this link (interval "
-                        f"{rec.interval_us}) although asked: set {port} on the daemon's port",
-                        "DAA: NO ADSB_VEHICLE on my link, blind")
+            self._adsb.receiver(name, rec.param_value)
 
     def _blind(self, kind: str, text: str, short: str) -> None:
         """Traffic will not reach us: said on stdout, in the decision log and to the ground station."""
@@ -406,13 +340,12 @@ class Session:
 
     def adsb_status(self) -> str:
         """For the periodic summary: "disabled", "stream_off", "silent", "ok", or "unknown" (nothing said yet)."""
-        if self.params.get("ADSB_TYPE") is not None and self.params["ADSB_TYPE"] < 1:
-            return "disabled"
-        if self.adsb_interval_us is not None and self.adsb_interval_us <= 0:
-            return "stream_off"
-        if self._adsb_silence_said and self.adsb_interval_us is None:
-            return "silent"
-        return "ok" if self.counters["adsb"] else "unknown"
+        return self._adsb.status(self.params.get("ADSB_TYPE"), self.counters["adsb"])
+
+    @property
+    def adsb_interval_us(self) -> int | None:
+        """The ADSB_VEHICLE interval the autopilot says it sends us (MESSAGE_INTERVAL); None: not said."""
+        return self._adsb.interval_us
 
     # --- requests ----------------------------------------------------------------------
 
@@ -421,54 +354,39 @@ class Session:
         interval_us = int(1e6 / self.config.position_rate_hz)
         wanted = {message_id(GlobalPositionInt): interval_us, message_id(MissionCurrent): 1_000_000,
                   message_id(HomePosition): 5_000_000}
-        self._streams = {
-            m: _Request(make=lambda m=m, us=us: CommandLong(target_system=sys, target_component=comp, command=C.MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=0, param1=float(m),
-                                                       param2=float(us)))
-            for m, us in wanted.items()}
-        self._param_requests = {name: _Request(make=lambda name=name: ParamRequestRead(target_system=sys, target_component=comp, param_id=name, param_index=-1))
-                                for name in (PX4_AVOIDANCE_PARAMS if self.px4 else AVOIDANCE_PARAMS + ADSB_PARAMS)}
-        self._interval_checks = {}
-        self._adsb_interval_set = False
-        self._check_interval(ADSB_VEHICLE_ID)
+        self._streams.clear()  # (the ADS-B feed adds its rate request to this table)
+        self._streams.update(
+            (m, Request(make=lambda m=m, us=us: CommandLong(target_system=sys, target_component=comp,
+                                                            command=C.MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=0,
+                                                            param1=float(m), param2=float(us))))
+            for m, us in wanted.items())
+        self._param_requests = Requests(
+            (name, Request(make=lambda name=name: ParamRequestRead(target_system=sys, target_component=comp,
+                                                                   param_id=name, param_index=-1)))
+            for name in self.autopilot.checked_params)
+        self._adsb.start(self.target)
         self.params = {}
-        self.adsb_interval_us = None
         self._begin_download(wall_s)
 
     def _begin_download(self, wall_s: float) -> None:
-        self._download = _MissionDownload(started_wall=wall_s)
+        self._download = MissionDownload(target=self.target, started_wall=wall_s)
         self._next_mission_poll_wall = wall_s + self.config.mission_poll_s
 
     def _mission_transfer(self, rec, wall_s: float) -> list:
-        d = self._download
-        if d is None:
+        if self._download is None:
             return []
-        sys, comp = self.target
-        if isinstance(rec, MissionCount):
-            if rec.mission_type != C.MAV_MISSION_TYPE_MISSION:
-                return []
-            d.count, d.items, d.last_wall, d.tries = rec.count, {}, wall_s, 0
-            if rec.count == 0:
-                return self._mission_done(wall_s)
-            return [MissionRequestInt(target_system=sys, target_component=comp, seq=0, mission_type=C.MAV_MISSION_TYPE_MISSION)]
-        if d.count is None or rec.mission_type != C.MAV_MISSION_TYPE_MISSION or not 0 <= rec.seq < d.count:
-            return []
-        d.items[rec.seq] = rec
-        d.last_wall, d.tries = wall_s, 0
-        nxt = d.next_missing()
-        if nxt is None:
-            return self._mission_done(wall_s)
-        return [MissionRequestInt(target_system=sys, target_component=comp, seq=nxt, mission_type=C.MAV_MISSION_TYPE_MISSION)]
+        out, complete = self._download.receive(rec, wall_s)
+        return self._mission_done(wall_s) if complete else out
 
     def _mission_done(self, wall_s: float) -> list:
         d, self._download = self._download, None
-        sys, comp = self.target
-        items = [d.items[s] for s in range(d.count or 0)]
-        ack = [MissionAck(target_system=sys, target_component=comp, type=C.MAV_MISSION_ACCEPTED, mission_type=C.MAV_MISSION_TYPE_MISSION)]
-        if self.mission_items is not None and _mission_key(items) == _mission_key(self.mission_items):
+        items = d.complete()
+        ack = [d.ack()]
+        if self.mission_items is not None and mission_key(items) == mission_key(self.mission_items):
             return ack  # a poll that found the same mission
         first = self.mission_items is None
         flown = self.first_item_seq  # ArduPilot rewrites its item 0, home, when it arms: not a new mission
-        news = first or _mission_key(items[flown:]) != _mission_key(self.mission_items[flown:])
+        news = first or mission_key(items[flown:]) != mission_key(self.mission_items[flown:])
         self.mission_items = items
         if news:
             self._event(wall_s, "mission" if first else "mission_changed", count=len(items),
@@ -476,32 +394,11 @@ class Session:
         self._install_mission()
         return ack
 
-    def _protects_a_mission(self) -> bool:
-        """Whether the mission read holds a waypoint to fly (ArduPilot's item 0, home, is none)."""
-        return any(it.seq >= self.first_item_seq and it.command in NAV_WITH_POSITION and not (it.x == 0 and it.y == 0)
-                   for it in self.mission_items or ())
-
     def _install_mission(self) -> None:
         if self.guidance is None or self.mission_items is None or self.origin is None:
             return
-        items = []
-        # DO_JUMP param1: the seq to jump to, param2: how many times (-1: for ever, 0: never)
-        jumps = {it.seq: int(it.param1) for it in self.mission_items
-                 if it.command == C.MAV_CMD_DO_JUMP and int(it.param2) != 0}
-        home_alt = self.home_alt_amsl_m
-        if home_alt is None and not self.px4 and self.mission_items and \
-                self.mission_items[0].frame in GLOBAL_ALT_FRAMES:
-            home_alt = self.mission_items[0].z
-        for it in self.mission_items:
-            has_pos = (it.seq == 0 and not self.px4) or it.command in NAV_WITH_POSITION
-            if not has_pos or it.frame not in GLOBAL_ALT_FRAMES | RELATIVE_ALT_FRAMES or (it.x == 0 and it.y == 0):
-                continue
-            if it.frame in GLOBAL_ALT_FRAMES:
-                alt_amsl = it.z
-            else:
-                alt_amsl = it.z + (home_alt if home_alt is not None else self.origin.alt_m)
-            n, e, a = frames.geodetic_to_local(math.radians(it.x), math.radians(it.y), alt_amsl, self.origin)
-            items.append(RouteItem(seq=it.seq, north_m=float(n), east_m=float(e), alt_m=float(a)))
+        items, jumps = route_items(self.mission_items, self.origin, self.home_alt_amsl_m,
+                                   self.autopilot.home_is_item_0)
         self.guidance.set_mission(items, jumps=jumps)
 
     def _check_avoidance(self) -> None:
@@ -509,27 +406,10 @@ class Session:
         policy = self.config.ardupilot_avoidance
         if policy == "ignore":
             return
-        if self.px4:
-            action = self.params.get("NAV_TRAFF_AVOID")
-            if action is None or action < 2:
-                return
-            text = f"PX4's own traffic avoidance is on (NAV_TRAFF_AVOID={action:g}): its Return/Land/Hold overrides OFFBOARD"
-            fix, short, fields = "set NAV_TRAFF_AVOID <= 1", "DAA: NAV_TRAFF_AVOID>=2 overrides us", {"action": action}
-        else:
-            enable, action = self.params.get("AVD_ENABLE"), self.params.get("AVD_F_ACTION")
-            if enable is None or action is None or not (enable >= 1 and action >= 2):
-                return
-            if "AVD_F_RCVRY" not in self.params and "AVD_F_RCVRY" in self._param_requests:
-                return  # said once, with what it does afterwards
-            recovery = self.params.get("AVD_F_RCVRY")
-            text = (f"ArduPilot's own avoidance is on (AVD_ENABLE={enable:g}, AVD_F_ACTION={action:g}): its "
-                    f"AVOID_ADSB mode overrides GUIDED")
-            if recovery == 1:
-                text += ("; AVD_F_RCVRY=1 then gives GUIDED back, and the daemon hands the vehicle back to AUTO "
-                         "at the leg's item")
-            fix = "set AVD_F_ACTION <= 1"
-            short = "DAA: AVD_F_ACTION>=2 overrides GUIDED" + (", RCVRY=1" if recovery == 1 else "")
-            fields = {"enable": enable, "action": action, "recovery": recovery}
+        found = self.autopilot.onboard_avoidance(self.params, set(self._param_requests))
+        if found is None:
+            return
+        text, fix, short, fields = found.text, found.fix, found.short, found.fields
         if policy == "refuse":
             self.fatal = text + f"; refusing to run ({fix} or ardupilot_avoidance = \"warn\")"
         self._event(None, "ardupilot_avoidance", policy=policy, text=text, **fields)
@@ -589,32 +469,19 @@ class Session:
             return out
         out += self._watch(wall_s)
         timeout, retries = self.config.request_timeout_s, self.config.request_retries
-        for table in (self._streams, self._param_requests, self._interval_checks):
-            for key, req in list(table.items()):
-                if wall_s - req.sent_wall >= timeout:
-                    if req.tries >= retries:
-                        del table[key]
-                        self._event(wall_s, "no_answer", request=str(key))
-                        if table is self._interval_checks:
-                            self._no_interval_answer()
-                        continue
-                    req.tries += 1
-                    req.sent_wall = wall_s
-                    out.append(req.make())
-        d = self._download
-        if d is not None and wall_s - d.last_wall >= timeout:
-            d.tries += 1
-            d.last_wall = wall_s
-            if d.tries > retries:
+        for table in (self._streams, self._param_requests, self._adsb.checks):
+            records, gave_up = table.repeat(wall_s, timeout, retries)
+            for key in gave_up:
+                self._event(wall_s, "no_answer", request=str(key))
+                if table is self._adsb.checks:
+                    self._adsb.no_interval_answer()
+            out += records
+        if self._download is not None:
+            records, failed = self._download.repeat(wall_s, timeout, retries)
+            if failed:
                 self._event(wall_s, "mission_download_failed")
                 self._download = None
-            else:
-                sys, comp = self.target
-                if d.count is None:
-                    out.append(MissionRequestList(target_system=sys, target_component=comp, mission_type=C.MAV_MISSION_TYPE_MISSION))
-                else:
-                    nxt = d.next_missing() or 0
-                    out.append(MissionRequestInt(target_system=sys, target_component=comp, seq=nxt, mission_type=C.MAV_MISSION_TYPE_MISSION))
+            out += records
         return out
 
     def _watch(self, wall_s: float) -> list:
@@ -623,29 +490,17 @@ class Session:
         if self._download is None and wall_s >= self._next_mission_poll_wall:
             self._begin_download(wall_s)
         if not self.armed:
-            self._last_adsb_s = None
+            self._adsb.disarmed()
             return out
         read = self.mission_items is not None or self._download is None  # read, or the reading failed
-        if read and not self._protects_a_mission() and wall_s >= self._next_no_mission_wall:
+        if read and not protects_a_mission(self.mission_items, self.first_item_seq) and \
+                wall_s >= self._next_no_mission_wall:
             self._next_no_mission_wall = wall_s + NO_MISSION_PERIOD_S
             self.counters["no_mission"] += 1
             self._event(wall_s, "no_mission", text="armed with no mission on the vehicle to protect: no avoidance "
                         "until one is uploaded (read again every %g s)" % self.config.mission_poll_s)
             out.append(StatusText(severity=C.MAV_SEVERITY_WARNING, text="DAA: armed, no mission: NOT protecting"))
-        now = self.autopilot_time_s(wall_s)
-        if now is None or self.config.adsb_silence_s <= 0 or self.adsb_status() in ("disabled", "stream_off"):
-            return out
-        if self._last_adsb_s is None:
-            self._last_adsb_s = now  # the watch starts when the vehicle is armed
-        if not self._adsb_silence_said and now - self._last_adsb_s >= self.config.adsb_silence_s:
-            self._adsb_silence_said = True
-            silent_s = now - self._last_adsb_s
-            if self.adsb_interval_us is not None:  # the autopilot said it streams: an empty sky, most likely
-                self._event(wall_s, "adsb_quiet", silent_s=round(silent_s, 1), interval_us=self.adsb_interval_us)
-            else:
-                self._blind("adsb_silent", f"no ADS-B report for {silent_s:.0f} s while armed, and the autopilot "
-                            f"cannot say what it streams: no traffic about, or none reaches this link",
-                            f"DAA: no ADS-B for {silent_s:.0f}s, check the stream")
+        self._adsb.watch(self.autopilot_time_s(wall_s), self.adsb_status(), wall_s)
         return out
 
     def stalled(self, wall_s: float, gap_s: float) -> None:
@@ -712,10 +567,3 @@ class Session:
                 "phase": g.phase.value if g else None,
                 "conflicts": g.conflicts if g else 0, "guided_entries": g.guided_entries if g else 0,
                 "auto_returns": g.auto_returns if g else 0}
-
-
-def _mission_key(items: list[MissionItemInt]) -> list[tuple]:
-    """Mission items as comparable values: a NaN parameter (a yaw left to the autopilot, as QGroundControl
-    writes it) equals itself, so an unchanged mission read again is not news."""
-    return [tuple(None if isinstance(v, float) and math.isnan(v) else v for v in dataclasses.astuple(it))
-            for it in items]

@@ -358,7 +358,7 @@ def _finite(*values) -> bool:
 def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: float, speed_m_s: float,
                  params, max_tracks: int | None = None) -> TrafficSnapshot:
     """The tracks the resolver can be affected by, in the same order: within detection range and the
-    vertical band (as :func:`companion.core.resolvers.base.in_detection_range`), and able to come
+    vertical band (as :func:`companion.core.detection.in_detection_range`), and able to come
     within ``r1_m + margin_m`` of anywhere the ownship can be within ``lookahead_s`` (its speed times
     the look-ahead, whatever its heading). A track outside all of that cannot shape a decision;
     leaving it out keeps the resolver's cost independent of far-away traffic. With ``max_tracks``,

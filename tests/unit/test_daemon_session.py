@@ -11,6 +11,7 @@ from companion.daemon.session import Session, SessionConfig
 from companion.protocol import (CommandLong, GlobalPositionInt, Heartbeat, Inbound, MissionCount, MissionCurrent,
                                 MissionItemInt, MissionRequestInt, MissionRequestList, ParamRequestRead, ParamValue,
                                 StatusText)
+from companion.protocol import ardupilot
 from companion.protocol import constants as C
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)
@@ -23,7 +24,7 @@ def make(**kw):
     return Session(cfg, g, make_resolver("cone", ResolverParams()), ORIGIN)
 
 
-def hb(mode=C.PLANE_MODES["AUTO"], mav_type=C.MAV_TYPE_FIXED_WING, autopilot=C.MAV_AUTOPILOT_ARDUPILOTMEGA):
+def hb(mode=ardupilot.PLANE_MODES["AUTO"], mav_type=C.MAV_TYPE_FIXED_WING, autopilot=C.MAV_AUTOPILOT_ARDUPILOTMEGA):
     return Heartbeat(type=mav_type, autopilot=autopilot, base_mode=C.MAV_MODE_FLAG_SAFETY_ARMED | C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode=mode, system_status=4)
 
 

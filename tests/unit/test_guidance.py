@@ -10,9 +10,11 @@ import pytest
 
 from companion.core import frames
 from companion.core.resolvers import Decision, ResolverParams, Traffic
-from companion.daemon.guidance import (VELOCITY_YAW_MASK, Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem)
+from companion.daemon.guidance import Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem
+from companion.daemon.guidance_commands import VELOCITY_YAW_MASK
 from companion.daemon.traffic import TrafficSnapshot
 from companion.protocol import Collision, CommandInt, CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt, StatusText
+from companion.protocol import ardupilot
 from companion.protocol import constants as C
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)
@@ -40,7 +42,7 @@ def make(vehicle="plane"):
     cfg = GuidanceConfig(vehicle=vehicle, speed_m_s=20.0 if vehicle == "plane" else 10.0, turn_rate_rad_s=math.radians(15.0) if vehicle == "plane" else 0.3)
     resolver = ScriptedResolver()
     g = Guidance(cfg, resolver, ORIGIN)
-    modes = C.mode_table(vehicle)
+    modes = ardupilot.mode_table(vehicle)
     g.set_mission([RouteItem(seq=0, north_m=0.0, east_m=0.0, alt_m=0.0), RouteItem(seq=1, north_m=3000.0, east_m=0.0, alt_m=120.0), RouteItem(seq=2, north_m=3000.0, east_m=2000.0, alt_m=120.0)])
     g.on_mission_current(1, C.MISSION_STATE_ACTIVE)
     g.on_heartbeat(modes["AUTO"], True, 0.0)
@@ -246,7 +248,7 @@ def test_refused_auto_on_the_return_is_retried_with_backoff_then_stood_down():
     resolver.avoiding = False
     run(g, 1.0, 3.5)
     assert g.phase == Phase.REJOIN
-    t0 = g._mode_sent_s
+    t0 = g._pending.sent_s
     g.on_ack(C.MAV_CMD_DO_SET_MODE, C.MAV_RESULT_TEMPORARILY_REJECTED, t0)
     stamped = run(g, 3.5, t0 + 0.45, stamped=True)
     assert _set_mode_times(stamped) == []
@@ -391,7 +393,7 @@ def test_a_session_reads_do_jumps_that_jump_and_ignores_those_that_do_not():
     cfg = GuidanceConfig(vehicle="plane", speed_m_s=20.0, turn_rate_rad_s=math.radians(15.0))
     s = Session(SessionConfig(), cfg, ScriptedResolver(), ORIGIN)
     s.handle(Inbound(1, 1, Heartbeat(type=C.MAV_TYPE_FIXED_WING, autopilot=C.MAV_AUTOPILOT_ARDUPILOTMEGA, base_mode=C.MAV_MODE_FLAG_SAFETY_ARMED,
-                                     custom_mode=C.PLANE_MODES["AUTO"], system_status=4)), 0.0)
+                                     custom_mode=ardupilot.PLANE_MODES["AUTO"], system_status=4)), 0.0)
     s.handle(Inbound(1, 1, GlobalPositionInt(time_boot_ms=1000, lat_deg=52.0, lon_deg=4.0, alt_m=120.0, relative_alt_m=120.0)), 0.0)
     items = [MissionItemInt(target_system=0, target_component=0, seq=0, frame=C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0),
              MissionItemInt(target_system=0, target_component=0, seq=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.03, y=4.0, z=120.0),

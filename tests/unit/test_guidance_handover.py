@@ -14,6 +14,8 @@ from companion.core.geometry import wrap_angle
 from companion.core.resolvers import Decision
 from companion.daemon.guidance import Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem
 from companion.protocol import CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt
+from companion.protocol import ardupilot
+from companion.protocol.autopilots import family
 from companion.protocol import constants as C
 from tests.unit.test_guidance import ORIGIN, ScriptedResolver, make, of, run, snapshot
 from tests.unit.test_px4_guidance import HOLD, MISSION, OFFBOARD, make_px4, set_modes
@@ -39,7 +41,7 @@ def straight_copter():
     g = Guidance(cfg, resolver, ORIGIN)
     g.set_mission([RouteItem(seq=0, north_m=0.0, east_m=0.0, alt_m=0.0), RouteItem(seq=1, north_m=1000.0, east_m=0.0, alt_m=120.0), RouteItem(seq=2, north_m=2000.0, east_m=0.0, alt_m=120.0)])
     g.on_mission_current(1, C.MISSION_STATE_ACTIVE)
-    modes = C.mode_table("copter")
+    modes = ardupilot.mode_table("copter")
     g.on_heartbeat(modes["AUTO"], True, 0.0)
     return g, resolver, modes
 
@@ -197,8 +199,7 @@ def test_a_stand_down_in_our_guided_asks_for_hold(autopilot):
 
 
 def _mode_params(autopilot, custom_mode):
-    from companion.protocol import modes
-    return modes.set_mode_params(autopilot, custom_mode)[1:]
+    return family(autopilot)("copter").set_mode_params(custom_mode)[1:]
 
 
 @pytest.mark.parametrize("on_exit, mode", [("hold", "BRAKE"), ("loiter", "LOITER"), ("mission", "AUTO")])

@@ -17,6 +17,7 @@ from companion.daemon.config import config_from_dict
 from companion.daemon.guidance import Phase
 from companion.daemon.session import Session
 from companion.protocol import CommandLong, Inbound
+from companion.protocol import ardupilot
 from companion.protocol import constants as C
 from companion.protocol.memory import link_pair
 from companion.config.scenario import load_scenario, scenario_to_dict
@@ -68,7 +69,7 @@ class Loop:
             self._to_vehicle(replies)
             for inbound in self.ap_end.receive():
                 self._to_daemon([o.record for o in self.vehicle.handle(inbound, None, self.t)])
-            mode = self.vehicle.autopilot.mode
+            mode = self.vehicle.custom_mode
             if (not self.modes or self.modes[-1] != mode) and not self.vehicle.autopilot.mission_complete:
                 # (ArduPlane goes RTL after the last item: not ours to count)
                 self.modes.append(mode)
@@ -90,7 +91,7 @@ class Loop:
                      self.scenario.simulation.dt_s)
 
     def mode_names(self):
-        return [C.mode_name(self.scenario.ownship.vehicle, m) for m in self.modes]
+        return [ardupilot.mode_name(self.scenario.ownship.vehicle, m) for m in self.modes]
 
 
 def test_paper_case1_avoided_through_the_loop_with_one_guided_entry():
@@ -127,7 +128,7 @@ def test_pilot_mode_change_during_avoidance_stands_down():
     loop.run(3.0)
     loop.start()
     assert loop.run(200.0, until=lambda l: l.session.phase == Phase.AVOID and l.vehicle.autopilot.mode_is("GUIDED"))
-    loop.vehicle.handle(Inbound(255, 190, CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_DO_SET_MODE, confirmation=0, param1=1, param2=C.PLANE_MODES["LOITER"])),
+    loop.vehicle.handle(Inbound(255, 190, CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_DO_SET_MODE, confirmation=0, param1=1, param2=ardupilot.PLANE_MODES["LOITER"])),
                         None, loop.t)
     loop.run(5.0)
     assert loop.session.phase == Phase.STOOD_DOWN

@@ -9,15 +9,16 @@ from types import SimpleNamespace
 
 import pytest
 
-from companion.daemon.guidance import VELOCITY_YAW_MASK, Guidance, GuidanceConfig, Phase, RouteItem
+from companion.daemon.guidance import Guidance, GuidanceConfig, Phase, RouteItem
+from companion.daemon.guidance_commands import VELOCITY_YAW_MASK
 from companion.daemon.mavsdk_link import mavsdk_url
 from companion.daemon.session import Session, SessionConfig
-from companion.daemon.link import ConnectionStringError
+from companion.protocol.endpoints import ConnectionStringError
 from companion.protocol import CommandInt, CommandLong, Inbound, MissionCount, MissionSetCurrent, ParamRequestRead, \
     ParamValue, SetPositionTargetGlobalInt, StatusText
 from companion.protocol import constants as C
 from companion.protocol import mavsdk_records as R
-from companion.protocol import modes, px4
+from companion.protocol import px4
 from tests.unit.test_guidance import ORIGIN, ScriptedResolver, fix, of, snapshot
 
 OFFBOARD = px4.custom_mode(px4.MAIN_MODE_OFFBOARD)
@@ -45,7 +46,7 @@ def run(g, t0, t1, dt=0.1):
 
 
 def set_modes(out):
-    return [modes.mode_name("px4", "plane", px4.custom_mode(int(r.param2), int(r.param3)))
+    return [px4.mode_name(int(r.param2), int(r.param3))
             for r in of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)]
 
 
@@ -154,7 +155,7 @@ def test_connection_strings_become_mavsdk_urls():
 
 def test_config_link_autopilot(tmp_path):
     from companion.daemon.config import load_config
-    from companion.config.scenario import ScenarioError
+    from companion.config.schema import ConfigError
 
     good = tmp_path / "v.toml"
     good.write_text('[link]\nautopilot = "px4"\n[vehicle]\ntype = "copter"\nspeed_m_s = 10.0\n')
@@ -162,7 +163,7 @@ def test_config_link_autopilot(tmp_path):
     assert dataclasses.replace(load_config(good).guidance, autopilot="ardupilot").autopilot == "ardupilot"
     bad = tmp_path / "bad.toml"
     bad.write_text('[link]\nautopilot = "inav"\n[vehicle]\ntype = "copter"\nspeed_m_s = 10.0\n')
-    with pytest.raises(ScenarioError, match="link.autopilot"):
+    with pytest.raises(ConfigError, match="link.autopilot"):
         load_config(bad)
 
 
