@@ -30,16 +30,11 @@ simulator, like ArduPilot with signing on, ignores unsigned commands.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
-import signal
 import socket
-import subprocess
-import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -47,14 +42,14 @@ import numpy as np
 
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
-from companion.daemon.config import read_key_file
 from companion.protocol import CommandAck, Heartbeat, MavlinkCodec, MissionCurrent, MissionItemReached
 from companion.protocol import constants as C
-from companion.protocol import modes, px4
+from companion.protocol import autopilots
 from companion.protocol.commands import command_long
-from companion.protocol.signing import Signing, key_from_passphrase
-from companion.config.scenario import RESOLVER_MODES, ScenarioError, load_scenario
+from companion.protocol.signing import Signing
+from companion.config.scenario import load_scenario
 from companion.evaluation.traces import read_trace
+from companion.sitl.processes import Process, SitlError, python_module
 
 OBSERVER_IDS = (255, 190)
 #: The daemon's setpoints (4 Hz of autopilot time) go through MAVSDK one at a time, behind its mode changes,
@@ -64,60 +59,13 @@ MAX_PX4_SPEEDUP = 10.0
 _PORT_RE = re.compile(r"local port (\d+)")
 
 
-class SitlError(RuntimeError):
-    pass
-
-
-class _Process:
-    """A child process whose output lines are collected by a thread."""
-
-    def __init__(self, name: str, argv: list[str], env=None):
-        self.name = name
-        self.lines: list[str] = []
-        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
-                                     env=env, start_new_session=True)
-        self._thread = threading.Thread(target=self._read, daemon=True)
-        self._thread.start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip("\n"))
-
-    def wait_line(self, pattern: str, timeout_s: float) -> str:
-        deadline = time.monotonic() + timeout_s
-        seen = 0
-        while time.monotonic() < deadline:
-            while seen < len(self.lines):
-                if pattern in self.lines[seen]:
-                    return self.lines[seen]
-                seen += 1
-            if self.proc.poll() is not None and seen >= len(self.lines):
-                break
-            time.sleep(0.01)
-        raise SitlError(f"{self.name}: no {pattern!r} within {timeout_s:g} s; output: {' | '.join(self.lines[-5:])}")
-
-    @property
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self, timeout_s: float = 5.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout_s)
-        self._thread.join(1.0)
-        return self.proc.returncode
-
-
 class Observer:
     """Our ground station on the simulator's second link: modes, mission progress, commands."""
 
     def __init__(self, port: int, vehicle: str, autopilot: str = "ardupilot", signing: Signing | None = None):
         self.vehicle = vehicle
         self.autopilot = autopilot
+        self.model = autopilots.autopilot(autopilot, vehicle)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
@@ -148,11 +96,10 @@ class Observer:
 
     def set_mode(self, name: str) -> None:
         """``name``: the autopilot's own mode name (ArduPilot's LOITER, PX4's HOLD, ...)."""
-        custom = px4.custom_mode(*px4.MODES[name]) if self.autopilot == "px4" else C.mode_table(self.vehicle)[name]
-        self.command(C.MAV_CMD_DO_SET_MODE, *modes.set_mode_params(self.autopilot, custom))
+        self.command(C.MAV_CMD_DO_SET_MODE, *self.model.set_mode_params(self.model.mode_number(name)))
 
     def mode_name(self, custom_mode: int) -> str:
-        return modes.mode_name(self.autopilot, self.vehicle, custom_mode) or str(custom_mode)
+        return self.model.mode_label(custom_mode)
 
     def poll(self) -> None:
         now = time.monotonic()
@@ -202,10 +149,6 @@ class Observer:
         self.sock.close()
 
 
-def _python_module(module: str) -> list[str]:
-    return [sys.executable, "-m", module]
-
-
 class SitlRun:
     """One scenario through sim-bridge and the daemon (see the module docstring)."""
 
@@ -227,8 +170,8 @@ class SitlRun:
         self.quiet = quiet
         self.autopilot = autopilot
         self.daemon_config = daemon_config  # a VEHICLE.toml for the daemon; default: the scenario
-        self.sim: _Process | None = None
-        self.daemon: _Process | None = None
+        self.sim: Process | None = None
+        self.daemon: Process | None = None
         self.observer: Observer | None = None
         self.time_limit_s = self.scenario.time_limit_s()
         self.env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -245,14 +188,14 @@ class SitlRun:
 
     def start_sim(self, start_now: bool = False) -> None:
         port = self.sim_port if self.sim_port is not None else 0
-        argv = _python_module("sim_bridge.cli") + [
+        argv = python_module("sim_bridge.cli") + [
             str(self.scenario_path), "--out", f"udpin:127.0.0.1:{port}", "--out", "udpin:127.0.0.1:0",
             "--speedup", f"{self.speedup:g}", "--seed", str(self.seed), "--trace", str(self.trace_dir),
             "--duration", f"{self.time_limit_s + 60:g}", "--autopilot", self.autopilot, *self.key_args,
             *self.sim_args]
         if start_now:
             argv.append("--start-now")
-        self.sim = _Process("sim-bridge", argv, self.env)
+        self.sim = Process("sim-bridge", argv, self.env)
         line = self.sim.wait_line("links:", 15.0)
         ports = [int(p) for p in _PORT_RE.findall(line)]
         if len(ports) != 2:
@@ -267,12 +210,12 @@ class SitlRun:
 
     def start_daemon(self) -> None:
         self._daemon_started = time.time() - 1.0  # file times may be rounded to the second
-        argv = _python_module("companion.cli") + [
+        argv = python_module("companion.cli") + [
             "run", "--config", str(self.daemon_config or self.scenario_path), "--connect",
             f"udpout:127.0.0.1:{self.daemon_port}", "--log-dir", str(self.log_dir), "--resolver", self.resolver,
             "--autopilot", self.autopilot, "--duration", f"{self.time_limit_s / self.speedup + 120:g}",
             *self.key_args]
-        self.daemon = _Process("daemon", argv, self.env)
+        self.daemon = Process("daemon", argv, self.env)
 
     def start(self, timeout_s: float = 30.0) -> None:
         """Both processes up, the daemon holding the mission, the scenario started."""
@@ -292,7 +235,7 @@ class SitlRun:
             self.observer.command(C.MAV_CMD_MISSION_START)
             self.pump(0.3)
         # A held PX4 shows HOLD until the start switches it to MISSION: the run's modes begin in the mission.
-        auto = modes.daa_modes(self.autopilot, self.scenario.ownship.vehicle)["AUTO"]
+        auto = autopilots.autopilot(self.autopilot, self.scenario.ownship.vehicle).modes["AUTO"]
         obs = self.observer
         self.wait(lambda: any(m == auto for _, m in obs.modes), timeout_s, "the mission to start")
         obs.modes = obs.modes[next(i for i, (_, m) in enumerate(obs.modes) if m == auto):]
@@ -350,7 +293,7 @@ class SitlRun:
         obs = self.observer
         start = obs.started_boot_s or 0.0
         end = obs.complete_boot_s if obs.complete_boot_s is not None else obs.boot_s
-        guided = modes.daa_modes(self.autopilot, self.scenario.ownship.vehicle)["GUIDED"]
+        guided = autopilots.autopilot(self.autopilot, self.scenario.ownship.vehicle).modes["GUIDED"]
         out, since = [], None
         for t, mode in obs.modes + [(end, None)]:
             if mode == guided and since is None:
@@ -407,110 +350,3 @@ class SitlRun:
             "trace": str(self.trace_path),
         }
         return summary, trace, result
-
-
-def format_summary(s: dict) -> str:
-    sep = "n/a" if s["min_separation_m"] is None else f"{s['min_separation_m']:.1f}"
-    return (f"{s['scenario']} [{s['resolver']}, {s['autopilot']}, sitl x{s['speedup']:g}] min_separation_m={sep} los={s['los']} "
-            f"nmac={s['nmac']} reached={s['reached']} extra_path={100 * s['extra_path']:.2f}% "
-            f"avoidance_s={s['avoidance_s']:.1f} mode_changes={s['mode_changes']} ({' -> '.join(s['modes'])})")
-
-
-def _interrupt(*_):
-    raise KeyboardInterrupt
-
-
-def cmd_sitl(args) -> int:
-    if args.ardupilot or args.px4:  # a real autopilot binary instead of sim-bridge (companion/sitl/real.py)
-        from companion.sitl.real import cmd_sitl_real
-
-        return cmd_sitl_real(args)
-    if args.speedup is None:
-        args.speedup = 10.0
-    log_dir = args.log_dir or str(Path("out") / "sitl" / Path(args.scenario).stem)
-    if args.autopilot == "px4" and (args.signing_key_file or args.signing_passphrase):
-        print("companion: sitl: signing is not available with --autopilot px4 (the daemon's MAVSDK link is unsigned)",
-              file=sys.stderr)
-        return 2
-    if args.autopilot == "px4" and args.speedup > MAX_PX4_SPEEDUP:
-        print(f"companion: sitl: --speedup {args.speedup:g}: at most {MAX_PX4_SPEEDUP:g} with --autopilot px4 (MAVSDK's "
-              f"round trips are wall time, and the simulated PX4 leaves OFFBOARD after COM_OF_LOSS_T = 1 s of "
-              f"simulated time without a setpoint)", file=sys.stderr)
-        return 2
-    run = SitlRun(args.scenario, args.speedup, args.resolver, log_dir, args.trace, seed=args.seed,
-                  autopilot=args.autopilot, signing_key=_signing_key(args))
-    previous = signal.signal(signal.SIGTERM, _interrupt)
-    try:
-        run.start()
-        reached = run.run_to_end()
-    except SitlError as exc:
-        print(f"companion: sitl: {exc}", file=sys.stderr)
-        return 1
-    finally:  # also on Ctrl-C / SIGTERM: never leave the simulator or the daemon behind
-        run.stop()
-        signal.signal(signal.SIGTERM, previous)
-    summary, trace, result = run.summary(reached)
-    print(format_summary(summary))
-    write_outputs(args, summary, run.scenario, trace, run.resolver, result)
-    run.cleanup()
-    return 0
-
-
-def write_outputs(args, summary: dict, scenario, trace: Trace, resolver: str, result) -> None:
-    """Where the logs are, and the trace, JSON and plot the flags ask for (a sitl run of either kind)."""
-    print(f"tlog: {', '.join(summary['tlog'])}\ndecisions: {', '.join(summary['decisions'])}")
-    if args.trace and summary.get("trace"):
-        print(f"trace: {summary['trace']}")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(summary, indent=1))
-        print(f"json: {args.json}")
-    if args.plot:
-        from companion.evaluation.plots import plot_trajectory
-
-        print(f"plot: {plot_trajectory(scenario, trace, resolver, args.plot, result)}")
-
-
-def _signing_key(args) -> bytes | None:
-    """The key the flags give; a ScenarioError naming the flag (never the key) if they are bad."""
-    if args.signing_passphrase is not None:
-        try:
-            return key_from_passphrase(args.signing_passphrase)
-        except ValueError as exc:
-            raise ScenarioError("<command line>", "--signing-passphrase", f"{exc}, got <hidden>") from None
-    if args.signing_key_file is not None:
-        return read_key_file(args.signing_key_file, "<command line>", "--signing-key-file")
-    return None
-
-
-def add_sitl_parser(sub) -> None:
-    p = sub.add_parser("sitl", help="fly a scenario through sim-bridge and the daemon over loopback UDP")
-    p.add_argument("scenario", help="a TOML scenario")
-    p.add_argument("--speedup", type=float, default=None, metavar="K", help="simulated time K times the wall clock "
-                                                                           "(default 10; 1 with --ardupilot/--px4)")
-    p.add_argument("--resolver", choices=RESOLVER_MODES, help="default: the scenario's")
-    p.add_argument("--plot", metavar="OUT.png")
-    p.add_argument("--json", metavar="OUT")
-    p.add_argument("--trace", metavar="DIR", help="write the ground truth to DIR/<scenario stem>.csv")
-    p.add_argument("--log-dir", metavar="DIR", help="the daemon's tlog and decision log (default out/sitl/<scenario stem>)")
-    p.add_argument("--seed", type=int, default=0, help="the simulator's sensor-noise seed")
-    p.add_argument("--autopilot", choices=modes.AUTOPILOTS, default="ardupilot",
-                   help="the simulator's flavour and the daemon's backend (px4: MAVSDK offboard; docs/px4.md)")
-    real = p.add_mutually_exclusive_group()
-    real.add_argument("--ardupilot", metavar="PATH", help="fly beside this ArduPilot SITL binary (arducopter or "
-                                                           "arduplane, by the scenario's vehicle) instead of sim-bridge "
-                                                           "(docs/real_sitl.md)")
-    real.add_argument("--px4", metavar="PATH", help="fly beside this PX4 SITL binary (SIH) with the daemon's "
-                                                     "--autopilot px4 path (docs/real_sitl.md)")
-    p.add_argument("--defaults", metavar="PARM", action="append",
-                   help="with --ardupilot: a defaults file for the SITL (repeatable; default: ArduPilot's "
-                        "Tools/autotest copter or plane defaults found from the binary)")
-    p.add_argument("--ardupilot-avoidance", action="store_true",
-                   help="with --ardupilot: leave ArduPilot's own ADS-B avoidance on (AVD_ENABLE=1; default 0)")
-    p.add_argument("--verbose", action="store_true", help="with --ardupilot/--px4: say each set-up step")
-    signing = p.add_mutually_exclusive_group()
-    signing.add_argument("--signing-key-file", metavar="PATH",
-                         help="sign the simulator's and the daemon's link with this key "
-                              "(32 raw bytes or 64 hex digits)")
-    signing.add_argument("--signing-passphrase", metavar="TEXT", help="... with SHA-256 of TEXT as the key")
-    p.set_defaults(func=cmd_sitl)

@@ -20,9 +20,14 @@ import numpy as np
 import pytest
 
 from companion.core import frames
-from companion.sitl.real import Px4SitlRun, RealSitlRun, adsb_report, build_mission
+from companion.sitl.plans import adsb_report, build_mission
+from companion.sitl.real import RealSitlRun
+from companion.sitl.real_px4 import Px4SitlRun
 from companion.protocol import constants as C
 from companion.config.scenario import load_scenario
+
+#: Every test here flies beside a real ArduPilot or PX4 SITL build (skipped without one).
+pytestmark = [pytest.mark.real_sitl, pytest.mark.slow]
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 SPEEDUP = float(os.environ.get("ARDUPILOT_SITL_SPEEDUP", "5"))
