@@ -36,15 +36,15 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from companion.core import frames  # noqa: E402
-from companion.protocol import (AdsbVehicle, CommandAck, CommandInt, CommandLong, GlobalPositionInt, Heartbeat,  # noqa: E402
+from companion.core import frames
+from companion.protocol import (AdsbVehicle, CommandAck, CommandInt, CommandLong, GlobalPositionInt, Heartbeat,
                                 MavlinkCodec, MissionCount, MissionCurrent, MissionItemInt,
                                 MissionRequestInt, MissionRequestList, MissionSetCurrent, ParamRequestRead,
                                 ParamValue)
-from companion.protocol import constants as C  # noqa: E402
-from tests.fuzzing import ADSB_FLAGS  # noqa: E402
+from companion.protocol import ardupilot
+from companion.protocol import constants as C
+from companion.protocol.fuzzing import ADSB_FLAGS
 
 ORIGIN = frames.Origin.from_degrees(47.3977, 8.5456, 400.0)
 SPEED = 20.0
@@ -70,7 +70,7 @@ class FakePlane:
         self.decoder = MavlinkCodec(1, 1)
         self.peer = None
         self.t0 = time.monotonic()
-        self.mode = C.PLANE_MODES["AUTO"]
+        self.mode = ardupilot.PLANE_MODES["AUTO"]
         self.next = {"hb": 0.0, "gpi": 0.0, "mc": 0.0}
         self.commands: list[tuple[float, object]] = []
         home = geo(0, 0, 0)
@@ -169,7 +169,7 @@ def wait_for_guided(plane: FakePlane, proc, timeout_s: float = 20.0) -> None:
         n = plane.north_m()
         plane.send(adsb(THREAT, n + 1000.0, 30.0, ALT, -SPEED, 0.0))
         time.sleep(0.05)
-        if plane.mode == C.PLANE_MODES["GUIDED"]:
+        if plane.mode == ardupilot.PLANE_MODES["GUIDED"]:
             return
         if proc.poll() is not None:
             raise SystemExit("the daemon exited")

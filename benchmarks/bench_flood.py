@@ -22,17 +22,14 @@ import math
 import resource
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from companion.core import frames  # noqa: E402
-from companion.daemon.traffic import TrafficTable  # noqa: E402
-from companion.protocol import AdsbVehicle, MavlinkCodec  # noqa: E402
-from tests.fuzzing import ADSB_FLAGS, autopilot_says, fuzz_session  # noqa: E402
+from companion.core import frames
+from companion.daemon.traffic import TrafficTable
+from companion.protocol import AdsbVehicle, MavlinkCodec
+from companion.daemon.fuzzing import autopilot_says, fuzz_session
+from companion.protocol.fuzzing import ADSB_FLAGS
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)  # where autopilot_says puts the ownship
 N = 10_000

@@ -2,7 +2,7 @@
 
     python benchmarks/bench_fuzz.py [--datagrams N] [--seed S]
 
-The frames come from tests/fuzzing.py (the generator the unit fuzz test uses): valid MAVLink 1
+The frames come from companion/protocol/fuzzing.py (the generator the unit fuzz test uses): valid MAVLink 1
 and 2 frames of the record types and of other messages, ADSB_VEHICLE with absurd field values
 and a valid CRC, bit flips, truncations, insertions, splices of two frames, changed length
 bytes, random message ids, bad incompat flags, random bytes. One case is one datagram
@@ -18,15 +18,12 @@ import argparse
 import random
 import sys
 import time
-from pathlib import Path
 
 from tqdm import tqdm
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from companion.core import frames  # noqa: E402
-from tests.fuzzing import FRAME_OUTCOMES, FrameFuzzer, Harness  # noqa: E402
+from companion.core import frames
+from companion.daemon.fuzzing import Harness
+from companion.protocol.fuzzing import FRAME_OUTCOMES, FrameFuzzer
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)
 CHUNK = 10_000

@@ -29,12 +29,12 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from companion.core.metrics import CO_ALTITUDE_M, NMAC_HORIZONTAL_M, NMAC_VERTICAL_M  # noqa: E402
-from companion.sitl.bundled import SitlRun  # noqa: E402
-from companion.protocol import constants as C  # noqa: E402
-from companion.evaluation.traces import read_trace  # noqa: E402
+from companion.core.metrics import CO_ALTITUDE_M, NMAC_HORIZONTAL_M, NMAC_VERTICAL_M
+from companion.sitl.bundled import SitlRun
+from companion.protocol import ardupilot
+from companion.protocol import constants as C
+from companion.evaluation.traces import read_trace
 
 SCENARIO = ROOT / "configs" / "soak_loop.toml"
 WINDOWS = 10
@@ -136,7 +136,7 @@ def main(argv=None) -> int:
                 if kb is not None:
                     samples.append((sim_t, wall - wall0, kb))
                 bar.set_postfix(rss_mb=f"{(kb or 0) / 1024:.1f}", guided=sum(
-                    1 for a, b in zip(obs.modes, obs.modes[1:]) if b[1] == C.PLANE_MODES["GUIDED"]))
+                    1 for a, b in zip(obs.modes, obs.modes[1:]) if b[1] == ardupilot.PLANE_MODES["GUIDED"]))
             bar.update(max(0, min(round(sim_t), round(args.sim_s)) - bar.n))
             if sim_t >= args.sim_s:
                 break
@@ -174,7 +174,7 @@ def main(argv=None) -> int:
     zone = run.scenario.zone
     truth = ground_truth(run.trace_path, zone.r1_m, zone.r2_m)
     modes = run.observer.modes
-    guided = C.mode_table(run.scenario.ownship.vehicle)["GUIDED"]
+    guided = ardupilot.mode_table(run.scenario.ownship.vehicle)["GUIDED"]
     guided_entries = sum(1 for a, b in zip(modes, modes[1:]) if b[1] == guided and a[1] != guided)
     figures = {
         "sim_s": args.sim_s, "speedup": args.speedup, "wall_s": round(wall_s, 1), "traffic": args.traffic,

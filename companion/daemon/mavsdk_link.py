@@ -51,7 +51,7 @@ from mavsdk.asyncio.plugins.server_utility import ServerUtilityAsync, StatusText
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.asyncio.plugins.transponder import TransponderAsync
 
-from companion.daemon.link import ConnectionStringError, parse_connection
+from companion.protocol.endpoints import ConnectionStringError, parse_connection
 from companion.protocol import (CommandAck, CommandInt, CommandLong, Collision, GlobalPositionInt, Heartbeat,
                                 HomePosition, Inbound, MissionAck, MissionCount, MissionRequestInt, MissionRequestList,
                                 MissionSetCurrent, ParamRequestRead, ParamValue, SetPositionTargetGlobalInt,

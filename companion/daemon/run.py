@@ -35,16 +35,17 @@ from dataclasses import replace
 from collections import deque
 from pathlib import Path
 
-from companion.daemon.config import DaemonConfig, SigningConfig, load_config, read_key_file
-from companion.daemon.link import ConnectionStringError, Link, open_link
+from companion.daemon.config import DaemonConfig, SigningConfig, key_file_flag, load_config
+from companion.daemon.link import Link, open_link
+from companion.protocol.endpoints import ConnectionStringError
 from companion.daemon.session import Session
 from companion.daemon.signing import SigningState
 from companion.protocol import StatusText
 from companion.protocol import constants as C
-from companion.protocol import modes
-from companion.protocol.modes import AUTOPILOTS
+from companion.protocol.autopilots import AUTOPILOTS, autopilot, family
 from companion.protocol.signing import REFUSED
 from companion.config.scenario import RESOLVER_MODES
+from companion.extras import require
 
 TICK_S = 0.02
 #: On exit, how long (wall time) to wait for the heartbeat to show the mode handed back, and how
@@ -100,25 +101,26 @@ class DecisionLog:
 class Daemon:
     """The loop around one :class:`Session` and one :class:`Link`."""
 
-    def __init__(self, config: DaemonConfig, connect: str, log_dir: Path | None = None, quiet: bool = False,
-                 out=sys.stdout):
+    def __init__(self, config: DaemonConfig, link, log_dir: Path | None = None, quiet: bool = False,
+                 out=sys.stdout, *, signing: SigningState | None = None, tlog_path: Path | None = None,
+                 stamp: str | None = None, clock=time.monotonic, wall_clock=time.time):
+        """The loop over ``link`` (a :class:`Link`, a MAVSDK link, or an in-memory
+        :class:`~companion.protocol.memory.MemoryLink`), already open: :meth:`open` builds the link the
+        config and a connection string name, as ``companion run`` does. ``signing`` is the state of the
+        link's signing (saved by the loop), ``tlog_path`` where the link writes its tlog (for the log only).
+        ``clock`` is the loop's monotonic time (turns, periods, the exit's deadlines), ``wall_clock`` the
+        time stamped on the logs and sent with the link's records."""
         self.config = config
         self.quiet = quiet
         self.out = out
+        self.clock = clock
+        self.wall_clock = wall_clock
         log_dir = Path(log_dir) if log_dir is not None else config.log_dir
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        self.tlog_path = log_dir / f"daemon-{stamp}.tlog" if config.tlog else None
+        stamp = stamp or time.strftime("%Y%m%d-%H%M%S")
+        self.tlog_path = tlog_path
         self.decisions_path = log_dir / f"daemon-{stamp}.jsonl" if config.decisions else None
-        self.signing = SigningState(config.signing, log_dir, config.source) if config.signing is not None else None
-        if config.autopilot == "px4":
-            from companion.daemon.mavsdk_link import MavsdkLink  # MAVSDK's native library: loaded only for PX4
-
-            self.tlog_path = None  # MAVSDK hands out no raw packets
-            self.link = MavsdkLink(connect, config.guidance.vehicle, config.session.system_id,
-                                   config.session.component_id)
-        else:
-            self.link: Link = open_link(connect, config.session.system_id, config.session.component_id,
-                                        self.tlog_path, self.signing.signing if self.signing is not None else None)
+        self.signing = signing
+        self.link = link
         self._signing_drops = dict.fromkeys(REFUSED, 0)
         self.session = Session(config.session, config.guidance, config.make_resolver(), config.origin)
         self.log = DecisionLog(self.decisions_path)
@@ -129,8 +131,28 @@ class Daemon:
         self.max_turn_s = 0.0
         self.turn_errors = 0
         self._last_turn_wall: float | None = None
-        self._next_counters_wall = time.monotonic() + COUNTERS_PERIOD_S
-        self._next_status_wall = time.monotonic() + STATUS_PERIOD_S
+        self._next_counters_wall = clock() + COUNTERS_PERIOD_S
+        self._next_status_wall = clock() + STATUS_PERIOD_S
+
+    @classmethod
+    def open(cls, config: DaemonConfig, connect: str, log_dir: Path | None = None, quiet: bool = False,
+             out=sys.stdout) -> "Daemon":
+        """The daemon on the link ``connect`` names (with its tlog and signing state, as the config says)."""
+        log_dir = Path(log_dir) if log_dir is not None else config.log_dir
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        tlog_path = log_dir / f"daemon-{stamp}.tlog" if config.tlog else None
+        signing = SigningState(config.signing, log_dir, config.source) if config.signing is not None else None
+        if family(config.autopilot).through_mavsdk:
+            require("mavsdk", "px4", "the PX4 path (--autopilot px4)")
+            from companion.daemon.mavsdk_link import MavsdkLink  # MAVSDK's native library: loaded only for PX4
+
+            tlog_path = None  # MAVSDK hands out no raw packets
+            link = MavsdkLink(connect, config.guidance.vehicle, config.session.system_id,
+                              config.session.component_id)
+        else:
+            link: Link = open_link(connect, config.session.system_id, config.session.component_id,
+                                   tlog_path, signing.signing if signing is not None else None)
+        return cls(config, link, log_dir, quiet, out, signing=signing, tlog_path=tlog_path, stamp=stamp)
 
     def say(self, text: str) -> None:
         if not self.quiet:
@@ -146,11 +168,11 @@ class Daemon:
         if self.signing is not None:
             self.say(f"signed link: key from {self.signing.key_source}, timestamps in {self.signing.path}, "
                      f"unsigned ADSB_VEHICLE {'accepted' if self.signing.accept_unsigned_adsb else 'dropped'}")
-        start = time.monotonic()
+        start = self.clock()
         status = 0
         try:
             while not self.stop:
-                wall = time.monotonic()
+                wall = self.clock()
                 try:
                     self._turn()
                 except Exception as exc:  # noqa: BLE001 - one bad turn must not end the daemon
@@ -173,12 +195,12 @@ class Daemon:
     def _turn(self) -> None:
         session, link = self.session, self.link
         link.wait(TICK_S)
-        wall = time.monotonic()  # after the wait: the time the input is handled at
+        wall = self.clock()  # after the wait: the time the input is handled at
         if self._last_turn_wall is not None and wall - self._last_turn_wall > STALL_S:
             session.stalled(wall, wall - self._last_turn_wall)  # before what queued up meanwhile is handled
         self._last_turn_wall = wall
         out: list = []
-        arrived = link.receive(time.time())
+        arrived = link.receive(self.wall_clock())
         for inbound in arrived:
             out += session.handle(inbound, wall)
         if session.target is not None and link.target_system != session.target[0]:
@@ -187,19 +209,19 @@ class Daemon:
         out += session.decide(wall)
         out += self._periodic(wall)
         if out:
-            link.send(out, time.time())
+            link.send(out, self.wall_clock())
             if arrived:
-                self.latency_s.append(time.monotonic() - wall)
+                self.latency_s.append(self.clock() - wall)
         self._log_events(wall)
         if self.signing is not None and self.signing.due(wall):
             self._save_signing()
-        turn = time.monotonic() - wall  # the work of this turn, not its wait
+        turn = self.clock() - wall  # the work of this turn, not its wait
         if turn > self.max_turn_s:
             self.max_turn_s = turn
 
     def _counters(self) -> dict:
         s = self.session
-        return {"event": "counters", "wall_s": round(time.time(), 3), "codec": self.link.decode_stats,
+        return {"event": "counters", "wall_s": round(self.wall_clock(), 3), "codec": self.link.decode_stats,
                 "traffic": s.traffic.counters() if s.traffic is not None else None, "session": dict(s.counters),
                 "adsb": s.adsb_status()}
 
@@ -231,26 +253,26 @@ class Daemon:
     def _hand_back(self) -> dict:
         """Give back a vehicle we hold; wait (briefly) for the heartbeat to show it."""
         session, link = self.session, self.link
-        records, mode = session.hand_back(time.monotonic())
+        records, mode = session.hand_back(self.clock())
         if records:
-            link.send(records, time.time())
+            link.send(records, self.wall_clock())
         confirmed = mode is None
         if mode is not None:
             set_mode = [r for r in records if getattr(r, "command", None) == C.MAV_CMD_DO_SET_MODE]
-            deadline = time.monotonic() + EXIT_CONFIRM_S
-            resend = time.monotonic() + EXIT_RESEND_S
-            while not confirmed and time.monotonic() < deadline:
+            deadline = self.clock() + EXIT_CONFIRM_S
+            resend = self.clock() + EXIT_RESEND_S
+            while not confirmed and self.clock() < deadline:
                 link.wait(TICK_S)
-                wall = time.monotonic()
-                for inbound in link.receive(time.time()):
+                wall = self.clock()
+                for inbound in link.receive(self.wall_clock()):
                     session.handle(inbound, wall)  # what it answers is not sent: we are leaving
                 confirmed = session.guidance.mode == mode
                 if not confirmed and wall >= resend:
                     resend = wall + EXIT_RESEND_S
-                    link.send(set_mode, time.time())
+                    link.send(set_mode, self.wall_clock())
         g = self.config.guidance
         return {"event": "exit", "signal": self.stop_signal, "on_exit": g.on_exit,
-                "handed_back": modes.mode_name(g.autopilot, g.vehicle, mode) if mode is not None else None,
+                "handed_back": autopilot(g.autopilot, g.vehicle).mode_name(mode) if mode is not None else None,
                 "confirmed": confirmed}
 
     def _log_events(self, wall: float) -> None:
@@ -258,7 +280,7 @@ class Daemon:
         if not events:
             return
         boot = self.session.autopilot_time_s(wall)
-        now = time.time()
+        now = self.wall_clock()
         for e in events:
             e.setdefault("t_s", None)
             if e["t_s"] is None and boot is not None:
@@ -285,15 +307,15 @@ class Daemon:
             summary["turn_ms"] = {"n": len(lat), "p50": round(1e3 * lat[len(lat) // 2], 3),
                                   "p99": round(1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))], 3),
                                   "max": round(1e3 * lat[-1], 3)}
-        self._log_events(time.monotonic())
+        self._log_events(self.clock())
         self.log.write(self._counters())
-        self.log.write(exit_record | {"wall_s": round(time.time(), 3)})
+        self.log.write(exit_record | {"wall_s": round(self.wall_clock(), 3)})
         if exit_record["handed_back"] is not None or exit_record["signal"]:
             handed = exit_record["handed_back"]
             self.say(f"[exit] {exit_record['signal'] or 'stopping'}: on_exit {exit_record['on_exit']}, " +
                      (f"handed back in {handed} ({'confirmed' if exit_record['confirmed'] else 'not confirmed'})"
                       if handed is not None else "nothing to hand back (the daemon did not hold the vehicle)"))
-        self.log.write({"event": "summary", "wall_s": round(time.time(), 3), **summary})
+        self.log.write({"event": "summary", "wall_s": round(self.wall_clock(), 3), **summary})
         self.log.close()
         self.link.close()
         traffic = summary["traffic"] or {}
@@ -308,7 +330,7 @@ class Daemon:
     def _mode(self, role: str) -> str:
         """The autopilot's own name of the daemon's GUIDED or AUTO (PX4: OFFBOARD, MISSION)."""
         g = self.config.guidance
-        return modes.mode_name(g.autopilot, g.vehicle, modes.daa_modes(g.autopilot, g.vehicle)[role]) or role
+        return autopilot(g.autopilot, g.vehicle).role_label(role)
 
     def _signing_text(self, link: dict) -> str:
         if self.signing is None:
@@ -324,11 +346,11 @@ def cmd_run(args) -> int:
     if args.autopilot:
         config = config.with_autopilot(args.autopilot)
     if args.signing_key_file:
-        key = read_key_file(args.signing_key_file, "<command line>", "--signing-key-file")
+        key = key_file_flag(args.signing_key_file, "--signing-key-file")
         signing = replace(config.signing, key=key, key_source=args.signing_key_file) if config.signing else \
             SigningConfig(key=key, key_source=args.signing_key_file)
         config = replace(config, signing=signing)
-    if config.autopilot == "px4" and config.signing is not None:
+    if family(config.autopilot).through_mavsdk and config.signing is not None:
         print(f"companion: {args.config}: signing: not available with autopilot px4 (the MAVSDK link is unsigned; "
               f"sign the link between MAVSDK and PX4 with a MAVLink router instead)", file=sys.stderr)
         return 2
@@ -337,7 +359,7 @@ def cmd_run(args) -> int:
         print(f"companion: {args.config}: link.connect: missing (give --connect CONN)", file=sys.stderr)
         return 2
     try:
-        daemon = Daemon(config, connect, Path(args.log_dir) if args.log_dir else None, quiet=args.quiet)
+        daemon = Daemon.open(config, connect, Path(args.log_dir) if args.log_dir else None, quiet=args.quiet)
     except ConnectionStringError as exc:
         print(f"companion: --connect: {exc}", file=sys.stderr)
         return 2

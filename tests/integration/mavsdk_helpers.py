@@ -26,8 +26,12 @@ async def first(gen, cond=lambda x: True, timeout_s: float = 10.0):
 
 
 def mission_item(lat, lon, alt, speed=10.0):
-    return MissionItem(target_system=lat, target_component=lon, seq=alt, frame=speed, command=True, current=math.nan, autocontinue=math.nan, param1=MissionItem.CameraAction.NONE, param2=math.nan, param3=1.0,
-                       param4=2.0, x=math.nan, y=math.nan, z=MissionItem.VehicleAction.NONE)
+    # MAVSDK's MissionItem (not the MAVLink record of that name)
+    return MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=alt, speed_m_s=speed,
+                       is_fly_through=True, gimbal_pitch_deg=math.nan, gimbal_yaw_deg=math.nan,
+                       camera_action=MissionItem.CameraAction.NONE, loiter_time_s=math.nan,
+                       camera_photo_interval_s=1.0, acceptance_radius_m=2.0, yaw_deg=math.nan,
+                       camera_photo_distance_m=math.nan, vehicle_action=MissionItem.VehicleAction.NONE)
 
 
 async def mission_progress_to_end(mission, timeout_s: float = 25.0) -> list[tuple[int, int]]:

@@ -8,7 +8,6 @@ from __future__ import annotations
 from companion.sitl.bundled import SitlRun
 from companion.protocol import ParamSet
 from companion.protocol import constants as C
-from tests.integration.test_daemon_sitl import decisions, sent_by_daemon, sitl  # noqa: F401 - sitl is the fixture
 
 
 class ArduPilotWithParams(SitlRun):
@@ -32,7 +31,7 @@ class AdsbDisabled(ArduPilotWithParams):
     params = {"ADSB_TYPE": 0.0}
 
 
-def test_an_adsb_stream_off_by_default_is_asked_for_and_the_conflict_avoided(sitl):
+def test_an_adsb_stream_off_by_default_is_asked_for_and_the_conflict_avoided(sitl, decisions):
     # x10: at x40 the ground station's MISSION_START can land after the daemon's first GUIDED (a race of the
     # harness, made likelier by the parameters set before the daemon starts)
     run = sitl("paper_case1_crossing.toml", cls=StreamOffByDefault, resolver="cone", speedup=10.0)
@@ -49,7 +48,7 @@ def test_an_adsb_stream_off_by_default_is_asked_for_and_the_conflict_avoided(sit
     assert max(tracked) >= 1
 
 
-def test_adsb_disabled_on_the_autopilot_is_said_on_stdout_and_to_the_ground_station(sitl):
+def test_adsb_disabled_on_the_autopilot_is_said_on_stdout_and_to_the_ground_station(sitl, sent_by_daemon):
     run = sitl("paper_case1_crossing.toml", cls=AdsbDisabled, resolver="cone")
     run.start()
     line = run.daemon.wait_line("[adsb_disabled]", 20.0)

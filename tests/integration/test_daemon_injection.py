@@ -1,5 +1,5 @@
 """Bad input from another process while a real conflict is flown, on an unsigned link: random and mutated
-frames (tests/fuzzing.py), absurd ADS-B, and messages that speak for the autopilot (its HEARTBEAT in
+frames (companion/protocol/fuzzing.py), absurd ADS-B, and messages that speak for the autopilot (its HEARTBEAT in
 LOITER, a position far away, a finished mission) with commands, all sent to the daemon's port. The daemon
 must keep running, count what it dropped, and still avoid the real intruder exactly once.
 
@@ -10,42 +10,34 @@ address than the autopilot's (``other_address``); docs/safety.md has what signin
 from __future__ import annotations
 
 import random
-import re
 
-from companion.sitl.bundled import SitlRun
-from tests.fuzzing import FrameFuzzer
-from tests.integration.test_daemon_sitl import CONFIGS, decisions
-from tests.integration.test_signed_link import Spoofer, _origin
+from companion.protocol.fuzzing import FrameFuzzer
 
 
-class Injector(Spoofer):
-    """The spoofer's frames, unsigned, plus a batch of fuzz cases each round."""
+class FuzzCases:
+    """A batch of fuzz cases each round of the spoofer, counted."""
 
-    def __init__(self, *args, seed: int = 5):
-        super().__init__(*args)
+    def __init__(self, seed: int = 5):
         self.fuzzer = FrameFuzzer(random.Random(seed))
         self.cases = 0
 
-    def _frames(self) -> list[bytes]:
+    def __call__(self) -> list[bytes]:
         fuzz = [self.fuzzer.case().data for _ in range(20)]
         self.cases += len(fuzz)
-        return super()._frames() + fuzz
+        return fuzz
 
 
-def test_unsigned_sitl_survives_garbage_absurd_adsb_and_a_stranger_speaking_for_the_autopilot(tmp_path):
-    run = SitlRun(CONFIGS / "paper_case1_crossing.toml", 20.0, "cone", tmp_path / "logs", tmp_path / "trace")
-    try:
-        run.start()
-        daemon_port = int(re.search(r"local port (\d+)", run.daemon.wait_line("local port", 1.0)).group(1))
-        with Injector([daemon_port], run.observer.remote[1], _origin(run)) as injector:
-            assert run.run_to_end()
-            assert run.daemon.alive
-        run.stop()
-        summary, _, _ = run.summary(True)
-    finally:
-        run.stop()
-        run.cleanup()
-    assert injector.cases > 2000
+def test_unsigned_sitl_survives_garbage_absurd_adsb_and_a_stranger_speaking_for_the_autopilot(
+        sitl, spoofer, local_port_of, decisions):
+    run = sitl("paper_case1_crossing.toml", speedup=20.0, resolver="cone")
+    run.start()
+    fuzz = FuzzCases()
+    with spoofer(run, [local_port_of(run)], extra=fuzz):
+        assert run.run_to_end()
+        assert run.daemon.alive
+    run.stop()
+    summary, _, _ = run.summary(True)
+    assert fuzz.cases > 2000
     assert not summary["los"] and not summary["nmac"] and summary["reached"]
     assert summary["modes"] == ["AUTO", "GUIDED", "AUTO"]
     events = decisions(run)

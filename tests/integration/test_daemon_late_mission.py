@@ -14,7 +14,6 @@ from companion.sitl.bundled import SitlError, SitlRun
 from companion.protocol import (MissionAck, MissionClearAll, MissionCount, MissionItemInt, MissionRequestInt,
                                 MissionRequestList)
 from companion.protocol import constants as C
-from tests.integration.test_daemon_sitl import decisions, sitl  # noqa: F401 - sitl is the fixture
 
 
 class LateMission(SitlRun):
@@ -74,7 +73,7 @@ class LateMission(SitlRun):
 
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
-def test_a_mission_uploaded_after_the_daemon_started_is_protected(sitl, autopilot):
+def test_a_mission_uploaded_after_the_daemon_started_is_protected(sitl, autopilot, decisions):
     if autopilot == "px4":
         pytest.importorskip("mavsdk.asyncio")
     run = sitl("paper_case1_crossing.toml", cls=LateMission, resolver="cone", speedup=10.0, autopilot=autopilot)

@@ -9,22 +9,24 @@ from __future__ import annotations
 
 import os
 import signal
+from pathlib import Path
 
 import pytest
 
 from companion.sitl.bundled import SitlRun
 from companion.protocol import ParamSet, px4
 from companion.protocol import constants as C
-from tests.integration.test_daemon_faults import RelayedRun, runs, vehicle_config  # noqa: F401 - runs: a fixture
-from tests.integration.test_daemon_sitl import CONFIGS, decisions, sitl  # noqa: F401,F811 - sitl is the fixture
 
 pytest.importorskip("mavsdk.asyncio")
 
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 SPEEDUP = 10.0
 
 
-def phases(run: SitlRun):
-    return [e["phase"] for e in decisions(run) if e.get("event") == "phase"]
+@pytest.fixture
+def phases(decisions):
+    """``phases(run)``: the guidance phases of the daemon's decision log, in order."""
+    return lambda run: [e["phase"] for e in decisions(run) if e.get("event") == "phase"]
 
 
 @pytest.fixture
@@ -35,7 +37,8 @@ def px4_sitl(sitl):
 @pytest.mark.parametrize("scenario, resolver", [("paper_case1_crossing.toml", "paper"),
                                                 ("sitl_two_intruders.toml", "cone"),
                                                 ("sitl_copter_crossing.toml", "cone")])
-def test_px4_avoids_in_offboard_and_resumes_the_mission(px4_sitl, scenario, resolver):
+@pytest.mark.slow
+def test_px4_avoids_in_offboard_and_resumes_the_mission(px4_sitl, scenario, resolver, phases, decisions):
     run = px4_sitl(scenario, resolver=resolver)
     run.start()
     assert run.run_to_end()
@@ -50,7 +53,8 @@ def test_px4_avoids_in_offboard_and_resumes_the_mission(px4_sitl, scenario, reso
     assert not final["link"]["send_errors"]
 
 
-def test_px4_daemon_frozen_in_offboard_is_held_by_px4_then_takes_the_vehicle_up_again_and_finishes(px4_sitl):
+def test_px4_daemon_frozen_in_offboard_is_held_by_px4_then_takes_the_vehicle_up_again_and_finishes(px4_sitl, phases,
+                                                                                                  decisions):
     """Beside real PX4 a daemon frozen for 5 s in OFFBOARD came back to a vehicle that PX4 had put back in
     OFFBOARD by itself (the setpoints resumed), stood down, and left it flying a stale course. The simulated PX4
     returns to OFFBOARD when setpoints come back, as real PX4 does; the daemon must steer or hand back."""
@@ -73,7 +77,7 @@ def test_px4_daemon_frozen_in_offboard_is_held_by_px4_then_takes_the_vehicle_up_
     assert phases(run)[-1] == "MONITOR"  # watching the mission again, not stood down beside a stale setpoint
 
 
-def test_px4_sigterm_in_offboard_hands_the_vehicle_to_hold_and_exits_0(px4_sitl, tmp_path):
+def test_px4_sigterm_in_offboard_hands_the_vehicle_to_hold_and_exits_0(px4_sitl, tmp_path, vehicle_config, decisions):
     run = px4_sitl("paper_case1_crossing.toml", resolver="cone",
                    daemon_config=vehicle_config(tmp_path / "vehicle.toml", link='autopilot = "px4"'))
     run.start()
@@ -81,15 +85,16 @@ def test_px4_sigterm_in_offboard_hands_the_vehicle_to_hold_and_exits_0(px4_sitl,
     run.daemon.proc.send_signal(signal.SIGTERM)
     run.wait(lambda: not run.daemon.alive, 15.0, "the daemon to exit")
     assert run.daemon.proc.wait() == 0
-    run.pump(0.3)
-    assert run.observer.mode_name(run.observer.mode) == "HOLD"  # on_exit "hold", as PX4's own Hold mode
+    run.wait(lambda: run.observer.mode_name(run.observer.mode) == "HOLD", 10.0,
+             "the simulator's heartbeat to show HOLD")  # on_exit "hold", as PX4's own Hold mode
     exit_record = next(e for e in decisions(run) if e.get("event") == "exit")
     assert (exit_record["handed_back"], exit_record["confirmed"]) == ("HOLD", True)
 
 
-def test_px4_link_cut_in_offboard_is_px4s_offboard_loss_and_the_daemon_takes_the_vehicle_up_once_back(runs, tmp_path):
+def test_px4_link_cut_in_offboard_is_px4s_offboard_loss_and_the_daemon_takes_the_vehicle_up_once_back(
+        runs, tmp_path, vehicle_config, decisions):
     config = vehicle_config(tmp_path / "vehicle.toml", link='autopilot = "px4"\nheartbeat_timeout_s = 0.5')
-    run = runs(RelayedRun, speedup=SPEEDUP, autopilot="px4", daemon_config=config)
+    run = runs(relayed=True, speedup=SPEEDUP, autopilot="px4", daemon_config=config)
     run.start()
     run.wait(lambda: run.observer.mode_name(run.observer.mode) == "OFFBOARD", 30.0, "the daemon to take OFFBOARD")
     run.relay.cut = True  # both ways: the setpoints stop reaching PX4, its heartbeats stop reaching the daemon
@@ -101,8 +106,8 @@ def test_px4_link_cut_in_offboard_is_px4s_offboard_loss_and_the_daemon_takes_the
     run.wait(lambda: run.observer.mode_name(run.observer.mode) in ("OFFBOARD", "MISSION"), 10.0,
              "the daemon to steer again or hand back to the mission")
     run.stop()
-    phases = [e["phase"] for e in decisions(run) if e.get("event") == "phase"]
-    assert phases[:2] == ["AVOID", "STOOD_DOWN"] and phases[2] in ("AVOID", "REJOIN")
+    seen = [e["phase"] for e in decisions(run) if e.get("event") == "phase"]
+    assert seen[:2] == ["AVOID", "STOOD_DOWN"] and seen[2] in ("AVOID", "REJOIN")
 
 
 class AvoidingPx4(SitlRun):

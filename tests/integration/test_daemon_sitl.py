@@ -1,70 +1,27 @@
 """The full loop over loopback UDP: sim-bridge and `companion run` as their own processes, driven by
-`companion.sitl.bundled.SitlRun` (the machinery of `companion sitl`), checked from the simulator's
+`companion.sitl.bundled.SitlRun` (the machinery of `companion sitl`; the `sitl` fixture), checked from the simulator's
 ground truth and from the daemon's tlog (read back with pymavlink, as mavlogdump.py does)."""
 
 from __future__ import annotations
 
-import json
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
 
-from companion.sitl.bundled import SitlRun
+from companion.protocol import ardupilot
 from companion.protocol import constants as C
-from tests.integration.test_sim_bridge import free_udp_port
-
-CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-SPEEDUP = 40.0
-
-
-def tlog_messages(path: Path, types: list[str]):
-    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
-    out = []
-    while True:
-        msg = log.recv_match(type=types)
-        if msg is None:
-            return out
-        out.append(msg)
-
-
-def sent_by_daemon(run: SitlRun, types: list[str]):
-    return [m for p in run.files(".tlog") for m in tlog_messages(p, types)
-            if m.get_srcSystem() == 1 and m.get_srcComponent() == 191]
-
-
-def set_modes(run: SitlRun):
-    return [C.mode_name(run.scenario.ownship.vehicle, int(m.param2))
-            for m in sent_by_daemon(run, ["COMMAND_LONG"]) if m.command == C.MAV_CMD_DO_SET_MODE]
-
-
-def decisions(run: SitlRun):
-    return [json.loads(line) for p in run.files(".jsonl") for line in p.read_text().splitlines()]
-
-
-@pytest.fixture
-def sitl(tmp_path):
-    runs = []
-
-    def make(name, cls=SitlRun, **kw):
-        run = cls(CONFIGS / name, kw.pop("speedup", SPEEDUP), log_dir=tmp_path / "logs",
-                  trace_dir=tmp_path / "trace", **kw)
-        runs.append(run)
-        return run
-
-    yield make
-    for run in runs:
-        run.stop()
-        run.cleanup()
 
 
 @pytest.mark.parametrize("scenario, resolver", [("paper_case1_crossing.toml", "paper"),
                                                 ("paper_case1_crossing.toml", "cone"),
                                                 ("paper_case2_tailchase.toml", "cone")])
-def test_paper_cases_avoided_back_in_auto_one_guided_entry(sitl, scenario, resolver):
-    run = sitl(scenario, resolver=resolver)
+@pytest.mark.slow
+def test_paper_cases_avoided_back_in_auto_one_guided_entry(sitl, scenario, resolver, set_modes, sent_by_daemon,
+                                                            decisions):
+    # x10, not x40: the command rate and the single mode change asked for are in simulated time, so at x40 a
+    # loaded 2-core machine starved the daemon into late commands and a repeated DO_SET_MODE
+    run = sitl(scenario, resolver=resolver, speedup=10.0)
     run.start()
     assert run.run_to_end()
     run.stop()
@@ -79,7 +36,7 @@ def test_paper_cases_avoided_back_in_auto_one_guided_entry(sitl, scenario, resol
     assert any(e.get("event") == "summary" for e in decisions(run))
 
 
-def test_clear_scenario_never_leaves_auto(sitl):
+def test_clear_scenario_never_leaves_auto(sitl, set_modes):
     run = sitl("sitl_clear.toml")
     run.start()
     assert run.run_to_end()
@@ -89,8 +46,9 @@ def test_clear_scenario_never_leaves_auto(sitl):
     assert set_modes(run) == []
 
 
-def test_two_intruders_at_once(sitl):
-    run = sitl("sitl_two_intruders.toml")
+@pytest.mark.slow
+def test_two_intruders_at_once(sitl, set_modes, decisions):
+    run = sitl("sitl_two_intruders.toml", speedup=10.0)  # x40 overran run_to_end's wall deadline on a loaded machine
     run.start()
     assert run.run_to_end()
     run.stop()
@@ -105,21 +63,21 @@ def test_two_intruders_at_once(sitl):
     assert any(e["tracks"] == 2 for e in avoiding)  # with both weighed at once
 
 
-def test_pilot_mode_change_during_avoidance_stands_down(sitl):
+def test_pilot_mode_change_during_avoidance_stands_down(sitl, set_modes, sent_by_daemon, decisions):
     run = sitl("paper_case1_crossing.toml", resolver="cone", speedup=20.0)
     run.start()
-    guided = C.PLANE_MODES["GUIDED"]
+    guided = ardupilot.PLANE_MODES["GUIDED"]
     run.wait(lambda: run.observer.mode == guided, 20.0, "GUIDED")
     run.pump(0.1)
     run.observer.set_mode("LOITER")  # the pilot takes over
-    run.wait(lambda: run.observer.mode == C.PLANE_MODES["LOITER"], 5.0, "LOITER")
+    run.wait(lambda: run.observer.mode == ardupilot.PLANE_MODES["LOITER"], 5.0, "LOITER")
     changed_wall = time.time()
     run.pump(1.5)  # 30 s of simulated time
     run.stop()
     events = decisions(run)
     stood = [e for e in events if e.get("event") == "phase" and e.get("phase") == "STOOD_DOWN"]
     assert stood and "LOITER" in stood[0]["text"]
-    assert run.observer.mode == C.PLANE_MODES["LOITER"]
+    assert run.observer.mode == ardupilot.PLANE_MODES["LOITER"]
     assert set_modes(run) == ["GUIDED"]  # it never took the vehicle back
     late = [m for m in sent_by_daemon(run, ["COMMAND_INT"]) if m._timestamp > changed_wall + 0.3]
     assert late == []  # no more steering after standing down
@@ -127,8 +85,11 @@ def test_pilot_mode_change_during_avoidance_stands_down(sitl):
     assert any("standing down" in t for t in texts)
 
 
-def test_daemon_rides_out_a_simulator_restart(sitl):
-    run = sitl("paper_case1_crossing.toml", resolver="cone", sim_port=free_udp_port())
+@pytest.mark.slow
+def test_daemon_rides_out_a_simulator_restart(sitl, decisions):
+    # x20: at x40 a loaded machine overran run_to_end's wall deadline; the simulator's port is the one it picked
+    # at its first start
+    run = sitl("paper_case1_crossing.toml", resolver="cone", speedup=20.0)
     run.start()
     run.pump(0.5)
     run.sim.stop()  # the autopilot goes away mid-flight ...

@@ -1,7 +1,7 @@
 """sim-bridge as a process, driven over loopback by pymavlink's mavutil and raw sockets.
 
-Every test starts its own simulator on 127.0.0.1 with free ports and a
-``--speedup`` that keeps it to a few seconds, and stops it however it ends.
+Every test starts its own simulator on 127.0.0.1 (``sim_process``: it binds port 0 and prints the ports it
+got) with a ``--speedup`` that keeps it to a few seconds, and stops it however it ends.
 """
 
 from __future__ import annotations
@@ -10,7 +10,6 @@ import csv
 import math
 import os
 import re
-import select
 import socket
 import subprocess
 import sys
@@ -23,52 +22,6 @@ from pymavlink import mavutil
 REPO = Path(__file__).resolve().parents[2]
 COPTER = REPO / "configs" / "sim_copter_crossing.toml"
 PLANE = REPO / "configs" / "sim_plane_headon.toml"
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class SimProcess:
-    """``sim-bridge`` in a subprocess; ``ports`` are the local ports it printed, in link order."""
-
-    def __init__(self, scenario: Path, *args: str, timeout_s: float = 10.0):
-        cmd = [sys.executable, "-m", "sim_bridge.cli", str(scenario), *args]
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        self.stderr = ""
-        ready, _, _ = select.select([self.proc.stdout], [], [], timeout_s)
-        self.banner = self.proc.stdout.readline() if ready else ""  # printed once the sockets are open
-        if not self.banner:
-            self.stop()
-            raise RuntimeError(f"sim-bridge did not start within {timeout_s} s: {self.stderr}")
-        self.ports = [int(p) for p in re.findall(r"(?:local port |tcpin:[\d.]+:)(\d+)", self.banner)]
-
-    def stop(self) -> str:
-        if self.proc.stdout.closed:
-            return self.stderr
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        self.stderr = self.proc.stderr.read()
-        self.proc.stdout.close()
-        self.proc.stderr.close()
-        return self.stderr
-
-    def wait(self, timeout_s: float) -> int:
-        return self.proc.wait(timeout_s)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.stop()
 
 
 def connect(port: int) -> mavutil.mavfile:
@@ -125,8 +78,8 @@ def read_trace(path: Path) -> list[dict[str, float]]:
 
 # --- tests -----------------------------------------------------------------------------------
 
-def test_pymavlink_uploads_and_downloads_a_mission_and_changes_modes():
-    with SimProcess(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "10") as sim:
+def test_pymavlink_uploads_and_downloads_a_mission_and_changes_modes(sim_process):
+    with sim_process(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "10") as sim:
         m = connect(sim.ports[0])
         hb = recv(m, "HEARTBEAT", cond=lambda h: h.get_srcSystem() == 1)
         assert hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
@@ -162,8 +115,8 @@ def test_pymavlink_uploads_and_downloads_a_mission_and_changes_modes():
         recv(m, "MISSION_CURRENT", cond=lambda c: c.seq >= 2 and c.total == 3, timeout=10)
 
 
-def test_commands_acks_params_and_requests():
-    with SimProcess(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "5") as sim:
+def test_commands_acks_params_and_requests(sim_process, pause):
+    with sim_process(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "5") as sim:
         m = connect(sim.ports[0])
         mav = mavutil.mavlink
         assert command(m, 31999).result == mav.MAV_RESULT_UNSUPPORTED
@@ -184,7 +137,7 @@ def test_commands_acks_params_and_requests():
         gaps = [b - a for a, b in zip(stamps, stamps[1:])]
         assert min(gaps) >= 40 and max(gaps) <= 110  # 50 ms, on the 100 ms physics steps at worst
         assert command(m, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 33, -1).result == 0
-        time.sleep(0.3)
+        pause(0.3, "positions sent before the stream was turned off arrive (and are drained)")
         while m.recv_match(type="GLOBAL_POSITION_INT", blocking=False):
             pass
         assert m.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=1.0) is None
@@ -202,8 +155,8 @@ def test_commands_acks_params_and_requests():
         assert recv(m, "PARAM_VALUE", cond=lambda p: p.param_id == "SIM_START").param_value == 0.0
 
 
-def test_held_until_sim_start_then_clock_runs(tmp_path):
-    with SimProcess(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "20", "--trace", str(tmp_path)) as sim:
+def test_held_until_sim_start_then_clock_runs(tmp_path, sim_process):
+    with sim_process(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "20", "--trace", str(tmp_path)) as sim:
         m = connect(sim.ports[0])
         held = [recv(m, "GLOBAL_POSITION_INT") for _ in range(3)]
         assert len({(p.lat, p.lon) for p in held}) == 1  # hanging at the start
@@ -212,7 +165,8 @@ def test_held_until_sim_start_then_clock_runs(tmp_path):
         recv(m, "PARAM_VALUE", cond=lambda p: p.param_id == "SIM_START" and p.param_value == 1.0)
         moved = recv(m, "GLOBAL_POSITION_INT", cond=lambda p: p.lat > held[0].lat + 100)
         assert moved.vx > 0
-        time.sleep(0.5)
+        # flown on for 2 s of simulated time at least: the trace has its first rows
+        recv(m, "GLOBAL_POSITION_INT", timeout=30.0, cond=lambda p: p.time_boot_ms >= moved.time_boot_ms + 2000)
     rows = read_trace(tmp_path / "sim_copter_crossing.csv")
     assert rows[0]["t_s"] == 0.0 and rows[0]["own_alt_m"] == 50.0
     from companion.evaluation.traces import read_trace as core_read_trace, trace_header
@@ -221,11 +175,12 @@ def test_held_until_sim_start_then_clock_runs(tmp_path):
     assert [r["t_s"] for r in rows[:4]] == [0.0, 0.5, 1.0, 1.5]
 
 
-def test_two_connections_both_get_the_streams():
-    gcs_port = free_udp_port()
-    with SimProcess(COPTER, "--out", f"udpout:127.0.0.1:{gcs_port}", "--out", "udpin:127.0.0.1:0",
-                    "--speedup", "5") as sim:
-        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
+def test_two_connections_both_get_the_streams(sim_process, pause):
+    # the ground station's socket is bound first (port 0), its port handed to the simulator
+    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255, source_component=190)
+    gcs_port = gcs.port.getsockname()[1]
+    with sim_process(COPTER, "--out", f"udpout:127.0.0.1:{gcs_port}", "--out", "udpin:127.0.0.1:0",
+                     "--speedup", "5") as sim:
         companion = connect(sim.ports[1])
         for link in (gcs, companion):
             recv(link, "GLOBAL_POSITION_INT")
@@ -237,7 +192,7 @@ def test_two_connections_both_get_the_streams():
         assert (ack.target_system, ack.target_component) == (255, 190)
         # Message intervals are per client, as on ArduPilot: the companion turns a stream off for itself only.
         assert command(companion, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 33, -1).result == 0
-        time.sleep(0.3)
+        pause(0.3, "positions sent before the stream was turned off arrive (and are drained)")
         while companion.recv_match(type="GLOBAL_POSITION_INT", blocking=False):
             pass
         while gcs.recv_match(blocking=False):
@@ -246,8 +201,8 @@ def test_two_connections_both_get_the_streams():
         assert companion.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=1.0) is None
 
 
-def test_adsb_vehicles_follow_the_scripted_tracks():
-    with SimProcess(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "10", "--start-now") as sim:
+def test_adsb_vehicles_follow_the_scripted_tracks(sim_process):
+    with sim_process(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "10", "--start-now") as sim:
         m = connect(sim.ports[0])
         seen = {}
         while len(seen) < 2:
@@ -265,8 +220,8 @@ def test_adsb_vehicles_follow_the_scripted_tracks():
         assert b.heading == 22500 and b.ver_velocity == -100
 
 
-def test_malformed_and_unknown_packets_are_dropped_without_harm():
-    with SimProcess(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "5") as sim:
+def test_malformed_and_unknown_packets_are_dropped_without_harm(sim_process):
+    with sim_process(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "5") as sim:
         port = sim.ports[0]
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
             for blob in (b"", b"\xfd", b"\xfd\xff" + bytes(300), os.urandom(2000), b"\xfe\x09" + bytes(20)):
@@ -292,14 +247,14 @@ def test_malformed_and_unknown_packets_are_dropped_without_harm():
     assert malformed >= 3 and unknown >= 1 and failed == 0
 
 
-def test_speedup_20_flies_the_same_trajectory_as_real_time(tmp_path):
+def test_speedup_20_flies_the_same_trajectory_as_real_time(tmp_path, sim_process):
     real, fast = tmp_path / "real", tmp_path / "fast"
     args = ["--out", "udpin:127.0.0.1:0", "--start-now", "--duration", "3"]
     start = time.monotonic()
-    with SimProcess(COPTER, *args, "--trace", str(real)) as sim:
+    with sim_process(COPTER, *args, "--trace", str(real)) as sim:
         assert sim.wait(15) == 0
     real_wall = time.monotonic() - start
-    with SimProcess(COPTER, *args, "--trace", str(fast), "--speedup", "20") as sim:
+    with sim_process(COPTER, *args, "--trace", str(fast), "--speedup", "20") as sim:
         assert sim.wait(15) == 0
     assert real_wall >= 2.9
     a, b = read_trace(real / COPTER.with_suffix(".csv").name), read_trace(fast / COPTER.with_suffix(".csv").name)
@@ -311,8 +266,8 @@ def test_speedup_20_flies_the_same_trajectory_as_real_time(tmp_path):
             assert abs(ra[key] - rb[key]) <= step_m
 
 
-def test_plane_guided_reposition_heading_and_altitude_only_targets():
-    with SimProcess(PLANE, "--out", "udpin:127.0.0.1:0", "--speedup", "20", "--start-now") as sim:
+def test_plane_guided_reposition_heading_and_altitude_only_targets(sim_process):
+    with sim_process(PLANE, "--out", "udpin:127.0.0.1:0", "--speedup", "20", "--start-now") as sim:
         m = connect(sim.ports[0])
         mav = mavutil.mavlink
         start = recv(m, "GLOBAL_POSITION_INT")
@@ -337,8 +292,8 @@ def test_plane_guided_reposition_heading_and_altitude_only_targets():
                                                                   (p.lon - start.lon) * 0.0075) < 150, timeout=15)
 
 
-def test_tcpin_clients_get_streams_and_acks():
-    with SimProcess(COPTER, "--out", "tcpin:127.0.0.1:0", "--speedup", "5") as sim:
+def test_tcpin_clients_get_streams_and_acks(sim_process):
+    with sim_process(COPTER, "--out", "tcpin:127.0.0.1:0", "--speedup", "5") as sim:
         m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{sim.ports[0]}", source_system=255, source_component=190)
         assert m.wait_heartbeat(timeout=5) is not None
         recv(m, "GLOBAL_POSITION_INT")
@@ -356,10 +311,10 @@ def test_bad_scenario_and_bad_connection_string_exit_with_one_line(tmp_path):
         assert done.stderr.startswith("sim-bridge: ") and done.stderr.count("\n") == 1
 
 
-def test_trace_of_a_commanded_flight_keeps_the_limits_and_the_tracks(tmp_path):
+def test_trace_of_a_commanded_flight_keeps_the_limits_and_the_tracks(tmp_path, sim_process):
     from companion.config.scenario import load_scenario
     scenario = load_scenario(PLANE)
-    with SimProcess(PLANE, "--out", "udpin:127.0.0.1:0", "--speedup", "40", "--start-now",
+    with sim_process(PLANE, "--out", "udpin:127.0.0.1:0", "--speedup", "40", "--start-now",
                     "--trace", str(tmp_path)) as sim:
         m = connect(sim.ports[0])
         mav = mavutil.mavlink
@@ -387,13 +342,13 @@ def test_trace_of_a_commanded_flight_keeps_the_limits_and_the_tracks(tmp_path):
             assert got == pytest.approx(expected, abs=1e-3)
 
 
-def test_tcp_client_link_connects_out():
+def test_tcp_client_link_connects_out(sim_process):
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as server:
         server.bind(("127.0.0.1", 0))
         server.listen(1)
         server.settimeout(5)
         port = server.getsockname()[1]
-        with SimProcess(COPTER, "--out", f"tcp:127.0.0.1:{port}", "--speedup", "5"):
+        with sim_process(COPTER, "--out", f"tcp:127.0.0.1:{port}", "--speedup", "5"):
             conn, _ = server.accept()
             with conn:
                 conn.settimeout(5)
@@ -405,14 +360,14 @@ def test_tcp_client_link_connects_out():
                 assert any(isinstance(r.record, Heartbeat) and r.system_id == 1 for r in records)
 
 
-def test_same_seed_same_adsb_noise_different_seed_different():
+def test_same_seed_same_adsb_noise_different_seed_different(sim_process):
     from companion.protocol import AdsbVehicle, MavlinkCodec
 
     def first_reports(seed: str) -> list[tuple[int, float, float]]:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
             gcs.bind(("127.0.0.1", 0))
             gcs.settimeout(5)
-            with SimProcess(COPTER, "--out", f"udpout:127.0.0.1:{gcs.getsockname()[1]}", "--speedup", "10",
+            with sim_process(COPTER, "--out", f"udpout:127.0.0.1:{gcs.getsockname()[1]}", "--speedup", "10",
                             "--start-now", "--seed", seed, "--adsb-position-sigma", "5", "--adsb-dropout", "0.2"):
                 codec, reports = MavlinkCodec(), []
                 while len(reports) < 12:  # bound before the start: these are the very first reports

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import asyncio
 import math
+from pathlib import Path
 
 import pytest
 
-from tests.integration.test_sim_bridge import COPTER, SimProcess, free_udp_port
+COPTER = Path(__file__).resolve().parents[2] / "configs" / "sim_copter_crossing.toml"
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from tests.integration.mavsdk_helpers import (M_PER_DEG_LAT, ORIGIN, first, mission_item,  # noqa: E402
@@ -24,16 +25,18 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 from mavsdk.asyncio.plugins.transponder import TransponderAsync  # noqa: E402
 
 class Session:
-    """A simulator process and a MAVSDK ground station connected to it."""
+    """A simulator process (started by ``start_sim``, the sim_process fixture) and a MAVSDK ground station
+    listening on a port from ``pick_port`` for it."""
 
-    def __init__(self, *sim_args: str):
-        self.port = free_udp_port()
+    def __init__(self, start_sim, pick_port, *sim_args: str):
+        self.start_sim = start_sim
+        self.port = pick_port()
         self.sim_args = ("--out", f"udpout:127.0.0.1:{self.port}", *sim_args)
 
     async def __aenter__(self):
         self.mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         await self.mavsdk.add_any_connection(f"udpin://127.0.0.1:{self.port}")
-        self.sim = SimProcess(COPTER, *self.sim_args)
+        self.sim = self.start_sim(COPTER, *self.sim_args)
         self.system = await self.mavsdk.first_autopilot(timeout_s=10.0)
         assert self.system is not None, "MAVSDK found no autopilot"
         return self
@@ -43,9 +46,15 @@ class Session:
         self.mavsdk.destroy()
 
 
-def test_mavsdk_streams_position_and_sees_every_intruder():
+@pytest.fixture
+def session(sim_process, mavsdk_udp_port):
+    """``session(*sim_args)``: a :class:`Session` (an async context manager)."""
+    return lambda *sim_args: Session(sim_process, mavsdk_udp_port, *sim_args)
+
+
+def test_mavsdk_streams_position_and_sees_every_intruder(session):
     async def body():
-        async with Session("--speedup", "10", "--start-now") as s:
+        async with session("--speedup", "10", "--start-now") as s:
             assert await s.system.has_autopilot()
             telemetry, transponder = TelemetryAsync(s.system), TransponderAsync(s.system)
             pos = await first(telemetry.subscribe_position())
@@ -70,9 +79,9 @@ def test_mavsdk_streams_position_and_sees_every_intruder():
     run(body())
 
 
-def test_mavsdk_arms_takes_off_and_flies_goto_location():
+def test_mavsdk_arms_takes_off_and_flies_goto_location(session):
     async def body():
-        async with Session("--speedup", "20", "--start-grounded") as s:
+        async with session("--speedup", "20", "--start-grounded") as s:
             telemetry, action = TelemetryAsync(s.system), ActionAsync(s.system)
             assert not await telemetry.armed()
             assert not await first(telemetry.subscribe_in_air())
@@ -101,9 +110,9 @@ def test_mavsdk_arms_takes_off_and_flies_goto_location():
     run(body(), 60)
 
 
-def test_mavsdk_uploads_a_mission_starts_it_and_follows_progress():
+def test_mavsdk_uploads_a_mission_starts_it_and_follows_progress(session):
     async def body():
-        async with Session("--speedup", "20") as s:
+        async with session("--speedup", "20") as s:
             mission, telemetry = MissionAsync(s.system), TelemetryAsync(s.system)
             # Held at t = 0: the vehicle does not move until the mission starts.
             p0 = await first(telemetry.subscribe_position())
@@ -128,9 +137,9 @@ def test_mavsdk_uploads_a_mission_starts_it_and_follows_progress():
     run(body(), 45)
 
 
-def test_mavsdk_param_plugin_reads_and_starts_the_scenario():
+def test_mavsdk_param_plugin_reads_and_starts_the_scenario(session):
     async def body():
-        async with Session("--speedup", "10") as s:
+        async with session("--speedup", "10") as s:
             params, telemetry = ParamAsync(s.system), TelemetryAsync(s.system)
             assert await params.get_param_int("SIM_START") == 0
             assert await params.get_param_float("WPNAV_SPEED") == pytest.approx(1000.0)
@@ -140,9 +149,9 @@ def test_mavsdk_param_plugin_reads_and_starts_the_scenario():
     run(body())
 
 
-def test_mavsdk_can_also_dial_out_to_a_listening_simulator():
+def test_mavsdk_can_also_dial_out_to_a_listening_simulator(sim_process):
     async def body():
-        with SimProcess(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "10", "--start-now") as sim:
+        with sim_process(COPTER, "--out", "udpin:127.0.0.1:0", "--speedup", "10", "--start-now") as sim:
             async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as m:
                 await m.add_any_connection(f"udpout://127.0.0.1:{sim.ports[0]}")
                 system = await m.first_autopilot(timeout_s=10.0)

@@ -9,10 +9,13 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+from pathlib import Path
 
 import pytest
 
-from tests.integration.test_sim_bridge import COPTER, PLANE, SimProcess, free_udp_port
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+COPTER = CONFIGS / "sim_copter_crossing.toml"
+PLANE = CONFIGS / "sim_plane_headon.toml"
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from tests.integration.mavsdk_helpers import (M_PER_DEG_LAT, ORIGIN, first, mission_item,  # noqa: E402
@@ -33,15 +36,16 @@ async def ground_station(port: int):
 class Px4Session:
     """A PX4-flavoured simulator and ``stations`` MAVSDK ground stations, each on its own link."""
 
-    def __init__(self, *sim_args: str, stations: int = 1, scenario=COPTER):
+    def __init__(self, start_sim, pick_port, *sim_args: str, stations: int = 1, scenario=COPTER):
+        self.start_sim = start_sim
         self.scenario = scenario
-        self.ports = [free_udp_port() for _ in range(stations)]
+        self.ports = [pick_port() for _ in range(stations)]
         outs = [a for p in self.ports for a in ("--out", f"udpout:127.0.0.1:{p}")]
         self.sim_args = ("--autopilot", "px4", *outs, *sim_args)
 
     async def __aenter__(self):
         self.stations = [await ground_station(p) for p in self.ports]
-        self.sim = SimProcess(self.scenario, *self.sim_args)
+        self.sim = self.start_sim(self.scenario, *self.sim_args)
         self.systems = []
         for m in self.stations:
             system = await m.first_autopilot(timeout_s=10.0)
@@ -57,9 +61,15 @@ class Px4Session:
                 m.destroy()
 
 
-def test_px4_held_shows_hold_reads_px4_params_and_start_mission_flies():
+@pytest.fixture
+def px4_session(sim_process, mavsdk_udp_port):
+    """``px4_session(*sim_args, stations=1, scenario=COPTER)``: a :class:`Px4Session` (an async context manager)."""
+    return lambda *sim_args, **kw: Px4Session(sim_process, mavsdk_udp_port, *sim_args, **kw)
+
+
+def test_px4_held_shows_hold_reads_px4_params_and_start_mission_flies(px4_session):
     async def body():
-        async with Px4Session("--speedup", "10") as s:
+        async with px4_session("--speedup", "10") as s:
             telemetry, params, mission = TelemetryAsync(s.system), ParamAsync(s.system), MissionAsync(s.system)
             action = ActionAsync(s.system)
             assert (await first(telemetry.subscribe_flight_mode())).name == "HOLD"
@@ -83,11 +93,11 @@ def test_px4_held_shows_hold_reads_px4_params_and_start_mission_flies():
     run(body())
 
 
-def test_px4_offboard_follows_velocity_and_yaw_and_is_left_when_the_stream_stops():
+def test_px4_offboard_follows_velocity_and_yaw_and_is_left_when_the_stream_stops(px4_session):
     speedup = 5.0
 
     async def body():
-        async with Px4Session("--speedup", str(speedup), "--start-now", stations=2) as s:
+        async with px4_session("--speedup", str(speedup), "--start-now", stations=2) as s:
             controller, observer = s.systems
             offboard = OffboardAsync(controller)
             telemetry = TelemetryAsync(observer)
@@ -117,9 +127,9 @@ def test_px4_offboard_follows_velocity_and_yaw_and_is_left_when_the_stream_stops
     run(body(), 45)
 
 
-def test_px4_mission_upload_start_and_progress_flies_item_0_too():
+def test_px4_mission_upload_start_and_progress_flies_item_0_too(px4_session):
     async def body():
-        async with Px4Session("--speedup", "20") as s:
+        async with px4_session("--speedup", "20") as s:
             mission, telemetry = MissionAsync(s.system), TelemetryAsync(s.system)
             d = 80.0 / M_PER_DEG_LAT
             plan = MissionPlan([mission_item(ORIGIN[0] + d, ORIGIN[1], 40.0),
@@ -156,9 +166,9 @@ async def start_resume_mission(mission) -> None:
     await first(mission.subscribe_mission_progress(), lambda p: p.current == 1, 15)
 
 
-def test_px4_hold_then_back_to_mission_resumes_at_the_current_item():
+def test_px4_hold_then_back_to_mission_resumes_at_the_current_item(px4_session):
     async def body():
-        async with Px4Session("--speedup", "20") as s:
+        async with px4_session("--speedup", "20") as s:
             mission, telemetry, action = MissionAsync(s.system), TelemetryAsync(s.system), ActionAsync(s.system)
             await start_resume_mission(mission)
             await asyncio.sleep(0.2)  # on the way to item 1
@@ -188,9 +198,9 @@ def test_px4_hold_then_back_to_mission_resumes_at_the_current_item():
     run(body(), 45)
 
 
-def test_px4_plane_offboard_velocity_is_a_course_and_offboard_stop_holds():
+def test_px4_plane_offboard_velocity_is_a_course_and_offboard_stop_holds(px4_session):
     async def body():
-        async with Px4Session("--speedup", "8", "--start-now", scenario=PLANE) as s:
+        async with px4_session("--speedup", "8", "--start-now", scenario=PLANE) as s:
             offboard, telemetry = OffboardAsync(s.system), TelemetryAsync(s.system)
             await offboard.set_velocity_ned(VelocityNedYaw(0.0, -22.0, 0.0, 270.0))  # west
             await offboard.start()
@@ -204,9 +214,9 @@ def test_px4_plane_offboard_velocity_is_a_course_and_offboard_stop_holds():
     run(body(), 40)
 
 
-def test_px4_grounded_arm_takeoff_goto_and_land():
+def test_px4_grounded_arm_takeoff_goto_and_land(px4_session):
     async def body():
-        async with Px4Session("--speedup", "10", "--start-grounded") as s:
+        async with px4_session("--speedup", "10", "--start-grounded") as s:
             action, telemetry = ActionAsync(s.system), TelemetryAsync(s.system)
             assert (await first(telemetry.subscribe_flight_mode())).name == "HOLD"
             assert not await telemetry.armed()
@@ -227,9 +237,9 @@ def test_px4_grounded_arm_takeoff_goto_and_land():
     run(body(), 60)
 
 
-def test_px4_resume_at_a_chosen_item_with_set_current_mission_item():
+def test_px4_resume_at_a_chosen_item_with_set_current_mission_item(px4_session):
     async def body():
-        async with Px4Session("--speedup", "20") as s:
+        async with px4_session("--speedup", "20") as s:
             mission, telemetry, action = MissionAsync(s.system), TelemetryAsync(s.system), ActionAsync(s.system)
             await start_resume_mission(mission)
             await action.hold()

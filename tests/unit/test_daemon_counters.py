@@ -1,14 +1,14 @@
 """The daemon's counters: a periodic `counters` record in the decision log (and one at exit), a STATUSTEXT summary.
-On 127.0.0.1, bounded by the daemon's --duration."""
+The whole loop over an in-memory link, on a test clock that moves only while the link waits."""
 
 import json
-import socket
 from pathlib import Path
 
 from companion.daemon import run
 from companion.daemon.config import load_config
 from companion.protocol import Heartbeat, MavlinkCodec, StatusText
 from companion.protocol import constants as C
+from companion.protocol.memory import daemon_link_pair
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -22,30 +22,15 @@ def test_status_summary_fits_a_statustext():
     assert len(run.status_summary(huge)) <= 50
 
 
-def test_the_decision_log_gets_counters_and_the_autopilot_a_summary(tmp_path, monkeypatch):
-    monkeypatch.setattr(run, "COUNTERS_PERIOD_S", 0.2)
-    monkeypatch.setattr(run, "STATUS_PERIOD_S", 0.3)
-    daemon = run.Daemon(load_config(CONFIGS / "vehicle_plane.toml"), "udpin:127.0.0.1:0", tmp_path, quiet=True)
-    autopilot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    autopilot.bind(("127.0.0.1", 0))
-    autopilot.settimeout(1.0)
-    try:
-        to = ("127.0.0.1", daemon.link.local_port)
-        autopilot.sendto(MavlinkCodec(1, 1).encode(Heartbeat(type=C.MAV_TYPE_FIXED_WING, autopilot=C.MAV_AUTOPILOT_ARDUPILOTMEGA)),
-                         to)
-        autopilot.sendto(b"not mavlink at all", to)
-        autopilot.sendto(MavlinkCodec(1, 1).encode(Heartbeat())[:7], to)
-        assert daemon.run(duration_s=0.7) == 0
-        codec, texts = MavlinkCodec(), []
-        autopilot.setblocking(False)
-        while True:
-            try:
-                data = autopilot.recv(65535)
-            except BlockingIOError:
-                break
-            texts += [i.record.text for i in codec.feed(data, datagram=True) if isinstance(i.record, StatusText)]
-    finally:
-        autopilot.close()
+def test_the_decision_log_gets_counters_and_the_autopilot_a_summary(tmp_path, manual_clock):
+    autopilot, link = daemon_link_pair(on_wait=manual_clock.advance)  # nothing else speaks: time just passes
+    daemon = run.Daemon(load_config(CONFIGS / "vehicle_plane.toml"), link, tmp_path, quiet=True, clock=manual_clock,
+                        wall_clock=manual_clock.wall)
+    autopilot.send(Heartbeat(type=C.MAV_TYPE_FIXED_WING, autopilot=C.MAV_AUTOPILOT_ARDUPILOTMEGA))
+    autopilot.send_bytes(b"not mavlink at all")
+    autopilot.send_bytes(MavlinkCodec(1, 1).encode(Heartbeat())[:7])  # each send is one datagram: cut short
+    assert daemon.run(duration_s=run.STATUS_PERIOD_S + 1.0) == 0  # simulated seconds
+    texts = [i.record.text for i in autopilot.receive() if isinstance(i.record, StatusText)]
     records = [json.loads(line) for path in tmp_path.glob("daemon-*.jsonl") for line in path.read_text().splitlines()]
     counters = [r for r in records if r["event"] == "counters"]
     assert len(counters) >= 3  # periodic ones, and one at exit

@@ -9,7 +9,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.protocol import (RECORD_TYPES, AdsbVehicle, CommandAck, CommandInt, GlobalPositionInt,
                                 MavlinkCodec, MissionItemInt, ParamValue, message_id)
 from companion.protocol.fields import FIELD_TABLE, CDEG_U16, DEG_E7
-from tests.fuzzing import build_frame
+from companion.protocol.fuzzing import build_frame
 
 
 def round_trip(record, src=(1, 1)):

@@ -1,5 +1,5 @@
 """Random and mutated frames into the codec, and what decodes on into the traffic table and the session:
-nothing raises, and every frame and every ADS-B report is counted exactly once (tests/fuzzing.py)."""
+nothing raises, and every frame and every ADS-B report is counted exactly once (companion/protocol/fuzzing.py, companion/daemon/fuzzing.py)."""
 
 import random
 
@@ -7,7 +7,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from companion.core import frames
 from companion.protocol import MavlinkCodec
-from tests.fuzzing import FrameFuzzer, Harness, Ledger
+from companion.daemon.fuzzing import Harness
+from companion.protocol.fuzzing import FrameFuzzer, Ledger
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)
 CASES_PER_EXAMPLE = 60

@@ -17,7 +17,7 @@ from companion.daemon.signing import STATE_PERIOD_S, SigningState, read_state, w
 from companion.protocol import AdsbVehicle, Heartbeat, MavlinkCodec, message_id
 from companion.protocol.signing import (SIGNING_EPOCH_UNIX_S, TIMESTAMP_UNITS_PER_S, Signing, key_from_file_bytes,
                                         key_from_passphrase, load_key_file, timestamp_from_unix)
-from companion.config.scenario import ScenarioError
+from companion.config.schema import ConfigError
 from sim_bridge import cli as sim_cli
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -215,7 +215,7 @@ def test_state_file_format_and_errors(tmp_path):
     assert SigningState(config, tmp_path / "logs", "v.toml").signing.floor == 123
     for text in ("{", "[]", '{"signing_timestamp_10us": -1}', '{"signing_timestamp_10us": "7"}', ""):
         path.write_text(text)
-        with pytest.raises(ScenarioError, match=r"^v\.toml: signing\.state_file: ") as err:
+        with pytest.raises(ConfigError, match=r"^v\.toml: signing\.state_file: ") as err:
             SigningState(config, tmp_path, "v.toml")
         assert "\n" not in str(err.value) and str(path) in str(err.value)
 
@@ -262,7 +262,7 @@ def test_bad_signing_config_stops_with_one_line_never_showing_the_secret(tmp_pat
     paths = {"K": str(tmp_path / "short.key"), "MISSING": str(tmp_path / "missing.key"),
              "SHORT": str(tmp_path / "short.key")}
     signing = {k: paths.get(v, v) if isinstance(v, str) else v for k, v in signing.items()}
-    with pytest.raises(ScenarioError, match=r"^v\.toml: ") as err:
+    with pytest.raises(ConfigError, match=r"^v\.toml: ") as err:
         config_from_dict({"vehicle": {"speed_m_s": 20.0}, "signing": signing}, "v.toml")
     message = str(err.value)
     assert "\n" not in message and err.value.key == key and words in message

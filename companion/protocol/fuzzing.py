@@ -1,8 +1,10 @@
 """Random and mutated MAVLink frames, and the check that the codec's counters add up.
 
-Shared by tests/unit/test_protocol_fuzz.py (a few thousand frames under hypothesis) and
-benchmarks/bench_fuzz.py (a million). Everything is drawn from one ``random.Random``, so a
-seed replays a run.
+Pure: bytes in, bytes out (and a codec's counters). Shared by tests/unit/test_protocol_fuzz.py
+(a few thousand frames under hypothesis), the integration test that injects frames into a running
+daemon, and benchmarks/bench_fuzz.py (a million); the daemon-side harness that feeds what decodes
+on into a session is :mod:`companion.daemon.fuzzing`. Everything is drawn from one
+``random.Random``, so a seed replays a run.
 
 Each :class:`Case` is one datagram: bytes and, when the mutation determines it, the exact
 outcome the codec must count (``expected``: counter name -> how many). Mutations that can
@@ -14,7 +16,6 @@ one outcome.
 
 from __future__ import annotations
 
-import math
 import random
 import struct
 from collections import Counter
@@ -22,15 +23,9 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.core import frames
-from companion.core.resolvers import ResolverParams, make_resolver
-from companion.daemon.guidance import GuidanceConfig
-from companion.daemon.session import Session, SessionConfig
-from companion.daemon.traffic import TrafficTable
-from companion.protocol import (AdsbVehicle, GlobalPositionInt, Heartbeat, Inbound, MavlinkCodec, MissionCount,
-                                MissionCurrent, MissionItemInt, RECORD_TYPES)
 from companion.protocol import constants as C
-from companion.protocol.codec import FRAME_DROP_REASONS, CodecStats
+from companion.protocol.codec import FRAME_DROP_REASONS, CodecStats, MavlinkCodec
+from companion.protocol.records import RECORD_TYPES, AdsbVehicle
 
 #: Every outcome a frame can have: one of these counters grows by one per frame.
 FRAME_OUTCOMES = ("received", "unknown") + FRAME_DROP_REASONS
@@ -264,66 +259,3 @@ class Ledger:
 
 def adsb_records(inbound) -> list[AdsbVehicle]:
     return [i.record for i in inbound if isinstance(i.record, AdsbVehicle)]
-
-
-def fuzz_session(origin: frames.Origin, max_tracks: int = 100) -> Session:
-    """A plane's session, for records that come out of the fuzzer."""
-    return Session(SessionConfig(max_tracks=max_tracks), GuidanceConfig(vehicle="plane", speed_m_s=20.0, turn_rate_rad_s=math.radians(15.0)),
-                   make_resolver("cone", ResolverParams()), origin)
-
-
-def autopilot_says(session: Session, wall_s: float) -> int:
-    """The autopilot's heartbeat, position (at 52 N 4 E, flying north) and mission state, so that traffic is taken
-    and the resolver decides; the first time also the mission (to 52.9 N). How many records that was."""
-    said = [Heartbeat(type=C.MAV_TYPE_FIXED_WING, autopilot=C.MAV_AUTOPILOT_ARDUPILOTMEGA, base_mode=C.MAV_MODE_FLAG_SAFETY_ARMED,
-                      custom_mode=C.PLANE_MODES["AUTO"], system_status=4),
-            GlobalPositionInt(time_boot_ms=int(1000 * (1000 + wall_s)), lat_deg=52.0, lon_deg=4.0, alt_m=100.0, relative_alt_m=100.0, velocity_north_m_s=20.0)]
-    if session.mission_items is None:
-        said += [MissionCount(target_system=255, target_component=191, count=2), MissionItemInt(target_system=255, target_component=191, seq=0, frame=C.MAV_FRAME_GLOBAL, x=52.0, y=4.0, z=0.0),
-                 MissionItemInt(target_system=255, target_component=191, seq=1, frame=C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=52.9, y=4.0, z=100.0)]
-    said.append(MissionCurrent(seq=1, total=1, mission_state=C.MISSION_STATE_ACTIVE))
-    for rec in said:
-        session.handle(Inbound(1, 1, rec), wall_s)
-    return len(said)
-
-
-@dataclass
-class Harness:
-    """Fuzz cases through the codec (a :class:`Ledger`), and what decodes on into a traffic table and a session
-    that flies a mission (the autopilot speaks every ``autopilot_every`` cases, ``dt_s`` of time per case)."""
-
-    origin: frames.Origin
-    fuzzer: FrameFuzzer
-    max_tracks: int = 100
-    dt_s: float = 0.02
-    autopilot_every: int = 20
-
-    def __post_init__(self):
-        self.ledger = Ledger()
-        self.table = TrafficTable(self.origin, max_tracks=self.max_tracks)
-        self.table.set_ownship(math.degrees(self.origin.lat_rad), math.degrees(self.origin.lon_rad))
-        self.session = fuzz_session(self.origin, self.max_tracks)
-        self.reports = self.handled = 0
-        self.wall_s = 0.0
-        self.cases = 0
-
-    def run(self, count: int) -> None:
-        session = self.session
-        for _ in range(count):
-            if self.cases % self.autopilot_every == 0:
-                self.handled += autopilot_says(session, self.wall_s)
-            inbound = self.ledger.feed(self.fuzzer.case())
-            self.cases += 1
-            self.wall_s += self.dt_s
-            for rec in adsb_records(inbound):
-                self.table.ingest_adsb(rec, self.wall_s)
-                self.reports += 1
-            for item in inbound:
-                session.handle(item, self.wall_s)
-                self.handled += 1
-            session.tick(self.wall_s)
-            session.decide(self.wall_s)
-
-    @property
-    def traffic_adds_up(self) -> bool:
-        return self.table.accepted + sum(self.table.dropped.values()) == self.reports
