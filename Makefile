@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench soak clean
+.PHONY: run test lint bench soak clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,8 +19,13 @@ run: $(STAMP)
 	@echo "summary: out/sitl/default_mission.json  plot: out/sitl/default_mission.png"
 	@echo "ground truth: out/sitl/traces/default_mission.csv  tlog and decision log: out/sitl/logs/"
 
-test: $(STAMP)
+test: lint
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q
+
+# ruff over the whole tree; mypy over the core and the protocol layer (pyproject.toml's [tool.mypy] files)
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 bench: $(STAMP)
 	@for script in benchmarks/bench_*.py; do echo "== $$script"; $(BIN)/python $$script || exit 1; done

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
+from companion.extras import require
+
+require("matplotlib", "plots", "plotting").use("Agg")  # files only: no display needed
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 from matplotlib.patches import Ellipse  # noqa: E402
 
 ZONE_EVERY_S = 10.0
