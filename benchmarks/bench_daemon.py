@@ -35,16 +35,29 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from companion.core import frames
-from companion.protocol import (AdsbVehicle, CommandAck, CommandInt, CommandLong, GlobalPositionInt, Heartbeat,
-                                MavlinkCodec, MissionCount, MissionCurrent, MissionItemInt,
-                                MissionRequestInt, MissionRequestList, MissionSetCurrent, ParamRequestRead,
-                                ParamValue)
-from companion.protocol import ardupilot
+from companion.protocol import (
+    AdsbVehicle,
+    CommandAck,
+    CommandInt,
+    CommandLong,
+    GlobalPositionInt,
+    Heartbeat,
+    MavlinkCodec,
+    MissionCount,
+    MissionCurrent,
+    MissionItemInt,
+    MissionRequestInt,
+    MissionRequestList,
+    MissionSetCurrent,
+    ParamRequestRead,
+    ParamValue,
+    ardupilot,
+)
 from companion.protocol import constants as C
 from companion.protocol.fuzzing import ADSB_FLAGS
+
+ROOT = Path(__file__).resolve().parents[1]
 
 ORIGIN = frames.Origin.from_degrees(47.3977, 8.5456, 400.0)
 SPEED = 20.0

@@ -15,9 +15,9 @@ import time
 
 import numpy as np
 
+from companion.config.scenario import scenario_from_dict
 from companion.evaluation.encounters import generate
 from companion.evaluation.evaluate import run_all
-from companion.config.scenario import scenario_from_dict
 
 
 def main() -> int:

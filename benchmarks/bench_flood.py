@@ -26,9 +26,9 @@ import time
 import numpy as np
 
 from companion.core import frames
+from companion.daemon.fuzzing import autopilot_says, fuzz_session
 from companion.daemon.traffic import TrafficTable
 from companion.protocol import AdsbVehicle, MavlinkCodec
-from companion.daemon.fuzzing import autopilot_says, fuzz_session
 from companion.protocol.fuzzing import ADSB_FLAGS
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)  # where autopilot_says puts the ownship

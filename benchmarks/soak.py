@@ -28,13 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from companion.core.metrics import CO_ALTITUDE_M, NMAC_HORIZONTAL_M, NMAC_VERTICAL_M
-from companion.sitl.bundled import SitlRun
-from companion.protocol import ardupilot
-from companion.protocol import constants as C
 from companion.evaluation.traces import read_trace
+from companion.protocol import ardupilot
+from companion.sitl.bundled import SitlRun
+
+ROOT = Path(__file__).resolve().parents[1]
 
 SCENARIO = ROOT / "configs" / "soak_loop.toml"
 WINDOWS = 10

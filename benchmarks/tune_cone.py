@@ -16,10 +16,10 @@ from dataclasses import replace
 
 import numpy as np
 
+from companion.config.scenario import load_encounters, scenario_from_dict
 from companion.core.metrics import outcome
 from companion.core.simulate import simulate_batch
 from companion.evaluation.encounters import generate
-from companion.config.scenario import load_encounters, scenario_from_dict
 
 # (label, lookahead_s, route_lookahead_m, resolver options)
 VARIANTS = [

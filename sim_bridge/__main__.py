@@ -1,4 +1,5 @@
-from sim_bridge.cli import main
 import sys
+
+from sim_bridge.cli import main
 
 sys.exit(main())

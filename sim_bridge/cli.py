@@ -6,11 +6,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from companion.protocol.autopilots import AUTOPILOTS
-from companion.protocol.signing import Signing, key_from_passphrase, load_key_file
 from companion.config.scenario import load_scenario
 from companion.config.schema import ConfigError, FlagError
+from companion.protocol.autopilots import AUTOPILOTS
 from companion.protocol.endpoints import ConnectionStringError, parse_connection
+from companion.protocol.signing import Signing, key_from_passphrase, load_key_file
 from sim_bridge.links import open_link
 from sim_bridge.shell import Shell, TraceWriter, local_address
 from sim_bridge.traffic import RandomTrafficSpec, SensorModel
@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sim-bridge: {scenario.id}: {args.autopilot} {scenario.ownship.vehicle}, "
               f"{len(scenario.intruders)} intruder(s), "
               f"speedup {args.speedup:g}, {state}{'; signed' if signing else ''}; "
-              f"links: {', '.join(local_address(l) for l in links)}",
+              f"links: {', '.join(local_address(link) for link in links)}",
               flush=True)
     return Shell(vehicle, links, args.speedup, trace, args.duration, verbose=args.verbose).run()
 

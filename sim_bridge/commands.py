@@ -22,8 +22,14 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
-from companion.protocol import (CommandInt, CommandLong, MissionAck, SetPositionTargetGlobalInt,
-                                SetPositionTargetLocalNed, record_type_for_id)
+from companion.protocol import (
+    CommandInt,
+    CommandLong,
+    MissionAck,
+    SetPositionTargetGlobalInt,
+    SetPositionTargetLocalNed,
+    record_type_for_id,
+)
 from companion.protocol import constants as C
 from sim_bridge.autopilot import Autopilot, Mode
 from sim_bridge.flavours import Flavour, Target

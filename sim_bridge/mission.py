@@ -29,8 +29,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Callable
 
-from companion.protocol import (MissionAck, MissionCount, MissionItem, MissionItemInt, MissionRequest,
-                                MissionRequestInt)
+from companion.protocol import MissionAck, MissionCount, MissionItem, MissionItemInt, MissionRequest, MissionRequestInt
 from companion.protocol import constants as C
 from companion.protocol.fields import GLOBAL_FRAMES
 from companion.protocol.records import record_fields

@@ -21,9 +21,9 @@ import sys
 import time
 from pathlib import Path
 
-from sim_bridge.links import SimLink, TcpClientLink, TcpServerLink, UdpLink, open_link
-from companion.protocol.signing import REFUSED
 from companion.evaluation.traces import trace_header
+from companion.protocol.signing import REFUSED
+from sim_bridge.links import SimLink, TcpClientLink, TcpServerLink, UdpLink, open_link
 from sim_bridge.vehicle import Outbound, SimVehicle
 
 

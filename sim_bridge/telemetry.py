@@ -20,10 +20,29 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable, Protocol
 
-from companion.protocol import (AdsbVehicle, Attitude, AutopilotVersion, ExtendedSysState, GlobalPositionInt,
-                                GpsRawInt, Heartbeat, HomePosition, LocalPositionNed, MessageInterval, MissionCurrent,
-                                MissionItemReached, NavControllerOutput, PositionTargetGlobalInt, RequestDataStream,
-                                StatusText, SysStatus, SystemTime, VfrHud, message_id, record_type_for_id)
+from companion.protocol import (
+    AdsbVehicle,
+    Attitude,
+    AutopilotVersion,
+    ExtendedSysState,
+    GlobalPositionInt,
+    GpsRawInt,
+    Heartbeat,
+    HomePosition,
+    LocalPositionNed,
+    MessageInterval,
+    MissionCurrent,
+    MissionItemReached,
+    NavControllerOutput,
+    PositionTargetGlobalInt,
+    RequestDataStream,
+    StatusText,
+    SysStatus,
+    SystemTime,
+    VfrHud,
+    message_id,
+    record_type_for_id,
+)
 from companion.protocol import constants as C
 from companion.protocol.commands import POSITION_ONLY
 from sim_bridge.autopilot import Autopilot, Mode

@@ -36,17 +36,36 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Any
 
+from companion.config.scenario import Scenario
 from companion.core import frames
 from companion.core.vehicle import VehicleState, level_flight_state
-from companion.protocol import (CommandAck, CommandInt, CommandLong, Heartbeat, Inbound, MissionAck, MissionClearAll,
-                                MissionCount, MissionItem, MissionItemInt, MissionRequest, MissionRequestInt,
-                                MissionRequestList, MissionSetCurrent, ParamRequestList, ParamRequestRead, ParamSet,
-                                ParamValue, RequestDataStream, SetMode, SetPositionTargetGlobalInt,
-                                SetPositionTargetLocalNed, Timesync)
+from companion.protocol import (
+    CommandAck,
+    CommandInt,
+    CommandLong,
+    Heartbeat,
+    Inbound,
+    MissionAck,
+    MissionClearAll,
+    MissionCount,
+    MissionItem,
+    MissionItemInt,
+    MissionRequest,
+    MissionRequestInt,
+    MissionRequestList,
+    MissionSetCurrent,
+    ParamRequestList,
+    ParamRequestRead,
+    ParamSet,
+    ParamValue,
+    RequestDataStream,
+    SetMode,
+    SetPositionTargetGlobalInt,
+    SetPositionTargetLocalNed,
+    Timesync,
+)
 from companion.protocol import constants as C
-from companion.config.scenario import Scenario
 from sim_bridge.autopilot import Autopilot, NavItem, wrap_pi
 from sim_bridge.commands import Call, Commands
 from sim_bridge.flavours import Setup, make_flavour

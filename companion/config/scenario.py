@@ -23,8 +23,20 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
 
-from companion.config.schema import (ConfigError, Field, icao_address, latitude, longitude, non_negative, one_of,
-                                     positive, read_section, read_text, read_toml, time_step)
+from companion.config.schema import (
+    ConfigError,
+    Field,
+    icao_address,
+    latitude,
+    longitude,
+    non_negative,
+    one_of,
+    positive,
+    read_section,
+    read_text,
+    read_toml,
+    time_step,
+)
 from companion.core import frames
 from companion.core.resolvers import RESOLVERS
 from companion.core.resolvers.base import ResolverParams

@@ -19,18 +19,39 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from companion.config.scenario import (
+    ORIGIN_FIELDS,
+    OWNSHIP_FIELDS,
+    OriginDeg,
+    read_resolver,
+    read_zone,
+    resolver_params,
+    scenario_from_dict,
+    vehicle_model,
+)
+from companion.config.schema import (
+    ConfigError,
+    Field,
+    FlagError,
+    at_least_2_hz,
+    count,
+    defaults,
+    non_empty,
+    non_negative,
+    one_of,
+    positive,
+    rate_hz,
+    read_section,
+    read_toml,
+    system_id,
+    system_id_or_zero,
+)
 from companion.core import frames
 from companion.core.resolvers import ResolverParams, make_resolver
 from companion.daemon.guidance import ON_EXIT, GuidanceConfig
 from companion.daemon.session import SessionConfig
 from companion.protocol.autopilots import AUTOPILOTS
 from companion.protocol.signing import key_from_passphrase, load_key_file
-from companion.config.scenario import (ORIGIN_FIELDS, OWNSHIP_FIELDS, OriginDeg, read_resolver, read_zone,
-                                       resolver_params, scenario_from_dict, vehicle_model)
-from companion.config.schema import (ConfigError, Field, FlagError, at_least_2_hz, count, defaults, non_empty,
-                                     non_negative, one_of, positive, rate_hz, read_section, read_toml, system_id,
-                                     system_id_or_zero)
-
 
 # Defaults are the config classes' own, so that a key left out and a class built without it agree.
 LINK_FIELDS = {

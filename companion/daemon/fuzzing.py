@@ -16,8 +16,15 @@ from companion.core.resolvers import ResolverParams, make_resolver
 from companion.daemon.guidance import GuidanceConfig
 from companion.daemon.session import Session, SessionConfig
 from companion.daemon.traffic import TrafficTable
-from companion.protocol import GlobalPositionInt, Heartbeat, Inbound, MissionCount, MissionCurrent, MissionItemInt
-from companion.protocol import ardupilot
+from companion.protocol import (
+    GlobalPositionInt,
+    Heartbeat,
+    Inbound,
+    MissionCount,
+    MissionCurrent,
+    MissionItemInt,
+    ardupilot,
+)
 from companion.protocol import constants as C
 from companion.protocol.fuzzing import FrameFuzzer, Ledger, adsb_records
 

@@ -51,14 +51,32 @@ from mavsdk.asyncio.plugins.server_utility import ServerUtilityAsync, StatusText
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.asyncio.plugins.transponder import TransponderAsync
 
-from companion.protocol.endpoints import ConnectionStringError, parse_connection
-from companion.protocol import (CommandAck, CommandInt, CommandLong, Collision, GlobalPositionInt, Heartbeat,
-                                HomePosition, Inbound, MissionAck, MissionCount, MissionRequestInt, MissionRequestList,
-                                MissionSetCurrent, ParamRequestRead, ParamValue, SetPositionTargetGlobalInt,
-                                StatusText, AdsbVehicle, message_id, raw_fields)
+from companion.protocol import (
+    AdsbVehicle,
+    Collision,
+    CommandAck,
+    CommandInt,
+    CommandLong,
+    GlobalPositionInt,
+    Heartbeat,
+    HomePosition,
+    Inbound,
+    MissionAck,
+    MissionCount,
+    MissionRequestInt,
+    MissionRequestList,
+    MissionSetCurrent,
+    ParamRequestRead,
+    ParamValue,
+    SetPositionTargetGlobalInt,
+    StatusText,
+    message_id,
+    px4,
+    raw_fields,
+)
 from companion.protocol import constants as C
 from companion.protocol import mavsdk_records as R
-from companion.protocol import px4
+from companion.protocol.endpoints import ConnectionStringError, parse_connection
 
 _SEVERITY_TO_TYPE = {0: "EMERGENCY", 1: "ALERT", 2: "CRITICAL", 3: "ERROR", 4: "WARNING", 5: "NOTICE", 6: "INFO",
                      7: "DEBUG"}

@@ -31,21 +31,21 @@ import json
 import signal
 import sys
 import time
-from dataclasses import replace
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 
+from companion.config.scenario import RESOLVER_MODES
 from companion.daemon.config import DaemonConfig, SigningConfig, key_file_flag, load_config
 from companion.daemon.link import Link, open_link
-from companion.protocol.endpoints import ConnectionStringError
 from companion.daemon.session import Session
 from companion.daemon.signing import SigningState
+from companion.extras import require
 from companion.protocol import StatusText
 from companion.protocol import constants as C
 from companion.protocol.autopilots import AUTOPILOTS, autopilot, family
+from companion.protocol.endpoints import ConnectionStringError
 from companion.protocol.signing import REFUSED
-from companion.config.scenario import RESOLVER_MODES
-from companion.extras import require
 
 TICK_S = 0.02
 #: On exit, how long (wall time) to wait for the heartbeat to show the mode handed back, and how

@@ -61,9 +61,25 @@ from companion.daemon.guidance import Guidance, GuidanceConfig, OwnshipFix, Phas
 from companion.daemon.mission import MissionDownload, mission_key, protects_a_mission, route_items
 from companion.daemon.requests import Request, Requests
 from companion.daemon.traffic import TrafficTable
-from companion.protocol import (AdsbVehicle, CommandAck, CommandLong, GlobalPositionInt, Heartbeat, HomePosition,
-                                Inbound, MessageInterval, MissionAck, MissionCount, MissionCurrent, MissionItemInt,
-                                MissionItemReached, ParamRequestRead, ParamValue, StatusText, message_id)
+from companion.protocol import (
+    AdsbVehicle,
+    CommandAck,
+    CommandLong,
+    GlobalPositionInt,
+    Heartbeat,
+    HomePosition,
+    Inbound,
+    MessageInterval,
+    MissionAck,
+    MissionCount,
+    MissionCurrent,
+    MissionItemInt,
+    MissionItemReached,
+    ParamRequestRead,
+    ParamValue,
+    StatusText,
+    message_id,
+)
 from companion.protocol import constants as C
 from companion.protocol.autopilots import autopilot
 

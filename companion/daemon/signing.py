@@ -18,10 +18,10 @@ import json
 import os
 from pathlib import Path
 
+from companion.config.schema import ConfigError
 from companion.daemon.config import SigningConfig
 from companion.protocol import AdsbVehicle, message_id
 from companion.protocol.signing import TIMESTAMP_UNITS_PER_S, Signing
-from companion.config.schema import ConfigError
 
 STATE_PERIOD_S = 10.0
 STATE_KEY = "signing_timestamp_10us"

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import os
 from collections import defaultdict
-from contextlib import nullcontext
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from dataclasses import asdict
 from pathlib import Path
 
@@ -20,7 +20,6 @@ from tqdm import tqdm
 from companion.core.metrics import Outcome, outcome
 from companion.core.simulate import simulate_batch
 from companion.evaluation.traces import write_trace
-
 
 #: Encounters flown in lockstep per batch: large enough to amortise numpy's per-call
 #: cost, small enough to keep every worker busy and the progress bar moving.

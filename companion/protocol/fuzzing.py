@@ -215,7 +215,7 @@ class Ledger:
 
     def __init__(self, codec: MavlinkCodec | None = None):
         self.codec = codec or MavlinkCodec()
-        self.cases = Counter()  # by kind
+        self.cases: Counter[str] = Counter()  # by kind
         self.exact = 0  # cases with an exact outcome
         self.frames_sent = 0  # frames in those cases
         self.errors: list[str] = []

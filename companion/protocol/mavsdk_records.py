@@ -30,8 +30,15 @@ import math
 
 from companion.protocol import constants as C
 from companion.protocol import px4
-from companion.protocol.records import AdsbVehicle, Attitude, GlobalPositionInt, Heartbeat, HomePosition, \
-    MissionCurrent, MissionItemInt
+from companion.protocol.records import (
+    AdsbVehicle,
+    Attitude,
+    GlobalPositionInt,
+    Heartbeat,
+    HomePosition,
+    MissionCurrent,
+    MissionItemInt,
+)
 
 #: MAVSDK ``FlightMode`` names that differ from PX4's own (see px4.MODES).
 _FLIGHT_MODE_ALIASES = {"RETURN_TO_LAUNCH": "RTL"}

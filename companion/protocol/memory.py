@@ -30,9 +30,11 @@ class MemoryEnd:
 
     def send(self, *records) -> None:
         for record in records:
-            self.peer.deliver(self.codec.encode(record))
+            self.send_bytes(self.codec.encode(record))
 
     def send_bytes(self, data: bytes) -> None:
+        if self.peer is None:
+            raise RuntimeError("MemoryEnd: not joined to a peer (use link_pair or daemon_link_pair)")
         self.peer.deliver(data)
 
     def deliver(self, data: bytes) -> None:

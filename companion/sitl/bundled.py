@@ -40,15 +40,14 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.config.scenario import load_scenario
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
-from companion.protocol import CommandAck, Heartbeat, MavlinkCodec, MissionCurrent, MissionItemReached
+from companion.evaluation.traces import read_trace
+from companion.protocol import CommandAck, Heartbeat, MavlinkCodec, MissionCurrent, MissionItemReached, autopilots
 from companion.protocol import constants as C
-from companion.protocol import autopilots
 from companion.protocol.commands import command_long
 from companion.protocol.signing import Signing
-from companion.config.scenario import load_scenario
-from companion.evaluation.traces import read_trace
 from companion.sitl.processes import Process, SitlError, python_module
 
 OBSERVER_IDS = (255, 190)

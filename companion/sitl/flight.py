@@ -35,8 +35,8 @@ import numpy as np
 
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
-from companion.protocol import constants as C
 from companion.evaluation.traces import write_trace
+from companion.protocol import constants as C
 from companion.sitl import truth
 from companion.sitl.harness import APPROACH_MARGIN_S, BinarySitlRun
 from companion.sitl.plans import adsb_report, leg_unit

@@ -10,11 +10,22 @@ import math
 import socket
 import time
 
-from companion.protocol import (CommandAck, GlobalPositionInt, Heartbeat, MavlinkCodec, MissionAck, MissionCurrent,
-                                MissionItemReached, MissionRequest, MissionRequestInt, ParamSet, ParamValue,
-                                StatusText)
+from companion.protocol import (
+    CommandAck,
+    GlobalPositionInt,
+    Heartbeat,
+    MavlinkCodec,
+    MissionAck,
+    MissionCurrent,
+    MissionItemReached,
+    MissionRequest,
+    MissionRequestInt,
+    ParamSet,
+    ParamValue,
+    StatusText,
+    autopilots,
+)
 from companion.protocol import constants as C
-from companion.protocol import autopilots
 from companion.protocol.commands import command_long
 from companion.sitl.plans import AUTOPILOT_IDS
 from companion.sitl.processes import SitlError

@@ -39,11 +39,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import ClassVar
 
-from companion.core import frames
-from companion.protocol import MissionCount, ParamRequestRead
-from companion.protocol import constants as C
-from companion.protocol import autopilots
 from companion.config.scenario import Scenario, load_scenario
+from companion.core import frames
+from companion.protocol import MissionCount, ParamRequestRead, autopilots
+from companion.protocol import constants as C
 from companion.sitl.ground_station import GroundStation
 from companion.sitl.plans import ParamChoice, ParamResult, build_mission
 from companion.sitl.processes import Process, SitlError, python_module

@@ -10,10 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.config.scenario import Scenario
 from companion.core import frames
 from companion.protocol import AdsbVehicle, MissionItemInt
 from companion.protocol import constants as C
-from companion.config.scenario import Scenario
 from companion.sitl.processes import SitlError
 
 AUTOPILOT_IDS = (1, 1)  # the autopilot's (system, component) the harness addresses

@@ -25,8 +25,15 @@ import pytest
 from pymavlink import mavutil
 
 from companion.core import frames
-from companion.protocol import AdsbVehicle, CommandLong, GlobalPositionInt, Heartbeat, MavlinkCodec, MissionCurrent
-from companion.protocol import ardupilot
+from companion.protocol import (
+    AdsbVehicle,
+    CommandLong,
+    GlobalPositionInt,
+    Heartbeat,
+    MavlinkCodec,
+    MissionCurrent,
+    ardupilot,
+)
 from companion.protocol import constants as C
 from companion.protocol.signing import Signing, key_from_passphrase
 from companion.sitl.bundled import SitlRun

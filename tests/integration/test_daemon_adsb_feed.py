@@ -5,9 +5,9 @@ conflict and said only "DAA: rx 5666 drop 64 trk 0")."""
 
 from __future__ import annotations
 
-from companion.sitl.bundled import SitlRun
 from companion.protocol import ParamSet
 from companion.protocol import constants as C
+from companion.sitl.bundled import SitlRun
 
 
 class ArduPilotWithParams(SitlRun):

@@ -10,10 +10,16 @@ import time
 
 import pytest
 
-from companion.sitl.bundled import SitlError, SitlRun
-from companion.protocol import (MissionAck, MissionClearAll, MissionCount, MissionItemInt, MissionRequestInt,
-                                MissionRequestList)
+from companion.protocol import (
+    MissionAck,
+    MissionClearAll,
+    MissionCount,
+    MissionItemInt,
+    MissionRequestInt,
+    MissionRequestList,
+)
 from companion.protocol import constants as C
+from companion.sitl.bundled import SitlError, SitlRun
 
 
 class LateMission(SitlRun):

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from companion.sitl.bundled import SitlRun
 from companion.protocol import ParamSet, px4
 from companion.protocol import constants as C
+from companion.sitl.bundled import SitlRun
 
 pytest.importorskip("mavsdk.asyncio")
 

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.config.scenario import load_scenario
 from companion.core import frames
+from companion.protocol import constants as C
 from companion.sitl.plans import adsb_report, build_mission
 from companion.sitl.real import RealSitlRun
 from companion.sitl.real_px4 import Px4SitlRun
-from companion.protocol import constants as C
-from companion.config.scenario import load_scenario
 
 #: Every test here flies beside a real ArduPilot or PX4 SITL build (skipped without one).
 pytestmark = [pytest.mark.real_sitl, pytest.mark.slow]

@@ -18,8 +18,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from companion.protocol import Heartbeat, MavlinkCodec
-from companion.protocol import ardupilot
+from companion.protocol import Heartbeat, MavlinkCodec, ardupilot
 from companion.protocol import constants as C
 from companion.protocol.signing import Signing, key_from_passphrase
 

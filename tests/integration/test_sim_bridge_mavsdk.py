@@ -15,14 +15,15 @@ import pytest
 COPTER = Path(__file__).resolve().parents[2] / "configs" / "sim_copter_crossing.toml"
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
-from tests.integration.mavsdk_helpers import (M_PER_DEG_LAT, ORIGIN, first, mission_item,  # noqa: E402
-                                              mission_progress_to_end, run)
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionPlan  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 from mavsdk.asyncio.plugins.transponder import TransponderAsync  # noqa: E402
+
+from tests.integration.mavsdk_helpers import M_PER_DEG_LAT, ORIGIN, first, mission_item, mission_progress_to_end, run  # noqa: E402
+
 
 class Session:
     """A simulator process (started by ``start_sim``, the sim_process fixture) and a MAVSDK ground station

@@ -18,14 +18,15 @@ COPTER = CONFIGS / "sim_copter_crossing.toml"
 PLANE = CONFIGS / "sim_plane_headon.toml"
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
-from tests.integration.mavsdk_helpers import (M_PER_DEG_LAT, ORIGIN, first, mission_item,  # noqa: E402
-                                              mission_progress_to_end, run)
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionPlan  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
+
+from tests.integration.mavsdk_helpers import M_PER_DEG_LAT, ORIGIN, first, mission_item, mission_progress_to_end, run  # noqa: E402
+
 
 async def ground_station(port: int):
     m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))

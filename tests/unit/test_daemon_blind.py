@@ -5,8 +5,18 @@ cleared), and the positions an autopilot sends before its first GPS fix counted 
 from __future__ import annotations
 
 from companion.daemon import run
-from companion.protocol import (AdsbVehicle, CommandAck, CommandLong, GlobalPositionInt, MessageInterval, MissionCount,
-                                MissionItemInt, MissionRequestList, ParamValue, StatusText)
+from companion.protocol import (
+    AdsbVehicle,
+    CommandAck,
+    CommandLong,
+    GlobalPositionInt,
+    MessageInterval,
+    MissionCount,
+    MissionItemInt,
+    MissionRequestList,
+    ParamValue,
+    StatusText,
+)
 from companion.protocol import constants as C
 from tests.unit.test_daemon_session import feed, hb, make
 

@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from companion.daemon.config import config_from_dict, load_config
 from companion.config.schema import ConfigError
+from companion.daemon.config import config_from_dict, load_config
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from companion.config.scenario import load_scenario
 from companion.core.metrics import outcome
 from companion.daemon.guidance import Phase
 from companion.protocol import AdsbVehicle
-from companion.config.scenario import load_scenario
 from sim_bridge.vehicle import SimOptions, SimVehicle
 from tests.unit.test_guidance_loop import Loop
 
@@ -35,7 +35,7 @@ def case1():
     loop = FaultyLoop(load_scenario(CONFIGS / "paper_case1_crossing.toml"), resolver="cone")
     loop.run(3.0)
     loop.start()
-    assert loop.run(200.0, until=lambda l: l.session.phase == Phase.AVOID and l.vehicle.autopilot.mode_is("GUIDED"))
+    assert loop.run(200.0, until=lambda lp: lp.session.phase == Phase.AVOID and lp.vehicle.autopilot.mode_is("GUIDED"))
     loop.run(2.0)
     return loop
 
@@ -58,14 +58,14 @@ def test_autopilot_silent_mid_avoidance_no_commands_then_rejudged_on_a_fresh_fix
     loop.lose = None
     n, events = len(loop.sent), len(loop.events)
 
-    def first_command_after_fix_and_mission(l):
-        return bool(sent_since(l, n))
+    def first_command_after_fix_and_mission(lp):
+        return bool(sent_since(lp, n))
 
     assert loop.run(5.0, until=first_command_after_fix_and_mission)
     back = [e["event"] for e in loop.events[events:]]
     assert "autopilot_back" in back
     assert loop.session.fix is not None and loop.session.guidance.current_seq is not None
-    assert loop.run(400.0, until=lambda l: l.reached())
+    assert loop.run(400.0, until=lambda lp: lp.reached())
     assert not outcome(loop.scenario, loop.trace(), "cone").los
     assert loop.mode_names() == ["AUTO", "GUIDED", "AUTO"]  # the same avoidance, finished: one entry, one return
     assert loop.session.guidance.guided_entries == 1
@@ -78,7 +78,7 @@ def test_adsb_dropping_out_for_3_s_mid_avoidance_is_ridden_out_on_the_dead_recko
     assert loop.lost and loop.session.phase == Phase.AVOID
     assert loop.session.traffic.snapshot(loop.session.autopilot_time_s(loop.t)).labels == ("A1B2C3",)
     loop.lose = None
-    assert loop.run(400.0, until=lambda l: l.reached())
+    assert loop.run(400.0, until=lambda lp: lp.reached())
     assert not outcome(loop.scenario, loop.trace(), "cone").los
     assert loop.mode_names() == ["AUTO", "GUIDED", "AUTO"]
 
@@ -86,10 +86,10 @@ def test_adsb_dropping_out_for_3_s_mid_avoidance_is_ridden_out_on_the_dead_recko
 def test_adsb_dropping_out_beyond_stale_s_forgets_the_track_and_takes_it_again_when_it_is_back():
     loop = case1()
     loop.lose = "adsb"
-    assert loop.run(10.0, until=lambda l: l.session.phase == Phase.REJOIN)  # forgotten after stale_s: "clear"
+    assert loop.run(10.0, until=lambda lp: lp.session.phase == Phase.REJOIN)  # forgotten after stale_s: "clear"
     assert loop.session.traffic.snapshot(loop.session.autopilot_time_s(loop.t)).labels == ()
     loop.lose = None
-    assert loop.run(400.0, until=lambda l: l.reached())
+    assert loop.run(400.0, until=lambda lp: lp.reached())
     assert not outcome(loop.scenario, loop.trace(), "cone").los
     assert loop.mode_names() == ["AUTO", "GUIDED", "AUTO", "GUIDED", "AUTO"]  # the price: a second entry
 
@@ -100,7 +100,7 @@ def test_adsb_dropping_out_beyond_stale_s_near_the_closest_approach_returns_earl
     loop.lose = "adsb"
     loop.run(8.0)
     loop.lose = None
-    assert loop.run(400.0, until=lambda l: l.reached())
+    assert loop.run(400.0, until=lambda lp: lp.reached())
     result = outcome(loop.scenario, loop.trace(), "cone")
     assert not result.los and result.min_separation_m > 90.0  # 111 m without the dropout, 93.5 m with it
 
@@ -125,13 +125,13 @@ def test_autopilot_rebooting_mid_avoidance_starts_over_and_the_new_flight_is_avo
     loop.vehicle = Rebooted(SimVehicle(loop.scenario, SimOptions()), loop.t)  # ... and boots again, held at t = 0
     loop.lose = None
     n = len(loop.sent)
-    assert loop.run(10.0, until=lambda l: sum(e["event"] == "mission" for e in l.events) >= 2)
+    assert loop.run(10.0, until=lambda lp: sum(e["event"] == "mission" for e in lp.events) >= 2)
     kinds = [e["event"] for e in loop.events]
     assert {"autopilot_silent", "autopilot_back", "autopilot_rebooted"} <= set(kinds)
     assert loop.session.phase == Phase.MONITOR
     assert sent_since(loop, n) == []  # nothing steers the new flight before it has a mission and is flown
     loop.modes, loop.rows = [], []
     loop.start()
-    assert loop.run(400.0, until=lambda l: l.reached())
+    assert loop.run(400.0, until=lambda lp: lp.reached())
     assert not outcome(loop.scenario, loop.trace(), "cone").los
     assert loop.mode_names() == ["AUTO", "GUIDED", "AUTO"]

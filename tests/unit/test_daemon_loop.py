@@ -10,8 +10,7 @@ from pathlib import Path
 from companion.config.scenario import load_scenario, scenario_to_dict
 from companion.daemon import run
 from companion.daemon.config import config_from_dict
-from companion.protocol import CommandLong, Inbound
-from companion.protocol import ardupilot
+from companion.protocol import CommandLong, Inbound, ardupilot
 from companion.protocol import constants as C
 from companion.protocol.memory import daemon_link_pair
 from sim_bridge.vehicle import SimOptions, SimVehicle

@@ -5,13 +5,24 @@ import math
 import pytest
 
 from companion.core import frames
-from companion.core.resolvers import make_resolver, ResolverParams
+from companion.core.resolvers import ResolverParams, make_resolver
 from companion.daemon.guidance import GuidanceConfig
 from companion.daemon.session import Session, SessionConfig
-from companion.protocol import (CommandLong, GlobalPositionInt, Heartbeat, Inbound, MissionCount, MissionCurrent,
-                                MissionItemInt, MissionRequestInt, MissionRequestList, ParamRequestRead, ParamValue,
-                                StatusText)
-from companion.protocol import ardupilot
+from companion.protocol import (
+    CommandLong,
+    GlobalPositionInt,
+    Heartbeat,
+    Inbound,
+    MissionCount,
+    MissionCurrent,
+    MissionItemInt,
+    MissionRequestInt,
+    MissionRequestList,
+    ParamRequestRead,
+    ParamValue,
+    StatusText,
+    ardupilot,
+)
 from companion.protocol import constants as C
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)

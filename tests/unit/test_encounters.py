@@ -1,9 +1,9 @@
 """The encounter generator: deterministic, in schema, and honest about its categories."""
 
+from companion.config.scenario import scenario_from_dict
 from companion.core.metrics import outcome
 from companion.core.simulate import simulate_batch
 from companion.evaluation.encounters import CATEGORIES, generate
-from companion.config.scenario import scenario_from_dict
 
 
 def test_same_seed_same_set_and_every_category_present():

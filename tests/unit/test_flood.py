@@ -6,10 +6,10 @@ import math
 import numpy as np
 
 from companion.core import frames
+from companion.daemon.fuzzing import autopilot_says, fuzz_session
 from companion.daemon.session import DECISION_SLACK_S, MIN_DECISION_INTERVAL_S
 from companion.daemon.traffic import TrafficTable
 from companion.protocol import AdsbVehicle, Inbound
-from companion.daemon.fuzzing import autopilot_says, fuzz_session
 from companion.protocol.fuzzing import ADSB_FLAGS
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)

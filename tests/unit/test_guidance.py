@@ -13,8 +13,15 @@ from companion.core.resolvers import Decision, ResolverParams, Traffic
 from companion.daemon.guidance import Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem
 from companion.daemon.guidance_commands import VELOCITY_YAW_MASK
 from companion.daemon.traffic import TrafficSnapshot
-from companion.protocol import Collision, CommandInt, CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt, StatusText
-from companion.protocol import ardupilot
+from companion.protocol import (
+    Collision,
+    CommandInt,
+    CommandLong,
+    MissionSetCurrent,
+    SetPositionTargetGlobalInt,
+    StatusText,
+    ardupilot,
+)
 from companion.protocol import constants as C
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)

@@ -13,10 +13,9 @@ import pytest
 from companion.core.geometry import wrap_angle
 from companion.core.resolvers import Decision
 from companion.daemon.guidance import Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem
-from companion.protocol import CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt
-from companion.protocol import ardupilot
-from companion.protocol.autopilots import family
+from companion.protocol import CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt, ardupilot
 from companion.protocol import constants as C
+from companion.protocol.autopilots import family
 from tests.unit.test_guidance import ORIGIN, ScriptedResolver, make, of, run, snapshot
 from tests.unit.test_px4_guidance import HOLD, MISSION, OFFBOARD, make_px4, set_modes
 from tests.unit.test_px4_guidance import run as run_px4

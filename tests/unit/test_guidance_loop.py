@@ -11,16 +11,15 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.config.scenario import load_scenario, scenario_to_dict
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
 from companion.daemon.config import config_from_dict
 from companion.daemon.guidance import Phase
 from companion.daemon.session import Session
-from companion.protocol import CommandLong, Inbound
-from companion.protocol import ardupilot
+from companion.protocol import CommandLong, Inbound, ardupilot
 from companion.protocol import constants as C
 from companion.protocol.memory import link_pair
-from companion.config.scenario import load_scenario, scenario_to_dict
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -99,7 +98,7 @@ def test_paper_case1_avoided_through_the_loop_with_one_guided_entry():
     loop.run(3.0)
     assert loop.session.mission_items is not None and len(loop.session.mission_items) == 2
     loop.start()
-    assert loop.run(400.0, until=lambda l: l.reached())
+    assert loop.run(400.0, until=lambda lp: lp.reached())
     result = outcome(loop.scenario, loop.trace(), "cone")
     assert not result.los and not result.nmac
     assert loop.mode_names() == ["AUTO", "GUIDED", "AUTO"]
@@ -118,7 +117,7 @@ def test_clear_scenario_never_leaves_auto():
     loop = Loop(scenario, resolver="cone")
     loop.run(3.0)
     loop.start()
-    assert loop.run(400.0, until=lambda l: l.reached())
+    assert loop.run(400.0, until=lambda lp: lp.reached())
     assert loop.mode_names() == ["AUTO"]
     assert loop.session.guidance.conflicts == 0
 
@@ -127,7 +126,7 @@ def test_pilot_mode_change_during_avoidance_stands_down():
     loop = Loop(load_scenario(CONFIGS / "paper_case1_crossing.toml"), resolver="cone")
     loop.run(3.0)
     loop.start()
-    assert loop.run(200.0, until=lambda l: l.session.phase == Phase.AVOID and l.vehicle.autopilot.mode_is("GUIDED"))
+    assert loop.run(200.0, until=lambda lp: lp.session.phase == Phase.AVOID and lp.vehicle.autopilot.mode_is("GUIDED"))
     loop.vehicle.handle(Inbound(255, 190, CommandLong(target_system=1, target_component=1, command=C.MAV_CMD_DO_SET_MODE, confirmation=0, param1=1, param2=ardupilot.PLANE_MODES["LOITER"])),
                         None, loop.t)
     loop.run(5.0)
@@ -144,7 +143,7 @@ def test_copter_two_intruders_avoided_with_velocity_targets():
     loop = Loop(load_scenario(CONFIGS / "sim_copter_crossing.toml"), resolver="cone")
     loop.run(3.0)
     loop.start()
-    assert loop.run(400.0, until=lambda l: l.reached())
+    assert loop.run(400.0, until=lambda lp: lp.reached())
     result = outcome(loop.scenario, loop.trace(), "cone")
     assert not result.los
     names = loop.mode_names()
@@ -157,7 +156,7 @@ def test_plane_avoids_with_do_reposition_too():
     loop.session.guidance_config = dataclasses.replace(loop.session.guidance_config, plane_command="reposition")
     loop.run(3.0)
     loop.start()
-    assert loop.run(400.0, until=lambda l: l.reached())
+    assert loop.run(400.0, until=lambda lp: lp.reached())
     assert not outcome(loop.scenario, loop.trace(), "cone").los
     assert loop.mode_names() == ["AUTO", "GUIDED", "AUTO"]
     assert any(type(r).__name__ == "CommandInt" and r.command == C.MAV_CMD_DO_REPOSITION for r in loop.sent)

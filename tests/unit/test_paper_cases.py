@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.config.scenario import load_scenario
 from companion.core.metrics import outcome
 from companion.core.simulate import simulate
-from companion.config.scenario import load_scenario
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 

@@ -3,12 +3,22 @@
 import dataclasses
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.protocol import (RECORD_TYPES, AdsbVehicle, CommandAck, CommandInt, GlobalPositionInt,
-                                MavlinkCodec, MissionItemInt, ParamValue, message_id)
-from companion.protocol.fields import FIELD_TABLE, CDEG_U16, DEG_E7
+from companion.protocol import (
+    RECORD_TYPES,
+    AdsbVehicle,
+    CommandAck,
+    CommandInt,
+    GlobalPositionInt,
+    MavlinkCodec,
+    MissionItemInt,
+    ParamValue,
+    message_id,
+)
+from companion.protocol.fields import CDEG_U16, DEG_E7, FIELD_TABLE
 from companion.protocol.fuzzing import build_frame
 
 

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from companion.protocol import CommandInt, CommandLong, SetPositionTargetGlobalInt
-from companion.protocol import commands, constants as C
+from companion.protocol import CommandInt, SetPositionTargetGlobalInt, commands
+from companion.protocol import constants as C
 from companion.protocol.memory import link_pair
 
 

@@ -3,11 +3,12 @@ nothing raises, and every frame and every ADS-B report is counted exactly once (
 
 import random
 
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from companion.core import frames
-from companion.protocol import MavlinkCodec
 from companion.daemon.fuzzing import Harness
+from companion.protocol import MavlinkCodec
 from companion.protocol.fuzzing import FrameFuzzer, Ledger
 
 ORIGIN = frames.Origin.from_degrees(52.0, 4.0, 0.0)

@@ -13,12 +13,21 @@ from companion.daemon.guidance import Guidance, GuidanceConfig, Phase, RouteItem
 from companion.daemon.guidance_commands import VELOCITY_YAW_MASK
 from companion.daemon.mavsdk_link import mavsdk_url
 from companion.daemon.session import Session, SessionConfig
-from companion.protocol.endpoints import ConnectionStringError
-from companion.protocol import CommandInt, CommandLong, Inbound, MissionCount, MissionSetCurrent, ParamRequestRead, \
-    ParamValue, SetPositionTargetGlobalInt, StatusText
+from companion.protocol import (
+    CommandInt,
+    CommandLong,
+    Inbound,
+    MissionCount,
+    MissionSetCurrent,
+    ParamRequestRead,
+    ParamValue,
+    SetPositionTargetGlobalInt,
+    StatusText,
+    px4,
+)
 from companion.protocol import constants as C
 from companion.protocol import mavsdk_records as R
-from companion.protocol import px4
+from companion.protocol.endpoints import ConnectionStringError
 from tests.unit.test_guidance import ORIGIN, ScriptedResolver, fix, of, snapshot
 
 OFFBOARD = px4.custom_mode(px4.MAIN_MODE_OFFBOARD)
@@ -154,8 +163,8 @@ def test_connection_strings_become_mavsdk_urls():
 
 
 def test_config_link_autopilot(tmp_path):
-    from companion.daemon.config import load_config
     from companion.config.schema import ConfigError
+    from companion.daemon.config import load_config
 
     good = tmp_path / "v.toml"
     good.write_text('[link]\nautopilot = "px4"\n[vehicle]\ntype = "copter"\nspeed_m_s = 10.0\n')

@@ -12,12 +12,19 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion import cli
+from companion.config.schema import ConfigError
 from companion.daemon.config import config_from_dict, load_config
 from companion.daemon.signing import STATE_PERIOD_S, SigningState, read_state, write_state
 from companion.protocol import AdsbVehicle, Heartbeat, MavlinkCodec, message_id
-from companion.protocol.signing import (SIGNING_EPOCH_UNIX_S, TIMESTAMP_UNITS_PER_S, Signing, key_from_file_bytes,
-                                        key_from_passphrase, load_key_file, timestamp_from_unix)
-from companion.config.schema import ConfigError
+from companion.protocol.signing import (
+    SIGNING_EPOCH_UNIX_S,
+    TIMESTAMP_UNITS_PER_S,
+    Signing,
+    key_from_file_bytes,
+    key_from_passphrase,
+    load_key_file,
+    timestamp_from_unix,
+)
 from sim_bridge import cli as sim_cli
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"

@@ -4,11 +4,12 @@ import dataclasses
 import math
 from pathlib import Path
 
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.protocol import RECORD_TYPES, MavlinkCodec
 from companion.config.scenario import load_scenario
+from companion.protocol import RECORD_TYPES, MavlinkCodec
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"

@@ -2,8 +2,7 @@
 
 import pytest
 
-from companion.protocol import (MissionAck, MissionCount, MissionItem, MissionItemInt, MissionRequest,
-                                MissionRequestInt)
+from companion.protocol import MissionAck, MissionCount, MissionItem, MissionItemInt, MissionRequest, MissionRequestInt
 from companion.protocol import constants as C
 from sim_bridge.mission import MAX_RETRIES, RETRY_S, MissionServer
 

@@ -6,11 +6,27 @@ import math
 
 import pytest
 
-from companion.protocol import (CommandAck, CommandInt, Heartbeat, MissionAck, MissionCount, MissionCurrent, MissionItemInt,
-                                MissionItemReached, MissionRequestInt, MissionRequestList, MissionSetCurrent,
-                                ParamRequestRead, ParamSet, ParamValue, SetMode, SetPositionTargetGlobalInt,
-                                SetPositionTargetLocalNed, StatusText)
-from companion.protocol import ardupilot
+from companion.protocol import (
+    CommandAck,
+    CommandInt,
+    Heartbeat,
+    MissionAck,
+    MissionCount,
+    MissionCurrent,
+    MissionItemInt,
+    MissionItemReached,
+    MissionRequestInt,
+    MissionRequestList,
+    MissionSetCurrent,
+    ParamRequestRead,
+    ParamSet,
+    ParamValue,
+    SetMode,
+    SetPositionTargetGlobalInt,
+    SetPositionTargetLocalNed,
+    StatusText,
+    ardupilot,
+)
 from companion.protocol import constants as C
 from companion.protocol import px4 as P
 from tests.unit.test_sim_vehicle import COPTER, PLANE, Link, make

@@ -6,8 +6,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from companion.protocol import constants as C
 from companion.config.scenario import load_scenario
+from companion.protocol import constants as C
 from sim_bridge.traffic import RandomTrafficSource, RandomTrafficSpec
 from sim_bridge.vehicle import SimOptions, SimVehicle
 

@@ -13,13 +13,27 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.protocol import (AdsbVehicle, CommandAck, CommandInt, CommandLong, GlobalPositionInt, Heartbeat,
-                                MavlinkCodec, MissionCurrent, MissionItemReached, ParamRequestList, ParamSet,
-                                ParamValue, SetMode, SetPositionTargetGlobalInt, SetPositionTargetLocalNed)
-from companion.protocol import ardupilot
+from companion.config.scenario import load_scenario
+from companion.protocol import (
+    AdsbVehicle,
+    CommandAck,
+    CommandInt,
+    CommandLong,
+    GlobalPositionInt,
+    Heartbeat,
+    MavlinkCodec,
+    MissionCurrent,
+    MissionItemReached,
+    ParamRequestList,
+    ParamSet,
+    ParamValue,
+    SetMode,
+    SetPositionTargetGlobalInt,
+    SetPositionTargetLocalNed,
+    ardupilot,
+)
 from companion.protocol import constants as C
 from companion.protocol.commands import command_long
-from companion.config.scenario import load_scenario
 from sim_bridge.autopilot import Mode
 from sim_bridge.vehicle import SimOptions, SimVehicle
 

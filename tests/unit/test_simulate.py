@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from companion.config.scenario import scenario_from_dict
 from companion.core.metrics import heading_reversals, outcome
 from companion.core.simulate import simulate, simulate_batch
 from companion.evaluation.encounters import generate
-from companion.config.scenario import scenario_from_dict
 
 
 def transformed(data, angle, dn, de):

@@ -13,15 +13,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.core import frames
 from companion.config.scenario import load_scenario
+from companion.core import frames
 from companion.protocol import MissionAck, MissionCount, MissionItemInt, ParamRequestRead, autopilots
 from companion.protocol import constants as C
 from companion.sitl import harness, truth
 from companion.sitl.cli import add_sitl_parser, check_binary, cmd_sitl_real
 from companion.sitl.outputs import format_daemon_line, format_summary, write_outputs
-from companion.sitl.plans import (RUN_IN_COPTER_M, RUN_IN_PLANE_M, adsb_report, build_mission, defaults_text, leg_unit,
-                                  parameter_plan, px4_parameter_plan)
+from companion.sitl.plans import (
+    RUN_IN_COPTER_M,
+    RUN_IN_PLANE_M,
+    adsb_report,
+    build_mission,
+    defaults_text,
+    leg_unit,
+    parameter_plan,
+    px4_parameter_plan,
+)
 from companion.sitl.processes import SitlError, interrupt, python_module
 from companion.sitl.real import RealSitlRun, find_defaults
 from companion.sitl.real_px4 import Px4SitlRun, px4_romfs

@@ -7,8 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.core.vehicle import (CopterModel, PlaneModel, Setpoint, VehicleLimits, level_flight_state,
-                                    step_arrays)
+from companion.core.vehicle import CopterModel, PlaneModel, Setpoint, VehicleLimits, level_flight_state, step_arrays
 
 
 @settings(max_examples=100, deadline=None)
