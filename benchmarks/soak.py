@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.config.traces import read_trace
 from companion.core.metrics import CO_ALTITUDE_M, NMAC_HORIZONTAL_M, NMAC_VERTICAL_M
-from companion.evaluation.traces import read_trace
 from companion.protocol import ardupilot
 from companion.sitl.bundled import SitlRun
 

@@ -39,9 +39,9 @@ def _resolver(text: str) -> str:
 
 
 def cmd_simulate(args) -> int:
+    from companion.config.traces import write_trace
     from companion.core.metrics import outcome
     from companion.core.simulate import simulate
-    from companion.evaluation.traces import write_trace
 
     if args.id is not None:
         scenario = next((s for s in load_encounters(args.scenario) if s.id == args.id), None)

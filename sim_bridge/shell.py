@@ -21,14 +21,14 @@ import sys
 import time
 from pathlib import Path
 
-from companion.evaluation.traces import trace_header
+from companion.config.traces import trace_header
 from companion.protocol.signing import REFUSED
 from sim_bridge.links import SimLink, TcpClientLink, TcpServerLink, UdpLink, open_link
 from sim_bridge.vehicle import Outbound, SimVehicle
 
 
 class TraceWriter:
-    """Ground truth as CSV in the core's trace format (:mod:`companion.evaluation.traces`), written as it comes:
+    """Ground truth as CSV in the core's trace format (:mod:`companion.config.traces`), written as it comes:
     ``t_s,own_north_m,own_east_m,own_alt_m,int0_north_m,...``, three decimals."""
 
     def __init__(self, path: Path, n_intruders: int):

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from companion.config.traces import write_trace
 from companion.core.metrics import Outcome, outcome
 from companion.core.simulate import simulate_batch
-from companion.evaluation.traces import write_trace
 
 #: Encounters flown in lockstep per batch: large enough to amortise numpy's per-call
 #: cost, small enough to keep every worker busy and the progress bar moving.

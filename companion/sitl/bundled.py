@@ -41,14 +41,15 @@ from pathlib import Path
 import numpy as np
 
 from companion.config.scenario import load_scenario
+from companion.config.traces import read_trace
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
-from companion.evaluation.traces import read_trace
 from companion.protocol import CommandAck, Heartbeat, MavlinkCodec, MissionCurrent, MissionItemReached, autopilots
 from companion.protocol import constants as C
 from companion.protocol.commands import command_long
 from companion.protocol.signing import Signing
 from companion.sitl.processes import Process, SitlError, python_module
+from companion.sitl.truth import guided_intervals
 
 OBSERVER_IDS = (255, 190)
 #: The daemon's setpoints (4 Hz of autopilot time) go through MAVSDK one at a time, behind its mode changes,
@@ -293,14 +294,7 @@ class SitlRun:
         start = obs.started_boot_s or 0.0
         end = obs.complete_boot_s if obs.complete_boot_s is not None else obs.boot_s
         guided = autopilots.autopilot(self.autopilot, self.scenario.ownship.vehicle).modes["GUIDED"]
-        out, since = [], None
-        for t, mode in obs.modes + [(end, None)]:
-            if mode == guided and since is None:
-                since = t
-            elif mode != guided and since is not None:
-                out.append((since - start, t - start))
-                since = None
-        return out
+        return guided_intervals(obs.modes, guided, start, end)
 
     def _modes_flown(self) -> list[tuple[float, int]]:
         """The mode at the start and every change before the mission ended."""

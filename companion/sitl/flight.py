@@ -33,9 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.config.traces import write_trace
 from companion.core.metrics import outcome
 from companion.core.simulate import Trace
-from companion.evaluation.traces import write_trace
 from companion.protocol import constants as C
 from companion.sitl import truth
 from companion.sitl.harness import APPROACH_MARGIN_S, BinarySitlRun

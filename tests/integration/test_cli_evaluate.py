@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from companion.config.scenario import load_encounters
-from companion.evaluation.traces import read_trace
+from companion.config.traces import read_trace
 
 
 def companion(*args, timeout=300):

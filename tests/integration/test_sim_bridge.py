@@ -169,8 +169,8 @@ def test_held_until_sim_start_then_clock_runs(tmp_path, sim_process):
         recv(m, "GLOBAL_POSITION_INT", timeout=30.0, cond=lambda p: p.time_boot_ms >= moved.time_boot_ms + 2000)
     rows = read_trace(tmp_path / "sim_copter_crossing.csv")
     assert rows[0]["t_s"] == 0.0 and rows[0]["own_alt_m"] == 50.0
-    from companion.evaluation.traces import read_trace as core_read_trace
-    from companion.evaluation.traces import trace_header
+    from companion.config.traces import read_trace as core_read_trace
+    from companion.config.traces import trace_header
     header, values = core_read_trace(tmp_path / "sim_copter_crossing.csv")  # the core reads it too
     assert header == trace_header(2) and values.shape[1] == 10
     assert [r["t_s"] for r in rows[:4]] == [0.0, 0.5, 1.0, 1.5]

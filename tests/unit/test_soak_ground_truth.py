@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.evaluation.traces import write_trace
+from companion.config.traces import write_trace
 
 SOAK = Path(__file__).resolve().parents[2] / "benchmarks" / "soak.py"
 
