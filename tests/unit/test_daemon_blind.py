@@ -18,7 +18,7 @@ from companion.protocol import (
     StatusText,
 )
 from companion.protocol import constants as C
-from tests.unit.test_daemon_session import feed, hb, make
+from tests.unit.session_helpers import feed, hb, make
 
 ADSB = 246
 

@@ -11,7 +11,7 @@ from companion.core.metrics import outcome
 from companion.daemon.guidance import Phase
 from companion.protocol import AdsbVehicle
 from sim_bridge.vehicle import SimOptions, SimVehicle
-from tests.unit.test_guidance_loop import Loop
+from tests.unit.sim_loop import Loop
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 COMMANDS = ("CommandInt", "CommandLong", "SetPositionTargetGlobalInt", "MissionSetCurrent")

@@ -16,9 +16,19 @@ from companion.daemon.guidance import Guidance, GuidanceConfig, OwnshipFix, Phas
 from companion.protocol import CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt, ardupilot
 from companion.protocol import constants as C
 from companion.protocol.autopilots import family
-from tests.unit.test_guidance import ORIGIN, ScriptedResolver, make, of, run, snapshot
-from tests.unit.test_px4_guidance import HOLD, MISSION, OFFBOARD, make_px4, set_modes
-from tests.unit.test_px4_guidance import run as run_px4
+from tests.unit.guidance_helpers import (
+    HOLD,
+    MISSION,
+    OFFBOARD,
+    ORIGIN,
+    ScriptedResolver,
+    make,
+    make_px4,
+    of,
+    run,
+    set_modes,
+    snapshot,
+)
 
 ROUTE_OFFSET_RAD = math.radians(10.0)
 
@@ -136,9 +146,9 @@ def px4_in_offboard():
     """A PX4 copter the daemon steers in OFFBOARD from t = 1 s to 2 s."""
     g, resolver = make_px4("copter")
     resolver.avoiding = True
-    run_px4(g, 0.0, 1.0)
+    run(g, 0.0, 1.0)
     g.on_heartbeat(OFFBOARD, True, 1.0)
-    run_px4(g, 1.0, 2.0)
+    run(g, 1.0, 2.0)
     return g, resolver
 
 
@@ -155,7 +165,7 @@ def px4_offboard_then_silent():
 def test_px4_hold_after_our_silence_is_handed_back_to_the_mission_when_clear():
     g, resolver = px4_offboard_then_silent()
     resolver.avoiding = False
-    out = run_px4(g, 8.0, 8.1)
+    out = run(g, 8.0, 8.1)
     assert set_modes(out) == ["MISSION"] and g.phase == Phase.REJOIN
     g.on_heartbeat(MISSION, True, 8.5)
     assert g.phase == Phase.MONITOR
@@ -163,7 +173,7 @@ def test_px4_hold_after_our_silence_is_handed_back_to_the_mission_when_clear():
 
 def test_px4_hold_after_our_silence_in_a_conflict_is_steered_again():
     g, resolver = px4_offboard_then_silent()
-    out = run_px4(g, 8.0, 8.1)
+    out = run(g, 8.0, 8.1)
     assert set_modes(out) == ["OFFBOARD"] and of(out, SetPositionTargetGlobalInt) and g.phase == Phase.AVOID
 
 
@@ -171,7 +181,7 @@ def test_px4_hold_chosen_while_we_steer_is_the_pilots():
     g, resolver = px4_in_offboard()
     g.on_heartbeat(HOLD, True, 2.0)  # no silence of ours: someone chose Hold
     assert g.phase == Phase.STOOD_DOWN
-    assert [r for r in run_px4(g, 2.0, 6.0) if isinstance(r, (CommandLong, SetPositionTargetGlobalInt))] == []
+    assert [r for r in run(g, 2.0, 6.0) if isinstance(r, (CommandLong, SetPositionTargetGlobalInt))] == []
 
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
@@ -183,14 +193,13 @@ def test_a_stand_down_in_our_guided_asks_for_hold(autopilot):
         g, resolver, modes = make("copter")
         guided, hold = modes["GUIDED"], modes["BRAKE"]
     resolver.avoiding = True
-    runner = run_px4 if autopilot == "px4" else run
-    runner(g, 0.0, 1.0)
+    run(g, 0.0, 1.0)
     g.on_heartbeat(guided, True, 1.0)
     resolver.avoiding = False
     out = []
     t = 1.0
     while g.phase != Phase.STOOD_DOWN and t < 30.0:  # AUTO asked for, never taken: retries, then stands down
-        out = runner(g, t, t + 0.5)
+        out = run(g, t, t + 0.5)
         t += 0.5
     assert g.phase == Phase.STOOD_DOWN
     asked = [r for r in of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)]

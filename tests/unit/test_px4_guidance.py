@@ -9,7 +9,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from companion.daemon.guidance import Guidance, GuidanceConfig, Phase, RouteItem
+from companion.daemon.guidance import GuidanceConfig, Phase
 from companion.daemon.guidance_commands import VELOCITY_YAW_MASK
 from companion.daemon.mavsdk_link import mavsdk_url
 from companion.daemon.session import Session, SessionConfig
@@ -28,35 +28,7 @@ from companion.protocol import (
 from companion.protocol import constants as C
 from companion.protocol import mavsdk_records as R
 from companion.protocol.endpoints import ConnectionStringError
-from tests.unit.test_guidance import ORIGIN, ScriptedResolver, fix, of, snapshot
-
-OFFBOARD = px4.custom_mode(px4.MAIN_MODE_OFFBOARD)
-MISSION = px4.custom_mode(px4.MAIN_MODE_AUTO, px4.SUB_MODE_AUTO_MISSION)
-HOLD = px4.custom_mode(px4.MAIN_MODE_AUTO, px4.SUB_MODE_AUTO_LOITER)
-
-
-def make_px4(vehicle="plane"):
-    cfg = GuidanceConfig(vehicle=vehicle, speed_m_s=20.0, turn_rate_rad_s=math.radians(15.0), autopilot="px4")
-    resolver = ScriptedResolver()
-    g = Guidance(cfg, resolver, ORIGIN)
-    # PX4 numbers the first waypoint 0 (no home item)
-    g.set_mission([RouteItem(seq=0, north_m=3000.0, east_m=0.0, alt_m=120.0), RouteItem(seq=1, north_m=3000.0, east_m=2000.0, alt_m=120.0)])
-    g.on_mission_current(0, C.MISSION_STATE_ACTIVE)
-    g.on_heartbeat(MISSION, True, 0.0)
-    return g, resolver
-
-
-def run(g, t0, t1, dt=0.1):
-    out, t = [], t0
-    while t < t1 - 1e-9:
-        out += g.decide(fix(t), snapshot(t))
-        t += dt
-    return out
-
-
-def set_modes(out):
-    return [px4.mode_name(int(r.param2), int(r.param3))
-            for r in of(out, CommandLong, C.MAV_CMD_DO_SET_MODE)]
+from tests.unit.guidance_helpers import HOLD, MISSION, OFFBOARD, ORIGIN, ScriptedResolver, make_px4, of, run, set_modes
 
 
 @pytest.mark.parametrize("vehicle", ["plane", "copter"])

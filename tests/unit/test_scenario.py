@@ -1,11 +1,10 @@
 """The scenario schema: what it accepts, and one clear line for everything it does not."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
+from companion import cli
 from companion.config.scenario import iter_encounters, load_scenario, scenario_from_dict, scenario_to_dict
 from companion.config.schema import ConfigError
 
@@ -105,11 +104,9 @@ def test_round_trip_through_dict():
     assert again == s and again.category == "headon"
 
 
-def test_cli_reports_one_line_without_traceback(tmp_path):
+def test_cli_reports_one_line_without_traceback(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text('[ownship]\nalt_m = 100.0\nspeed_m_s = -1.0\nwaypoints = [{north_m = 1.0, east_m = 0.0, alt_m = 1.0}]\n')
-    proc = subprocess.run([sys.executable, "-m", "companion.cli", "simulate", str(bad)], capture_output=True,
-                          text=True, timeout=60)
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
+    assert cli.main(["simulate", str(bad)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
     assert lines == [f"companion: {bad}: ownship.speed_m_s: must be > 0, got -1.0"]

@@ -29,7 +29,7 @@ from companion.protocol import (
 )
 from companion.protocol import constants as C
 from companion.protocol import px4 as P
-from tests.unit.test_sim_vehicle import COPTER, PLANE, Link, make
+from tests.unit.sim_link import COPTER, PLANE, Link, make
 
 VELOCITY_YAW = 0b100111000111  # vx vy vz + yaw
 POSITION_ONLY = 0b110111111000
