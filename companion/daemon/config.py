@@ -85,7 +85,7 @@ GUIDANCE_FIELDS = {
     "mode_retries": Field(kind="number", default=GuidanceConfig.mode_retries, check=count),
     "plane_command": Field(kind="string", default=GuidanceConfig.plane_command, check=one_of(("change_heading", "reposition"))),
     "reposition_distance_m": Field(kind="number", default=GuidanceConfig.reposition_distance_m, check=positive),
-    "ardupilot_avoidance": Field(kind="string", default=SessionConfig.ardupilot_avoidance, check=one_of(("warn", "refuse", "ignore"))),
+    "onboard_avoidance": Field(kind="string", default=SessionConfig.onboard_avoidance, check=one_of(("warn", "refuse", "ignore"))),
     "on_exit": Field(kind="string", default=GuidanceConfig.on_exit, check=one_of(ON_EXIT)),
 }
 LOGS_FIELDS = {
@@ -193,6 +193,23 @@ def _signing_config(raw, source: str) -> SigningConfig | None:
     return SigningConfig(key=key, key_source=key_source, state_file=state, accept_unsigned_adsb=sig["accept_unsigned_adsb"])
 
 
+#: Keys read under their old names too (old: new), for configs written before the rename.
+RENAMED_GUIDANCE_KEYS = {"ardupilot_avoidance": "onboard_avoidance"}  # it governs PX4's NAV_TRAFF_AVOID as well
+
+
+def _renamed(raw, renames: dict[str, str], source: str, where: str):
+    """``raw`` with old key names read as their new ones; both names at once is an error."""
+    if not isinstance(raw, dict):
+        return raw  # read_section says what is wrong with it
+    out = dict(raw)
+    for old, new in renames.items():
+        if old in out:
+            if new in out:
+                raise ConfigError(source, f"{where}.{old}", f"the old name of {where}.{new}, which is given too")
+            out[new] = out.pop(old)
+    return out
+
+
 def config_from_dict(data, source: str) -> DaemonConfig:
     """A vehicle config, or a scenario (with ``[ownship]``), validated."""
     if isinstance(data, dict) and "ownship" in data:
@@ -203,7 +220,8 @@ def config_from_dict(data, source: str) -> DaemonConfig:
     zone = read_zone(top["zone"] or {}, source)
     res = read_resolver(top["resolver"] or {}, source)
     traffic = read_section(top["traffic"] or {}, TRAFFIC_FIELDS, source, "traffic")
-    guid = read_section(top["guidance"] or {}, GUIDANCE_FIELDS, source, "guidance")
+    guid = read_section(_renamed(top["guidance"] or {}, RENAMED_GUIDANCE_KEYS, source, "guidance"), GUIDANCE_FIELDS,
+                        source, "guidance")
     logs = read_section(top["logs"] or {}, LOGS_FIELDS, source, "logs")
     signing = _signing_config(top["signing"], source) if top["signing"] is not None else None
     origin = None
@@ -213,7 +231,7 @@ def config_from_dict(data, source: str) -> DaemonConfig:
                             autopilot_system_id=int(link["autopilot_system_id"]),
                             heartbeat_timeout_s=link["heartbeat_timeout_s"], position_rate_hz=link["position_rate_hz"],
                             request_timeout_s=link["request_timeout_s"], request_retries=int(link["request_retries"]),
-                            ardupilot_avoidance=guid["ardupilot_avoidance"],
+                            onboard_avoidance=guid["onboard_avoidance"],
                             own_icao=int(veh["icao"], 16) if veh["icao"] else None, stale_s=traffic["stale_s"],
                             max_tracks=int(traffic["max_tracks"]), cooperative_traffic=traffic["cooperative"],
                             adsb_rate_hz=traffic["adsb_rate_hz"], adsb_silence_s=traffic["adsb_silence_s"],

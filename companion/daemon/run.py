@@ -56,7 +56,7 @@ EXIT_RESEND_S = 0.5
 LATENCY_TURNS = 10_000
 #: Events worth a line on stdout (the rest go to the decision log only).
 LOUD_EVENTS = {"autopilot_found", "autopilot_silent", "autopilot_back", "autopilot_rebooted", "mission", "phase",
-               "ardupilot_avoidance", "vehicle_type_mismatch", "mission_download_failed", "fallback_reposition",
+               "onboard_avoidance", "vehicle_type_mismatch", "mission_download_failed", "fallback_reposition",
                "mode_refused", "signing_dropped", "command_refused", "mission_changed", "no_mission",
                "adsb_stream_off", "adsb_disabled", "adsb_silent", "adsb_radius_short", "stream_refused", "daemon_stalled", "take_up"}
 COUNTERS_PERIOD_S = 10.0

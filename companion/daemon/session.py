@@ -104,7 +104,7 @@ class SessionConfig:
     position_rate_hz: float = 10.0
     request_timeout_s: float = 1.5  # wall time before a request is repeated
     request_retries: int = 5
-    ardupilot_avoidance: str = "warn"  # warn | refuse | ignore
+    onboard_avoidance: str = "warn"  # warn | refuse | ignore
     own_icao: int | None = None
     stale_s: float = 5.0
     max_tracks: int = 100
@@ -419,7 +419,7 @@ class Session:
 
     def _check_avoidance(self) -> None:
         """The autopilot's own ADS-B avoidance, if it would take the vehicle from us: warn, refuse or ignore."""
-        policy = self.config.ardupilot_avoidance
+        policy = self.config.onboard_avoidance
         if policy == "ignore":
             return
         found = self.autopilot.onboard_avoidance(self.params, set(self._param_requests))
@@ -427,8 +427,8 @@ class Session:
             return
         text, fix, short, fields = found.text, found.fix, found.short, found.fields
         if policy == "refuse":
-            self.fatal = text + f"; refusing to run ({fix} or ardupilot_avoidance = \"warn\")"
-        self._event(None, "ardupilot_avoidance", policy=policy, text=text, **fields)
+            self.fatal = text + f"; refusing to run ({fix} or onboard_avoidance = \"warn\")"
+        self._event(None, "onboard_avoidance", policy=policy, text=text, **fields)
         self._pending_out.append(StatusText(severity=C.MAV_SEVERITY_WARNING, text=short))
 
     def _set_origin(self, origin: frames.Origin) -> None:

@@ -126,7 +126,7 @@ def test_px4_with_its_own_traffic_avoidance_taking_the_vehicle_the_daemon_warns(
     try:
         run.start_sim()
         run.start_daemon()  # read through MAVSDK's param plugin
-        line = run.daemon.wait_line("[ardupilot_avoidance]", 20.0)
+        line = run.daemon.wait_line("[onboard_avoidance]", 20.0)
     finally:
         run.stop()
         run.cleanup()

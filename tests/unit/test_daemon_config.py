@@ -38,7 +38,7 @@ def test_scenario_can_stand_in_for_a_vehicle_config():
     ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"command_period_s": 1.0}}, "guidance.command_period_s", ">= 2 Hz"),
     ({"vehicle": {"speed_m_s": 20.0}, "link": {"component_id": 300}}, "link.component_id", "within [1, 255]"),
     ({"vehicle": {"speed_m_s": 20.0}, "zone": {"r1_m": 50.0, "r2_m": 60.0}}, "zone.r2_m", "must not exceed r1_m"),
-    ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"ardupilot_avoidance": "maybe"}}, "guidance.ardupilot_avoidance",
+    ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"onboard_avoidance": "maybe"}}, "guidance.onboard_avoidance",
      "must be one of"),
     ({"vehicle": {"speed_kt": 40.0}}, "vehicle.speed_kt", "unknown key (known: type, speed_m_s"),  # a wrong unit
     ({"vehicle": {"speed_m_s": "20 m/s"}}, "vehicle.speed_m_s", "must be a finite number, got '20 m/s'"),
@@ -49,6 +49,8 @@ def test_scenario_can_stand_in_for_a_vehicle_config():
     ({"vehicle": {"speed_m_s": 20.0}, "link": {"autopilot": "inav"}}, "link.autopilot", "must be one of"),
     ({"vehicle": {"speed_m_s": 20.0}, "radio": {}}, "radio", "unknown key"),
     ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"on_exit": "rtl"}}, "guidance.on_exit", "must be one of"),
+    ({"vehicle": {"speed_m_s": 20.0}, "guidance": {"onboard_avoidance": "warn", "ardupilot_avoidance": "refuse"}},
+     "guidance.ardupilot_avoidance", "the old name of guidance.onboard_avoidance"),
 ])
 def test_bad_config_stops_with_one_line(data, key, words):
     with pytest.raises(ConfigError, match=r"^v\.toml: ") as err:
@@ -79,3 +81,9 @@ def test_on_exit_defaults_to_hold_and_is_read():
     assert config_from_dict({"vehicle": {"speed_m_s": 20.0}}, "v.toml").guidance.on_exit == "hold"
     config = config_from_dict({"vehicle": {"speed_m_s": 20.0}, "guidance": {"on_exit": "mission"}}, "v.toml")
     assert config.guidance.on_exit == "mission"
+
+
+def test_the_old_name_of_onboard_avoidance_is_still_read():
+    old = config_from_dict({"vehicle": {"speed_m_s": 20.0}, "guidance": {"ardupilot_avoidance": "refuse"}}, "v.toml")
+    new = config_from_dict({"vehicle": {"speed_m_s": 20.0}, "guidance": {"onboard_avoidance": "refuse"}}, "v.toml")
+    assert old.session.onboard_avoidance == new.session.onboard_avoidance == "refuse"

@@ -53,8 +53,8 @@ def test_mission_download_item_by_item():
 
 @pytest.mark.parametrize("policy, action, fatal", [("warn", 3, False), ("refuse", 3, True), ("refuse", 1, False),
                                                    ("ignore", 3, False)])
-def test_ardupilot_avoidance_parameters_warn_or_refuse(policy, action, fatal):
-    s = make(ardupilot_avoidance=policy)
+def test_onboard_avoidance_parameters_warn_or_refuse(policy, action, fatal):
+    s = make(onboard_avoidance=policy)
     feed(s, hb(), 0.0)
     feed(s, ParamValue(param_id="AVD_ENABLE", param_value=1.0), 0.1)
     feed(s, ParamValue(param_id="AVD_F_ACTION", param_value=float(action)), 0.1)
@@ -63,7 +63,7 @@ def test_ardupilot_avoidance_parameters_warn_or_refuse(policy, action, fatal):
     assert (s.fatal is not None) == fatal
     warned = [r for r in s.tick(0.2) if isinstance(r, StatusText) and "AVD_F_ACTION" in r.text]
     assert len(warned) == (1 if action >= 2 and policy != "ignore" else 0)
-    said = [e["text"] for e in s.drain_events() if e["event"] == "ardupilot_avoidance"]
+    said = [e["text"] for e in s.drain_events() if e["event"] == "onboard_avoidance"]
     assert all("AVD_F_RCVRY=1" in t and "hands the vehicle back to AUTO" in t for t in said)
 
 

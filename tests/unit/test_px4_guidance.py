@@ -152,7 +152,7 @@ def test_config_link_autopilot(tmp_path):
                                                          (4.0, "refuse", True, True), (3.0, "ignore", False, False)])
 def test_px4s_own_traffic_avoidance_taking_the_vehicle_is_warned_of_or_refused(value, policy, warned, fatal):
     cfg = GuidanceConfig(vehicle="copter", speed_m_s=10.0, turn_rate_rad_s=0.3, autopilot="px4")
-    s = Session(SessionConfig(ardupilot_avoidance=policy), cfg, ScriptedResolver(), ORIGIN)
+    s = Session(SessionConfig(onboard_avoidance=policy), cfg, ScriptedResolver(), ORIGIN)
     s.handle(Inbound(1, 1, R.heartbeat("MISSION", True, "copter")), 0.0)
     s.handle(Inbound(1, 1, ParamValue(param_id="NAV_TRAFF_AVOID", param_value=value, param_type=C.MAV_PARAM_TYPE_INT32)), 0.0)
     texts = [r.text for r in s.tick(0.1) if isinstance(r, StatusText)]
