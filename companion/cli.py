@@ -2,7 +2,7 @@
 
     companion simulate SCENARIO.toml [--resolver NAME] [--plot OUT.png] [--trace DIR]
     companion evaluate ENCOUNTERS.jsonl [--resolver NAME[,NAME...]] [--trace DIR] [--json OUT]
-                                        [--plot OUT.png] [--workers N]
+                                        [--plot OUT.png] [--workers N] [--baseline NAME]
     companion encounters generate --n N --seed S -o FILE
 
 Bad input ends with one line on stderr naming the file, the key and the reason (a ``ConfigError``), or
@@ -68,7 +68,14 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from companion.evaluation.evaluate import format_table, outcomes_json, run_all, summarise
+    from companion.evaluation.evaluate import (
+        add_risk_ratios,
+        format_risk_table,
+        format_table,
+        outcomes_json,
+        run_all,
+        summarise,
+    )
 
     scenarios = load_encounters(args.encounters)
     if not scenarios:
@@ -80,8 +87,23 @@ def cmd_evaluate(args) -> int:
             trace_dir = Path(args.trace) / name if args.resolver and len(args.resolver) > 1 else Path(args.trace)
         for result in run_all(scenarios, name, trace_dir, args.workers, progress=not args.quiet):
             outcomes_by_resolver[result.resolver].append(result)
+    if args.baseline:
+        # The baseline on the same encounters: reused if it was among the resolvers flown, else flown
+        # here (no traces) and shown first.
+        if args.resolver and args.baseline in args.resolver:
+            baseline_outcomes = outcomes_by_resolver[args.baseline]
+        else:
+            baseline_outcomes = run_all(scenarios, args.baseline, None, args.workers, progress=not args.quiet,
+                                        label=f"{args.baseline} (baseline)")
+            if args.baseline not in outcomes_by_resolver:
+                outcomes_by_resolver = {args.baseline: baseline_outcomes, **outcomes_by_resolver}
     summaries = {name: summarise(v) for name, v in outcomes_by_resolver.items()}
+    if args.baseline:
+        add_risk_ratios(summaries, outcomes_by_resolver, args.baseline, baseline_outcomes)
     print(format_table(summaries))
+    if args.baseline:
+        print()
+        print(format_risk_table(summaries))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(outcomes_json(outcomes_by_resolver, summaries), indent=1))
@@ -125,6 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="OUT.png")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--baseline", type=_resolver, metavar="NAME",
+                   help="also fly this resolver (usually none) on the same encounters and report NMAC and LoS "
+                        "risk ratios against it, with 95 %% confidence intervals")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("encounters", help="encounter sets")

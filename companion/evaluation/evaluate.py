@@ -105,3 +105,42 @@ def format_table(summaries: dict[str, dict]) -> str:
 def outcomes_json(outcomes_by_resolver: dict[str, list[Outcome]], summaries: dict[str, dict]) -> dict:
     return {name: {"summary": summaries[name], "encounters": [asdict(o) for o in outcomes]}
             for name, outcomes in outcomes_by_resolver.items()}
+
+
+def add_risk_ratios(summaries: dict[str, dict], outcomes_by_resolver: dict[str, list[Outcome]],
+                    baseline: str, baseline_outcomes: list[Outcome]) -> None:
+    """Put each resolver's NMAC and LoS risk ratios against ``baseline`` into its summary, in place:
+    the ``*_risk_ratio`` and ``*_risk_ratio_ci95`` keys beside the rates, per category and under
+    ``all``, and ``"baseline"`` in the summary. The baseline's own summary is left as it is."""
+    from companion.evaluation.risk import risk_ratios
+
+    for name, outcomes in outcomes_by_resolver.items():
+        if name == baseline:
+            continue
+        ratios = risk_ratios(outcomes, baseline_outcomes)
+        summary = summaries[name]
+        summary["baseline"] = baseline
+        summary["all"].update(ratios["all"])
+        for category, entry in ratios["by_category"].items():
+            summary["by_category"][category].update(entry)
+
+
+def format_risk_table(summaries: dict[str, dict]) -> str:
+    """A Markdown table of the risk ratios :func:`add_risk_ratios` added: a row per category and resolver."""
+    def ratio(s: dict, event: str) -> str:
+        r, ci = s.get(f"{event}_risk_ratio"), s.get(f"{event}_risk_ratio_ci95")
+        return "- | -" if r is None else f"{r:.3f} | {ci[0]:.3f} - {ci[1]:.3f}"
+
+    names = [name for name, s in summaries.items() if "baseline" in s]
+    lines = ["| category | resolver | baseline | n | NMAC risk ratio | NMAC 95 % CI | LoS risk ratio | LoS 95 % CI |",
+             "|---|---|---|---:|---:|---:|---:|---:|"]
+    categories = sorted({c for name in names for c in summaries[name]["by_category"]}) + ["all"]
+    for category in categories:
+        for name in names:
+            summary = summaries[name]
+            s = summary["all"] if category == "all" else summary["by_category"].get(category)
+            if not s or not s["n"]:
+                continue
+            lines.append(f"| {category} | {name} | {summary['baseline']} | {s['n']} | {ratio(s, 'nmac')} "
+                         f"| {ratio(s, 'los')} |")
+    return "\n".join(lines)

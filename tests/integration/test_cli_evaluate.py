@@ -99,3 +99,26 @@ def test_simulate_writes_trace_and_plot(tmp_path):
     assert (tmp_path / "c1.png").stat().st_size > 10_000
     header, rows = read_trace(tmp_path / "paper_case1_crossing.csv")
     assert header[:4] == ["t_s", "own_north_m", "own_east_m", "own_alt_m"] and len(header) == 7
+
+
+def test_evaluate_with_a_baseline_writes_risk_ratios_per_category_and_overall(evaluated, tmp_path):
+    _, encounters, _ = evaluated
+    out = companion("evaluate", encounters, "--resolver", "cone", "--baseline", "none", "--json", tmp_path / "r.json",
+                    "--workers", 2, "--quiet")
+    assert "| all | cone | none | 28 |" in out and "| all | none | 28 |" in out
+
+    def no_nan(text):
+        raise AssertionError(f"{text} in the JSON")
+
+    result = json.loads((tmp_path / "r.json").read_text(), parse_constant=no_nan)
+    assert len(result["none"]["encounters"]) == 28  # the baseline, flown on the same encounters
+    summary = result["cone"]["summary"]
+    assert summary["baseline"] == "none"
+    for entry in [summary["all"], *summary["by_category"].values()]:
+        for event in ("nmac", "los"):
+            ratio, ci = entry[f"{event}_risk_ratio"], entry[f"{event}_risk_ratio_ci95"]
+            assert (ratio is None) == (ci is None)
+            if ratio is not None:
+                assert len(ci) == 2 and ci[0] <= ratio <= ci[1]
+    assert summary["by_category"]["clear"]["los_risk_ratio"] is None  # no LoS without a resolver: undefined
+    assert summary["all"]["los_risk_ratio"] == 0.0  # the default resolver loses no separation on this set
