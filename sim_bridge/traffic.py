@@ -2,8 +2,9 @@
 
 Theory of operation
 -------------------
-Every scenario intruder flies its constant-velocity track
-(:meth:`companion.config.scenario.Intruder.position_at`); :class:`TrafficSource` gives the
+Every scenario intruder flies its constant velocity or its ``track``
+(:meth:`companion.config.scenario.Intruder.position_at` and ``velocity_at``: straight between
+the track's points at each segment's velocity); :class:`TrafficSource` gives the
 true state of all of them at a scenario time (the ground truth) and, through
 :class:`SensorModel`, what an ADS-B receiver reports: the state ``latency_s``
 old, with Gaussian position/velocity noise, and each report dropped with
@@ -107,12 +108,11 @@ class TrafficSource:
             if lost or intruder is None:
                 continue
             age = sensor.latency_s
-            n, e, a = intruder.position_at(max(0.0, t_s - age))
+            (n, e, a), (vn, ve, vu) = intruder.state_at(max(0.0, t_s - age))
             p, v = sensor.position_sigma_m, sensor.velocity_sigma_m_s
             out.append(TrafficReport(
                 k, intruder, n + p * noise[0], e + p * noise[1], a + p * noise[2],
-                intruder.velocity_north_m_s + v * noise[3], intruder.velocity_east_m_s + v * noise[4],
-                intruder.velocity_up_m_s + v * noise[5], age))
+                vn + v * noise[3], ve + v * noise[4], vu + v * noise[5], age))
         return out
 
 

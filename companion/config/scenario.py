@@ -2,8 +2,10 @@
 
 Theory of operation
 -------------------
-A scenario is one ownship with its route, the intruders on constant-velocity
-tracks, the zone and resolver settings. The same schema is read from a TOML
+A scenario is one ownship with its route, the intruders (each on a constant
+velocity from its t = 0 position, or along a ``track`` of timed points: straight
+between them, on at the last segment's velocity after the last), the zone and
+resolver settings. The same schema is read from a TOML
 file (one scenario) and from a JSON Lines file (one scenario object per line
 plus an ``"id"``). Each section is checked against a field table: unknown keys,
 missing keys, wrong types and impossible values raise
@@ -37,7 +39,7 @@ from companion.config.schema import (
     read_toml,
     time_step,
 )
-from companion.core import frames
+from companion.core import frames, tracks
 from companion.core.resolvers import RESOLVERS
 from companion.core.resolvers.base import ResolverParams
 from companion.core.vehicle import CopterModel, PlaneModel, VehicleModel
@@ -107,20 +109,70 @@ def vehicle_model(vehicle: str, speed_m_s: float, max_turn_rate_deg_s: float, ma
 
 
 @dataclass(frozen=True, kw_only=True)
-class Intruder:
-    icao: str
+class TrackPoint:
+    """One point of an intruder's track: where it is at scenario time ``t_s``."""
+
+    t_s: float
     north_m: float
     east_m: float
     alt_m: float
-    velocity_north_m_s: float
-    velocity_east_m_s: float
-    velocity_up_m_s: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Intruder:
+    """An intruder on a constant velocity from ``(north_m, east_m, alt_m)`` at t = 0, or, with a
+    ``track``, along it (:mod:`companion.core.tracks`). With a track, the position and velocity
+    fields hold the track's start and first segment's velocity, whatever is passed for them."""
+
+    icao: str
+    north_m: float = 0.0
+    east_m: float = 0.0
+    alt_m: float = 0.0
+    velocity_north_m_s: float = 0.0
+    velocity_east_m_s: float = 0.0
+    velocity_up_m_s: float = 0.0
     callsign: str | None = None
+    track: tuple[TrackPoint, ...] | None = None
+
+    def __post_init__(self):
+        if self.track is None:
+            return
+        object.__setattr__(self, "track", tuple(self.track))
+        problem = tracks.track_problem([p.t_s for p in self.track])
+        if problem is not None:
+            index, reason = problem
+            raise ValueError(f"intruder {self.icao}: track{'' if index is None else f'[{index}].t_s'}: {reason}")
+        (n, e, a), (vn, ve, vu) = self.state_at(0.0)
+        for name, value in (("north_m", n), ("east_m", e), ("alt_m", a), ("velocity_north_m_s", vn),
+                            ("velocity_east_m_s", ve), ("velocity_up_m_s", vu)):
+            object.__setattr__(self, name, value)
+
+    def track_rows(self) -> list[tuple[float, float, float, float]] | None:
+        """The track as ``(t_s, north_m, east_m, alt_m)`` rows (None: constant velocity)."""
+        if self.track is None:
+            return None
+        return [(p.t_s, p.north_m, p.east_m, p.alt_m) for p in self.track]
+
+    def state_at(self, t_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """Position (north, east, alt) and velocity (north, east, up) at scenario time ``t_s``."""
+        if self.track is None:
+            return self.position_at(t_s), (self.velocity_north_m_s, self.velocity_east_m_s, self.velocity_up_m_s)
+        times, points, _ = tracks.pad_tracks([self.track_rows()])
+        position, velocity = tracks.track_state(times[0], points[0], t_s)
+        pn, pe, pa = (float(x) for x in position)
+        vn, ve, vu = (float(x) for x in velocity)
+        return (pn, pe, pa), (vn, ve, vu)
 
     def position_at(self, t_s: float) -> tuple[float, float, float]:
+        if self.track is not None:
+            return self.state_at(t_s)[0]
         return (self.north_m + self.velocity_north_m_s * t_s,
                 self.east_m + self.velocity_east_m_s * t_s,
                 self.alt_m + self.velocity_up_m_s * t_s)
+
+    def velocity_at(self, t_s: float) -> tuple[float, float, float]:
+        """Velocity (north, east, up) at ``t_s``: a track's segment's, or the constant one."""
+        return self.state_at(t_s)[1]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -205,6 +257,19 @@ INTRUDER_FIELDS = {
     "velocity_north_m_s": Field(kind="number"),
     "velocity_east_m_s": Field(kind="number"),
     "velocity_up_m_s": Field(kind="number", default=0.0),
+    "track": Field(kind="array", default=None),
+}
+#: An intruder with a ``track``: its position and velocity keys may be given, and are ignored.
+TRACKED_INTRUDER_FIELDS = {
+    **INTRUDER_FIELDS,
+    **{k: Field(kind="number", default=None) for k in ("north_m", "east_m", "alt_m", "velocity_north_m_s",
+                                                       "velocity_east_m_s", "velocity_up_m_s")},
+}
+TRACK_POINT_FIELDS = {
+    "t_s": Field(kind="number"),
+    "north_m": Field(kind="number"),
+    "east_m": Field(kind="number"),
+    "alt_m": Field(kind="number"),
 }
 ZONE_FIELDS = {
     "r1_m": Field(kind="number", default=ZoneSettings.r1_m, check=positive),
@@ -251,18 +316,36 @@ def scenario_from_dict(data: Any, source: str, default_id: str = "scenario") -> 
         own["icao"] = own["icao"].upper()
     ownship = Ownship(**own)
 
-    intruders = []
+    intruders: list[Intruder] = []
     for i, raw in enumerate(top["intruders"]):
-        values = read_section(raw, INTRUDER_FIELDS, source, f"intruders[{i}]")
+        tracked = isinstance(raw, dict) and "track" in raw
+        values = read_section(raw, TRACKED_INTRUDER_FIELDS if tracked else INTRUDER_FIELDS, source, f"intruders[{i}]")
         values["icao"] = values["icao"].upper()
         if any(values["icao"] == other.icao for other in intruders):
             raise ConfigError(source, f"intruders[{i}].icao", f"duplicate ICAO address {values['icao']!r}")
+        if tracked:
+            track = read_track(values["track"], source, f"intruders[{i}].track")
+            values = {k: values[k] for k in ("icao", "callsign")}
+            values["track"] = track
         intruders.append(Intruder(**values))
 
     zone = read_zone(top["zone"] or {}, source)
     resolver = read_resolver(top["resolver"] or {}, source)
     simulation = SimulationSettings(**read_section(top["simulation"] or {}, SIMULATION_FIELDS, source, "simulation"))
     return Scenario(id=top["id"] or default_id, origin=origin, ownship=ownship, intruders=tuple(intruders), zone=zone, resolver=resolver, simulation=simulation)
+
+
+def read_track(raw, source: str, where: str) -> tuple[TrackPoint, ...]:
+    """An intruder's ``track`` array, checked: at least 2 points, ``t_s`` from 0 and strictly increasing."""
+    points = tuple(TrackPoint(**read_section(p, TRACK_POINT_FIELDS, source, f"{where}[{k}]"))
+                   for k, p in enumerate(raw))
+    problem = tracks.track_problem([p.t_s for p in points])
+    if problem is not None:
+        index, reason = problem
+        if index is None:
+            raise ConfigError(source, where, reason)
+        raise ConfigError(source, f"{where}[{index}].t_s", f"{reason}, got {points[index].t_s!r}")
+    return points
 
 
 def read_zone(raw, source: str) -> ZoneSettings:
@@ -318,7 +401,21 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     """The schema object of a scenario (for writing encounter sets)."""
     data = asdict(scenario)
     data["ownship"]["waypoints"] = [asdict(w) for w in scenario.ownship.waypoints]
-    data["intruders"] = [{k: v for k, v in asdict(i).items() if v is not None} for i in scenario.intruders]
+    data["intruders"] = [_intruder_to_dict(i) for i in scenario.intruders]
     data["ownship"] = {k: v for k, v in data["ownship"].items() if v is not None}
     data["simulation"] = {k: v for k, v in data["simulation"].items() if v is not None}
+    return data
+
+
+_KINEMATIC_KEYS = ("north_m", "east_m", "alt_m", "velocity_north_m_s", "velocity_east_m_s", "velocity_up_m_s")
+
+
+def _intruder_to_dict(intruder: Intruder) -> dict[str, Any]:
+    """An intruder's schema object: a tracked one is written with its track alone (the position and
+    velocity keys it would ignore are left out)."""
+    data = {k: v for k, v in asdict(intruder).items() if v is not None}
+    if intruder.track is not None:
+        for k in _KINEMATIC_KEYS:
+            del data[k]
+        data["track"] = [asdict(p) for p in intruder.track]
     return data

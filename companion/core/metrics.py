@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.core.geometry import wrap_angle
+from companion.core.tracks import pad_tracks, track_state
 
 CO_ALTITUDE_M = 100.0
 NMAC_HORIZONTAL_M = 15.0
@@ -58,8 +59,13 @@ def outcome(scenario, trace, resolver: str) -> Outcome:
         co_alt = vertical < CO_ALTITUDE_M
         if co_alt.any():
             min_sep = float(horizontal[co_alt].min())
-        v = np.array([[i.velocity_north_m_s, i.velocity_east_m_s] for i in scenario.intruders])
-        course = np.arctan2(v[:, 1], v[:, 0])  # a stationary intruder's zone lies north-south
+        v = np.array([[i.velocity_north_m_s, i.velocity_east_m_s] for i in scenario.intruders])  # (N, 2)
+        rows = [i.track_rows() for i in scenario.intruders]
+        if any(r is not None for r in rows):  # a tracked intruder's zone turns with the segment it flies
+            times, points, tracked = pad_tracks(rows)
+            _, along_track = track_state(times, points, trace.t_s[:, None])  # (T, N, 3)
+            v = np.where(tracked[None, :, None], along_track[..., :2], v[None])  # (T, N, 2)
+        course = np.arctan2(v[..., 1], v[..., 0])  # a stationary intruder's zone lies north-south
         along = d_ne[..., 0] * np.cos(course) + d_ne[..., 1] * np.sin(course)
         across = -d_ne[..., 0] * np.sin(course) + d_ne[..., 1] * np.cos(course)
         inside = (along / scenario.zone.r1_m) ** 2 + (across / scenario.zone.r2_m) ** 2 <= 1.0

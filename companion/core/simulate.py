@@ -3,7 +3,10 @@
 Theory of operation
 -------------------
 Time starts at 0 with each ownship at its start position, level at cruise
-speed, headed for its first waypoint; intruders fly their constant velocity.
+speed, headed for its first waypoint; intruders fly their constant velocity,
+or along their track (:mod:`companion.core.tracks`: padded arrays over
+encounters and intruders, interpolated in one call per step; the resolver
+sees each intruder's position and its segment's velocity).
 Each step the route follower gives the route's heading, the resolver turns it
 into a decision from the traffic at that instant, and the vehicle model flies
 the setpoint for one step. An encounter stops when its ownship is within
@@ -25,6 +28,7 @@ import numpy as np
 
 from companion.core.resolvers import OwnshipKinematics, RouteTarget, Traffic, make_resolver
 from companion.core.route import Routes, pad_to_longest
+from companion.core.tracks import pad_tracks, track_state
 from companion.core.vehicle import Setpoint, VehicleLimits, VehicleState, level_flight_state, step_arrays
 
 REACHED_M = 30.0
@@ -71,6 +75,15 @@ def _where_state(mask, new: VehicleState, old: VehicleState) -> VehicleState:
     return VehicleState(*(np.where(mask, getattr(new, f), getattr(old, f)) for f in VehicleState.__slots__))
 
 
+def _traffic_along_tracks(p0, v, times, points, tracked, t: float, valid) -> Traffic:
+    """The traffic at time ``t``: constant-velocity intruders as ever, tracked ones along their tracks
+    (position and segment velocity)."""
+    along, velocity = track_state(times, points, t)
+    pos = np.where(tracked[..., None], along, p0 + v * t)
+    vel = np.where(tracked[..., None], velocity, v)
+    return Traffic(pos[..., :2], pos[..., 2], vel[..., :2], vel[..., 2], valid)
+
+
 def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace]:
     e = len(scenarios)
     owns = [s.ownship for s in scenarios]
@@ -96,6 +109,13 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
             v[i, j] = (intr.velocity_north_m_s, intr.velocity_east_m_s, intr.velocity_up_m_s)
             valid[i, j] = True
     vel_ne, climb = v[..., :2], v[..., 2]
+    # Tracked intruders: padded (E, N, K) times and (E, N, K, 3) points; None when there are none,
+    # which keeps the constant-velocity arithmetic exactly as it was.
+    track_rows = [s.intruders[j].track_rows() if j < len(s.intruders) else None for s in scenarios for j in range(n)]
+    tracks = None
+    if any(r is not None for r in track_rows):
+        tt, tp, tm = pad_tracks(track_rows)
+        tracks = (tt.reshape(e, n, -1), tp.reshape(e, n, -1, 3), tm.reshape(e, n))
 
     first = routes.waypoints_ne_m[:, 0]
     start = routes.start_ne_m
@@ -131,8 +151,12 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         kin = OwnshipKinematics(pos[act], alt_now[act], np.stack([state.velocity_north_m_s,
                                                                   state.velocity_east_m_s], axis=-1)[act],
                                 climb_now[act], heading_now[act], speed[act], turn_rate[act])
-        traffic = Traffic(p0[act, :, :2] + vel_ne[act] * t, p0[act, :, 2] + climb[act] * t, vel_ne[act], climb[act],
-                          valid[act])
+        if tracks is None:
+            traffic = Traffic(p0[act, :, :2] + vel_ne[act] * t, p0[act, :, 2] + climb[act] * t, vel_ne[act],
+                              climb[act], valid[act])
+        else:
+            traffic = _traffic_along_tracks(p0[act], v[act], tracks[0][act], tracks[1][act], tracks[2][act], t,
+                                            valid[act])
         wp = routes.waypoints_ne_m[rows_all, index]
         route = RouteTarget(desired[act], wp[act], routes.next_heading(index)[act])
         decision, new_state = resolver.decide_batch(kin, traffic, route, resolver_state.take(act))
@@ -151,6 +175,9 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         m = len(s.intruders)
         t_s = t_all[:rows]
         intr = p0[i, None, :m] + t_s[:, None, None] * v[i, None, :m]
+        if tracks is not None and tracks[2][i, :m].any():
+            along, _ = track_state(tracks[0][i, None, :m], tracks[1][i, None, :m], t_s[:, None])
+            intr = np.where(tracks[2][i, None, :m, None], along, intr)
         traces.append(Trace(t_s, own[:rows, i].copy(), heading[:rows, i].copy(), intr, avoiding[:rows, i].copy(),
                             aim[:rows, i].copy(), bool(reached[i]), dt))
     return traces

@@ -39,8 +39,9 @@ def plot_trajectory(scenario, trace, resolver: str, path: str | Path, outcome=No
     for j, intruder in enumerate(scenario.intruders):
         track = trace.intruder_nea_m[:, j, :]
         ax.plot(track[:, 1], track[:, 0], color="tab:red", lw=1.2, label="intruders" if j == 0 else None)
-        course_deg = np.degrees(np.arctan2(intruder.velocity_north_m_s, intruder.velocity_east_m_s))
         for k in range(0, len(track), stride):
+            vn, ve, _ = intruder.velocity_at(float(trace.t_s[k]))  # a track's segment's velocity
+            course_deg = np.degrees(np.arctan2(vn, ve))
             alpha = 0.15 + 0.5 * k / max(len(track), 1)
             ax.add_patch(Ellipse((track[k, 1], track[k, 0]), 2 * (z.r1_m + z.margin_m), 2 * (z.r2_m + z.margin_m),
                                  angle=course_deg, fill=False, ls="--", color="tab:red", alpha=alpha, lw=0.8))

@@ -110,3 +110,13 @@ def test_cli_reports_one_line_without_traceback(tmp_path, capsys):
     assert cli.main(["simulate", str(bad)]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert lines == [f"companion: {bad}: ownship.speed_m_s: must be > 0, got -1.0"]
+
+
+def test_round_trip_of_a_tracked_intruder():
+    track = [{"t_s": 0.0, "north_m": 1000.0, "east_m": 600.0, "alt_m": 120.0},
+             {"t_s": 30.0, "north_m": 1000.0, "east_m": 0.0, "alt_m": 120.0}]
+    data = {**MINIMAL, "id": "turn-2", "intruders": [{"icao": "A1B2C3", "callsign": "T", "track": track}]}
+    s = scenario_from_dict(data, "x")
+    written = scenario_to_dict(s)
+    assert written["intruders"] == [{"icao": "A1B2C3", "callsign": "T", "track": track}]
+    assert scenario_from_dict(json.loads(json.dumps(written)), "x") == s
