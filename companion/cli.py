@@ -3,7 +3,8 @@
     companion simulate SCENARIO.toml [--resolver NAME] [--plot OUT.png] [--trace DIR]
     companion evaluate ENCOUNTERS.jsonl [--resolver NAME[,NAME...]] [--trace DIR] [--json OUT]
                                         [--plot OUT.png] [--workers N] [--baseline NAME]
-    companion encounters generate --n N --seed S -o FILE
+    companion encounters generate --n N --seed S -o FILE [--model NAME] [--models-dir DIR]
+    companion encounters from-adsb INPUT... -o FILE --seed S [--window-s S] [--max-gap-s S] [--per-window N]
 
 Bad input ends with one line on stderr naming the file, the key and the reason (a ``ConfigError``), or
 ``<command line>``, the flag and the reason (a ``FlagError``), and exit status 2.
@@ -20,6 +21,7 @@ from pathlib import Path
 
 from companion.config.scenario import RESOLVER_MODES, load_encounters, load_scenario
 from companion.config.schema import ConfigError, FlagError
+from companion.evaluation.encounter_models import MODELS as GENERATE_MODELS
 from companion.extras import MissingExtra
 
 
@@ -116,13 +118,31 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_generate(args) -> int:
-    from companion.evaluation.encounters import generate
+    from companion.evaluation.encounter_models import ModelError, generate_model
 
-    encounters = generate(args.n, args.seed)
+    try:
+        encounters = generate_model(args.model, args.n, args.seed, args.models_dir)
+    except ModelError as exc:
+        raise FlagError("--models-dir", str(exc)) from None  # a missing or unreadable parameter file
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("".join(json.dumps(e) + "\n" for e in encounters))
     print(f"wrote {len(encounters)} encounters to {out}")
+    return 0
+
+
+def cmd_from_adsb(args) -> int:
+    from companion.evaluation.recorded import from_recordings
+
+    for flag, value in (("--window-s", args.window_s), ("--max-gap-s", args.max_gap_s), ("--per-window", args.per_window)):
+        if not value > 0:
+            raise FlagError(flag, f"must be > 0, got {value}")
+    encounters, summary = from_recordings(args.inputs, args.seed, args.window_s, args.max_gap_s, args.per_window)
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("".join(json.dumps(e) + "\n" for e in encounters))
+    print(f"read {summary['reports']} reports of {summary['aircraft']} aircraft ({summary['skipped']} without a "
+          f"position skipped): {summary['windows']} windows; wrote {len(encounters)} encounters to {out}")
     return 0
 
 
@@ -158,7 +178,22 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--n", type=int, required=True)
     g.add_argument("--seed", type=int, required=True)
     g.add_argument("-o", "--output", required=True)
+    g.add_argument("--model", default="straight", choices=GENERATE_MODELS,
+                   help="straight: straight-line intruders by category (the default); the others: intruder tracks "
+                        "sampled from the MIT Lincoln Laboratory encounter models")
+    g.add_argument("--models-dir", metavar="DIR",
+                   help="the encounter-model parameter files (default: $COMPANION_ENCOUNTER_MODELS)")
     g.set_defaults(func=cmd_generate)
+    g = enc.add_parser("from-adsb", help="encounter sets from recorded ADS-B (tlog, OpenSky CSV/JSON) placed on "
+                                         "random drone routes")
+    g.add_argument("inputs", nargs="+", metavar="INPUT", help="a .tlog, or OpenSky-style state vectors (.csv, .json)")
+    g.add_argument("-o", "--output", required=True)
+    g.add_argument("--seed", type=int, required=True)
+    g.add_argument("--window-s", type=float, default=240.0, help="length of each recorded window (default 240)")
+    g.add_argument("--max-gap-s", type=float, default=10.0,
+                   help="a sampling gap longer than this splits a flight (default 10)")
+    g.add_argument("--per-window", type=int, default=1, help="placements of each window (default 1)")
+    g.set_defaults(func=cmd_from_adsb)
 
     from companion.daemon.run import add_run_parser
     from companion.sitl.cli import add_sitl_parser

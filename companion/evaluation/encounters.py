@@ -70,6 +70,15 @@ def _route_time(own):
     return sum(math.dist(p, q) for p, q in zip(points, points[1:])) / own["speed_m_s"]
 
 
+def random_route(rng):
+    """A random ownship and route exactly as :func:`generate` draws them (a schema dict), with
+    ``at(t) -> (north_east, unit_direction)``: where it is at ``t`` flying the route unperturbed,
+    and the route's duration in seconds. For other encounter builders (``evaluation.recorded``)."""
+    own = _ownship(rng)
+    start = (own["north_m"], own["east_m"])
+    return own, lambda t: _nominal_position(start, own["waypoints"], own["speed_m_s"], t), _route_time(own)
+
+
 def _intruder(rng, own, kind, icao, altitude_offset_m=0.0):
     """An intruder of ``kind`` whose track meets the ownship's nominal path."""
     speed = own["speed_m_s"]
