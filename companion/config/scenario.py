@@ -133,8 +133,20 @@ class Intruder:
     velocity_up_m_s: float = 0.0
     callsign: str | None = None
     track: tuple[TrackPoint, ...] | None = None
+    #: Equipped: in the fast-time loop it runs the scenario's resolver too (against the ownship and
+    #: the other intruders), flying its own vehicle model along its initial velocity. Constant
+    #: velocity only (no ``track``). The vehicle keys: None takes the ownship's.
+    equipped: bool = False
+    vehicle: str | None = None
+    max_turn_rate_deg_s: float | None = None
+    max_accel_m_s2: float | None = None
 
     def __post_init__(self):
+        if self.equipped and self.track is not None:
+            raise ValueError(f"intruder {self.icao}: equipped: an equipped intruder flies a constant velocity, "
+                             "not a track")
+        if self.equipped and math.hypot(self.velocity_north_m_s, self.velocity_east_m_s) <= 0.0:
+            raise ValueError(f"intruder {self.icao}: equipped: an equipped intruder needs a horizontal velocity")
         if self.track is None:
             return
         object.__setattr__(self, "track", tuple(self.track))
@@ -173,6 +185,18 @@ class Intruder:
     def velocity_at(self, t_s: float) -> tuple[float, float, float]:
         """Velocity (north, east, up) at ``t_s``: a track's segment's, or the constant one."""
         return self.state_at(t_s)[1]
+
+    def evaluation_model(self, ownship: Ownship) -> VehicleModel:
+        """An equipped intruder's vehicle model in the fast-time loop: its own ``vehicle``,
+        ``max_turn_rate_deg_s`` and ``max_accel_m_s2`` where given, else the ownship's; its own
+        horizontal speed; the ownship's climb limit, or its own climb rate if that is larger."""
+        return Ownship(vehicle=self.vehicle or ownship.vehicle, north_m=self.north_m, east_m=self.east_m,
+                       alt_m=self.alt_m, speed_m_s=math.hypot(self.velocity_north_m_s, self.velocity_east_m_s),
+                       max_turn_rate_deg_s=(ownship.max_turn_rate_deg_s if self.max_turn_rate_deg_s is None
+                                            else self.max_turn_rate_deg_s),
+                       max_accel_m_s2=ownship.max_accel_m_s2 if self.max_accel_m_s2 is None else self.max_accel_m_s2,
+                       max_climb_rate_m_s=max(ownship.max_climb_rate_m_s, abs(self.velocity_up_m_s)),
+                       waypoints=()).evaluation_model()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -258,7 +282,13 @@ INTRUDER_FIELDS = {
     "velocity_east_m_s": Field(kind="number"),
     "velocity_up_m_s": Field(kind="number", default=0.0),
     "track": Field(kind="array", default=None),
+    "equipped": Field(kind="bool", default=False),
+    "vehicle": Field(kind="string", default=None, check=one_of(VEHICLES)),
+    "max_turn_rate_deg_s": Field(kind="number", default=None, check=positive),
+    "max_accel_m_s2": Field(kind="number", default=None, check=positive),
 }
+#: The keys that only an equipped intruder takes.
+EQUIPPED_KEYS = ("vehicle", "max_turn_rate_deg_s", "max_accel_m_s2")
 #: An intruder with a ``track``: its position and velocity keys may be given, and are ignored.
 TRACKED_INTRUDER_FIELDS = {
     **INTRUDER_FIELDS,
@@ -323,10 +353,20 @@ def scenario_from_dict(data: Any, source: str, default_id: str = "scenario") -> 
         values["icao"] = values["icao"].upper()
         if any(values["icao"] == other.icao for other in intruders):
             raise ConfigError(source, f"intruders[{i}].icao", f"duplicate ICAO address {values['icao']!r}")
+        for key in EQUIPPED_KEYS:
+            if values[key] is not None and not values["equipped"]:
+                raise ConfigError(source, f"intruders[{i}].{key}", f"only for an equipped intruder (equipped = true), "
+                                  f"got {values[key]!r}")
         if tracked:
+            if values["equipped"]:
+                raise ConfigError(source, f"intruders[{i}].equipped", "an equipped intruder flies a constant velocity "
+                                  "(its route is the line along it): not with a track, got true")
             track = read_track(values["track"], source, f"intruders[{i}].track")
             values = {k: values[k] for k in ("icao", "callsign")}
             values["track"] = track
+        elif values["equipped"] and math.hypot(values["velocity_north_m_s"], values["velocity_east_m_s"]) <= 0.0:
+            raise ConfigError(source, f"intruders[{i}].equipped", "an equipped intruder needs a horizontal velocity "
+                              "(its speed and route), got true with velocity_north_m_s = velocity_east_m_s = 0")
         intruders.append(Intruder(**values))
 
     zone = read_zone(top["zone"] or {}, source)
@@ -414,6 +454,8 @@ def _intruder_to_dict(intruder: Intruder) -> dict[str, Any]:
     """An intruder's schema object: a tracked one is written with its track alone (the position and
     velocity keys it would ignore are left out)."""
     data = {k: v for k, v in asdict(intruder).items() if v is not None}
+    if not intruder.equipped:
+        del data["equipped"]  # the default: sets without equipped intruders are written as before
     if intruder.track is not None:
         for k in _KINEMATIC_KEYS:
             del data[k]

@@ -65,6 +65,10 @@ def outcome(scenario, trace, resolver: str) -> Outcome:
             times, points, tracked = pad_tracks(rows)
             _, along_track = track_state(times, points, trace.t_s[:, None])  # (T, N, 3)
             v = np.where(tracked[None, :, None], along_track[..., :2], v[None])  # (T, N, 2)
+        equipped = np.array([getattr(i, "equipped", False) for i in scenario.intruders])
+        if equipped.any() and len(trace.t_s) > 1:  # an equipped intruder manoeuvres: its zone follows its course
+            flown = np.gradient(intr[:, :, :2], trace.t_s, axis=0)  # (T, N, 2), from its true positions
+            v = np.where(equipped[None, :, None], flown, np.broadcast_to(v, flown.shape))
         course = np.arctan2(v[..., 1], v[..., 0])  # a stationary intruder's zone lies north-south
         along = d_ne[..., 0] * np.cos(course) + d_ne[..., 1] * np.sin(course)
         across = -d_ne[..., 0] * np.sin(course) + d_ne[..., 1] * np.cos(course)

@@ -12,6 +12,16 @@ into a decision from the traffic at that instant, and the vehicle model flies
 the setpoint for one step. An encounter stops when its ownship is within
 ``REACHED_M`` of the final waypoint or at its time limit.
 
+Equipped intruders (``equipped = true``) are flown like ownships: each is an
+extra row of the batch (an "agent" row after the E ownship rows), with its own
+vehicle model, a route that is the straight line along its initial velocity,
+far ahead, and an altitude setpoint that keeps its climb rate. Every row sees
+the same instant's true states: an ownship row sees its intruders (equipped
+ones where their rows are), an agent row sees its encounter's ownship (one
+extra traffic slot) and the other intruders, not itself. Encounters without
+equipped intruders are batched apart and flown by exactly the arithmetic they
+always were.
+
 Encounters that share resolver settings and time step are flown in lockstep
 as one batch (arrays over encounters), which is what makes the evaluation
 fast; the outcome of each is the same as flying it alone. Deterministic: no
@@ -29,7 +39,14 @@ import numpy as np
 from companion.core.resolvers import OwnshipKinematics, RouteTarget, Traffic, make_resolver
 from companion.core.route import Routes, pad_to_longest
 from companion.core.tracks import pad_tracks, track_state
-from companion.core.vehicle import Setpoint, VehicleLimits, VehicleState, level_flight_state, step_arrays
+from companion.core.vehicle import (
+    ALTITUDE_GAIN_1_S,
+    Setpoint,
+    VehicleLimits,
+    VehicleState,
+    level_flight_state,
+    step_arrays,
+)
 
 REACHED_M = 30.0
 
@@ -46,6 +63,8 @@ class Trace:
     aim_ne_m: np.ndarray  # (T, 2) contact point aimed at, NaN when none
     reached: bool
     dt_s: float
+    #: (T, N) bool: an equipped intruder's decision departs from its route; None when none is equipped.
+    intruder_avoiding: np.ndarray | None = None
 
 
 def simulate(scenario, resolver_name: str | None = None) -> Trace:
@@ -62,9 +81,10 @@ def simulate_batch(scenarios, resolver_name: str | None = None, route_lookahead_
     groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(scenarios):
         name = resolver_name or s.resolver.mode
-        groups.setdefault((name, s.resolver_params(), s.simulation.dt_s), []).append(i)
+        equipped = any(intr.equipped for intr in s.intruders)
+        groups.setdefault((name, s.resolver_params(), s.simulation.dt_s, equipped), []).append(i)
     traces: list[Trace | None] = [None] * len(scenarios)
-    for (name, params, dt), members in groups.items():
+    for (name, params, dt, _), members in groups.items():
         resolver = make_resolver(name, params, **resolver_options)
         for i, trace in zip(members, _fly(resolver, dt, [scenarios[i] for i in members], route_lookahead_m)):
             traces[i] = trace
@@ -84,20 +104,55 @@ def _traffic_along_tracks(p0, v, times, points, tracked, t: float, valid) -> Tra
     return Traffic(pos[..., :2], pos[..., 2], vel[..., :2], vel[..., 2], valid)
 
 
+def _agent_traffic(pos, vel, state: VehicleState, owner, slot, valid) -> Traffic:
+    """The traffic of every row (ownships, then agents) when some intruders are equipped: the
+    intruders' positions ``pos`` and velocities ``vel`` (E, N, 3) with the equipped ones replaced by
+    their rows' true states, plus one slot for the encounter's ownship (seen by its agents only)."""
+    e = pos.shape[0]
+    true = np.stack([np.asarray(state.north_m), np.asarray(state.east_m), np.asarray(state.alt_m)], axis=-1)
+    true_v = np.stack([np.asarray(state.velocity_north_m_s), np.asarray(state.velocity_east_m_s),
+                       np.asarray(state.velocity_up_m_s)], axis=-1)
+    pos, vel = pos.copy(), vel.copy()
+    pos[owner, slot], vel[owner, slot] = true[e:], true_v[e:]
+    rows_of = np.concatenate([np.arange(e), owner])
+    all_pos = np.concatenate([pos[rows_of], true[rows_of][:, None]], axis=1)  # (R, N + 1, 3)
+    all_vel = np.concatenate([vel[rows_of], true_v[rows_of][:, None]], axis=1)
+    all_valid = np.concatenate([valid[rows_of], np.zeros((len(rows_of), 1), bool)], axis=1)
+    agents = np.arange(e, len(rows_of))
+    all_valid[agents, slot] = False  # not itself
+    all_valid[agents, -1] = True  # its ownship
+    return Traffic(all_pos[..., :2], all_pos[..., 2], all_vel[..., :2], all_vel[..., 2], all_valid)
+
+
 def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace]:
     e = len(scenarios)
     owns = [s.ownship for s in scenarios]
-    limits = VehicleLimits.stack([o.evaluation_model().limits() for o in owns])
+    # Equipped intruders: agent rows e, e + 1, ... of the batch; owner/slot: their encounter and slot.
+    agents = [(i, j, intr) for i, s in enumerate(scenarios) for j, intr in enumerate(s.intruders) if intr.equipped]
+    q = len(agents)
+    owner = np.array([i for i, _, _ in agents], int)
+    slot = np.array([j for _, j, _ in agents], int)
+    models = [o.evaluation_model() for o in owns] + [intr.evaluation_model(owns[i]) for i, _, intr in agents]
+    limits = VehicleLimits.stack([m.limits() for m in models])
     speed = np.asarray(limits.speed_m_s).astype(float)
     turn_rate = limits.turn_rate_limit_rad_s().astype(float)
     turn_radius = speed / turn_rate
-    routes = Routes.from_lists([(o.north_m, o.east_m) for o in owns],
-                               [[(w.north_m, w.east_m) for w in o.waypoints] for o in owns],
-                               mode=resolver.route_mode, lookahead_m=route_lookahead_m)
-    wp_alt = pad_to_longest([[w.alt_m for w in o.waypoints] for o in owns])
-    final = np.array([[o.waypoints[-1].north_m, o.waypoints[-1].east_m, o.waypoints[-1].alt_m] for o in owns])
     limit_steps = np.array([math.ceil(s.time_limit_s() / dt) + 1 for s in scenarios])
     steps = int(limit_steps.max())
+    starts = [(o.north_m, o.east_m) for o in owns]
+    waypoint_lists = [[(w.north_m, w.east_m) for w in o.waypoints] for o in owns]
+    for a, (i, _, intr) in enumerate(agents):
+        # Its route: the line along its initial velocity, further than it can fly in the time limit.
+        ahead = 2.0 * speed[e + a] * limit_steps[i] * dt + 10_000.0
+        track = math.atan2(intr.velocity_east_m_s, intr.velocity_north_m_s)
+        starts.append((intr.north_m, intr.east_m))
+        waypoint_lists.append([(intr.north_m + ahead * math.cos(track), intr.east_m + ahead * math.sin(track))])
+    routes = Routes.from_lists(starts, waypoint_lists, mode=resolver.route_mode, lookahead_m=route_lookahead_m)
+    wp_alt = pad_to_longest([[w.alt_m for w in o.waypoints] for o in owns] + [[intr.alt_m] for _, _, intr in agents])
+    final = np.array([[o.waypoints[-1].north_m, o.waypoints[-1].east_m, o.waypoints[-1].alt_m] for o in owns])
+    # An agent keeps its climb rate: the altitude hold chases a setpoint 1 / gain seconds ahead of the ramp.
+    agent_alt0 = np.array([intr.alt_m for _, _, intr in agents], float)
+    agent_climb = np.array([intr.velocity_up_m_s for _, _, intr in agents], float)
 
     n = max(1, max(len(s.intruders) for s in scenarios))
     p0 = np.zeros((e, n, 3))
@@ -117,28 +172,39 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         tt, tp, tm = pad_tracks(track_rows)
         tracks = (tt.reshape(e, n, -1), tp.reshape(e, n, -1, 3), tm.reshape(e, n))
 
+    r = e + q  # rows: the ownships, then the agents
     first = routes.waypoints_ne_m[:, 0]
     start = routes.start_ne_m
-    state = level_flight_state(start[:, 0], start[:, 1], np.array([o.alt_m for o in owns], dtype=float),
+    state = level_flight_state(start[:, 0], start[:, 1],
+                               np.array([o.alt_m for o in owns] + list(agent_alt0), dtype=float),
                                np.arctan2(first[:, 1] - start[:, 1], first[:, 0] - start[:, 0]), speed)
-    resolver_state = resolver.initial_state(e)
-    own = np.zeros((steps, e, 3))
-    heading = np.zeros((steps, e))
-    avoiding = np.zeros((steps, e), bool)
-    aim = np.full((steps, e, 2), np.nan)
-    index = np.zeros(e, int)
-    active = np.ones(e, bool)
+    if q:
+        state = VehicleState(state.north_m, state.east_m, state.alt_m, state.velocity_north_m_s,
+                             state.velocity_east_m_s, np.concatenate([np.zeros(e), agent_climb]), state.heading_rad)
+    resolver_state = resolver.initial_state(r)
+    own = np.zeros((steps, r, 3))
+    heading = np.zeros((steps, r))
+    avoiding = np.zeros((steps, r), bool)
+    aim = np.full((steps, r, 2), np.nan)
+    index = np.zeros(r, int)
+    active = np.ones(r, bool)
     reached = np.zeros(e, bool)
     rows_used = np.zeros(e, int)
-    rows_all = np.arange(e)
+    rows_all = np.arange(r)
     for k in range(steps):
         own[k, :, 0], own[k, :, 1], own[k, :, 2] = state.north_m, state.east_m, state.alt_m
         heading[k] = state.heading_rad
-        rows_used[active] = k + 1
+        rows_used[active[:e]] = k + 1
         pos = np.stack([state.north_m, state.east_m], axis=-1)
-        arrived = active & (np.linalg.norm(own[k] - final, axis=1) <= REACHED_M)
-        reached |= arrived
-        active &= ~arrived & (k < limit_steps - 1)
+        if q:
+            arrived = active[:e] & (np.linalg.norm(own[k, :e] - final, axis=1) <= REACHED_M)
+            reached |= arrived
+            active[:e] &= ~arrived & (k < limit_steps - 1)
+            active[e:] = active[owner]  # an agent flies while its encounter does
+        else:
+            arrived = active & (np.linalg.norm(own[k] - final, axis=1) <= REACHED_M)
+            reached |= arrived
+            active &= ~arrived & (k < limit_steps - 1)
         if not active.any():
             break
         act = np.flatnonzero(active)
@@ -151,7 +217,15 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         kin = OwnshipKinematics(pos[act], alt_now[act], np.stack([state.velocity_north_m_s,
                                                                   state.velocity_east_m_s], axis=-1)[act],
                                 climb_now[act], heading_now[act], speed[act], turn_rate[act])
-        if tracks is None:
+        if q:
+            if tracks is None:
+                intr_pos, intr_vel = p0 + v * t, v
+            else:
+                along, velocity = track_state(tracks[0], tracks[1], t)
+                intr_pos = np.where(tracks[2][..., None], along, p0 + v * t)
+                intr_vel = np.where(tracks[2][..., None], velocity, v)
+            traffic = _agent_traffic(intr_pos, intr_vel, state, owner, slot, valid).take(act)
+        elif tracks is None:
             traffic = Traffic(p0[act, :, :2] + vel_ne[act] * t, p0[act, :, 2] + climb[act] * t, vel_ne[act],
                               climb[act], valid[act])
         else:
@@ -165,7 +239,10 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         aim[k, act] = decision.aim_ne_m
         course = np.array(desired)
         course[act] = decision.heading_rad
-        new = step_arrays(state, Setpoint(course, speed, wp_alt[rows_all, index]), limits, dt)
+        alt_setpoint = wp_alt[rows_all, index]
+        if q:
+            alt_setpoint[e:] = agent_alt0 + agent_climb * (t + 1.0 / ALTITUDE_GAIN_1_S)
+        new = step_arrays(state, Setpoint(course, speed, alt_setpoint), limits, dt)
         state = _where_state(active, new, state)
 
     traces = []
@@ -178,6 +255,12 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         if tracks is not None and tracks[2][i, :m].any():
             along, _ = track_state(tracks[0][i, None, :m], tracks[1][i, None, :m], t_s[:, None])
             intr = np.where(tracks[2][i, None, :m, None], along, intr)
+        intruder_avoiding = None
+        mine = np.flatnonzero(owner == i)
+        if mine.size:  # equipped intruders: their true (manoeuvring) positions, from their rows
+            intr[:, slot[mine]] = own[:rows, e + mine]
+            intruder_avoiding = np.zeros((rows, m), bool)
+            intruder_avoiding[:, slot[mine]] = avoiding[:rows, e + mine]
         traces.append(Trace(t_s, own[:rows, i].copy(), heading[:rows, i].copy(), intr, avoiding[:rows, i].copy(),
-                            aim[:rows, i].copy(), bool(reached[i]), dt))
+                            aim[:rows, i].copy(), bool(reached[i]), dt, intruder_avoiding))
     return traces
