@@ -95,13 +95,14 @@ def _where_state(mask, new: VehicleState, old: VehicleState) -> VehicleState:
     return VehicleState(*(np.where(mask, getattr(new, f), getattr(old, f)) for f in VehicleState.__slots__))
 
 
-def _traffic_along_tracks(p0, v, times, points, tracked, t: float, valid) -> Traffic:
-    """The traffic at time ``t``: constant-velocity intruders as ever, tracked ones along their tracks
-    (position and segment velocity)."""
+def _intruder_states(p0, v, tracks, t: float):
+    """Positions and velocities ``(..., N, 3)`` of the intruders at time ``t``: constant-velocity ones
+    as ever, tracked ones along their tracks (position and segment velocity)."""
+    if tracks is None:
+        return p0 + v * t, v
+    times, points, tracked = tracks
     along, velocity = track_state(times, points, t)
-    pos = np.where(tracked[..., None], along, p0 + v * t)
-    vel = np.where(tracked[..., None], velocity, v)
-    return Traffic(pos[..., :2], pos[..., 2], vel[..., :2], vel[..., 2], valid)
+    return np.where(tracked[..., None], along, p0 + v * t), np.where(tracked[..., None], velocity, v)
 
 
 def _agent_traffic(pos, vel, state: VehicleState, owner, slot, valid) -> Traffic:
@@ -196,15 +197,10 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         heading[k] = state.heading_rad
         rows_used[active[:e]] = k + 1
         pos = np.stack([state.north_m, state.east_m], axis=-1)
-        if q:
-            arrived = active[:e] & (np.linalg.norm(own[k, :e] - final, axis=1) <= REACHED_M)
-            reached |= arrived
-            active[:e] &= ~arrived & (k < limit_steps - 1)
-            active[e:] = active[owner]  # an agent flies while its encounter does
-        else:
-            arrived = active & (np.linalg.norm(own[k] - final, axis=1) <= REACHED_M)
-            reached |= arrived
-            active &= ~arrived & (k < limit_steps - 1)
+        arrived = active[:e] & (np.linalg.norm(own[k, :e] - final, axis=1) <= REACHED_M)
+        reached |= arrived
+        active[:e] &= ~arrived & (k < limit_steps - 1)
+        active[e:] = active[owner]  # an agent flies while its encounter does
         if not active.any():
             break
         act = np.flatnonzero(active)
@@ -218,19 +214,14 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
                                                                   state.velocity_east_m_s], axis=-1)[act],
                                 climb_now[act], heading_now[act], speed[act], turn_rate[act])
         if q:
-            if tracks is None:
-                intr_pos, intr_vel = p0 + v * t, v
-            else:
-                along, velocity = track_state(tracks[0], tracks[1], t)
-                intr_pos = np.where(tracks[2][..., None], along, p0 + v * t)
-                intr_vel = np.where(tracks[2][..., None], velocity, v)
+            intr_pos, intr_vel = _intruder_states(p0, v, tracks, t)
             traffic = _agent_traffic(intr_pos, intr_vel, state, owner, slot, valid).take(act)
         elif tracks is None:
             traffic = Traffic(p0[act, :, :2] + vel_ne[act] * t, p0[act, :, 2] + climb[act] * t, vel_ne[act],
                               climb[act], valid[act])
         else:
-            traffic = _traffic_along_tracks(p0[act], v[act], tracks[0][act], tracks[1][act], tracks[2][act], t,
-                                            valid[act])
+            intr_pos, intr_vel = _intruder_states(p0[act], v[act], tuple(x[act] for x in tracks), t)
+            traffic = Traffic(intr_pos[..., :2], intr_pos[..., 2], intr_vel[..., :2], intr_vel[..., 2], valid[act])
         wp = routes.waypoints_ne_m[rows_all, index]
         route = RouteTarget(desired[act], wp[act], routes.next_heading(index)[act])
         decision, new_state = resolver.decide_batch(kin, traffic, route, resolver_state.take(act))

@@ -43,7 +43,7 @@ from companion.daemon.signing import SigningState
 from companion.extras import require
 from companion.protocol import StatusText
 from companion.protocol import constants as C
-from companion.protocol.autopilots import AUTOPILOTS, autopilot, family
+from companion.protocol.autopilots import AUTOPILOTS, family
 from companion.protocol.endpoints import ConnectionStringError
 from companion.protocol.signing import REFUSED
 
@@ -270,9 +270,8 @@ class Daemon:
                 if not confirmed and wall >= resend:
                     resend = wall + EXIT_RESEND_S
                     link.send(set_mode, self.wall_clock())
-        g = self.config.guidance
-        return {"event": "exit", "signal": self.stop_signal, "on_exit": g.on_exit,
-                "handed_back": autopilot(g.autopilot, g.vehicle).mode_name(mode) if mode is not None else None,
+        return {"event": "exit", "signal": self.stop_signal, "on_exit": self.config.guidance.on_exit,
+                "handed_back": self.session.autopilot.mode_name(mode) if mode is not None else None,
                 "confirmed": confirmed}
 
     def _log_events(self, wall: float) -> None:
@@ -329,8 +328,7 @@ class Daemon:
 
     def _mode(self, role: str) -> str:
         """The autopilot's own name of the daemon's GUIDED or AUTO (PX4: OFFBOARD, MISSION)."""
-        g = self.config.guidance
-        return autopilot(g.autopilot, g.vehicle).role_label(role)
+        return self.session.autopilot.role_label(role)
 
     def _signing_text(self, link: dict) -> str:
         if self.signing is None:

@@ -132,7 +132,6 @@ class Session:
         self.vehicle = guidance_config.vehicle
         # ArduPilot counts home as mission item 0, PX4 does not; each has its own ADS-B avoidance to check.
         self.autopilot = autopilot(guidance_config.autopilot, guidance_config.vehicle)
-        self.first_item_seq = self.autopilot.first_item_seq
         self.params: dict[str, float | None] = {}
         self.mission_items: list[MissionItemInt] | None = None
         self.home_alt_amsl_m: float | None = None
@@ -305,7 +304,7 @@ class Session:
         changed = rec.total != self._last_total
         self._last_total = rec.total
         if changed and self.mission_items is not None and rec.total not in (0, 65535) \
-                and rec.total != len(self.mission_items) - self.first_item_seq and self._download is None:
+                and rec.total != len(self.mission_items) - self.autopilot.first_item_seq and self._download is None:
             self._event(wall_s, "mission_total_changed", total=rec.total)
             self._begin_download(wall_s)
         if self.guidance is not None:
@@ -401,7 +400,7 @@ class Session:
         if self.mission_items is not None and mission_key(items) == mission_key(self.mission_items):
             return ack  # a poll that found the same mission
         first = self.mission_items is None
-        flown = self.first_item_seq  # ArduPilot rewrites its item 0, home, when it arms: not a new mission
+        flown = self.autopilot.first_item_seq  # ArduPilot rewrites its item 0, home, when it arms: not a new mission
         news = first or mission_key(items[flown:]) != mission_key(self.mission_items[flown:])
         self.mission_items = items
         if news:
@@ -509,7 +508,7 @@ class Session:
             self._adsb.disarmed()
             return out
         read = self.mission_items is not None or self._download is None  # read, or the reading failed
-        if read and not protects_a_mission(self.mission_items, self.first_item_seq) and \
+        if read and not protects_a_mission(self.mission_items, self.autopilot.first_item_seq) and \
                 wall_s >= self._next_no_mission_wall:
             self._next_no_mission_wall = wall_s + NO_MISSION_PERIOD_S
             self.counters["no_mission"] += 1

@@ -235,8 +235,8 @@ class SitlRun:
             self.observer.command(C.MAV_CMD_MISSION_START)
             self.pump(0.3)
         # A held PX4 shows HOLD until the start switches it to MISSION: the run's modes begin in the mission.
-        auto = autopilots.autopilot(self.autopilot, self.scenario.ownship.vehicle).modes["AUTO"]
         obs = self.observer
+        auto = obs.model.modes["AUTO"]
         self.wait(lambda: any(m == auto for _, m in obs.modes), timeout_s, "the mission to start")
         obs.modes = obs.modes[next(i for i, (_, m) in enumerate(obs.modes) if m == auto):]
 
@@ -293,7 +293,7 @@ class SitlRun:
         obs = self.observer
         start = obs.started_boot_s or 0.0
         end = obs.complete_boot_s if obs.complete_boot_s is not None else obs.boot_s
-        guided = autopilots.autopilot(self.autopilot, self.scenario.ownship.vehicle).modes["GUIDED"]
+        guided = obs.model.modes["GUIDED"]
         return guided_intervals(obs.modes, guided, start, end)
 
     def _modes_flown(self) -> list[tuple[float, int]]:
