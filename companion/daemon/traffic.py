@@ -4,22 +4,23 @@ Theory of operation
 -------------------
 Each track is keyed by where it came from: ``("adsb", icao)`` for an ADSB_VEHICLE
 report, ``("mavlink", system_id)`` for GLOBAL_POSITION_INT from another MAVLink system
-(cooperative traffic). :meth:`TrafficTable.ingest_adsb` keeps a report only when its
+(cooperative traffic). :meth:`TrafficTable.ingest_adsb` takes a report in only when its
 flags say the position (VALID_COORDS) and altitude (VALID_ALTITUDE) are valid, its
-values are finite and in range, it is not our own ICAO address, its age (``tslc``) is
-neither negative nor beyond ``stale_s``, and it does not jump from its track; every
-dropped report is counted under exactly one reason in :attr:`TrafficTable.dropped`
-(``accepted + sum(dropped.values())`` is the number of reports given).
+values are finite and in range, it is not our own ICAO address and its age (``tslc``) is
+neither negative nor beyond ``stale_s``. Every dropped report is counted under exactly one
+reason in :attr:`TrafficTable.dropped` (``accepted + sum(dropped.values())`` is the number of
+reports given, once the table has been read).
 
-Jumps. A report whose position is farther from its track's last one than
-:data:`MAX_SPEED_M_S` allows in the time between them (plus :data:`JUMP_SLACK_M` of
-position noise) is dropped as ``jump``: one garbled or spoofed report must not move a
-threat kilometres away. It is kept aside, though: when :data:`JUMP_CONFIRM_REPORTS`
-reports in a row agree with each other (each within reach of the one before) the track
-is taken to have really moved (or its old position to have been the wrong one) and
-starts again at the new position (counted in :attr:`TrafficTable.relocated`); and a
-track whose last observation is older than ``stale_s`` is not compared at all. So a
-real track is never frozen for longer than one report or ``stale_s``.
+The tracking itself (order, jumps, velocity smoothing, expiry, dead reckoning) is the
+batch-native :class:`companion.core.tracking.TrackBank` that the fast-time evaluator flies
+too, so what the evaluator predicts is what the daemon does: here it is a batch of one
+row with ``max_tracks`` slots, and this table says which aircraft holds which slot. Reports
+taken in wait in a queue and are applied to the bank in one vectorised call (a slot's
+successive reports in successive rounds) when the table is read (:meth:`snapshot`,
+:meth:`counters`, :attr:`dropped`, ...): ingest does dictionary work only, which is what lets
+the table take tens of thousands of reports a second. So a report that jumps from its track
+(``jump``) or comes out of order (``out_of_order``) is counted when the table is next read,
+not when it is ingested.
 
 Time. The caller passes ``now_s`` (any monotonic clock, seconds). A report's
 observation time is ``now_s - tslc_s`` (ADS-B "time since last communication"), so a
@@ -31,49 +32,36 @@ core's :class:`~companion.core.resolvers.Traffic` arrays, in the local frame abo
 
 Velocity. Horizontal velocity comes from heading + horizontal speed when the report
 has VALID_HEADING and VALID_VELOCITY; with only VALID_VELOCITY (a speed without a
-direction) the direction is taken from the last two positions of the track, when they
-are far enough apart in time, else the track is taken as still. Vertical velocity is
-used only with VERTICAL_VELOCITY_VALID (ADS-B positive up). Successive reports' velocities are
-smoothed (an exponential average, :data:`VELOCITY_SMOOTHING`); positions are taken as reported.
+direction) the bank takes the direction from the track's last position. Vertical
+velocity is used only with VERTICAL_VELOCITY_VALID (ADS-B positive up). ADSB_VEHICLE
+carries no NACp or NACv: the daemon's tracks have them as not known (-1).
 
 Size. At most ``max_tracks`` tracks are kept; when a new one would exceed that, the
 farthest from the ownship (the new one included) is dropped (an old track: counted in
-:attr:`TrafficTable.evicted`; the new one: ``table_full``). Ingest does dictionary
-work only; the geodetic -> local conversion is done once per snapshot for all tracks
-(vectorised), which is what lets the table take tens of thousands of reports a second.
+:attr:`TrafficTable.evicted`; the new one: ``table_full``). The geodetic -> local
+conversion is done once per flush for all queued reports (vectorised).
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import KeysView
 from dataclasses import dataclass
 
 import numpy as np
 
-from companion.core import frames
+from companion.core import frames, tracking
 from companion.core.resolvers import Traffic
 from companion.protocol import AdsbVehicle, GlobalPositionInt
 from companion.protocol import constants as C
 
 DEFAULT_STALE_S = 5.0
 DEFAULT_MAX_TRACKS = 100
-#: Reports faster than this are not believed (m/s); ADS-B encodes up to ~600 m/s anyway.
-MAX_SPEED_M_S = 600.0
 #: Altitudes outside this band (m, AMSL) are not believed.
 ALT_RANGE_M = (-500.0, 20_000.0)
-#: Two positions this far apart in time give a velocity when the report has no heading.
-MIN_DIFF_DT_S = 0.3
-#: Each report moves the track's velocity this fraction of the way to the reported one (an exponential
-#: average: at 2 Hz a time constant of about 1 s, velocity noise divided by ~2), when the previous
-#: report is at most VELOCITY_SMOOTHING_GAP_S old; after a longer gap the report is taken as it is.
-VELOCITY_SMOOTHING = 0.4
-VELOCITY_SMOOTHING_GAP_S = 3.0
-#: Position noise allowed on top of MAX_SPEED_M_S between two reports (m): ADS-B positions are good to ~100 m
-#: at NACp 7, and a report's time (tslc) to a second.
-JUMP_SLACK_M = 250.0
-#: Consecutive reports that must agree with each other before a track that jumped is believed to be there.
-JUMP_CONFIRM_REPORTS = 2
+#: Queued reports beyond this are applied at once, so that a table nobody reads stays small.
+MAX_QUEUED = 4096
 _M_PER_DEG = 111_320.0
 
 
@@ -81,28 +69,6 @@ def track_label(key: tuple) -> str:
     """A track's name in reports: its ICAO address in hex, or ``sys<N>`` for a MAVLink system."""
     kind, ident = key
     return f"{ident:06X}" if kind == "adsb" else f"sys{ident}"
-
-
-@dataclass(slots=True, kw_only=True)
-class Track:
-    """One intruder's latest report (degrees/AMSL as received) and what is derived from it."""
-
-    key: tuple
-    lat_deg: float
-    lon_deg: float
-    alt_amsl_m: float
-    velocity_north_m_s: float
-    velocity_east_m_s: float
-    climb_m_s: float
-    observed_s: float  # when the position was true
-    callsign: str = ""
-    reports: int = 1
-    velocity_known: bool = True  # False: no direction yet (taken as still)
-    jumped: tuple | None = None  # (lat_deg, lon_deg, alt_m, observed_s, reports) of reports that jumped away
-
-    @property
-    def label(self) -> str:
-        return track_label(self.key)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -114,6 +80,19 @@ class TrafficSnapshot:
     keys: tuple
     labels: tuple[str, ...]
     age_s: np.ndarray  # (N,) age of each track's observation at t_s
+
+
+@dataclass(frozen=True, slots=True)
+class _Queued:
+    slot: int
+    generation: int  # the slot's owner when queued: a report of an evicted track is not applied
+    new: bool  # the first report of a new track in this slot
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    velocity: tuple[float, float, float]  # (north, east, up); SPEED_ONLY: (speed, 0, up)
+    kind: int
+    observed_s: float
 
 
 class TrafficTable:
@@ -140,16 +119,24 @@ class TrafficTable:
         self.max_tracks = max_tracks
         self.ignore_systems = set(ignore_systems)
         self.cooperative = cooperative
-        self.tracks: dict[tuple, Track] = {}
-        self.accepted = 0
-        self.dropped: Counter = Counter()
+        self.bank = tracking.TrackBank(1, max_tracks, stale_s)
+        self._slot_of: dict[tuple, int] = {}
+        self._key_of: list[tuple | None] = [None] * max_tracks
+        self._callsign = [""] * max_tracks
+        self._free = list(range(max_tracks - 1, -1, -1))  # pop() gives the lowest free slot
+        self._generation = [0] * max_tracks
+        self._lat_deg = [0.0] * max_tracks  # each slot's last report, for "farthest first"
+        self._lon_deg = [0.0] * max_tracks
+        self._queue: list[_Queued] = []
+        self._accepted = 0
+        self._dropped: Counter = Counter()
+        self._relocated = 0
         self.expired = 0
         self.evicted = 0  # tracks dropped for a nearer new one (the report itself was accepted)
-        self.relocated = 0  # tracks started again where consistent reports said they had jumped to
         self._own_lat_deg: float | None = None
         self._own_lon_deg: float | None = None
         self._cos_lat = math.cos(origin.lat_rad)
-        self._farthest: Track | None = None
+        self._farthest: int | None = None
         self._farthest_d2 = 0.0
         self._last_expiry_s = -math.inf
 
@@ -162,7 +149,7 @@ class TrafficTable:
         self._farthest = None
 
     def ingest_adsb(self, rec: AdsbVehicle, now_s: float) -> bool:
-        """Take one ADSB_VEHICLE report; False (and a counted reason) when it is dropped."""
+        """Take one ADSB_VEHICLE report in; False (and a counted reason) when it is dropped."""
         flags = rec.flags
         if not _finite(rec.lat_deg, rec.lon_deg, rec.altitude_m, rec.heading_deg, rec.horizontal_velocity_m_s,
                        rec.vertical_velocity_m_s, rec.tslc_s):
@@ -187,35 +174,27 @@ class TrafficTable:
             return self._drop("future")
         if tslc > self.stale_s:
             return self._drop("stale")
-        observed = now_s - tslc
-        key = ("adsb", rec.icao_address)
-        old = self.tracks.get(key)
         vn = ve = 0.0
-        known = False
+        kind = tracking.STILL
         speed = rec.horizontal_velocity_m_s
         if flags & C.ADSB_FLAGS_VALID_VELOCITY and speed is not None:
-            if not 0.0 <= speed <= MAX_SPEED_M_S:
+            if not 0.0 <= speed <= tracking.MAX_SPEED_M_S:
                 return self._drop("bad_velocity")
             heading = rec.heading_deg
             if flags & C.ADSB_FLAGS_VALID_HEADING and heading is not None:
                 if not 0.0 <= heading <= 360.0:
                     return self._drop("bad_heading")
                 h = math.radians(heading)
-                vn, ve = speed * math.cos(h), speed * math.sin(h)
-                known = True
-            elif old is not None and observed - old.observed_s >= MIN_DIFF_DT_S:
-                dn = (lat - old.lat_deg) * _M_PER_DEG
-                de = (lon - old.lon_deg) * _M_PER_DEG * self._cos_lat
-                d = math.hypot(dn, de)
-                if d > 1e-6:
-                    vn, ve = speed * dn / d, speed * de / d
-                    known = True
+                vn, ve, kind = speed * math.cos(h), speed * math.sin(h), tracking.VELOCITY
+            else:
+                vn, kind = speed, tracking.SPEED_ONLY
         climb = 0.0
         if flags & C.ADSB_FLAGS_VERTICAL_VELOCITY_VALID:
             climb = rec.vertical_velocity_m_s
-            if not abs(climb) <= MAX_SPEED_M_S:
+            if not abs(climb) <= tracking.MAX_SPEED_M_S:
                 return self._drop("bad_velocity")
-        return self._store(key, old, lat, lon, alt, vn, ve, climb, observed, now_s, rec.callsign, known)
+        return self._queue_report(("adsb", rec.icao_address), lat, lon, alt, (vn, ve, climb), kind, now_s - tslc,
+                                  now_s, rec.callsign)
 
     def ingest_position(self, system_id: int, rec: GlobalPositionInt, now_s: float) -> bool:
         """GLOBAL_POSITION_INT from another MAVLink system: cooperative traffic."""
@@ -231,123 +210,163 @@ class TrafficTable:
         if not ALT_RANGE_M[0] <= alt <= ALT_RANGE_M[1]:
             return self._drop("bad_altitude")
         vn, ve, vd = rec.velocity_north_m_s, rec.velocity_east_m_s, rec.velocity_down_m_s
-        if not (abs(vn) <= MAX_SPEED_M_S and abs(ve) <= MAX_SPEED_M_S and abs(vd) <= MAX_SPEED_M_S):
+        limit = tracking.MAX_SPEED_M_S
+        if not (abs(vn) <= limit and abs(ve) <= limit and abs(vd) <= limit):
             return self._drop("bad_velocity")
-        key = ("mavlink", system_id)
-        return self._store(key, self.tracks.get(key), lat, lon, alt, vn, ve, -vd, now_s, now_s, "")
+        return self._queue_report(("mavlink", system_id), lat, lon, alt, (vn, ve, -vd), tracking.VELOCITY, now_s,
+                                  now_s, "")
 
     def _drop(self, reason: str) -> bool:
-        self.dropped[reason] += 1
+        self._dropped[reason] += 1
         return False
 
-    def _store(self, key, old, lat, lon, alt, vn, ve, climb, observed, now_s, callsign, known=True) -> bool:
-        if old is not None:
-            if observed < old.observed_s:
-                return self._drop("out_of_order")
-            relocated = False
-            if observed - old.observed_s <= self.stale_s and self._too_far(old.lat_deg, old.lon_deg, old.alt_amsl_m,
-                                                                          old.observed_s, lat, lon, alt, observed):
-                j = old.jumped
-                agreed = 1 if j is None or self._too_far(*j[:4], lat, lon, alt, observed) else j[4] + 1
-                if agreed < JUMP_CONFIRM_REPORTS:
-                    old.jumped = (lat, lon, alt, observed, agreed)
-                    return self._drop("jump")
-                relocated = True
-                self.relocated += 1
-            old.jumped = None
-            if known and old.velocity_known and not relocated and \
-                    observed - old.observed_s <= VELOCITY_SMOOTHING_GAP_S:
-                # A report's velocity is noisy (a few degrees of course make tens of metres a
-                # minute ahead): smooth it over the last reports; the position is taken as reported.
-                a = VELOCITY_SMOOTHING
-                vn = old.velocity_north_m_s + a * (vn - old.velocity_north_m_s)
-                ve = old.velocity_east_m_s + a * (ve - old.velocity_east_m_s)
-                climb = old.climb_m_s + a * (climb - old.climb_m_s)
-            old.lat_deg, old.lon_deg, old.alt_amsl_m = lat, lon, alt
-            old.velocity_north_m_s, old.velocity_east_m_s, old.climb_m_s = vn, ve, climb
-            old.observed_s = observed
-            old.reports += 1
-            old.velocity_known = known
-            if old is self._farthest:
-                self._farthest = None
-            if callsign:
-                old.callsign = callsign
-            self.accepted += 1
-            return True
-        track = Track(key=key, lat_deg=lat, lon_deg=lon, alt_amsl_m=alt, velocity_north_m_s=vn, velocity_east_m_s=ve, climb_m_s=climb, observed_s=observed, callsign=callsign, reports=1, velocity_known=known)
-        if len(self.tracks) >= self.max_tracks and now_s - self._last_expiry_s > 0.5:
-            self._last_expiry_s = now_s
-            self.expire(now_s)
-        if len(self.tracks) >= self.max_tracks:
-            # The farthest track is cached until the table or the ownship changes, so that a flood of
-            # new far-away intruders costs O(1) each.
-            farthest = self._farthest
-            if farthest is None or farthest.key not in self.tracks:
-                farthest = self._farthest = max(self.tracks.values(), key=self._distance2)
-                self._farthest_d2 = self._distance2(farthest)
-            if self._distance2(track) >= self._farthest_d2:
+    def _queue_report(self, key, lat, lon, alt, velocity, kind, observed, now_s, callsign) -> bool:
+        slot = self._slot_of.get(key)
+        new = slot is None
+        if slot is None:
+            slot = self._new_slot(key, lat, lon, now_s)
+            if slot is None:
                 return self._drop("table_full")
-            del self.tracks[farthest.key]
+        elif slot == self._farthest:
             self._farthest = None
-            self.evicted += 1
-        self.tracks[key] = track
-        self.accepted += 1
+        self._lat_deg[slot], self._lon_deg[slot] = lat, lon
+        if callsign:
+            self._callsign[slot] = callsign
+        self._queue.append(_Queued(slot, self._generation[slot], new, lat, lon, alt, velocity, kind, observed))
+        if len(self._queue) >= MAX_QUEUED:
+            self._flush()
         return True
 
-    def _too_far(self, lat0, lon0, alt0, t0, lat, lon, alt, t) -> bool:
-        """Whether (lat, lon, alt) at t is beyond reach of (lat0, lon0, alt0) at t0 at MAX_SPEED_M_S."""
-        dn = (lat - lat0) * _M_PER_DEG
-        de = ((lon - lon0 + 180.0) % 360.0 - 180.0) * _M_PER_DEG * self._cos_lat  # across the antimeridian too
-        reach = MAX_SPEED_M_S * abs(t - t0) + JUMP_SLACK_M  # abs: a kept-aside jump may be the newer one
-        return dn * dn + de * de + (alt - alt0) ** 2 > reach * reach
+    def _new_slot(self, key, lat, lon, now_s) -> int | None:
+        """A slot for a new aircraft: a free one, or the farthest track's if it is nearer; None: no room."""
+        if not self._free and now_s - self._last_expiry_s > 0.5:
+            self._last_expiry_s = now_s
+            self.expire(now_s)
+        if not self._free:
+            # The farthest track is cached until the table or the ownship changes, so that a flood of
+            # new far-away intruders costs O(1) each.
+            if self._farthest is None:
+                self._farthest = max(range(self.max_tracks), key=self._slot_distance2)
+                self._farthest_d2 = self._slot_distance2(self._farthest)
+            if self._distance2(lat, lon) >= self._farthest_d2:
+                return None
+            victim = self._farthest
+            self._farthest = None
+            self._release(victim)
+            self.evicted += 1
+        slot = self._free.pop()
+        self._slot_of[key] = slot
+        self._key_of[slot] = key
+        self._callsign[slot] = ""
+        return slot
 
-    def _distance2(self, track: Track) -> float:
-        if self._own_lat_deg is None:
+    def _release(self, slot: int) -> None:
+        key = self._key_of[slot]
+        if key is not None:
+            del self._slot_of[key]
+        self._key_of[slot] = None
+        self._generation[slot] += 1
+        self._free.append(slot)
+
+    def _slot_distance2(self, slot: int) -> float:
+        return self._distance2(self._lat_deg[slot], self._lon_deg[slot])
+
+    def _distance2(self, lat_deg: float, lon_deg: float) -> float:
+        if self._own_lat_deg is None or self._own_lon_deg is None:
             return 0.0
-        dn = track.lat_deg - self._own_lat_deg
-        de = (track.lon_deg - self._own_lon_deg) * self._cos_lat
+        dn = lat_deg - self._own_lat_deg
+        de = (lon_deg - self._own_lon_deg) * self._cos_lat
         return dn * dn + de * de
+
+    def _flush(self) -> None:
+        """Apply the queued reports to the bank: a slot's successive reports in successive rounds."""
+        queue, self._queue = self._queue, []
+        current = [q for q in queue if q.generation == self._generation[q.slot]]
+        self._accepted += len(queue) - len(current)  # taken in, then their track was evicted
+        if not current:
+            return
+        raw = np.array([(q.lat_deg, q.lon_deg, q.alt_amsl_m, *q.velocity, q.observed_s) for q in current])
+        local = frames.geodetic_to_local(np.radians(raw[:, 0]), np.radians(raw[:, 1]), raw[:, 2], self.origin)
+        slots = np.array([q.slot for q in current], np.intp)
+        kinds = np.array([q.kind for q in current])
+        new = np.array([q.new for q in current])
+        rounds = np.zeros(len(current), int)
+        seen: Counter = Counter()
+        for i, q in enumerate(current):
+            rounds[i] = seen[q.slot]
+            seen[q.slot] += 1
+        for r in range(int(rounds.max()) + 1):
+            m = np.flatnonzero(rounds == r)
+            outcome = self.bank.update(np.zeros(len(m), np.intp), slots[m], local[m], raw[m, 3:6], kinds[m],
+                                       raw[m, 6], new[m])
+            counts = np.bincount(outcome, minlength=4)
+            self._accepted += int(counts[tracking.ACCEPTED] + counts[tracking.RELOCATED])
+            self._relocated += int(counts[tracking.RELOCATED])
+            for code, reason in ((tracking.OUT_OF_ORDER, "out_of_order"), (tracking.JUMP, "jump")):
+                if counts[code]:
+                    self._dropped[reason] += int(counts[code])
 
     # --- output ------------------------------------------------------------------------
 
+    @property
+    def accepted(self) -> int:
+        self._flush()
+        return self._accepted
+
+    @property
+    def dropped(self) -> Counter:
+        self._flush()
+        return self._dropped
+
+    @property
+    def relocated(self) -> int:
+        """Tracks started again where consistent reports said they had jumped to."""
+        self._flush()
+        return self._relocated
+
+    @property
+    def tracks(self) -> KeysView:
+        """The keys of the tracks held."""
+        self._flush()
+        return self._slot_of.keys()
+
     def expire(self, now_s: float) -> int:
         """Forget tracks whose observation is older than ``stale_s``; how many went."""
-        limit = now_s - self.stale_s
-        gone = [k for k, t in self.tracks.items() if t.observed_s < limit]
-        for k in gone:
-            del self.tracks[k]
-        if gone:
+        self._flush()
+        _, slots = self.bank.expire(now_s)
+        for slot in slots:
+            self._release(int(slot))
+        if len(slots):
             self._farthest = None
-        self.expired += len(gone)
-        return len(gone)
+        self.expired += len(slots)
+        return len(slots)
 
     def clear(self) -> None:
-        self.tracks.clear()
+        self._flush()
+        for slot in list(self._slot_of.values()):
+            self.bank.forget(0, slot)
+            self._release(slot)
+        self._farthest = None
 
     def __len__(self) -> int:
-        return len(self.tracks)
+        self._flush()
+        return len(self._slot_of)
 
     def snapshot(self, t_s: float) -> TrafficSnapshot:
-        """Every live track projected to ``t_s`` (after expiring the stale ones)."""
+        """Every live track projected to ``t_s`` (after expiring the stale ones), in slot order."""
         self.expire(t_s)
-        tracks = list(self.tracks.values())
-        n = len(tracks)
-        if n == 0:
-            empty = Traffic(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros(0))
-            return TrafficSnapshot(t_s=t_s, traffic=empty, keys=(), labels=(), age_s=np.zeros(0))
-        raw = np.array([(t.lat_deg, t.lon_deg, t.alt_amsl_m, t.velocity_north_m_s, t.velocity_east_m_s,
-                         t.climb_m_s, t.observed_s) for t in tracks])
-        local = frames.geodetic_to_local(np.radians(raw[:, 0]), np.radians(raw[:, 1]), raw[:, 2], self.origin)
-        age = t_s - raw[:, 6]
-        vel = raw[:, 3:5]
-        position = local[:, :2] + vel * age[:, None]
-        alt = local[:, 2] + raw[:, 5] * age
-        traffic = Traffic(position, alt, vel.copy(), raw[:, 5].copy())
-        return TrafficSnapshot(t_s=t_s, traffic=traffic, keys=tuple(t.key for t in tracks), labels=tuple(t.label for t in tracks), age_s=age)
+        slots = np.flatnonzero(self.bank.live[0])
+        position, velocity, age, _ = self.bank.project(t_s, np.array([0]))
+        position, velocity, age = position[0, slots], velocity[0, slots], age[0, slots]
+        keys = tuple(self._key_of[s] for s in slots)
+        traffic = Traffic(position[:, :2], position[:, 2], velocity[:, :2], velocity[:, 2])
+        return TrafficSnapshot(t_s=t_s, traffic=traffic, keys=keys, labels=tuple(track_label(k) for k in keys),
+                               age_s=age)
 
     def counters(self) -> dict:
-        return {"tracks": len(self.tracks), "accepted": self.accepted, "expired": self.expired,
-                "evicted": self.evicted, "relocated": self.relocated, "dropped": dict(self.dropped)}
+        self._flush()
+        return {"tracks": len(self._slot_of), "accepted": self._accepted, "expired": self.expired,
+                "evicted": self.evicted, "relocated": self._relocated, "dropped": dict(self._dropped)}
 
 
 def _finite(*values) -> bool:

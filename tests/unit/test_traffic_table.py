@@ -98,8 +98,9 @@ def test_tslc_ages_the_report_and_stale_tracks_expire():
 def test_out_of_order_report_does_not_move_the_track_back():
     table = TrafficTable(ORIGIN)
     table.ingest_adsb(report(north_m=1000), 10.0)
-    assert not table.ingest_adsb(report(north_m=900, tslc_s=2), 11.0)
+    assert table.ingest_adsb(report(north_m=900, tslc_s=2), 11.0)  # taken in; judged by the tracker
     assert table.snapshot(11.0).traffic.position_ne_m[0, 0] == pytest.approx(1000.0, abs=0.1)
+    assert table.dropped == {"out_of_order": 1} and table.accepted == 1
 
 
 def test_bounded_size_drops_the_farthest_first():
@@ -142,19 +143,20 @@ def test_a_transponder_without_a_fix_reports_no_position():
 
 def test_a_report_that_jumps_kilometres_is_dropped_and_the_track_stays():
     table = TrafficTable(ORIGIN)
-    assert table.ingest_adsb(report(north_m=1000), 10.0)
-    assert not table.ingest_adsb(report(north_m=9000), 10.5)  # 8 km in 0.5 s
-    assert table.ingest_adsb(report(north_m=995), 11.0)  # the real track goes on
-    assert not table.ingest_adsb(report(north_m=-7000), 11.5)  # a second, different jump: not confirmed
-    assert table.dropped == {"jump": 2} and table.relocated == 0
+    table.ingest_adsb(report(north_m=1000), 10.0)
+    table.ingest_adsb(report(north_m=9000), 10.5)  # 8 km in 0.5 s
+    assert table.dropped == {"jump": 1}
+    table.ingest_adsb(report(north_m=995), 11.0)  # the real track goes on
+    table.ingest_adsb(report(north_m=-7000), 11.5)  # a second, different jump: not confirmed
+    assert table.dropped == {"jump": 2} and table.relocated == 0 and table.accepted == 2
     assert table.snapshot(11.5).traffic.position_ne_m[0, 0] == pytest.approx(995.0, abs=0.5)
 
 
 def test_a_track_that_really_moved_is_followed_after_two_consistent_reports():
     table = TrafficTable(ORIGIN)
     table.ingest_adsb(report(north_m=1000), 10.0)
-    assert not table.ingest_adsb(report(north_m=9000), 10.5)
-    assert table.ingest_adsb(report(north_m=8995), 11.0)  # agrees with the jumped-to position
+    table.ingest_adsb(report(north_m=9000), 10.5)  # applied in one flush with the next: rounds keep the order
+    table.ingest_adsb(report(north_m=8995), 11.0)  # agrees with the jumped-to position
     assert table.dropped == {"jump": 1} and table.relocated == 1 and table.accepted == 2
     assert table.snapshot(11.0).traffic.position_ne_m[0, 0] == pytest.approx(8995.0, abs=0.5)
 
