@@ -1,8 +1,8 @@
 """``companion``: the command line.
 
-    companion simulate SCENARIO.toml [--resolver NAME] [--plot OUT.png] [--trace DIR]
+    companion simulate SCENARIO.toml [--resolver NAME] [--plot OUT.png] [--trace DIR] [--sensor FILE|PRESET]
     companion evaluate ENCOUNTERS.jsonl [--resolver NAME[,NAME...]] [--trace DIR] [--json OUT]
-                                        [--plot OUT.png] [--workers N] [--baseline NAME]
+                                        [--plot OUT.png] [--workers N] [--baseline NAME] [--sensor FILE|PRESET]
     companion encounters generate --n N --seed S -o FILE [--model NAME] [--models-dir DIR]
     companion encounters from-adsb INPUT... -o FILE --seed S [--window-s S] [--max-gap-s S] [--per-window N]
 
@@ -13,14 +13,16 @@ Bad input ends with one line on stderr naming the file, the key and the reason (
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
 from collections import defaultdict
 from pathlib import Path
 
-from companion.config.scenario import RESOLVER_MODES, load_encounters, load_scenario
+from companion.config.scenario import RESOLVER_MODES, Scenario, load_encounters, load_scenario, read_sensor_option
 from companion.config.schema import ConfigError, FlagError
+from companion.core.sensing import PRESETS
 from companion.evaluation.encounter_models import MODELS as GENERATE_MODELS
 from companion.extras import MissingExtra
 
@@ -40,6 +42,15 @@ def _resolver(text: str) -> str:
     return names[0]
 
 
+def _with_sensor(scenarios: list[Scenario], option: str | None) -> list[Scenario]:
+    """The scenarios with ``--sensor``'s sensor (a preset or a ``[sensor]`` TOML file) in place of their own,
+    its seed kept (each encounter's stream comes from that seed and its id); unchanged without the option."""
+    if option is None:
+        return scenarios
+    sensor = read_sensor_option(option)
+    return [dataclasses.replace(s, sensor=sensor) for s in scenarios]
+
+
 def cmd_simulate(args) -> int:
     from companion.config.traces import write_trace
     from companion.core.metrics import outcome
@@ -51,6 +62,7 @@ def cmd_simulate(args) -> int:
             raise ConfigError(args.scenario, "id", f"no encounter with id {args.id!r}")
     else:
         scenario = load_scenario(args.scenario)
+    (scenario,) = _with_sensor([scenario], args.sensor)
     name = args.resolver or scenario.resolver.mode
     trace = simulate(scenario, name)
     result = outcome(scenario, trace, name)
@@ -82,6 +94,7 @@ def cmd_evaluate(args) -> int:
     scenarios = load_encounters(args.encounters)
     if not scenarios:
         raise ConfigError(args.encounters, "<file>", "holds no encounters")
+    scenarios = _with_sensor(scenarios, args.sensor)
     outcomes_by_resolver = defaultdict(list)
     for name in args.resolver or [None]:
         trace_dir = None
@@ -146,6 +159,10 @@ def cmd_from_adsb(args) -> int:
     return 0
 
 
+SENSOR_HELP = (f"the ADS-B receiver every encounter flies with, in place of its own [sensor]: a preset "
+               f"({', '.join(PRESETS)}) or a TOML file with a [sensor] table (docs/config.md)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="companion", description="Detect-and-avoid companion for UAVs.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -156,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resolver", type=_resolver, help=f"one of {', '.join(RESOLVER_MODES)} (default: the scenario's)")
     p.add_argument("--plot", metavar="OUT.png")
     p.add_argument("--trace", metavar="DIR")
+    p.add_argument("--sensor", metavar="FILE|PRESET", help=SENSOR_HELP)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("evaluate", help="fly an encounter set in fast time and summarise the outcomes")
@@ -170,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--baseline", type=_resolver, metavar="NAME",
                    help="also fly this resolver (usually none) on the same encounters and report NMAC and LoS "
                         "risk ratios against it, with 95 %% confidence intervals")
+    p.add_argument("--sensor", metavar="FILE|PRESET", help=SENSOR_HELP)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("encounters", help="encounter sets")

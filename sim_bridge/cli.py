@@ -4,16 +4,18 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
-from companion.config.scenario import load_scenario
+from companion.config.scenario import Scenario, load_scenario
 from companion.config.schema import ConfigError, FlagError
+from companion.core.sensing import SensorParams
 from companion.protocol.autopilots import AUTOPILOTS
 from companion.protocol.endpoints import ConnectionStringError, parse_connection
 from companion.protocol.signing import Signing, key_from_passphrase, load_key_file
 from sim_bridge.links import open_link
 from sim_bridge.shell import Shell, TraceWriter, local_address
-from sim_bridge.traffic import RandomTrafficSpec, SensorModel
+from sim_bridge.traffic import RandomTrafficSpec
 from sim_bridge.vehicle import SimOptions, SimVehicle
 
 DEFAULT_OUT = "udpout:127.0.0.1:14550"
@@ -59,8 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"connection string: udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT, tcp:HOST:PORT; "
                         f"repeat for several clients (default {DEFAULT_OUT})")
     p.add_argument("--speedup", type=_positive, default=1.0, metavar="K", help="run K times faster than real time")
-    p.add_argument("--seed", type=int, default=SimOptions.seed, metavar="S",
-                   help=f"seed of the sensor model (default {SimOptions.seed})")
+    p.add_argument("--seed", type=int, default=None, metavar="S",
+                   help="seed of the sensor model and the random traffic (default: the scenario's [sensor] seed, "
+                        "else 0)")
     p.add_argument("--trace", type=Path, metavar="DIR", help="write the ground truth to DIR/<scenario stem>.csv")
     p.add_argument("--autopilot", choices=AUTOPILOTS, default=SimOptions.autopilot,
                    help=f"autopilot semantics: modes, parameters, mission numbering, guided/offboard "
@@ -72,16 +75,21 @@ def build_parser() -> argparse.ArgumentParser:
     start.add_argument("--start-grounded", action="store_true",
                        help="start disarmed on the ground at home (clock running) for an arm/takeoff flow")
     p.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds of scenario time")
-    p.add_argument("--adsb-rate", type=_positive, default=SimOptions.adsb_rate_hz, metavar="HZ",
-                   help="ADSB_VEHICLE rate per intruder")
-    p.add_argument("--adsb-position-sigma", type=_non_negative, default=SensorModel.position_sigma_m, metavar="M",
-                   help="ADS-B position noise, standard deviation per axis (m)")
-    p.add_argument("--adsb-velocity-sigma", type=_non_negative, default=SensorModel.velocity_sigma_m_s, metavar="M_S",
-                   help="ADS-B velocity noise, standard deviation per axis (m/s)")
-    p.add_argument("--adsb-dropout", type=_probability, default=SensorModel.dropout, metavar="P",
-                   help="probability that an ADS-B report is lost")
-    p.add_argument("--adsb-latency", type=_non_negative, default=SensorModel.latency_s, metavar="S",
-                   help="age of the state an ADS-B report carries (s)")
+    # The ADS-B receiver: the scenario's [sensor] table (docs/config.md) unless a flag says otherwise.
+    p.add_argument("--adsb-rate", type=_positive, default=None, metavar="HZ",
+                   help=f"ADSB_VEHICLE rate per intruder (default: the scenario's sensor.rate_hz, else "
+                        f"{SensorParams.rate_hz:g})")
+    p.add_argument("--adsb-position-sigma", type=_non_negative, default=None, metavar="M",
+                   help="ADS-B position noise, standard deviation per axis (m; default: the scenario's "
+                        "sensor.position_sigma_m, else 0)")
+    p.add_argument("--adsb-velocity-sigma", type=_non_negative, default=None, metavar="M_S",
+                   help="ADS-B velocity noise, standard deviation per axis (m/s; default: the scenario's "
+                        "sensor.velocity_sigma_m_s, else 0)")
+    p.add_argument("--adsb-dropout", type=_probability, default=None, metavar="P",
+                   help="probability that an ADS-B report is lost (default: the scenario's sensor.dropout, else 0)")
+    p.add_argument("--adsb-latency", type=_non_negative, default=None, metavar="S",
+                   help="age of the state an ADS-B report carries (s; default: the scenario's sensor.latency_s, "
+                        "else 0)")
     p.add_argument("--adsb-ownship", action="store_true",
                    help="also send the ownship's own ADS-B Out as ADSB_VEHICLE (needs ownship.icao in the scenario)")
     signing = p.add_mutually_exclusive_group()
@@ -114,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConnectionStringError as exc:
         print(f"sim-bridge: {exc}", file=sys.stderr)
         return 2
-    if args.adsb_rate > 50:
+    if args.adsb_rate is not None and args.adsb_rate > 50:
         print("sim-bridge: --adsb-rate must be at most 50 Hz", file=sys.stderr)
         return 2
     try:
@@ -122,9 +130,9 @@ def main(argv: list[str] | None = None) -> int:
     except FlagError as exc:
         print(f"sim-bridge: {exc.flag}: {exc.reason}", file=sys.stderr)
         return 2
-    sensor = SensorModel(args.adsb_position_sigma, args.adsb_velocity_sigma, args.adsb_dropout, args.adsb_latency)
-    options = SimOptions(start_now=args.start_now, start_grounded=args.start_grounded, adsb_rate_hz=args.adsb_rate,
-                         sensor=sensor, seed=args.seed, adsb_ownship=args.adsb_ownship, autopilot=args.autopilot,
+    sensor = resolve_sensor(args, scenario)
+    options = SimOptions(start_now=args.start_now, start_grounded=args.start_grounded, adsb_rate_hz=sensor.rate_hz,
+                         sensor=sensor, seed=sensor.seed, adsb_ownship=args.adsb_ownship, autopilot=args.autopilot,
                          random_traffic=RandomTrafficSpec(args.random_traffic, args.random_conflicts)
                          if args.random_traffic > 0 else None, loop_mission=args.loop_mission)
     vehicle = SimVehicle(scenario, options)
@@ -146,6 +154,19 @@ def main(argv: list[str] | None = None) -> int:
               f"links: {', '.join(local_address(link) for link in links)}",
               flush=True)
     return Shell(vehicle, links, args.speedup, trace, args.duration, verbose=args.verbose).run()
+
+
+#: The ``--adsb-*`` flags and ``--seed``, by the sensor key each overrides.
+SENSOR_FLAGS = {"rate_hz": "adsb_rate", "position_sigma_m": "adsb_position_sigma",
+                "velocity_sigma_m_s": "adsb_velocity_sigma", "dropout": "adsb_dropout", "latency_s": "adsb_latency",
+                "seed": "seed"}
+
+
+def resolve_sensor(args, scenario: Scenario) -> SensorParams:
+    """The receiver to simulate: the scenario's ``[sensor]`` (a perfect 2 Hz one without it, seed 0), each key
+    a flag gives replaced by the flag's value. Its ``seed`` is the run's (sensor noise and random traffic)."""
+    given = {key: getattr(args, flag) for key, flag in SENSOR_FLAGS.items() if getattr(args, flag) is not None}
+    return replace(scenario.sensor or SensorParams(), **given)
 
 
 def _signing(args) -> Signing | None:

@@ -1,17 +1,18 @@
-"""Scripted traffic and the ADS-B receiver's sensor model. No I/O.
+"""Scripted traffic and the ADS-B receiver's reports of it. No I/O.
 
 Theory of operation
 -------------------
 Every scenario intruder flies its constant velocity or its ``track``
 (:meth:`companion.config.scenario.Intruder.position_at` and ``velocity_at``: straight between
 the track's points at each segment's velocity); :class:`TrafficSource` gives the
-true state of all of them at a scenario time (the ground truth) and, through
-:class:`SensorModel`, what an ADS-B receiver reports: the state ``latency_s``
-old, with Gaussian position/velocity noise, and each report dropped with
-probability ``dropout``. All randomness comes from one ``numpy`` generator
-seeded from ``--seed`` and is drawn in a fixed order (report by report,
-intruder by intruder), so the same seed and the same report times give the
-same reports.
+true state of all of them at a scenario time (the ground truth) and, through the core's sensor
+model (:mod:`companion.core.sensing`, the one the fast-time evaluator uses), what an ADS-B
+receiver reports: the state ``latency_s`` old, with Gaussian position/velocity noise, and each
+report lost with probability ``dropout``. The randomness comes from
+:func:`~companion.core.sensing.encounter_generator` (the seed and the scenario's id): each
+:meth:`TrafficSource.reports` call takes one :func:`~companion.core.sensing.draw` for every
+column (lost or not, empty slots too), so the same seed, scenario and report times give the
+same reports, and the same noise as the evaluator's for the same report count.
 
 Random traffic (:class:`RandomTrafficSource`, ``--random-traffic N``) adds N slots to the scripted
 intruders for an endless stream: each slot holds one intruder at a time, which appears, crosses
@@ -31,22 +32,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.config.scenario import Intruder
+from companion.core.sensing import SensorParams, draw, encounter_generator, sense
 
-
-@dataclass(frozen=True)
-class SensorModel:
-    """ADS-B receiver imperfections; the defaults are a perfect receiver."""
-
-    position_sigma_m: float = 0.0  # per horizontal axis and in altitude
-    velocity_sigma_m_s: float = 0.0  # per axis
-    dropout: float = 0.0  # probability that a report is lost
-    latency_s: float = 0.0  # age of the state a report carries
-
-    def __post_init__(self):
-        if self.position_sigma_m < 0 or self.velocity_sigma_m_s < 0 or self.latency_s < 0:
-            raise ValueError("sensor noise and latency must be >= 0")
-        if not 0.0 <= self.dropout < 1.0:
-            raise ValueError("dropout must be within [0, 1)")
+#: A perfect receiver (the sensing defaults: 2 Hz, no noise, no latency, nothing lost).
+PERFECT = SensorParams()
 
 
 @dataclass(frozen=True)
@@ -76,10 +65,10 @@ class TrafficSource:
     """The intruders of a scenario: ground truth and sensed reports (the simulator's source of traffic; the
     core's resolvers take a batch :class:`companion.core.resolvers.Traffic`)."""
 
-    def __init__(self, intruders, sensor: SensorModel = SensorModel(), seed: int = 0):
+    def __init__(self, intruders, sensor: SensorParams = PERFECT, seed: int = 0, encounter_id: str = ""):
         self.intruders = tuple(intruders)
         self.sensor = sensor
-        self._rng = np.random.default_rng(seed)
+        self._rng = encounter_generator(seed, encounter_id)
 
     @property
     def width(self) -> int:
@@ -99,20 +88,21 @@ class TrafficSource:
                          for i in self.current()]).reshape(self.width, 3)
 
     def reports(self, t_s: float) -> list[TrafficReport]:
-        """What the receiver hands over at ``t_s``: one report per intruder not dropped."""
+        """What the receiver hands over at ``t_s``: one report per intruder not lost."""
         sensor = self.sensor
+        current = self.current()
+        draws = draw(self._rng, len(current))  # every column, lost or not: the stream does not depend on losses
+        age = sensor.latency_s
+        states = [i.state_at(max(0.0, t_s - age)) if i is not None else ((math.nan,) * 3,) * 2 for i in current]
+        position = np.array([p for p, _ in states], dtype=float).reshape(len(current), 3)
+        velocity = np.array([v for _, v in states], dtype=float).reshape(len(current), 3)
+        pos, vel, lost = sense(sensor, position, velocity, draws)
         out = []
-        for k, intruder in enumerate(self.current()):
-            noise = self._rng.standard_normal(6)  # always drawn: the stream does not depend on dropouts
-            lost = self._rng.random() < sensor.dropout
-            if lost or intruder is None:
+        for k, intruder in enumerate(current):
+            if intruder is None or lost[k]:
                 continue
-            age = sensor.latency_s
-            (n, e, a), (vn, ve, vu) = intruder.state_at(max(0.0, t_s - age))
-            p, v = sensor.position_sigma_m, sensor.velocity_sigma_m_s
-            out.append(TrafficReport(
-                k, intruder, n + p * noise[0], e + p * noise[1], a + p * noise[2],
-                vn + v * noise[3], ve + v * noise[4], vu + v * noise[5], age))
+            (n, e, a), (vn, ve, vu) = pos[k].tolist(), vel[k].tolist()
+            out.append(TrafficReport(k, intruder, n, e, a, vn, ve, vu, age))
         return out
 
 
@@ -151,8 +141,9 @@ class RandomTrafficSource(TrafficSource):
 
     ICAO_BASE = 0xE00000
 
-    def __init__(self, intruders, spec: RandomTrafficSpec, sensor: SensorModel = SensorModel(), seed: int = 0):
-        super().__init__(intruders, sensor, seed)
+    def __init__(self, intruders, spec: RandomTrafficSpec, sensor: SensorParams = PERFECT, seed: int = 0,
+                 encounter_id: str = ""):
+        super().__init__(intruders, sensor, seed, encounter_id)
         self.spec = spec
         self._seed = seed
         self.spawned = 0

@@ -39,6 +39,7 @@ from dataclasses import dataclass, replace
 
 from companion.config.scenario import Scenario
 from companion.core import frames
+from companion.core.sensing import SensorParams
 from companion.core.vehicle import VehicleState, level_flight_state
 from companion.protocol import (
     CommandAck,
@@ -71,7 +72,7 @@ from sim_bridge.commands import Call, Commands
 from sim_bridge.flavours import Setup, make_flavour
 from sim_bridge.mission import MissionServer
 from sim_bridge.telemetry import Outbound, Telemetry
-from sim_bridge.traffic import RandomTrafficSource, RandomTrafficSpec, SensorModel, TrafficSource
+from sim_bridge.traffic import PERFECT, RandomTrafficSource, RandomTrafficSpec, TrafficSource
 
 SYSTEM_ID = 1
 COMPONENT_ID = 1
@@ -84,8 +85,8 @@ class SimOptions:
     start_now: bool = False
     start_grounded: bool = False
     adsb_rate_hz: float = 2.0
-    sensor: SensorModel = SensorModel()
-    seed: int = 0
+    sensor: SensorParams = PERFECT  # the receiver's noise, latency and losses (its rate is adsb_rate_hz)
+    seed: int = 0  # with the scenario's id, the sensor's stream (companion.core.sensing.encounter_generator)
     epoch_unix_s: float | None = None  # SYSTEM_TIME's clock at boot; None: the wall clock
     emitter_type: int = C.ADSB_EMITTER_TYPE_LIGHT
     squawk: int = 1200
@@ -137,9 +138,10 @@ class SimVehicle:
         self._accept_mission(self.mission.items)
         self.autopilot.mission_started = not options.start_grounded
         if options.random_traffic is not None:
-            self.traffic = RandomTrafficSource(scenario.intruders, options.random_traffic, options.sensor, options.seed)
+            self.traffic = RandomTrafficSource(scenario.intruders, options.random_traffic, options.sensor, options.seed,
+                                               scenario.id)
         else:
-            self.traffic = TrafficSource(scenario.intruders, options.sensor, options.seed)
+            self.traffic = TrafficSource(scenario.intruders, options.sensor, options.seed, scenario.id)
         if self.started:
             self.params.set("SIM_START", 1)
         self.boot_s = 0.0

@@ -5,7 +5,8 @@ Theory of operation
 A scenario is one ownship with its route, the intruders (each on a constant
 velocity from its t = 0 position, or along a ``track`` of timed points: straight
 between them, on at the last segment's velocity after the last), the zone and
-resolver settings. The same schema is read from a TOML
+resolver settings, and optionally the ADS-B receiver (``[sensor]``,
+:class:`~companion.core.sensing.SensorParams`; without it the resolver sees the truth). The same schema is read from a TOML
 file (one scenario) and from a JSON Lines file (one scenario object per line
 plus an ``"id"``). Each section is checked against a field table: unknown keys,
 missing keys, wrong types and impossible values raise
@@ -34,6 +35,7 @@ from companion.config.schema import (
     non_negative,
     one_of,
     positive,
+    rate_hz,
     read_section,
     read_text,
     read_toml,
@@ -42,6 +44,7 @@ from companion.config.schema import (
 from companion.core import frames, tracks
 from companion.core.resolvers import RESOLVERS
 from companion.core.resolvers.base import ResolverParams
+from companion.core.sensing import PRESETS, SensorParams
 from companion.core.vehicle import CopterModel, PlaneModel, VehicleModel
 
 RESOLVER_MODES = tuple(RESOLVERS)
@@ -230,6 +233,7 @@ class Scenario:
     zone: ZoneSettings = field(default_factory=ZoneSettings)
     resolver: ResolverSettings = field(default_factory=ResolverSettings)
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
+    sensor: SensorParams | None = None  # None: perfect sensing (the resolver sees the truth)
 
     @property
     def category(self) -> str:
@@ -317,6 +321,29 @@ SIMULATION_FIELDS = {
     "dt_s": Field(kind="number", default=SimulationSettings.dt_s, check=time_step),
     "time_limit_s": Field(kind="number", default=SimulationSettings.time_limit_s, check=positive),
 }
+
+
+def _integer(low: int, high: int | None = None):
+    def check(v):
+        if float(v).is_integer() and v >= low and (high is None or v <= high):
+            return None
+        return f"must be an integer within [{low}, {high}]" if high is not None else f"must be an integer >= {low}"
+    return check
+
+
+SENSOR_FIELDS = {
+    "rate_hz": Field(kind="number", default=SensorParams.rate_hz, check=rate_hz),
+    "latency_s": Field(kind="number", default=SensorParams.latency_s, check=non_negative),
+    "position_sigma_m": Field(kind="number", default=SensorParams.position_sigma_m, check=non_negative),
+    "velocity_sigma_m_s": Field(kind="number", default=SensorParams.velocity_sigma_m_s, check=non_negative),
+    "dropout": Field(kind="number", default=SensorParams.dropout,
+                     check=lambda v: None if 0 <= v < 1 else "must be within [0, 1)"),
+    "seed": Field(kind="number", default=SensorParams.seed, check=_integer(0, 0xFFFFFFFF)),
+    "nacp": Field(kind="number", default=SensorParams.nacp, check=_integer(0, 11)),
+    "nacv": Field(kind="number", default=SensorParams.nacv, check=_integer(0, 4)),
+}
+#: The sensor keys that are integers (the schema reads every number as a float).
+_SENSOR_INTEGERS = ("seed", "nacp", "nacv")
 TOP_FIELDS = {
     "id": Field(kind="string", default=None),
     "origin": Field(kind="table", default=None),
@@ -325,6 +352,7 @@ TOP_FIELDS = {
     "zone": Field(kind="table", default=None),
     "resolver": Field(kind="table", default=None),
     "simulation": Field(kind="table", default=None),
+    "sensor": Field(kind="table", default=None),
 }
 
 
@@ -372,7 +400,9 @@ def scenario_from_dict(data: Any, source: str, default_id: str = "scenario") -> 
     zone = read_zone(top["zone"] or {}, source)
     resolver = read_resolver(top["resolver"] or {}, source)
     simulation = SimulationSettings(**read_section(top["simulation"] or {}, SIMULATION_FIELDS, source, "simulation"))
-    return Scenario(id=top["id"] or default_id, origin=origin, ownship=ownship, intruders=tuple(intruders), zone=zone, resolver=resolver, simulation=simulation)
+    sensor = None if top["sensor"] is None else read_sensor(top["sensor"], source)
+    return Scenario(id=top["id"] or default_id, origin=origin, ownship=ownship, intruders=tuple(intruders), zone=zone,
+                    resolver=resolver, simulation=simulation, sensor=sensor)
 
 
 def read_track(raw, source: str, where: str) -> tuple[TrackPoint, ...]:
@@ -399,6 +429,32 @@ def read_zone(raw, source: str) -> ZoneSettings:
 def read_resolver(raw, source: str) -> ResolverSettings:
     """A ``[resolver]`` table, checked."""
     return ResolverSettings(**read_section(raw, RESOLVER_FIELDS, source, "resolver"))
+
+
+def read_sensor(raw, source: str) -> SensorParams:
+    """A ``[sensor]`` table (:class:`~companion.core.sensing.SensorParams`), checked."""
+    values = read_section(raw, SENSOR_FIELDS, source, "sensor")
+    for key in _SENSOR_INTEGERS:
+        if values[key] is not None:
+            values[key] = int(values[key])
+    try:
+        return SensorParams(**values)
+    except ValueError as exc:  # the field checks above are SensorParams' own; this is a safety net
+        raise ConfigError(source, "sensor", str(exc)) from None
+
+
+def read_sensor_option(text: str) -> SensorParams:
+    """The sensor of a ``--sensor`` option: a preset name (:data:`~companion.core.sensing.PRESETS`) or the
+    path of a TOML file holding a ``[sensor]`` table. A bad one is a :class:`ConfigError`."""
+    if text in PRESETS:
+        return PRESETS[text]
+    path = Path(text)
+    if path.suffix.lower() != ".toml" and not path.exists():
+        raise ConfigError(text, "<sensor>", f"neither a sensor preset ({', '.join(PRESETS)}) nor a TOML file")
+    data = read_toml(path)
+    if "sensor" not in data:
+        raise ConfigError(text, "sensor", "missing: the file needs a [sensor] table")
+    return read_sensor(data["sensor"], text)
 
 
 def resolver_params(zone: ZoneSettings, resolver: ResolverSettings) -> ResolverParams:
@@ -444,6 +500,10 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     data["intruders"] = [_intruder_to_dict(i) for i in scenario.intruders]
     data["ownship"] = {k: v for k, v in data["ownship"].items() if v is not None}
     data["simulation"] = {k: v for k, v in data["simulation"].items() if v is not None}
+    if scenario.sensor is None:
+        del data["sensor"]  # perfect sensing: sets without a sensor are written as before
+    else:
+        data["sensor"] = {k: v for k, v in data["sensor"].items() if v is not None}
     return data
 
 

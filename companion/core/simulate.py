@@ -22,7 +22,18 @@ extra traffic slot) and the other intruders, not itself. Encounters without
 equipped intruders are batched apart and flown by exactly the arithmetic they
 always were.
 
-Encounters that share resolver settings and time step are flown in lockstep
+Sensing. Without a ``sensor`` the resolver sees every intruder's true state at every step.
+With one (:mod:`companion.core.sensing`) it sees what the daemon would: each intruder is
+reported ``rate_hz`` times a second (report ``j`` at ``j / rate_hz``, delivered at the first
+step at or after it) with the state ``latency_s`` old, noise and losses drawn from the
+encounter's own generator (:func:`companion.core.sensing.encounter_generator`: the sensor's
+seed and the encounter's id, as sim_bridge draws them), into the daemon's own tracker
+(:class:`companion.core.tracking.TrackBank`, a row per encounter, a slot per intruder: the
+same order, jump, smoothing and expiry rules), and the resolver takes the tracks dead-reckoned
+to the step. The trace then holds the reports and the believed tracks beside the truth. An
+equipped intruder's own row sees the truth.
+
+Encounters that share resolver settings, sensor and time step are flown in lockstep
 as one batch (arrays over encounters), which is what makes the evaluation
 fast; the outcome of each is the same as flying it alone. Deterministic: no
 clocks, no randomness, no I/O.
@@ -30,14 +41,17 @@ clocks, no randomness, no I/O.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import cast
 
 import numpy as np
 
+from companion.core import sensing
 from companion.core.resolvers import OwnshipKinematics, RouteTarget, Traffic, make_resolver
 from companion.core.route import Routes, pad_to_longest
+from companion.core.tracking import DEFAULT_STALE_S, VELOCITY, TrackBank
 from companion.core.tracks import pad_tracks, track_state
 from companion.core.vehicle import (
     ALTITUDE_GAIN_1_S,
@@ -65,6 +79,11 @@ class Trace:
     dt_s: float
     #: (T, N) bool: an equipped intruder's decision departs from its route; None when none is equipped.
     intruder_avoiding: np.ndarray | None = None
+    #: With a sensor: (T, N, 3) the last report heard at each step (NaN: none), its velocity (north,
+    #: east, up), and the track the resolver believed at each step (NaN: no track); None without one.
+    reported_nea_m: np.ndarray | None = None
+    reported_velocity_m_s: np.ndarray | None = None
+    believed_nea_m: np.ndarray | None = None
 
 
 def simulate(scenario, resolver_name: str | None = None) -> Trace:
@@ -82,9 +101,10 @@ def simulate_batch(scenarios, resolver_name: str | None = None, route_lookahead_
     for i, s in enumerate(scenarios):
         name = resolver_name or s.resolver.mode
         equipped = any(intr.equipped for intr in s.intruders)
-        groups.setdefault((name, s.resolver_params(), s.simulation.dt_s, equipped), []).append(i)
+        sensor = None if s.sensor is None else dataclasses.replace(s.sensor, seed=0)  # a stream per encounter
+        groups.setdefault((name, s.resolver_params(), s.simulation.dt_s, equipped, sensor), []).append(i)
     traces: list[Trace | None] = [None] * len(scenarios)
-    for (name, params, dt, _), members in groups.items():
+    for (name, params, dt, _, _), members in groups.items():
         resolver = make_resolver(name, params, **resolver_options)
         for i, trace in zip(members, _fly(resolver, dt, [scenarios[i] for i in members], route_lookahead_m)):
             traces[i] = trace
@@ -123,6 +143,61 @@ def _agent_traffic(pos, vel, state: VehicleState, owner, slot, valid) -> Traffic
     all_valid[agents, slot] = False  # not itself
     all_valid[agents, -1] = True  # its ownship
     return Traffic(all_pos[..., :2], all_pos[..., 2], all_vel[..., :2], all_vel[..., 2], all_valid)
+
+
+def _ownships_see(traffic: Traffic, believed: Traffic) -> Traffic:
+    """``traffic`` of every row with the ownship rows' intruders replaced by their believed tracks."""
+    e, n = believed.alt_m.shape
+    arrays = []
+    for name in ("position_ne_m", "alt_m", "velocity_ne_m_s", "climb_m_s", "valid"):
+        a = np.array(getattr(traffic, name))
+        a[:e, :n] = getattr(believed, name)
+        arrays.append(a)
+    return Traffic(*arrays)
+
+
+class _Receiver:
+    """What the ownships of a batch hear of their intruders: reports into the daemon's tracker."""
+
+    def __init__(self, scenarios, n: int, steps: int):
+        self.sensor = scenarios[0].sensor  # one group: the same sensor but for its seed
+        self.generators = [sensing.encounter_generator(s.sensor.seed, s.id) for s in scenarios]
+        self.widths = [len(s.intruders) for s in scenarios]
+        self.bank = TrackBank(len(scenarios), n, DEFAULT_STALE_S)
+        self.reported = np.full((steps, len(scenarios), n, 3), np.nan)
+        self.reported_velocity = np.full((steps, len(scenarios), n, 3), np.nan)
+        self.believed = np.full((steps, len(scenarios), n, 3), np.nan)
+        self._next = 0  # the next report's index: report j is at j / rate_hz
+
+    def due(self, t: float) -> list[float]:
+        """The times of the reports heard by ``t`` and not yet taken."""
+        period = 1.0 / self.sensor.rate_hz
+        times = []
+        while self._next * period <= t + 1e-9:
+            times.append(self._next * period)
+            self._next += 1
+        return times
+
+    def hear(self, k: int, t_report: float, position, velocity, listening) -> None:
+        """One report of every intruder (true states ``latency_s`` old, ``(E, N, 3)``) where ``listening``."""
+        draws = np.zeros(position.shape[:2] + (sensing.DRAWS,))
+        for i, (generator, width) in enumerate(zip(self.generators, self.widths)):
+            draws[i, :width] = sensing.draw(generator, width)  # every encounter: its stream is its own
+        reported_position, reported_velocity, lost = sensing.sense(self.sensor, position, velocity, draws)
+        heard = listening & ~lost
+        rows, slots = np.nonzero(heard)
+        self.bank.update(rows, slots, reported_position[heard], reported_velocity[heard], np.full(len(rows), VELOCITY),
+                         np.full(len(rows), t_report - self.sensor.latency_s), ~self.bank.live[rows, slots],
+                         self.sensor.reported_nacp, self.sensor.reported_nacv)
+        self.reported[k][heard] = reported_position[heard]
+        self.reported_velocity[k][heard] = reported_velocity[heard]
+
+    def tracks(self, k: int, t: float, valid) -> Traffic:
+        """The tracks of every ownship row dead-reckoned to ``t`` (after expiry), as the resolver takes them."""
+        self.bank.expire(t)
+        position, velocity, _, live = self.bank.project(t)
+        self.believed[k] = np.where(live[..., None], position, np.nan)
+        return Traffic(position[..., :2], position[..., 2], velocity[..., :2], velocity[..., 2], live & valid)
 
 
 def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace]:
@@ -192,8 +267,13 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
     reached = np.zeros(e, bool)
     rows_used = np.zeros(e, int)
     rows_all = np.arange(r)
+    receiver = None if scenarios[0].sensor is None else _Receiver(scenarios, n, steps)
+    # With sensing, an equipped intruder is reported from where its row was when the report's state was true.
+    own_velocity = np.zeros((steps, r, 3)) if receiver is not None and q else None
     for k in range(steps):
         own[k, :, 0], own[k, :, 1], own[k, :, 2] = state.north_m, state.east_m, state.alt_m
+        if own_velocity is not None:
+            own_velocity[k] = np.stack([state.velocity_north_m_s, state.velocity_east_m_s, state.velocity_up_m_s], -1)
         heading[k] = state.heading_rad
         rows_used[active[:e]] = k + 1
         pos = np.stack([state.north_m, state.east_m], axis=-1)
@@ -201,6 +281,18 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         reached |= arrived
         active[:e] &= ~arrived & (k < limit_steps - 1)
         active[e:] = active[owner]  # an agent flies while its encounter does
+        t = k * dt
+        believed = None  # heard and tracked before the loop may end: the trace's last row has its tracks
+        if receiver is not None:
+            for t_report in receiver.due(t):
+                then_s = max(0.0, t_report - receiver.sensor.latency_s)
+                seen_pos, seen_vel = _intruder_states(p0, v, tracks, then_s)
+                if own_velocity is not None:
+                    then = min(k, math.floor(then_s / dt + 1e-9))
+                    seen_pos, seen_vel = seen_pos.copy(), seen_vel.copy()
+                    seen_pos[owner, slot], seen_vel[owner, slot] = own[then, e:], own_velocity[then, e:]
+                receiver.hear(k, t_report, seen_pos, seen_vel, valid & active[:e, None])
+            believed = receiver.tracks(k, t, valid)
         if not active.any():
             break
         act = np.flatnonzero(active)
@@ -209,13 +301,17 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         heading_now, alt_now, climb_now = (np.asarray(x) for x in (state.heading_rad, state.alt_m,
                                                                      state.velocity_up_m_s))
         desired = routes.heading(pos, heading_now, index, turn_radius)
-        t = k * dt
         kin = OwnshipKinematics(pos[act], alt_now[act], np.stack([state.velocity_north_m_s,
                                                                   state.velocity_east_m_s], axis=-1)[act],
                                 climb_now[act], heading_now[act], speed[act], turn_rate[act])
         if q:
             intr_pos, intr_vel = _intruder_states(p0, v, tracks, t)
-            traffic = _agent_traffic(intr_pos, intr_vel, state, owner, slot, valid).take(act)
+            traffic = _agent_traffic(intr_pos, intr_vel, state, owner, slot, valid)
+            if believed is not None:
+                traffic = _ownships_see(traffic, believed)
+            traffic = traffic.take(act)
+        elif believed is not None:
+            traffic = believed.take(act)
         elif tracks is None:
             traffic = Traffic(p0[act, :, :2] + vel_ne[act] * t, p0[act, :, 2] + climb[act] * t, vel_ne[act],
                               climb[act], valid[act])
@@ -252,6 +348,10 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
             intr[:, slot[mine]] = own[:rows, e + mine]
             intruder_avoiding = np.zeros((rows, m), bool)
             intruder_avoiding[:, slot[mine]] = avoiding[:rows, e + mine]
+        heard: tuple[np.ndarray | None, ...] = (None,) * 3
+        if receiver is not None:
+            heard = tuple(a[:rows, i, :m].copy() for a in (receiver.reported, receiver.reported_velocity,
+                                                          receiver.believed))
         traces.append(Trace(t_s, own[:rows, i].copy(), heading[:rows, i].copy(), intr, avoiding[:rows, i].copy(),
-                            aim[:rows, i].copy(), bool(reached[i]), dt, intruder_avoiding))
+                            aim[:rows, i].copy(), bool(reached[i]), dt, intruder_avoiding, *heard))
     return traces

@@ -33,6 +33,8 @@ from __future__ import annotations
 
 import numpy as np
 
+#: How long a track lives unheard (s), in the daemon's table and the fast-time loop alike.
+DEFAULT_STALE_S = 5.0
 #: Reports faster than this are not believed (m/s); ADS-B encodes up to ~600 m/s anyway.
 MAX_SPEED_M_S = 600.0
 #: Position noise allowed on top of MAX_SPEED_M_S between two reports (m): ADS-B positions are good to ~100 m

@@ -56,7 +56,7 @@ from companion.core.resolvers import Traffic
 from companion.protocol import AdsbVehicle, GlobalPositionInt
 from companion.protocol import constants as C
 
-DEFAULT_STALE_S = 5.0
+DEFAULT_STALE_S = tracking.DEFAULT_STALE_S
 DEFAULT_MAX_TRACKS = 100
 #: Altitudes outside this band (m, AMSL) are not believed.
 ALT_RANGE_M = (-500.0, 20_000.0)

@@ -17,7 +17,8 @@ ZONE_EVERY_S = 10.0
 
 
 def plot_trajectory(scenario, trace, resolver: str, path: str | Path, outcome=None) -> Path:
-    """Ownship and intruder tracks, zones drawn at intervals, contact points aimed at, waypoints."""
+    """Ownship and intruder tracks, zones drawn at intervals, contact points aimed at, waypoints;
+    with a sensor, the reports heard and the track the resolver believed (NaN gaps: no track)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(8, 8))
@@ -49,7 +50,17 @@ def plot_trajectory(scenario, trace, resolver: str, path: str | Path, outcome=No
                                  fill=False, color="tab:red", alpha=alpha, lw=0.8))
             ax.plot([own[k, 1], track[k, 1]], [own[k, 0], track[k, 0]], color="grey", lw=0.3, alpha=0.4)
         ax.annotate(intruder.icao, (track[0, 1], track[0, 0]), fontsize=8, color="tab:red")
+        if trace.reported_nea_m is not None:  # sensed: what was heard, and what the tracker made of it
+            reported, believed = trace.reported_nea_m[:, j], trace.believed_nea_m[:, j]
+            ax.scatter(reported[:, 1], reported[:, 0], s=7, marker="x", color="tab:brown", alpha=0.7, lw=0.8,
+                       label="ADS-B reports" if j == 0 else None)
+            ax.plot(believed[:, 1], believed[:, 0], color="black", ls="--", lw=0.9,
+                    label="track believed" if j == 0 else None)
     title = f"{scenario.id} - resolver {resolver}"
+    if scenario.sensor is not None:
+        sensor = scenario.sensor
+        title += (f", sensor {sensor.rate_hz:g} Hz, {sensor.latency_s:g} s old, {sensor.position_sigma_m:g} m, "
+                  f"{100 * sensor.dropout:g} % lost")
     if outcome is not None:
         sep = "n/a" if outcome.min_separation_m is None else f"{outcome.min_separation_m:.0f} m"
         title += (f"\nmin sep {sep}, LoS {outcome.los}, NMAC {outcome.nmac}, reached {outcome.reached}, "

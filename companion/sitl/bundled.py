@@ -153,7 +153,7 @@ class SitlRun:
     """One scenario through sim-bridge and the daemon (see the module docstring)."""
 
     def __init__(self, scenario_path: str | Path, speedup: float = 10.0, resolver: str | None = None,
-                 log_dir: str | Path | None = None, trace_dir: str | Path | None = None, seed: int = 0,
+                 log_dir: str | Path | None = None, trace_dir: str | Path | None = None, seed: int | None = None,
                  sim_args: list[str] | None = None, sim_port: int | None = None, quiet: bool = True,
                  autopilot: str = "ardupilot", signing_key: bytes | None = None,
                  daemon_config: str | Path | None = None):
@@ -164,7 +164,7 @@ class SitlRun:
         self._tmp = tempfile.TemporaryDirectory(prefix="companion-sitl-")
         self.log_dir = Path(log_dir) if log_dir else Path(self._tmp.name) / "logs"
         self.trace_dir = Path(trace_dir) if trace_dir else Path(self._tmp.name) / "trace"
-        self.seed = seed
+        self.seed = seed  # sim-bridge's --seed; None: the scenario's [sensor] seed, else 0
         self.sim_args = sim_args or []
         self.sim_port = sim_port
         self.quiet = quiet
@@ -190,7 +190,8 @@ class SitlRun:
         port = self.sim_port if self.sim_port is not None else 0
         argv = python_module("sim_bridge.cli") + [
             str(self.scenario_path), "--out", f"udpin:127.0.0.1:{port}", "--out", "udpin:127.0.0.1:0",
-            "--speedup", f"{self.speedup:g}", "--seed", str(self.seed), "--trace", str(self.trace_dir),
+            "--speedup", f"{self.speedup:g}", *(["--seed", str(self.seed)] if self.seed is not None else []),
+            "--trace", str(self.trace_dir),
             "--duration", f"{self.time_limit_s + 60:g}", "--autopilot", self.autopilot, *self.key_args,
             *self.sim_args]
         if start_now:

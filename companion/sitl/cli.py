@@ -79,7 +79,8 @@ def add_sitl_parser(sub) -> None:
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--trace", metavar="DIR", help="write the ground truth to DIR/<scenario stem>.csv")
     p.add_argument("--log-dir", metavar="DIR", help="the daemon's tlog and decision log (default out/sitl/<scenario stem>)")
-    p.add_argument("--seed", type=int, default=0, help="the simulator's sensor-noise seed")
+    p.add_argument("--seed", type=int, default=None,
+                   help="the simulator's sensor-noise seed (default: the scenario's [sensor] seed, else 0)")
     p.add_argument("--autopilot", choices=autopilots.AUTOPILOTS, default="ardupilot",
                    help="the simulator's flavour and the daemon's backend (px4: MAVSDK offboard; docs/px4.md)")
     real = p.add_mutually_exclusive_group()

@@ -290,8 +290,8 @@ def test_adsb_reports_are_the_scripted_tracks():
 
 
 def test_sensor_model_is_seeded():
-    from sim_bridge.traffic import SensorModel
-    sensor = SensorModel(position_sigma_m=5.0, velocity_sigma_m_s=0.5, dropout=0.3, latency_s=1.0)
+    from companion.core.sensing import SensorParams
+    sensor = SensorParams(position_sigma_m=5.0, velocity_sigma_m_s=0.5, dropout=0.3, latency_s=1.0)
     runs = []
     for seed in (7, 7, 8):
         link = make(start_now=True, sensor=sensor, seed=seed)

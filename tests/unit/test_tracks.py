@@ -16,9 +16,10 @@ from companion.config.scenario import (
 )
 from companion.config.schema import ConfigError
 from companion.config.traces import read_trace
+from companion.core.sensing import SensorParams
 from companion.core.simulate import simulate, simulate_batch
 from companion.core.tracks import pad_tracks, track_state
-from sim_bridge.traffic import SensorModel, TrafficSource
+from sim_bridge.traffic import TrafficSource
 
 # north at 10 m/s for 10 s, then east at 5 m/s and climbing 1 m/s for 20 s
 ROWS = [(0.0, 100.0, 0.0, 120.0), (10.0, 200.0, 0.0, 120.0), (30.0, 200.0, 100.0, 140.0)]
@@ -242,9 +243,9 @@ def test_sim_bridge_reports_follow_the_track():
         assert (report.north_m, report.east_m, report.alt_m) == pytest.approx(position)
         assert (report.velocity_north_m_s, report.velocity_east_m_s, report.velocity_up_m_s) == pytest.approx(velocity)
         np.testing.assert_allclose(source.truth(t)[0], position)
-    late = TrafficSource([intruder()], SensorModel(latency_s=2.0)).reports(12.0)[0]
+    late = TrafficSource([intruder()], SensorParams(latency_s=2.0)).reports(12.0)[0]
     assert (late.north_m, late.east_m) == pytest.approx((200.0, 0.0)) and late.velocity_east_m_s == pytest.approx(5.0)
-    early = TrafficSource([intruder()], SensorModel(latency_s=2.0)).reports(11.0)[0]
+    early = TrafficSource([intruder()], SensorParams(latency_s=2.0)).reports(11.0)[0]
     assert early.velocity_north_m_s == pytest.approx(10.0) and early.course_rad == pytest.approx(0.0)
 
 
