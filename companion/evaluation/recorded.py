@@ -15,7 +15,9 @@ latitude, longitude, altitude):
   not used: the track is the positions) and ``lastposupdate`` (OpenSky history:
   when the position is from, used as its time); units s (or an ISO 8601 time),
   deg, m, m/s;
-* **OpenSky-style JSON**: a list of such objects, an OpenSky REST response
+* **OpenSky-style JSON** (``.json``, or ``.json.gz`` compressed): a list of such objects, a list of
+  the ``traffic`` library's flight rows (its sample flights: ``timestamp`` ms, ``icao24``,
+  ``latitude``, ``longitude``, ``altitude`` in feet), an OpenSky REST response
   ``{"time": ..., "states": [[icao24, callsign, origin_country, time_position,
   last_contact, longitude, latitude, baro_altitude, on_ground, velocity,
   true_track, vertical_rate, sensors, geo_altitude, ...], ...]}`` (indices 0-13
@@ -56,6 +58,7 @@ generator.
 from __future__ import annotations
 
 import csv
+import gzip
 import json
 import math
 import struct
@@ -80,6 +83,8 @@ ADSB_VALID_COORDS, ADSB_VALID_ALTITUDE = 0x01, 0x02
 DUPLICATE_S = 0.01
 ALTITUDE_COLUMNS = ("baroaltitude", "geoaltitude", "altitude")
 OPTIONAL_COLUMNS = ("velocity", "heading", "vertrate")
+#: The `traffic` library keeps aviation units: altitude in feet.
+FOOT_M = 0.3048
 
 
 @dataclass(frozen=True)
@@ -126,9 +131,9 @@ def read_recording(path: str | Path) -> Recording:
         return read_tlog(path)
     if suffix == ".csv":
         return read_state_vectors_csv(path)
-    if suffix == ".json":
+    if suffix == ".json" or path.suffixes[-2:] == [".json", ".gz"]:
         return read_state_vectors_json(path)
-    raise ConfigError(str(path), "<file>", "unknown kind of recording: expected .tlog, .csv or .json")
+    raise ConfigError(str(path), "<file>", "unknown kind of recording: expected .tlog, .csv, .json or .json.gz")
 
 
 def _open(path: Path, mode: str = "r"):
@@ -297,11 +302,28 @@ def _rest_states(doc: dict, source: str, where: str, out: Recording) -> None:
         _row(row, source, here, "altitude", out)
 
 
+def _traffic_sample_row(keys: dict, source: str, where: str) -> dict:
+    """A row of the ``traffic`` library's flights (its samples, ``Flight.data.to_json(orient="records")``):
+    ``timestamp`` in ms, ``latitude``/``longitude``, ``altitude`` in feet, as an OpenSky-style row in SI."""
+    stamp = _number(keys.get("timestamp"), source, where, "timestamp")
+    alt_ft = _number(keys.get("altitude"), source, where, "altitude")
+    return {"time": None if stamp is None else stamp / 1000.0, "icao24": keys.get("icao24"),
+            "lat": keys.get("latitude"), "lon": keys.get("longitude"),
+            "altitude": None if alt_ft is None else alt_ft * FOOT_M}
+
+
 def read_state_vectors_json(path: str | Path) -> Recording:
     """OpenSky-style state vectors in JSON: a list of row objects, a REST response, or a list of responses."""
     path, out = Path(path), Recording()
-    with _open(path) as f:
-        text = f.read()
+    if path.suffix.lower() == ".gz":
+        try:
+            with gzip.open(path, "rt", encoding="utf-8") as g:
+                text = g.read()
+        except (OSError, EOFError) as exc:
+            raise ConfigError(str(path), "<file>", f"not a readable gzip file: {exc}") from None
+    else:
+        with _open(path) as f:
+            text = f.read()
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -318,6 +340,8 @@ def read_state_vectors_json(path: str | Path) -> Recording:
             _rest_states(item, str(path), where, out)
             continue
         keys = {str(key).lower(): v for key, v in item.items()}
+        if "timestamp" in keys and "latitude" in keys:
+            keys = _traffic_sample_row(keys, str(path), where)
         for required in ("time", "icao24", "lat", "lon"):
             if required not in keys:
                 raise ConfigError(str(path), f"{where}: {required}", "missing")

@@ -1,5 +1,6 @@
 """Encounter sets from recorded ADS-B: readers, windows, placement, the CLI."""
 
+import gzip
 import json
 import math
 import struct
@@ -91,6 +92,24 @@ def test_opensky_csv_and_both_json_forms(tmp_path):
     (tmp_path / "polls.json").write_text(json.dumps(snapshots))
     polls = read_recording(tmp_path / "polls.json")
     assert polls.reports == csv_rec.reports and polls.skipped == 1
+
+
+def test_the_traffic_librarys_sample_flights_gzipped(tmp_path):
+    """Rows as the `traffic` library ships its sample flights: ms timestamps, feet, knots."""
+    rows = _turning_climb(n=5)
+    samples = [{"icao24": r["icao24"], "latitude": r["lat"], "longitude": r["lon"], "track": 10,
+                "altitude": r["baroaltitude"] / recorded.FOOT_M, "groundspeed": 117, "timestamp": r["time"] * 1000,
+                "vertical_rate": 0, "callsign": "D-6567"} for r in rows]
+    with gzip.open(tmp_path / "glider.json.gz", "wt") as f:
+        json.dump(samples, f)
+    got = read_recording(tmp_path / "glider.json.gz")
+    want = read_recording(_write_csv(tmp_path / "sv.csv", rows))
+    assert len(got.reports) == 5
+    for a, b in zip(got.reports, want.reports):
+        assert a.icao == b.icao and a.t_s == pytest.approx(b.t_s) and a.alt_m == pytest.approx(b.alt_m)
+    (tmp_path / "broken.json.gz").write_bytes(b"not gzip")
+    with pytest.raises(ConfigError, match="broken.json.gz.*gzip"):
+        read_recording(tmp_path / "broken.json.gz")
 
 
 def test_bad_input_names_file_row_and_field(tmp_path):
