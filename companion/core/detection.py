@@ -52,12 +52,12 @@ if TYPE_CHECKING:  # at run time only duck-typed: the resolvers package imports 
 def in_range(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams) -> np.ndarray:
     """(E, N) bool: intruders within ``detection_range_m`` horizontally."""
     rel = traffic.position_ne_m - own.position_ne_m[:, None, :]
-    return np.einsum("enk,enk->en", rel, rel) <= params.detection_range_m**2
+    return np.einsum("enk,enk->en", rel, rel) <= params.column("detection_range_m")**2
 
 
 def in_detection_range(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams) -> np.ndarray:
     """(E, N) bool: intruders the sensors see and that are not vertically clear right now."""
-    vertical = np.abs(traffic.alt_m - own.alt_m[:, None]) <= params.vertical_separation_m
+    vertical = np.abs(traffic.alt_m - own.alt_m[:, None]) <= params.column("vertical_separation_m")
     return in_range(own, traffic, params) & vertical & traffic.valid
 
 
@@ -68,16 +68,18 @@ def threats(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams, ma
     the zone's largest semi-axis times ``max_inflation``, the most a caller ever inflates the zones?
     """
     rel = traffic.position_ne_m - own.position_ne_m[:, None, :]
-    reach = (params.r1_m + params.margin_m) * max_inflation
-    near = closest_reachable_m(rel, traffic.velocity_ne_m_s, own.speed_m_s[:, None], params.lookahead_s) <= reach
-    vertical = vertical_threat(own.alt_m[:, None], traffic.alt_m, params.vertical_separation_m,
-                               own.climb_m_s[:, None], traffic.climb_m_s, params.lookahead_s)
+    reach = (params.column("r1_m") + params.column("margin_m")) * max_inflation
+    lookahead = params.column("lookahead_s")
+    near = closest_reachable_m(rel, traffic.velocity_ne_m_s, own.speed_m_s[:, None], lookahead) <= reach
+    vertical = vertical_threat(own.alt_m[:, None], traffic.alt_m, params.column("vertical_separation_m"),
+                               own.climb_m_s[:, None], traffic.climb_m_s, lookahead)
     return in_range(own, traffic, params) & near & vertical & traffic.valid
 
 
 def intruder_zones(traffic: Traffic, params: ResolverParams) -> EllipseZones:
     """The (E, N) zones of the traffic (semi-axes ``r1 + margin``, ``r2 + margin``), not inflated."""
-    return ellipse_zones(traffic.position_ne_m, traffic.velocity_ne_m_s, params.r1_m, params.r2_m, params.margin_m)
+    return ellipse_zones(traffic.position_ne_m, traffic.velocity_ne_m_s, params.column("r1_m"), params.column("r2_m"),
+                         params.column("margin_m"))
 
 
 def inside(own: OwnshipKinematics, zones: EllipseZones) -> np.ndarray:
@@ -127,7 +129,7 @@ def entry_times(own: OwnshipKinematics, zones: EllipseZones, headings_rad: np.nd
     return np.where(within, steps + entry, np.inf).min(axis=2)
 
 
-def route_entry_times(own: OwnshipKinematics, zones: EllipseZones, route: RouteTarget, lookahead_s: float,
+def route_entry_times(own: OwnshipKinematics, zones: EllipseZones, route: RouteTarget, lookahead_s,
                       arc_pieces: int, straight: np.ndarray | None = None) -> np.ndarray:
     """(E, N) seconds to the first zone entry flying the route: its heading up to the waypoint, then the
     next leg (``inf`` for never).
@@ -135,6 +137,7 @@ def route_entry_times(own: OwnshipKinematics, zones: EllipseZones, route: RouteT
     Without a next leg, or with the waypoint beyond ``lookahead_s``, this is the path along the route
     heading. The turn at the waypoint is taken as instant: the zones' margin covers the corner that
     the turn cuts. ``straight`` is the (E, N) entry along the route heading when the caller has it.
+    ``lookahead_s``: one value, or one per row (E,).
     """
     if straight is None:
         straight = entry_times(own, zones, route.desired_heading_rad[:, None], arc_pieces)[..., 0]

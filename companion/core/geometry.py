@@ -297,11 +297,11 @@ def vertical_threat(own_alt_m, intruder_alt_m, vertical_separation_m, own_climb_
                     intruder_climb_m_s=0.0, horizon_s=0.0) -> np.ndarray:
     """Whether intruders come within ``vertical_separation_m`` vertically in [0, horizon_s] seconds.
 
-    Altitudes in metres, climb rates in m/s. With ``horizon_s = 0`` this is the plain gate on
-    the current altitude difference.
+    Altitudes in metres, climb rates in m/s; every argument broadcasts. With ``horizon_s = 0``
+    this is the plain gate on the current altitude difference.
     """
     dz = np.asarray(intruder_alt_m, dtype=float) - own_alt_m
-    if horizon_s == 0.0:
+    if np.ndim(horizon_s) == 0 and horizon_s == 0.0:
         return np.abs(dz) <= vertical_separation_m
     dz_end = dz + (np.asarray(intruder_climb_m_s, dtype=float) - own_climb_m_s) * horizon_s
     # Linear in time: the closest approach is an end point, or zero if the sign changes.

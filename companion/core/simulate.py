@@ -33,7 +33,8 @@ same order, jump, smoothing and expiry rules), and the resolver takes the tracks
 to the step. The trace then holds the reports and the believed tracks beside the truth. An
 equipped intruder's own row sees the truth.
 
-Encounters that share resolver settings, sensor and time step are flown in lockstep
+Encounters that share a resolver, sensor and time step are flown in lockstep (their zones,
+detection ranges and look-aheads being per-row arrays when they differ)
 as one batch (arrays over encounters), which is what makes the evaluation
 fast; the outcome of each is the same as flying it alone. Deterministic: no
 clocks, no randomness, no I/O.
@@ -49,7 +50,7 @@ from typing import cast
 import numpy as np
 
 from companion.core import sensing
-from companion.core.resolvers import OwnshipKinematics, RouteTarget, Traffic, make_resolver
+from companion.core.resolvers import OwnshipKinematics, ResolverParams, RouteTarget, Traffic, make_resolver
 from companion.core.route import Routes, pad_to_longest
 from companion.core.tracking import DEFAULT_STALE_S, VELOCITY, TrackBank
 from companion.core.tracks import pad_tracks, track_state
@@ -93,7 +94,8 @@ def simulate(scenario, resolver_name: str | None = None) -> Trace:
 
 def simulate_batch(scenarios, resolver_name: str | None = None, route_lookahead_m: float = 400.0,
                    **resolver_options) -> list[Trace]:
-    """Fly scenarios in lockstep; groups of equal settings share one batch.
+    """Fly scenarios in lockstep; groups of the same resolver, time step and sensor share one batch
+    (zone sizes, margins, detection range and look-ahead may differ: they are per-row arrays).
 
     ``route_lookahead_m`` and ``resolver_options`` (the resolver's design constants)
     are for tuning studies; the defaults are the measured choices of docs/resolver.md."""
@@ -102,10 +104,10 @@ def simulate_batch(scenarios, resolver_name: str | None = None, route_lookahead_
         name = resolver_name or s.resolver.mode
         equipped = any(intr.equipped for intr in s.intruders)
         sensor = None if s.sensor is None else dataclasses.replace(s.sensor, seed=0)  # a stream per encounter
-        groups.setdefault((name, s.resolver_params(), s.simulation.dt_s, equipped, sensor), []).append(i)
+        groups.setdefault((name, s.simulation.dt_s, equipped, sensor), []).append(i)
     traces: list[Trace | None] = [None] * len(scenarios)
-    for (name, params, dt, _, _), members in groups.items():
-        resolver = make_resolver(name, params, **resolver_options)
+    for (name, dt, _, _), members in groups.items():
+        resolver = make_resolver(name, scenarios[members[0]].resolver_params(), **resolver_options)
         for i, trace in zip(members, _fly(resolver, dt, [scenarios[i] for i in members], route_lookahead_m)):
             traces[i] = trace
     return cast("list[Trace]", traces)  # every slot filled: each scenario is in one group
@@ -257,6 +259,14 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
     if q:
         state = VehicleState(state.north_m, state.east_m, state.alt_m, state.velocity_north_m_s,
                              state.velocity_east_m_s, np.concatenate([np.zeros(e), agent_climb]), state.heading_rad)
+    # The settings of every row (an agent flies its encounter's): one value when all rows share them,
+    # else per-row arrays that follow the active rows.
+    row_params = [s.resolver_params() for s in scenarios] + [scenarios[i].resolver_params() for i, _, _ in agents]
+    shared = all(p == row_params[0] for p in row_params)
+    if not shared:
+        resolver = resolver.with_params(ResolverParams.stack(row_params))
+    elif resolver.params != row_params[0]:
+        resolver = resolver.with_params(row_params[0])
     resolver_state = resolver.initial_state(r)
     own = np.zeros((steps, r, 3))
     heading = np.zeros((steps, r))
@@ -320,7 +330,8 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
             traffic = Traffic(intr_pos[..., :2], intr_pos[..., 2], intr_vel[..., :2], intr_vel[..., 2], valid[act])
         wp = routes.waypoints_ne_m[rows_all, index]
         route = RouteTarget(desired[act], wp[act], routes.next_heading(index)[act])
-        decision, new_state = resolver.decide_batch(kin, traffic, route, resolver_state.take(act))
+        deciding = resolver if shared else resolver.with_params(resolver.params.take(act))
+        decision, new_state = deciding.decide_batch(kin, traffic, route, resolver_state.take(act))
         resolver_state = resolver_state.put(act, new_state)
         avoiding[k, act] = decision.avoiding
         aim[k, act] = decision.aim_ne_m

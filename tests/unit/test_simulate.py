@@ -63,6 +63,24 @@ def test_batch_gives_the_same_traces_as_one_at_a_time():
         assert alone.reached == t.reached
 
 
+@pytest.mark.parametrize("resolver", ["cone", "paper"])
+def test_encounters_with_their_own_zones_fly_in_one_batch_as_each_alone(resolver):
+    """Zone sizes, margins, detection range and look-ahead differ per encounter: one batch (per-row
+    settings) gives exactly the traces each gives flown alone."""
+    settings = [({"r1_m": 80.0 + 20 * (k % 4), "r2_m": 40.0 + 5 * (k % 3), "margin_m": 10.0 * (k % 3)},
+                 {"detection_range_m": 1500.0 + 500 * (k % 3), "lookahead_s": 60.0 + 15 * (k % 4),
+                  "vertical_separation_m": 80.0 + 20 * (k % 2), "unsafe_check": k % 2 == 0})
+                 for k in range(len(ENCOUNTERS))]
+    scenarios = [scenario_from_dict(dict(e, zone=z, resolver=dict(r, mode=resolver)), "gen")
+                 for e, (z, r) in zip(ENCOUNTERS, settings)]
+    batch = simulate_batch(scenarios)
+    assert len({s.resolver_params() for s in scenarios}) >= 10  # nearly every one its own
+    for s, t in zip(scenarios, batch):
+        alone = simulate(s)
+        np.testing.assert_array_equal(alone.own_nea_m, t.own_nea_m)
+        np.testing.assert_array_equal(alone.avoiding, t.avoiding)
+
+
 def test_trace_starts_at_t0_on_the_start_and_keeps_the_intruders_on_their_tracks():
     s = scenario_from_dict(ENCOUNTERS[0], "gen")
     trace = simulate(s, "cone")

@@ -132,15 +132,37 @@ class Decision:
 
 @dataclass(frozen=True)
 class ResolverParams:
-    """Resolver settings in SI units (the config's keys, without its degrees)."""
+    """Resolver settings in SI units (the config's keys, without its degrees).
 
-    r1_m: float = 120.0
-    r2_m: float = 60.0
-    margin_m: float = 20.0
-    detection_range_m: float = 2000.0
-    lookahead_s: float = 90.0
-    vertical_separation_m: float = 100.0
-    unsafe_check: bool = True
+    Each field is one value for every ownship row, or (:meth:`stack`) an ``(E,)`` array with a
+    value per row, so that encounters with different zones and look-aheads fly in one batch;
+    :meth:`take` follows the rows, :meth:`column` broadcasts a field over intruder slots."""
+
+    r1_m: Any = 120.0
+    r2_m: Any = 60.0
+    margin_m: Any = 20.0
+    detection_range_m: Any = 2000.0
+    lookahead_s: Any = 90.0
+    vertical_separation_m: Any = 100.0
+    unsafe_check: Any = True
+
+    @classmethod
+    def stack(cls, rows) -> ResolverParams:
+        """One row per ownship: the fields of ``rows`` (a sequence of ResolverParams) as ``(E,)`` arrays."""
+        return cls(**{f.name: np.array([getattr(r, f.name) for r in rows]) for f in dataclasses.fields(cls)})
+
+    def take(self, rows) -> ResolverParams:
+        """The settings of ``rows`` (an index array): per-row fields indexed, shared ones kept."""
+        return ResolverParams(**{f.name: _rows(getattr(self, f.name), rows) for f in dataclasses.fields(self)})
+
+    def column(self, name: str):
+        """A field ready to broadcast against ``(E, N, ...)`` arrays: ``(E, 1)`` per row, else the value."""
+        value = getattr(self, name)
+        return value[:, None] if isinstance(value, np.ndarray) else value
+
+
+def _rows(value, rows):
+    return value[rows] if isinstance(value, np.ndarray) else value
 
 
 @dataclass(frozen=True)

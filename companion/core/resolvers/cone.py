@@ -131,8 +131,8 @@ class ConeResolver(BatchResolver):
         cols = np.flatnonzero(threat_rows.any(axis=0))
         own_r, traffic_r, old = own.take(rows), traffic.take(rows).columns(cols), state.take(rows)
         threat_r = threat_rows[:, cols]
-        zones = detection.intruder_zones(traffic_r, self.params)
-        lookahead = self.params.lookahead_s
+        params_r = self.params.take(rows)
+        zones = detection.intruder_zones(traffic_r, params_r)
         pieces = self._arc_pieces
         route_heading = route.desired_heading_rad[rows]
 
@@ -146,36 +146,38 @@ class ConeResolver(BatchResolver):
         if not fan.all():
             m = np.flatnonzero(~fan)
             own_m, zones_m = own_r.take(m), zones.take(m)  # rows not avoiding: zones not inflated
-            first = detection.route_entry_times(own_m, zones_m, route_r.take(m), lookahead, pieces)
+            params_m = params_r.take(m)
+            first = detection.route_entry_times(own_m, zones_m, route_r.take(m), params_m.lookahead_s, pieces)
             inside = detection.inside(own_m, zones_m)
-            fan[m] = ((np.where(threat_r[m], first, np.inf) < lookahead) | (inside & threat_r[m])).any(axis=1)
+            fan[m] = ((np.where(threat_r[m], first, np.inf) < params_m.column("lookahead_s"))
+                      | (inside & threat_r[m])).any(axis=1)
             if not fan.any():
                 return out, new_state
         f = np.flatnonzero(fan)
         rows, own_f, threat_f, old = rows[f], own_r.take(f), threat_r[f], old.take(f)
-        route_f, inflation, zones = route_r.take(f), inflation[f], zones.take(f)
+        route_f, inflation, zones, params_f = route_r.take(f), inflation[f], zones.take(f), params_r.take(f)
         route_heading = route_f.desired_heading_rad
 
         # AVOID: the fan around the route heading, plus last cycle's command; the inner fan
         # (+-45 deg) first, the whole one only for rows whose answer is not in it.
         previous = np.where(old.avoiding, old.heading_rad, route_heading)
         choice = zones.scaled(np.where(old.avoiding, 1.0 + self._choice_inflation, 1.0)[:, None])
-        inner = self._choose(self._inner, own_f, choice, threat_f, route_heading, previous, old)
+        inner = self._choose(self._inner, own_f, choice, threat_f, route_heading, previous, old, params_f)
         heading, chosen_side, found, straight = inner
         if not found.all():
             o = np.flatnonzero(~found)
             whole = self._choose(self._whole, own_f.take(o), choice.take(o), threat_f[o], route_heading[o],
-                                 previous[o], old.take(o))
+                                 previous[o], old.take(o), params_f.take(o))
             heading[o], chosen_side[o] = whole[0], whole[1]
         exit_zones = zones.scaled(inflation[:, None])
         # The route column of the fan was tested against the choice zones: reusable only when those
         # are the exit zones.
         reuse = straight if self._choice_inflation == self._exit_inflation else None
-        first_route = detection.route_entry_times(own_f, exit_zones, route_f, lookahead, pieces, reuse)
+        first_route = detection.route_entry_times(own_f, exit_zones, route_f, params_f.lookahead_s, pieces, reuse)
         first_route = np.where(threat_f, first_route, np.inf)
         # The conflict is over when the route is free and the ownship outside every zone.
         inside = detection.inside(own_f, exit_zones) & threat_f
-        still = ((first_route < lookahead) | inside).any(axis=1)
+        still = ((first_route < params_f.column("lookahead_s")) | inside).any(axis=1)
 
         changed = (chosen_side != 0) & (chosen_side != old.side)
         new_side = np.where(changed, chosen_side, old.side)
@@ -187,7 +189,7 @@ class ConeResolver(BatchResolver):
                                                   np.where(still, heading, np.nan)))
 
     def _choose(self, fan: Fan, own: OwnshipKinematics, zones: EllipseZones, threat: np.ndarray,
-                route_heading: np.ndarray, previous: np.ndarray, old: ConeState):
+                route_heading: np.ndarray, previous: np.ndarray, old: ConeState, params: ResolverParams):
         """The heading to fly from one fan of offsets, per row, with ``zones`` already inflated.
 
         Returns the heading, its side, whether the kept side had a free heading in this fan
@@ -201,7 +203,7 @@ class ConeResolver(BatchResolver):
                                   np.sign(offsets[:, -1:])], axis=1)
         entry = np.where(threat[..., None], detection.entry_times(own, zones, headings, self._arc_pieces), np.inf)
         first_entry = entry.min(axis=1)  # (F, H)
-        free = first_entry >= self.params.lookahead_s
+        free = first_entry >= params.column("lookahead_s")
         side = old.side[:, None]
         allowed = free & ((side == 0) | (side_of == side) | (side_of == 0))
         headway = (allowed & (np.abs(offsets) <= self._progress_limit_rad)).any(axis=1)

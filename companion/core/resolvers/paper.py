@@ -47,7 +47,7 @@ class PaperResolver(BatchResolver):
         own_ne = own.position_ne_m[rows]
         rel = traffic.position_ne_m[rows] - own_ne[:, None, :]
         nearest = np.argmin(np.where(seen[rows], np.einsum("enk,enk->en", rel, rel), np.inf), axis=1)
-        p = self.params
+        p = self.params.take(rows)
         v_i = traffic.velocity_ne_m_s[rows, nearest]
         zones = ellipse_zones(traffic.position_ne_m[rows, nearest], v_i, p.r1_m, p.r2_m, p.margin_m)
 
@@ -64,7 +64,7 @@ class PaperResolver(BatchResolver):
         aim = own_ne + v_g[r, pick]
 
         psi_wp = route.desired_heading_rad[rows]
-        avoid = self._path_blocked(zones, own_ne, psi_wp) if p.unsafe_check else np.ones(len(rows), bool)
+        avoid = np.where(p.unsafe_check, self._path_blocked(zones, own_ne, psi_wp), True)
         heading = np.where(avoid, psi_cp, psi_wp)
         aim = np.where(avoid[:, None], aim, np.nan)
         return out.put(rows, Decisions(heading, avoid, nearest, aim)), state
