@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 COPTER = Path(__file__).resolve().parents[2] / "configs" / "sim_copter_crossing.toml"
+TRACKED = Path(__file__).resolve().parents[2] / "configs" / "track_turning_intruder.toml"
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
@@ -29,15 +30,16 @@ class Session:
     """A simulator process (started by ``start_sim``, the sim_process fixture) and a MAVSDK ground station
     listening on a port from ``pick_port`` for it."""
 
-    def __init__(self, start_sim, pick_port, *sim_args: str):
+    def __init__(self, start_sim, pick_port, *sim_args: str, scenario: Path = COPTER):
         self.start_sim = start_sim
+        self.scenario = scenario
         self.port = pick_port()
         self.sim_args = ("--out", f"udpout:127.0.0.1:{self.port}", *sim_args)
 
     async def __aenter__(self):
         self.mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         await self.mavsdk.add_any_connection(f"udpin://127.0.0.1:{self.port}")
-        self.sim = self.start_sim(COPTER, *self.sim_args)
+        self.sim = self.start_sim(self.scenario, *self.sim_args)
         self.system = await self.mavsdk.first_autopilot(timeout_s=10.0)
         assert self.system is not None, "MAVSDK found no autopilot"
         return self
@@ -50,7 +52,7 @@ class Session:
 @pytest.fixture
 def session(sim_process, mavsdk_udp_port):
     """``session(*sim_args)``: a :class:`Session` (an async context manager)."""
-    return lambda *sim_args: Session(sim_process, mavsdk_udp_port, *sim_args)
+    return lambda *sim_args, **kw: Session(sim_process, mavsdk_udp_port, *sim_args, **kw)
 
 
 def test_mavsdk_streams_position_and_sees_every_intruder(session):
@@ -77,6 +79,49 @@ def test_mavsdk_streams_position_and_sees_every_intruder(session):
             assert seen[0x00BEEF].vertical_velocity_m_s == pytest.approx(-1.0, abs=0.01)
             assert (await telemetry.flight_mode()).name == "MISSION"
             assert await telemetry.armed()
+    run(body())
+
+
+def test_mavsdk_transponder_follows_a_tracked_intruder(session):
+    """configs/track_turning_intruder.toml: an intruder on a track of timed points. What MAVSDK's
+    transponder plugin receives lies on the track's polyline, with a segment's course, and turns."""
+    from companion.config.scenario import load_scenario
+    from companion.core import frames
+
+    scenario = load_scenario(TRACKED)
+    origin = scenario.origin.to_radians()
+    points = [(p.north_m, p.east_m) for p in scenario.intruders[0].track]
+    courses = [math.degrees(math.atan2(b[1] - a[1], b[0] - a[0])) % 360.0 for a, b in zip(points, points[1:])]
+
+    def off_track_m(n, e):
+        best = math.inf
+        for (n0, e0), (n1, e1) in zip(points, points[1:]):
+            dn, de = n1 - n0, e1 - e0
+            u = max(0.0, min(1.0, ((n - n0) * dn + (e - e0) * de) / (dn * dn + de * de)))
+            best = min(best, math.hypot(n - n0 - u * dn, e - e0 - u * de))
+        return best
+
+    async def body():
+        async with session("--speedup", "10", "--start-now", "--adsb-rate", "5", scenario=TRACKED) as s:
+            reports = []
+
+            async def collect():
+                async for adsb in TransponderAsync(s.system).subscribe_transponder():
+                    reports.append(adsb)
+                    if len(reports) == 120:  # 24 s of scenario time at 5 Hz
+                        return
+            await asyncio.wait_for(collect(), 15)
+            headings = set()
+            for r in reports:
+                assert r.icao_address == 0xB2C3D4
+                n, e, _ = (float(x) for x in frames.geodetic_to_local(math.radians(r.latitude_deg),
+                                                                       math.radians(r.longitude_deg),
+                                                                       r.absolute_altitude_m, origin))
+                assert off_track_m(n, e) < 1.0
+                nearest = min(courses, key=lambda c: abs((r.heading_deg - c + 180.0) % 360.0 - 180.0))
+                assert abs((r.heading_deg - nearest + 180.0) % 360.0 - 180.0) < 0.5
+                headings.add(round(nearest))
+            assert len(headings) >= 2  # it turned
     run(body())
 
 
