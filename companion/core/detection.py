@@ -61,15 +61,19 @@ def in_detection_range(own: OwnshipKinematics, traffic: Traffic, params: Resolve
     return in_range(own, traffic, params) & vertical & traffic.valid
 
 
-def threats(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams, max_inflation: float = 1.0) -> np.ndarray:
+def threats(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams, max_inflation: float = 1.0,
+            extra_reach_m: np.ndarray | None = None) -> np.ndarray:
     """(E, N) bool: intruders seen that the ownship could bring inside a zone within the lookahead.
 
     Wherever it flew at its speed (turns ignored, so this is a superset), could it come within
-    the zone's largest semi-axis times ``max_inflation``, the most a caller ever inflates the zones?
+    the zone's largest semi-axis times ``max_inflation``, the most a caller ever inflates the zones,
+    plus ``extra_reach_m`` (E, N) where its zones are larger than that?
     """
     rel = traffic.position_ne_m - own.position_ne_m[:, None, :]
     reach = (params.column("r1_m") + params.column("margin_m")) * max_inflation
     lookahead = params.column("lookahead_s")
+    if extra_reach_m is not None:
+        reach = reach + extra_reach_m * max_inflation
     near = closest_reachable_m(rel, traffic.velocity_ne_m_s, own.speed_m_s[:, None], lookahead) <= reach
     vertical = vertical_threat(own.alt_m[:, None], traffic.alt_m, params.column("vertical_separation_m"),
                                own.climb_m_s[:, None], traffic.climb_m_s, lookahead)
@@ -123,7 +127,7 @@ def entry_times(own: OwnshipKinematics, zones: EllipseZones, headings_rad: np.nd
     off_u -= zone_speed * steps
     off_w += rel_w[..., None, None]
     vel_u -= zone_speed
-    entry = ray_entry_time(zones, (off_u, off_w), (vel_u, vel_w))
+    entry = ray_entry_time(zones, (off_u, off_w), (vel_u, vel_w), steps)
     last = np.arange(pieces + 1)[None, None, :, None] == pieces  # the straight line runs on
     within = last | (entry < piece_s)  # a chord only counts for its own duration
     return np.where(within, steps + entry, np.inf).min(axis=2)

@@ -69,6 +69,9 @@ class EllipseZones:
     semi_minor_m: np.ndarray  # Z, b = r2 + margin
     velocity_ne_m_s: np.ndarray  # Z + (2,), the intruder's
     speed_m_s: np.ndarray  # Z, |velocity|: the zone's speed along its major axis (none across it)
+    #: Z (1/s): the zone grows with prediction time, both semi-axes times ``1 + growth * t`` (the
+    #: prediction's uncertainty); None: it keeps its size.
+    growth_per_s: np.ndarray | None = None
 
     @property
     def axis_across_ne(self) -> np.ndarray:
@@ -80,20 +83,34 @@ class EllipseZones:
     def scaled(self, factor) -> EllipseZones:
         """The same zones with both semi-axes multiplied by ``factor`` (a float or an array broadcast to Z)."""
         return EllipseZones(self.center_ne_m, self.axis_along_ne, self.semi_major_m * factor,
-                            self.semi_minor_m * factor, self.velocity_ne_m_s, self.speed_m_s)
+                            self.semi_minor_m * factor, self.velocity_ne_m_s, self.speed_m_s, self.growth_per_s)
 
     def take(self, rows: np.ndarray) -> EllipseZones:
         """The zones of ``rows`` (a sorted index array over the first axis); itself when that is every row."""
         if len(rows) == len(self) and rows[-1] == len(rows) - 1:
             return self
         return EllipseZones(self.center_ne_m[rows], self.axis_along_ne[rows], self.semi_major_m[rows],
-                            self.semi_minor_m[rows], self.velocity_ne_m_s[rows], self.speed_m_s[rows])
+                            self.semi_minor_m[rows], self.velocity_ne_m_s[rows], self.speed_m_s[rows],
+                            None if self.growth_per_s is None else self.growth_per_s[rows])
+
+    def growing(self, growth_per_s) -> EllipseZones:
+        """The same zones growing by ``growth_per_s`` (1/s, broadcast to Z) of their size per second ahead."""
+        g = np.broadcast_to(np.asarray(growth_per_s, dtype=float), self.semi_major_m.shape)
+        return EllipseZones(self.center_ne_m, self.axis_along_ne, self.semi_major_m, self.semi_minor_m,
+                            self.velocity_ne_m_s, self.speed_m_s, g)
 
     def moved(self, dt_s) -> EllipseZones:
         """The zones ``dt_s`` seconds later (a float, or one per row of the first axis), moved with their intruders."""
         dt = np.asarray(dt_s, dtype=float).reshape((-1,) + (1,) * self.semi_major_m.ndim) if np.ndim(dt_s) else dt_s
-        return EllipseZones(self.center_ne_m + self.velocity_ne_m_s * dt, self.axis_along_ne, self.semi_major_m,
-                            self.semi_minor_m, self.velocity_ne_m_s, self.speed_m_s)
+        center = self.center_ne_m + self.velocity_ne_m_s * dt
+        if self.growth_per_s is None:
+            return EllipseZones(center, self.axis_along_ne, self.semi_major_m, self.semi_minor_m,
+                                self.velocity_ne_m_s, self.speed_m_s)
+        # Grown by then, and growing on at the same metres per second.
+        dt_z = dt[..., 0] if np.ndim(dt) else dt
+        scale = 1.0 + self.growth_per_s * dt_z
+        return EllipseZones(center, self.axis_along_ne, self.semi_major_m * scale, self.semi_minor_m * scale,
+                            self.velocity_ne_m_s, self.speed_m_s, self.growth_per_s / scale)
 
     def shape_matrix(self) -> np.ndarray:
         """``M`` of paper eq. 1 in centred form, Z + (2, 2): x in zone iff (x-c)^T M (x-c) <= 1."""
@@ -240,7 +257,7 @@ def blocked_cone(zones: EllipseZones, own_ne_m) -> BlockedCone:
     return BlockedCone(np.where(inside, 0.0, left), np.where(inside, TWO_PI, width))
 
 
-def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s) -> np.ndarray:
+def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0) -> np.ndarray:
     """Seconds until a point moving at constant velocity relative to each zone enters it.
 
     ``start_uw_m`` is the point relative to the zone centre and ``velocity_uw_m_s`` its
@@ -253,6 +270,11 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s) -> np.ndarr
     Returns ``Z + extra`` seconds: 0 if already inside and not leaving, ``inf`` if never
     entered. A point inside a zone and moving outward counts as leaving (``inf``), so an
     escape heading is never blocked by the zone it is escaping.
+
+    A growing zone (``growth_per_s`` g) is the disc of radius ``s0 + g t`` in the zone frame, ``s0 =
+    1 + g start_s`` at the ray's start (``start_s``: when the ray starts, ahead of now, broadcast
+    to ``Z + extra``): still a quadratic, ``|p + v t|^2 = (s0 + g t)^2``; when the zone grows
+    faster than the point moves relative to it, it catches the point whatever its heading.
     """
     start_u, start_w = start_uw_m
     vel_u, vel_w = velocity_uw_m_s
@@ -262,13 +284,26 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s) -> np.ndarr
     a = vu * vu + vw * vw
     half_b = pu * vu + pw * vw
     c = pu * pu + pw * pw - 1.0
+    if zones.growth_per_s is not None:
+        g = zones._fit(zones.growth_per_s, np.ndim(a))
+        s0 = 1.0 + g * start_s
+        a = a - g * g
+        half_b = half_b - s0 * g
+        c = c + 1.0 - s0 * s0
     disc = half_b * half_b - a * c
     with np.errstate(divide="ignore", invalid="ignore"):
         t_in = (-half_b - np.sqrt(np.maximum(disc, 0.0))) / a
+        t_linear = -c / (2.0 * half_b)
     approaching = half_b < 0
-    outside_hit = (c > 0) & (disc > 0) & approaching & (a > 0)
+    # a < 0: a zone growing faster than the point recedes reaches it (one positive root).
+    outside_hit = (c > 0) & (disc > 0) & ((approaching & (a > 0)) | (a < 0))
+    hit_time = t_in
+    if zones.growth_per_s is not None:
+        linear = (c > 0) & (a == 0) & approaching
+        outside_hit = outside_hit | linear
+        hit_time = np.where(linear, t_linear, t_in)
     inside_staying = (c <= 0) & approaching
-    return np.where(outside_hit, t_in, np.where(inside_staying, 0.0, np.inf))
+    return np.where(outside_hit, hit_time, np.where(inside_staying, 0.0, np.inf))
 
 
 def closest_reachable_m(relative_ne_m, intruder_velocity_ne_m_s, own_speed_m_s, horizon_s) -> np.ndarray:

@@ -64,6 +64,9 @@ from companion.core.vehicle import (
 )
 
 REACHED_M = 30.0
+#: Without a sensor, a tracked intruder's turn rate is its course change over the last this many
+#: seconds (what a tracker sees: no look into its future).
+TURN_WINDOW_S = 4.0
 
 
 @dataclass(frozen=True)
@@ -150,12 +153,13 @@ def _agent_traffic(pos, vel, state: VehicleState, owner, slot, valid) -> Traffic
 def _ownships_see(traffic: Traffic, believed: Traffic) -> Traffic:
     """``traffic`` of every row with the ownship rows' intruders replaced by their believed tracks."""
     e, n = believed.alt_m.shape
-    arrays = []
-    for name in ("position_ne_m", "alt_m", "velocity_ne_m_s", "climb_m_s", "valid"):
-        a = np.array(getattr(traffic, name))
+    arrays = {}
+    for name in ("position_ne_m", "alt_m", "velocity_ne_m_s", "climb_m_s", "valid", "turn_rate_rad_s"):
+        mine = getattr(traffic, name)
+        a = np.zeros(traffic.alt_m.shape) if mine is None else np.array(mine)  # the agents' own: not known
         a[:e, :n] = getattr(believed, name)
-        arrays.append(a)
-    return Traffic(*arrays)
+        arrays[name] = a
+    return Traffic(**arrays)
 
 
 class _Receiver:
@@ -199,7 +203,8 @@ class _Receiver:
         self.bank.expire(t)
         position, velocity, _, live = self.bank.project(t)
         self.believed[k] = np.where(live[..., None], position, np.nan)
-        return Traffic(position[..., :2], position[..., 2], velocity[..., :2], velocity[..., 2], live & valid)
+        return Traffic(position[..., :2], position[..., 2], velocity[..., :2], velocity[..., 2], live & valid,
+                       np.where(live, self.bank.turn_rate_rad_s, 0.0))
 
 
 def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace]:
@@ -326,8 +331,13 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
             traffic = Traffic(p0[act, :, :2] + vel_ne[act] * t, p0[act, :, 2] + climb[act] * t, vel_ne[act],
                               climb[act], valid[act])
         else:
-            intr_pos, intr_vel = _intruder_states(p0[act], v[act], tuple(x[act] for x in tracks), t)
-            traffic = Traffic(intr_pos[..., :2], intr_pos[..., 2], intr_vel[..., :2], intr_vel[..., 2], valid[act])
+            tracks_act = tuple(x[act] for x in tracks)
+            intr_pos, intr_vel = _intruder_states(p0[act], v[act], tracks_act, t)
+            _, earlier_vel = _intruder_states(p0[act], v[act], tracks_act, max(0.0, t - TURN_WINDOW_S))
+            turn = np.angle(np.exp(1j * (np.arctan2(intr_vel[..., 1], intr_vel[..., 0])
+                                         - np.arctan2(earlier_vel[..., 1], earlier_vel[..., 0])))) / TURN_WINDOW_S
+            traffic = Traffic(intr_pos[..., :2], intr_pos[..., 2], intr_vel[..., :2], intr_vel[..., 2], valid[act],
+                              turn)
         wp = routes.waypoints_ne_m[rows_all, index]
         route = RouteTarget(desired[act], wp[act], routes.next_heading(index)[act])
         deciding = resolver if shared else resolver.with_params(resolver.params.take(act))

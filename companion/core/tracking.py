@@ -23,6 +23,9 @@ slot's successive reports in successive calls), and applies to each, vectorised:
   direction (``SPEED_ONLY``: the speed in the north component) takes its direction from the
   track's last position, when it is at least :data:`MIN_DIFF_DT_S` older, else it is still; a
   report without velocity (``STILL``) leaves the track still;
+* **turn rate**: successive velocities' change of course over the time between them, smoothed as
+  the velocity is (:data:`VELOCITY_SMOOTHING`), when both are known and at most
+  :data:`VELOCITY_SMOOTHING_GAP_S` apart; 0 for a new or restarted track;
 * positions are taken as reported; NACp and NACv are kept as reported (-1: not known).
 
 :meth:`TrackBank.expire` forgets tracks whose observation is older than ``stale_s``;
@@ -70,6 +73,7 @@ class TrackBank:
         self.observed_s = np.full(shape, -np.inf)
         self.reports = np.zeros(shape, np.int64)
         self.velocity_known = np.zeros(shape, bool)
+        self.turn_rate_rad_s = np.zeros(shape)  # clockwise positive
         self.nacp = np.full(shape, -1, np.int8)
         self.nacv = np.full(shape, -1, np.int8)
         # Reports kept aside after a jump: where and when the last one was, and how many agree.
@@ -128,11 +132,19 @@ class TrackBank:
         smooth = continuing & known & self.velocity_known[ix] & (since <= VELOCITY_SMOOTHING_GAP_S)
         old_vel = self.velocity_m_s[ix]
         vel = np.where(smooth[:, None], old_vel + VELOCITY_SMOOTHING * (vel - old_vel), vel)
+        # The course's rate of turn between the track's last velocity and this one, smoothed likewise.
+        turning = smooth & (since > 1e-6)
+        course_change = np.angle(np.exp(1j * (np.arctan2(vel[:, 1], vel[:, 0])
+                                              - np.arctan2(old_vel[:, 1], old_vel[:, 0]))))
+        old_turn = self.turn_rate_rad_s[ix]
+        rate = course_change / np.where(turning, since, 1.0)
+        turn = np.where(turning, old_turn + VELOCITY_SMOOTHING * (rate - old_turn), np.where(continuing, old_turn, 0.0))
         t = (row[take], slot[take])
         self.position_m[t] = pos[take]
         self.velocity_m_s[t] = vel[take]
         self.observed_s[t] = observed[take]
         self.velocity_known[t] = known[take]
+        self.turn_rate_rad_s[t] = turn[take]
         self.reports[t] = np.where(old[take], self.reports[t] + 1, 1)
         self.live[t] = True
         self._aside_count[t] = 0

@@ -359,7 +359,8 @@ class TrafficTable:
         position, velocity, age, _ = self.bank.project(t_s, np.array([0]))
         position, velocity, age = position[0, slots], velocity[0, slots], age[0, slots]
         keys = tuple(self._key_of[s] for s in slots)
-        traffic = Traffic(position[:, :2], position[:, 2], velocity[:, :2], velocity[:, 2])
+        traffic = Traffic(position[:, :2], position[:, 2], velocity[:, :2], velocity[:, 2],
+                          turn_rate_rad_s=self.bank.turn_rate_rad_s[0, slots])
         return TrafficSnapshot(t_s=t_s, traffic=traffic, keys=keys, labels=tuple(track_label(k) for k in keys),
                                age_s=age)
 
@@ -399,6 +400,7 @@ def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: flo
     if len(idx) == len(snapshot.keys):
         return snapshot
 
-    sub = Traffic(tr.position_ne_m[idx], tr.alt_m[idx], tr.velocity_ne_m_s[idx], tr.climb_m_s[idx])
+    sub = Traffic(tr.position_ne_m[idx], tr.alt_m[idx], tr.velocity_ne_m_s[idx], tr.climb_m_s[idx],
+                  turn_rate_rad_s=None if tr.turn_rate_rad_s is None else tr.turn_rate_rad_s[idx])
     return TrafficSnapshot(t_s=snapshot.t_s, traffic=sub, keys=tuple(snapshot.keys[i] for i in idx),
                            labels=tuple(snapshot.labels[i] for i in idx), age_s=snapshot.age_s[idx])

@@ -160,6 +160,39 @@ def test_ray_entry_time_is_the_first_time_inside(zn, own_n, own_e, course, v, t_
             assert path(t_probe) > 1.0 - 1e-9
 
 
+@settings(max_examples=200, deadline=None)
+@given(zones_and_normal(n=2), coord, coord, angle, speed, st.floats(0.0, 0.05), st.floats(0.0, 30.0))
+def test_a_growing_zone_is_entered_when_the_grown_zone_first_holds_the_point(zn, own_n, own_e, course, v, g, t0):
+    """Growth g (1/s): the zone at time t is the zone scaled by 1 + g t; a ray that starts t0 ahead of now
+    enters it at the first t with zone distance (1 + g (t0 + t))^2, never later than the zone at rest."""
+    zones, _ = zn
+    start = np.array([own_n, own_e]) - zones.center_ne_m
+    velocity = np.broadcast_to(unit_vector(course) * v, start.shape)
+    growing = zones.growing(g)
+    s0 = 1.0 + g * t0
+    if (zone_distance_sq(zones, zones.center_ne_m + start) <= s0 * s0).any():
+        return  # starting inside: the head-on cases
+    t = ray_entry_time(growing, growing.axis_components(start), growing.axis_components(velocity), t0)
+    t_rest = entry(zones, start, velocity)
+    for i in range(len(zones)):
+        def excess(time):
+            d = zone_distance_sq(zones.take(np.array([i])), zones.center_ne_m[i] + start[i] + velocity[i] * time)[0]
+            return d - (s0 + g * time) ** 2
+        if np.isfinite(t[i]):
+            assert abs(excess(t[i])) <= 1e-6 * (s0 + g * t[i]) ** 2
+            assert excess(t[i] * (1 - 1e-6)) > -1e-9
+        assert t[i] <= t_rest[i] * (1 + 1e-9)  # growth never delays an entry
+
+
+def test_a_zone_growing_faster_than_the_point_recedes_catches_it():
+    zones = ellipse_zones([[0.0, 0.0]], [[0.0, 0.0]], 100.0, 100.0, 0.0).growing(0.1)  # +10 m/s on 100 m
+    start, away = np.array([[500.0, 0.0]]), np.array([[5.0, 0.0]])  # 5 m/s away, the edge comes at 10 m/s
+    t = ray_entry_time(zones, zones.axis_components(start), zones.axis_components(away))
+    assert t[0] == pytest.approx(80.0)  # 100 (1 + 0.1 t) = 500 + 5 t
+    moved = zones.moved(10.0)  # ten seconds on: twice the size, growing on at the same 10 m/s
+    assert moved.semi_major_m[0] == pytest.approx(200.0) and moved.growth_per_s[0] * 200.0 == pytest.approx(10.0)
+
+
 def test_zones_over_a_batch_of_encounters_equal_zones_of_each():
     # (E, N) zones behave as E sets of (N,) zones: the resolver flies encounters in lockstep.
     rng = np.random.default_rng(11)

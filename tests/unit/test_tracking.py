@@ -68,6 +68,19 @@ def test_expiry_projection_and_a_new_aircraft_in_a_slot():
     assert bank.reports[1, 0] == 1
 
 
+def test_a_steady_turn_is_estimated_and_a_restart_forgets_it():
+    bank = tracking.TrackBank(1, 1, stale_s=5.0)
+    rate = math.radians(6.0)  # clockwise
+    for k in range(12):
+        h = rate * k
+        one(bank, 0, 0, (30 * k * math.cos(h), 30 * k * math.sin(h), 0), vel=(30 * math.cos(h), 30 * math.sin(h), 0),
+            t=float(k))
+    # the smoothed velocity lags but turns at the same rate: the estimate converges on it
+    assert bank.turn_rate_rad_s[0, 0] == pytest.approx(rate, rel=0.02)
+    one(bank, 0, 0, (5000, 0, 0), vel=(30, 0, 0), t=12.0, new=True)
+    assert bank.turn_rate_rad_s[0, 0] == 0.0
+
+
 def _crossing(sensor, icao="A00001", seed=0, ident="straight-x"):
     own = Ownship(vehicle="plane", north_m=0.0, east_m=0.0, alt_m=100.0, speed_m_s=20.0, max_turn_rate_deg_s=15.0,
                   max_accel_m_s2=3.0, max_climb_rate_m_s=5.0,

@@ -81,6 +81,9 @@ class Traffic(Batch):
     velocity_ne_m_s: np.ndarray  # (E, N, 2)
     climb_m_s: np.ndarray  # (E, N)
     valid: np.ndarray | None = None  # (E, N) bool; None (one ownship only): all real
+    #: (E, N) rad/s, clockwise positive: how fast each intruder's course turns (the tracker's
+    #: estimate); None: not known, taken as straight.
+    turn_rate_rad_s: np.ndarray | None = None
 
     @property
     def slots(self) -> int:
@@ -91,7 +94,8 @@ class Traffic(Batch):
         if len(cols) == self.slots:
             return self
         return Traffic(self.position_ne_m[:, cols], self.alt_m[:, cols], self.velocity_ne_m_s[:, cols],
-                       self.climb_m_s[:, cols], None if self.valid is None else self.valid[:, cols])
+                       self.climb_m_s[:, cols], None if self.valid is None else self.valid[:, cols],
+                       None if self.turn_rate_rad_s is None else self.turn_rate_rad_s[:, cols])
 
 
 @dataclass(frozen=True)

@@ -43,13 +43,14 @@ Units: SI (metres, seconds), headings in radians clockwise from north.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from companion.core import detection
-from companion.core.geometry import EllipseZones, wrap_angle
+from companion.core.geometry import EllipseZones, perpendicular, wrap_angle
 from companion.core.resolvers.base import (
     Batch,
     BatchResolver,
@@ -94,11 +95,14 @@ class ConeResolver(BatchResolver):
 
     def __init__(self, params: ResolverParams | None = None, heading_step_deg: float = 5.0,
                  exit_inflation: float = 0.05, choice_inflation: float | None = None, turn_weight: float = 0.1,
-                 settle_deg: float = 5.0, progress_limit_deg: float = 90.0, arc_pieces: int = 4):
+                 settle_deg: float = 5.0, progress_limit_deg: float = 90.0, arc_pieces: int = 4,
+                 growth_of_speed: float = 0.0, orbit_min_turn_deg_s: float = 0.0, orbit_max_radius_m: float = 500.0):
         super().__init__(params)
         self.options = {"heading_step_deg": heading_step_deg, "exit_inflation": exit_inflation,
                         "choice_inflation": choice_inflation, "turn_weight": turn_weight, "settle_deg": settle_deg,
-                        "progress_limit_deg": progress_limit_deg, "arc_pieces": arc_pieces}
+                        "progress_limit_deg": progress_limit_deg, "arc_pieces": arc_pieces,
+                        "growth_of_speed": growth_of_speed, "orbit_min_turn_deg_s": orbit_min_turn_deg_s,
+                        "orbit_max_radius_m": orbit_max_radius_m}
         count = round(180.0 / heading_step_deg)
         # Offsets from the route heading, clockwise positive; 0 and 180 deg are included.
         offsets = np.arange(-count + 1, count + 1) * (math.pi / count)
@@ -112,12 +116,45 @@ class ConeResolver(BatchResolver):
         self._turn_weight = turn_weight
         self._settle_rad = math.radians(settle_deg)
         self._progress_limit_rad = math.radians(progress_limit_deg)
+        # Zones grow with prediction time by this fraction of their intruder's speed (m/s per m/s): what
+        # a turn or a speed change can take an intruder from its straight line, to first order.
+        self._growth_of_speed = growth_of_speed
+        # An intruder turning at least this fast, on a circle no larger than this, is taken to fly that
+        # circle (a thermalling glider, an orbiting aircraft): its zone is the circle widened by the zone.
+        self._orbit_min_turn_rad_s = math.radians(orbit_min_turn_deg_s)
+        self._orbit_max_radius_m = orbit_max_radius_m
 
     def threats(self, own: OwnshipKinematics, traffic: Traffic) -> np.ndarray:
         """(E, N): the intruders this resolver weighs (:func:`detection.threats`, with the zones
         inflated as far as avoidance ever inflates them)."""
         max_inflation = 1.0 + max(self._exit_inflation, self._choice_inflation, 0.0)
-        return detection.threats(own, traffic, self.params, max_inflation)
+        extra = None
+        if self._growth_of_speed:
+            speed = np.hypot(traffic.velocity_ne_m_s[..., 0], traffic.velocity_ne_m_s[..., 1])
+            extra = self._growth_of_speed * speed * self.params.column("lookahead_s")
+        orbit = self._orbits(traffic)
+        if orbit is not None:  # the circle's centre, still, reached within its radius more
+            orbiting, centre, radius = orbit
+            traffic = dataclasses.replace(traffic, position_ne_m=np.where(orbiting[..., None], centre,
+                                                                          traffic.position_ne_m),
+                                          velocity_ne_m_s=np.where(orbiting[..., None], 0.0, traffic.velocity_ne_m_s))
+            extra = (0.0 if extra is None else extra) + np.where(orbiting, radius, 0.0)
+        return detection.threats(own, traffic, self.params, max_inflation, extra)
+
+    def _orbits(self, traffic: Traffic):
+        """(E, N) which intruders fly a circle, its centre (E, N, 2) and radius (E, N); None: none do."""
+        if not self._orbit_min_turn_rad_s or traffic.turn_rate_rad_s is None:
+            return None
+        rate = traffic.turn_rate_rad_s
+        speed = np.hypot(traffic.velocity_ne_m_s[..., 0], traffic.velocity_ne_m_s[..., 1])
+        radius = speed / np.maximum(np.abs(rate), 1e-9)
+        orbiting = (np.abs(rate) >= self._orbit_min_turn_rad_s) & (radius <= self._orbit_max_radius_m) & (speed > 1.0)
+        if not orbiting.any():
+            return None
+        # The centre lies to the right of the course for a clockwise turn, to the left otherwise.
+        right = perpendicular(traffic.velocity_ne_m_s / np.maximum(speed, 1e-9)[..., None])
+        centre = traffic.position_ne_m + (np.sign(rate) * radius)[..., None] * right
+        return orbiting, centre, radius
 
     def decide_batch(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget, state: ConeState):
         out = Decisions.follow_route(route)
@@ -133,6 +170,17 @@ class ConeResolver(BatchResolver):
         threat_r = threat_rows[:, cols]
         params_r = self.params.take(rows)
         zones = detection.intruder_zones(traffic_r, params_r)
+        orbit = self._orbits(traffic_r)
+        if orbit is not None:
+            orbiting, centre, radius = orbit
+            size = radius + zones.semi_major_m
+            zones = EllipseZones(np.where(orbiting[..., None], centre, zones.center_ne_m), zones.axis_along_ne,
+                                 np.where(orbiting, size, zones.semi_major_m), np.where(orbiting, size, zones.semi_minor_m),
+                                 np.where(orbiting[..., None], 0.0, zones.velocity_ne_m_s),
+                                 np.where(orbiting, 0.0, zones.speed_m_s))
+        if self._growth_of_speed:
+            speed = np.hypot(traffic_r.velocity_ne_m_s[..., 0], traffic_r.velocity_ne_m_s[..., 1])
+            zones = zones.growing(self._growth_of_speed * speed / zones.semi_major_m)
         pieces = self._arc_pieces
         route_heading = route.desired_heading_rad[rows]
 
