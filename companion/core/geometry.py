@@ -93,6 +93,19 @@ class EllipseZones:
                             self.semi_minor_m[rows], self.velocity_ne_m_s[rows], self.speed_m_s[rows],
                             None if self.growth_per_s is None else self.growth_per_s[rows])
 
+    def beside(self, other: EllipseZones) -> EllipseZones:
+        """These zones and ``other``'s side by side along the second axis (more zones per row)."""
+        def both(a, b):
+            return np.concatenate([a, b], axis=1)
+        growth = None
+        if self.growth_per_s is not None or other.growth_per_s is not None:
+            growth = both(*(np.zeros(z.semi_major_m.shape) if z.growth_per_s is None else z.growth_per_s
+                            for z in (self, other)))
+        return EllipseZones(both(self.center_ne_m, other.center_ne_m), both(self.axis_along_ne, other.axis_along_ne),
+                            both(self.semi_major_m, other.semi_major_m), both(self.semi_minor_m, other.semi_minor_m),
+                            both(self.velocity_ne_m_s, other.velocity_ne_m_s), both(self.speed_m_s, other.speed_m_s),
+                            growth)
+
     def growing(self, growth_per_s) -> EllipseZones:
         """The same zones growing by ``growth_per_s`` (1/s, broadcast to Z) of their size per second ahead."""
         g = np.broadcast_to(np.asarray(growth_per_s, dtype=float), self.semi_major_m.shape)

@@ -131,6 +131,21 @@ def test_cone_leaves_a_route_alone_when_the_intruder_passes_clear():
     assert not d.avoiding and d.heading_rad == 0.0
 
 
+@pytest.mark.parametrize("turn_deg_s, avoids", [(-10.0, True), (10.0, False), (0.0, False), (-2.0, False)])
+def test_cone_with_orbit_zones_keeps_clear_of_the_circle_a_turning_intruder_flies(turn_deg_s, avoids):
+    """An intruder 350 m right of the route flies north ahead of us: its zone along its course is clear.
+    Turning left at 10 deg/s it flies a 172 m circle centred 178 m right of the route: widened by the
+    zone (140 m) the circle blocks the route. Turning right (the circle further away), slowly or not
+    at all, it does not; with orbit zones turned off the turn is not weighed."""
+    intruder = traffic((800.0, 350.0, 30.0, 0.0))
+    turning = dataclasses.replace(intruder, turn_rate_rad_s=np.array([math.radians(turn_deg_s)]))
+    orbiting = ConeResolver(ResolverParams())  # the defaults: 4 deg/s, 250 m
+    d, _ = orbiting.decide(own_at(), turning, NORTH)
+    assert d.avoiding == avoids
+    assert not ConeResolver(ResolverParams(), orbit_min_turn_deg_s=0.0).decide(own_at(), turning, NORTH)[0].avoiding
+    assert not orbiting.decide(own_at(), intruder, NORTH)[0].avoiding  # no turn rate known: straight
+
+
 def test_cone_ignores_vertically_separated_traffic():
     r = ConeResolver(ResolverParams())
     t = traffic((1500.0, 0.0, -20.0, 0.0))

@@ -219,6 +219,8 @@ class BatchResolver:
         valid = traffic.valid if traffic.valid is not None else np.ones(np.shape(traffic.alt_m), bool)
         traffic_b = Traffic.one(traffic.position_ne_m, traffic.alt_m, traffic.velocity_ne_m_s, traffic.climb_m_s,
                                 valid)
+        if traffic.turn_rate_rad_s is not None:
+            traffic_b = dataclasses.replace(traffic_b, turn_rate_rad_s=np.asarray(traffic.turn_rate_rad_s)[None])
         next_heading = route.next_heading_rad if route.next_heading_rad is not None else np.nan
         route_b = RouteTarget.one(route.desired_heading_rad, route.waypoint_ne_m, next_heading)
         d, state = self.decide_batch(own_b, traffic_b, route_b, state if state is not None else self.initial_state(1))

@@ -31,6 +31,10 @@ zone, so this is the paper's blocked-cone idea made exact and moving.
   kept side has nothing free there (the answer cannot lie further out).
 * When nothing is free (boxed in), fly the heading whose first entry is latest.
 * Leaving AVOID hands back to the route follower, which rejoins the leg.
+* An intruder whose track turns at ``orbit_min_turn_deg_s`` or more on a circle of at most
+  ``orbit_max_radius_m`` (a thermalling glider, an orbiting helicopter) gets a second zone: that
+  circle widened by the zone's semi-major axis, held still. Its turn rate is the tracker's
+  (``Traffic.turn_rate_rad_s``); without one the intruder is taken as straight.
 
 All intruders are handled at once: an ``(E, N, H)`` array of entry times,
 min over N. Which intruders take part (a cheap prefilter drops those that cannot
@@ -96,7 +100,7 @@ class ConeResolver(BatchResolver):
     def __init__(self, params: ResolverParams | None = None, heading_step_deg: float = 5.0,
                  exit_inflation: float = 0.05, choice_inflation: float | None = None, turn_weight: float = 0.1,
                  settle_deg: float = 5.0, progress_limit_deg: float = 90.0, arc_pieces: int = 4,
-                 growth_of_speed: float = 0.0, orbit_min_turn_deg_s: float = 0.0, orbit_max_radius_m: float = 500.0):
+                 growth_of_speed: float = 0.0, orbit_min_turn_deg_s: float = 4.0, orbit_max_radius_m: float = 250.0):
         super().__init__(params)
         self.options = {"heading_step_deg": heading_step_deg, "exit_inflation": exit_inflation,
                         "choice_inflation": choice_inflation, "turn_weight": turn_weight, "settle_deg": settle_deg,
@@ -119,8 +123,9 @@ class ConeResolver(BatchResolver):
         # Zones grow with prediction time by this fraction of their intruder's speed (m/s per m/s): what
         # a turn or a speed change can take an intruder from its straight line, to first order.
         self._growth_of_speed = growth_of_speed
-        # An intruder turning at least this fast, on a circle no larger than this, is taken to fly that
-        # circle (a thermalling glider, an orbiting aircraft): its zone is the circle widened by the zone.
+        # An intruder turning at least this fast, on a circle no larger than this, may be flying that
+        # circle (a thermalling glider, an orbiting aircraft): the circle widened by the zone is kept
+        # clear as well as its zone along its course (docs/resolver.md; 0 turns it off).
         self._orbit_min_turn_rad_s = math.radians(orbit_min_turn_deg_s)
         self._orbit_max_radius_m = orbit_max_radius_m
 
@@ -132,14 +137,13 @@ class ConeResolver(BatchResolver):
         if self._growth_of_speed:
             speed = np.hypot(traffic.velocity_ne_m_s[..., 0], traffic.velocity_ne_m_s[..., 1])
             extra = self._growth_of_speed * speed * self.params.column("lookahead_s")
+        threat = detection.threats(own, traffic, self.params, max_inflation, extra)
         orbit = self._orbits(traffic)
-        if orbit is not None:  # the circle's centre, still, reached within its radius more
+        if orbit is not None:  # or the circle's: its centre, still, reached within its radius more
             orbiting, centre, radius = orbit
-            traffic = dataclasses.replace(traffic, position_ne_m=np.where(orbiting[..., None], centre,
-                                                                          traffic.position_ne_m),
-                                          velocity_ne_m_s=np.where(orbiting[..., None], 0.0, traffic.velocity_ne_m_s))
-            extra = (0.0 if extra is None else extra) + np.where(orbiting, radius, 0.0)
-        return detection.threats(own, traffic, self.params, max_inflation, extra)
+            circling = dataclasses.replace(traffic, position_ne_m=centre, velocity_ne_m_s=np.zeros_like(centre))
+            threat |= orbiting & detection.threats(own, circling, self.params, max_inflation, radius)
+        return threat
 
     def _orbits(self, traffic: Traffic):
         """(E, N) which intruders fly a circle, its centre (E, N, 2) and radius (E, N); None: none do."""
@@ -170,17 +174,19 @@ class ConeResolver(BatchResolver):
         threat_r = threat_rows[:, cols]
         params_r = self.params.take(rows)
         zones = detection.intruder_zones(traffic_r, params_r)
-        orbit = self._orbits(traffic_r)
-        if orbit is not None:
-            orbiting, centre, radius = orbit
-            size = radius + zones.semi_major_m
-            zones = EllipseZones(np.where(orbiting[..., None], centre, zones.center_ne_m), zones.axis_along_ne,
-                                 np.where(orbiting, size, zones.semi_major_m), np.where(orbiting, size, zones.semi_minor_m),
-                                 np.where(orbiting[..., None], 0.0, zones.velocity_ne_m_s),
-                                 np.where(orbiting, 0.0, zones.speed_m_s))
         if self._growth_of_speed:
             speed = np.hypot(traffic_r.velocity_ne_m_s[..., 0], traffic_r.velocity_ne_m_s[..., 1])
             zones = zones.growing(self._growth_of_speed * speed / zones.semi_major_m)
+        orbit = self._orbits(traffic_r)
+        if orbit is not None:
+            # Both predictions: the zone along its course, and, for an intruder flying a circle, the
+            # circle widened by the zone (a column more per intruder, held still).
+            orbiting, centre, radius = orbit
+            size = radius + zones.semi_major_m
+            circles = EllipseZones(centre, zones.axis_along_ne, size, size, np.zeros_like(centre), np.zeros_like(size))
+            zones = zones.beside(circles)
+            threat_r = np.concatenate([threat_r, threat_r & orbiting], axis=1)
+            cols = np.concatenate([cols, cols])
         pieces = self._arc_pieces
         route_heading = route.desired_heading_rad[rows]
 
