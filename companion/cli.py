@@ -3,6 +3,8 @@
     companion simulate SCENARIO.toml [--resolver NAME] [--plot OUT.png] [--trace DIR] [--sensor FILE|PRESET]
     companion evaluate ENCOUNTERS.jsonl [--resolver NAME[,NAME...]] [--trace DIR] [--json OUT]
                                         [--plot OUT.png] [--workers N] [--baseline NAME] [--sensor FILE|PRESET]
+    companion evaluate [ENCOUNTERS.jsonl | --model NAME --n N --seed S] [--cluster tcp://HOST:8786 | --workers N]
+                       [--out DIR [--outcomes] [--max-shards K]] [--shard-size N] [--stream]   (docs/scale.md)
     companion encounters generate --n N --seed S -o FILE [--model NAME] [--models-dir DIR]
     companion encounters from-adsb INPUT... -o FILE --seed S [--window-s S] [--max-gap-s S] [--per-window N]
 
@@ -84,13 +86,15 @@ def cmd_simulate(args) -> int:
 def cmd_evaluate(args) -> int:
     from companion.evaluation.evaluate import (
         add_risk_ratios,
-        format_risk_table,
-        format_table,
         outcomes_json,
         run_all,
         summarise,
     )
 
+    if _streaming(args):
+        return _evaluate_streaming(args)
+    if args.encounters is None:
+        raise FlagError("ENCOUNTERS", "give an encounter set (JSON Lines) or --model NAME --n N --seed S")
     scenarios = load_encounters(args.encounters)
     if not scenarios:
         raise ConfigError(args.encounters, "<file>", "holds no encounters")
@@ -115,18 +119,94 @@ def cmd_evaluate(args) -> int:
     summaries = {name: summarise(v) for name, v in outcomes_by_resolver.items()}
     if args.baseline:
         add_risk_ratios(summaries, outcomes_by_resolver, args.baseline, baseline_outcomes)
-    print(format_table(summaries))
-    if args.baseline:
-        print()
-        print(format_risk_table(summaries))
+    _print_summaries(summaries, args.baseline)
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(outcomes_json(outcomes_by_resolver, summaries), indent=1))
+        _write_json(args.json, outcomes_json(outcomes_by_resolver, summaries))
         print(f"json: {args.json}")
     if args.plot:
         from companion.evaluation.plots import plot_evaluation
 
         print(f"plot: {plot_evaluation(summaries, outcomes_by_resolver, args.plot)}")
+    return 0
+
+
+def _print_summaries(summaries: dict, baseline: str | None) -> None:
+    from companion.evaluation.evaluate import format_risk_table, format_table
+
+    print(format_table(summaries))
+    if baseline:
+        print()
+        print(format_risk_table(summaries))
+
+
+def _write_json(path: str, data) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(data, indent=1))
+
+
+def _streaming(args) -> bool:
+    """The sharded engine (companion.evaluation.scale): generated encounters, a cluster, a run directory,
+    or asked for; else the in-memory path (every outcome kept: --json per encounter, --plot)."""
+    return bool(args.model or args.cluster or args.out or args.stream)
+
+
+def _evaluate_streaming(args) -> int:
+    from companion.evaluation import scale
+    from companion.evaluation.encounter_models import ModelError, models_dir
+    from companion.evaluation.summary import finalise
+
+    if args.model and args.encounters:
+        raise FlagError("--model", f"give an encounter set or --model, not both (got {args.encounters!r} too)")
+    if args.plot:
+        raise FlagError("--plot", "needs every outcome in memory: not with --model, --cluster, --out or --stream "
+                                  "(run it on a set file without those)")
+    if args.outcomes and not args.out:
+        raise FlagError("--outcomes", "writes its shards under --out DIR: give --out")
+    for flag, value in (("--shard-size", args.shard_size), ("--max-shards", args.max_shards),
+                        ("--workers", args.workers)):
+        if value is not None and value < 1:
+            raise FlagError(flag, f"must be >= 1, got {value}")
+    if args.model:
+        if args.n is None or args.seed is None:
+            raise FlagError("--model", "needs --n N and --seed S")
+        if args.n < 1:
+            raise FlagError("--n", f"must be >= 1, got {args.n}")
+        if args.seed < 0:
+            raise FlagError("--seed", f"must be >= 0, got {args.seed}")
+        if args.model != "straight":
+            try:
+                models_dir(args.models_dir)
+            except ModelError as exc:
+                raise FlagError("--models-dir", str(exc)) from None
+        source = scale.model_source(args.model, args.n, args.seed, args.models_dir)
+    elif args.encounters is None:
+        raise FlagError("ENCOUNTERS", "give an encounter set (JSON Lines) or --model NAME --n N --seed S")
+    else:
+        source = scale.set_source(args.encounters)
+    sensor = None if args.sensor is None else read_sensor_option(args.sensor)
+    runs = tuple(args.resolver) if args.resolver else (None,)
+    plan = scale.Plan(source, runs, args.baseline, sensor, args.shard_size or scale.SHARD_SIZE,
+                      None if args.trace is None else str(Path(args.trace).resolve()), bool(args.outcomes))
+    try:
+        result = scale.run(plan, args.out, args.workers, args.cluster, args.max_shards, progress=not args.quiet)
+    except scale.RunMismatch as exc:
+        raise FlagError("--out", str(exc)) from None
+    if not result.complete:
+        print(f"stopped with {result.finished} of {result.shards} shards finished ({result.summary['encounters']} "
+              f"encounters): run again with the same arguments to continue")
+        return 3
+    if result.summary["encounters"] == 0:
+        raise ConfigError(args.encounters or args.model, "<file>", "holds no encounters")
+    order = ([args.baseline] if args.baseline and args.baseline not in (args.resolver or []) else [])
+    order += list(args.resolver or [])
+    summaries = finalise(result.summary, order, args.baseline)
+    _print_summaries(summaries, args.baseline)
+    if args.json:
+        _write_json(args.json, {name: {"summary": s} for name, s in summaries.items()})
+        note = "" if args.outcomes else " (summaries only: per-encounter outcomes with --out DIR --outcomes)"
+        print(f"json: {args.json}{note}")
+    if args.out:
+        print(f"run: {args.out} (summary.json, shards/{', outcomes/' if args.outcomes else ''})")
     return 0
 
 
@@ -177,18 +257,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("evaluate", help="fly an encounter set in fast time and summarise the outcomes")
-    p.add_argument("encounters")
+    p.add_argument("encounters", nargs="?", help="a JSON Lines encounter set (or --model to generate them)")
     p.add_argument("--resolver", type=_resolver_list,
                    help="a resolver or a comma-separated list, compared side by side (default: each encounter's)")
     p.add_argument("--trace", metavar="DIR", help="write DIR/<id>.csv (DIR/<resolver>/<id>.csv for several)")
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--plot", metavar="OUT.png")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes (default: one per core); with the sharded engine a local Dask cluster "
+                        "of N processes on 127.0.0.1, 1 = in this process")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--baseline", type=_resolver, metavar="NAME",
                    help="also fly this resolver (usually none) on the same encounters and report NMAC and LoS "
                         "risk ratios against it, with 95 %% confidence intervals")
     p.add_argument("--sensor", metavar="FILE|PRESET", help=SENSOR_HELP)
+    big = p.add_argument_group(
+        "at scale (docs/scale.md)", "with any of --model, --cluster, --out, --stream the encounters are flown in "
+        "shards and only their summaries merged (memory flat; extra path p95 and median min separation from "
+        "histograms of 0.01 %% and 1 m bins); no --plot, --json holds the summaries")
+    big.add_argument("--model", choices=GENERATE_MODELS,
+                       help="generate the encounters on the workers (encounter_models.generate_range) instead of a set")
+    big.add_argument("--n", type=int, help="with --model: how many encounters")
+    big.add_argument("--seed", type=int, help="with --model: the seed (encounter k drawn from (seed, k))")
+    big.add_argument("--models-dir", metavar="DIR",
+                       help="the encounter-model parameter files (default: $COMPANION_ENCOUNTER_MODELS)")
+    big.add_argument("--cluster", metavar="tcp://HOST:8786", help="an existing Dask scheduler's address")
+    big.add_argument("--out", metavar="DIR", help="the run's directory: its arguments, each finished shard's "
+                       "summary and summary.json; a rerun with the same arguments continues from it")
+    big.add_argument("--outcomes", action="store_true", help="also write per-encounter outcomes as shards "
+                       "(DIR/outcomes/NNNNNN.jsonl)")
+    big.add_argument("--shard-size", type=int, help="encounters per shard (default 1024)")
+    big.add_argument("--max-shards", type=int, metavar="K",
+                       help="fly at most K shards this time, then stop (exit status 3; rerun to continue)")
+    big.add_argument("--stream", action="store_true", help="the sharded engine on a set file without --out")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("encounters", help="encounter sets")

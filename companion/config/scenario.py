@@ -477,16 +477,22 @@ def iter_encounters(path: str | Path) -> Iterator[Scenario]:
         if not line.strip():
             continue
         source = f"{path}:{number}"
-        try:
-            data = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise ConfigError(source, "<json>", exc.msg) from None
-        if not isinstance(data, dict) or not isinstance(data.get("id"), str) or not data["id"]:
-            raise ConfigError(source, "id", "missing: every encounter needs a non-empty string id")
+        data = encounter_object(line, source)
         if data["id"] in seen:
             raise ConfigError(source, "id", f"duplicate id {data['id']!r}")
         seen.add(data["id"])
         yield scenario_from_dict(data, source)
+
+
+def encounter_object(line: str | bytes, source: str) -> dict:
+    """One line of an encounter set as its JSON object, with its id checked."""
+    try:
+        data = json.loads(line)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(source, "<json>", exc.msg) from None
+    if not isinstance(data, dict) or not isinstance(data.get("id"), str) or not data["id"]:
+        raise ConfigError(source, "id", "missing: every encounter needs a non-empty string id")
+    return data
 
 
 def load_encounters(path: str | Path) -> list[Scenario]:

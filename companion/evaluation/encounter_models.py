@@ -376,12 +376,72 @@ def generate_model(name: str, n: int, seed: int, directory: str | os.PathLike | 
         return straight.generate(n, seed)
     model = read_model(name, directory)
     rng = np.random.default_rng(seed)
-    out = []
-    for k in range(n):
-        own = straight._ownship(rng)
-        intruder, geometry = build_encounter(rng, model, own, f"{(0xB00000 + k) & 0xFFFFFF:06X}")
-        encounter = {"id": f"{name}-{k:05d}", "ownship": own, "intruders": [intruder], "zone": dict(straight.ZONE)}
-        if with_geometry:
-            encounter["geometry"] = geometry
-        out.append(encounter)
-    return out
+    return [model_encounter(rng, model, name, k, with_geometry) for k in range(n)]
+
+
+def model_encounter(rng: np.random.Generator, model, name: str, k: int, with_geometry: bool = False) -> dict:
+    """Encounter ``k`` of model ``name`` drawn from ``rng``: a random drone route, an intruder from the model."""
+    own = straight._ownship(rng)
+    intruder, geometry = build_encounter(rng, model, own, f"{(0xB00000 + k) & 0xFFFFFF:06X}")
+    encounter = {"id": f"{name}-{k:05d}", "ownship": own, "intruders": [intruder], "zone": dict(straight.ZONE)}
+    if with_geometry:
+        encounter["geometry"] = geometry
+    return encounter
+
+
+# --- encounters by index: any range, any split, the same encounters ----------------------------
+
+@dataclass(frozen=True)
+class _CachedNetwork(Network):
+    """A :class:`Network` that remembers its order, parents and CDFs (pure functions of the file):
+    the same numbers, drawn in the same order, without recomputing them at every draw."""
+
+    def _memo(self, key, make):
+        memo = self.__dict__.setdefault("_cache", {})
+        if key not in memo:
+            memo[key] = make()
+        return memo[key]
+
+    def parents(self, i: int) -> np.ndarray:
+        return self._memo(("parents", i), lambda: Network.parents(self, i))
+
+    def order(self) -> list[int]:
+        return list(self._memo("order", lambda: Network.order(self)))
+
+    def cdf(self, i: int, prior: float = PRIOR) -> np.ndarray:
+        return self._memo(("cdf", i, prior), lambda: Network.cdf(self, i, prior))
+
+
+def _cached(model: Model) -> Model:
+    nets = [_CachedNetwork(n.labels, n.graph, n.bins, n.tables) for n in (model.initial, model.transition)]
+    return Model(model.name, nets[0], nets[1], model.edges, model.resample_rates, model.temporal)
+
+
+_READ: dict[tuple[str, str | None], Model] = {}
+
+
+def _read_cached(name: str, directory: str | os.PathLike | None) -> Model:
+    key = (name, None if directory is None else str(directory))
+    if key not in _READ:
+        _READ[key] = _cached(read_model(name, directory))
+    return _READ[key]
+
+
+def index_generator(seed: int, k: int) -> np.random.Generator:
+    """Encounter ``k``'s own generator: child ``k`` of ``seed``'s seed sequence (``SeedSequence(seed).spawn``)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(k,)))
+
+
+def generate_range(name: str, seed: int, start: int, stop: int, directory: str | os.PathLike | None = None,
+                   with_geometry: bool = False) -> list[dict]:
+    """Encounters ``start`` to ``stop - 1`` of model ``name`` (``straight`` or a key of :data:`MODEL_FILES`),
+    each drawn from its own generator (:func:`index_generator`: ``seed`` and its index), so that any split
+    of ``range(n)`` into ranges gives the same encounters: for the workers of a distributed evaluation.
+    The ids, categories and kinds of geometry are :func:`generate_model`'s; the draws are not (its one
+    generator runs through the whole set), so ``generate_range(name, seed, 0, n)`` is a set of its own."""
+    if start < 0 or stop < start:
+        raise ValueError(f"bad index range {start}..{stop}")
+    if name == "straight":
+        return [straight.encounter(index_generator(seed, k), k) for k in range(start, stop)]
+    model = _read_cached(name, directory)
+    return [model_encounter(index_generator(seed, k), model, name, k, with_geometry) for k in range(start, stop)]

@@ -132,24 +132,29 @@ def _clear_intruder(rng, own, icao):
 
 
 def generate(n: int, seed: int) -> list[dict]:
-    """``n`` encounters cycling through the categories, as schema dicts with ids."""
+    """``n`` encounters cycling through the categories, as schema dicts with ids (one generator for all)."""
     rng = np.random.default_rng(seed)
-    out = []
-    for k in range(n):
-        kind = CATEGORIES[k % len(CATEGORIES)]
-        own = _ownship(rng)
-        icao = lambda j: f"{(0xA00000 + 16 * k + j) & 0xFFFFFF:06X}"  # noqa: E731
-        if kind == "multi":
-            count = int(rng.integers(2, 5))
-            intruders = [_intruder(rng, own, str(rng.choice(["crossing", "headon", "tailchase", "overtaken"])), icao(j))
-                         for j in range(count)]
-        elif kind == "clear":
-            intruders = [_clear_intruder(rng, own, icao(0))]
-        elif kind == "vertical":
-            # Above us: 150-300 m clears the 100 m vertical gate even with the +-15 m scatter.
-            offset = float(rng.uniform(150, 300))
-            intruders = [_intruder(rng, own, str(rng.choice(["crossing", "headon"])), icao(0), offset)]
-        else:
-            intruders = [_intruder(rng, own, kind, icao(0))]
-        out.append({"id": f"{kind}-{k:05d}", "ownship": own, "intruders": intruders, "zone": dict(ZONE)})
-    return out
+    return [encounter(rng, k) for k in range(n)]
+
+
+def encounter(rng: np.random.Generator, k: int) -> dict:
+    """The ``k``-th encounter of the category cycle, drawn from ``rng``."""
+    kind = CATEGORIES[k % len(CATEGORIES)]
+    own = _ownship(rng)
+
+    def icao(j: int) -> str:
+        return f"{(0xA00000 + 16 * k + j) & 0xFFFFFF:06X}"
+
+    if kind == "multi":
+        count = int(rng.integers(2, 5))
+        intruders = [_intruder(rng, own, str(rng.choice(["crossing", "headon", "tailchase", "overtaken"])), icao(j))
+                     for j in range(count)]
+    elif kind == "clear":
+        intruders = [_clear_intruder(rng, own, icao(0))]
+    elif kind == "vertical":
+        # Above us: 150-300 m clears the 100 m vertical gate even with the +-15 m scatter.
+        offset = float(rng.uniform(150, 300))
+        intruders = [_intruder(rng, own, str(rng.choice(["crossing", "headon"])), icao(0), offset)]
+    else:
+        intruders = [_intruder(rng, own, kind, icao(0))]
+    return {"id": f"{kind}-{k:05d}", "ownship": own, "intruders": intruders, "zone": dict(ZONE)}

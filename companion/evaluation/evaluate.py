@@ -2,7 +2,9 @@
 
 The shell around :mod:`companion.core.simulate`: worker processes, a progress
 bar, traces written by the workers, a summary by category (the id's prefix
-before the first ``-``).
+before the first ``-``). Every outcome is kept in memory (exact percentiles, ``--json`` per
+encounter, plots); for runs too large for that, :mod:`companion.evaluation.scale` flies shards
+on Dask and merges their partial summaries (:mod:`companion.evaluation.summary`).
 """
 
 from __future__ import annotations

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,7 +106,8 @@ def risk_ratios(outcomes: Iterable, baseline: Iterable) -> dict:
     ``outcomes`` and ``baseline`` are outcomes (``id``, ``category`` and the events) of one
     resolver and of the baseline; they are paired by ``id``, and every outcome needs its baseline.
     Each ``{...}`` holds ``<event>_risk_ratio`` (a float or None) and ``<event>_risk_ratio_ci95``
-    (``[low, high]`` or None): JSON-ready, never NaN or inf.
+    (``[low, high]`` or None): JSON-ready, never NaN or inf. The pairs are counted into 2x2 tables
+    and handed to :func:`risk_ratios_from_counts`.
     """
     by_id = {o.id: o for o in baseline}
     pairs: dict[str, list] = defaultdict(list)
@@ -114,14 +115,27 @@ def risk_ratios(outcomes: Iterable, baseline: Iterable) -> dict:
         if o.id not in by_id:
             raise ValueError(f"encounter {o.id!r} has no baseline outcome")
         pairs[o.category].append((o, by_id[o.id]))
-    everything = [p for c in sorted(pairs) for p in pairs[c]]
-    return {"all": _entry(everything), "by_category": {c: _entry(pairs[c]) for c in sorted(pairs)}}
+    tables = {c: {event: paired_counts([getattr(o, event) for o, _ in p], [getattr(b, event) for _, b in p])
+                  for event in EVENTS} for c, p in pairs.items()}
+    return risk_ratios_from_counts(tables)
 
 
-def _entry(pairs: list) -> dict:
+def risk_ratios_from_counts(tables: Mapping[str, Mapping[str, Sequence[int]]]) -> dict:
+    """:func:`risk_ratios` from the paired tables alone: ``tables[category][event]`` is ``(a, b, c, d)``
+    (every event of :data:`EVENTS` in every category). ``"all"`` is the sum of the categories' tables.
+    Counts merge by addition, so tables summed over shards of encounters give the ratios of the whole."""
+    total = {event: [0, 0, 0, 0] for event in EVENTS}
+    for c in sorted(tables):
+        for event in EVENTS:
+            total[event] = [x + int(y) for x, y in zip(total[event], tables[c][event])]
+    return {"all": _entry(total), "by_category": {c: _entry(tables[c]) for c in sorted(tables)}}
+
+
+def _entry(cells: Mapping[str, Sequence[int]]) -> dict:
     entry: dict = {}
     for event in EVENTS:
-        r = risk_ratio([getattr(o, event) for o, _ in pairs], [getattr(b, event) for _, b in pairs])
+        a, b, c, d = (int(x) for x in cells[event])
+        r = risk_ratio_from_counts(a, b, c, d)
         entry[f"{event}_risk_ratio"] = r.ratio
         entry[f"{event}_risk_ratio_ci95"] = None if r.ci95 is None else [r.ci95[0], r.ci95[1]]
     return entry

@@ -1,0 +1,138 @@
+"""Evaluation at scale: the sharded engine serially and on a local Dask cluster, and one large run.
+
+    python benchmarks/bench_scale.py [--n N] [--model NAME] [--resolver NAME] [--sensor PRESET]
+                                     [--big N] [--big-workers W] [--out DIR]
+
+Runs ``companion evaluate --model NAME --n N --seed 1`` as a command, once with ``--workers 1``
+(in one process) and once with ``--workers 2`` (a local Dask cluster of 2 worker processes), and
+prints encounters per second for each, their ratio, and whether the two summaries are identical
+(they must be). Wall times include the start-up (and the cluster's). ``--big N`` then runs N
+encounters on ``--big-workers`` workers into ``--out`` and prints its wall time and the peak
+memory of the whole process tree (the command, the scheduler and the workers; resident set sizes
+summed, sampled every 0.2 s). The default (2,000 straight encounters, cone) takes about a minute
+on two cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+
+def tree_rss(pid: int) -> int:
+    """The resident set sizes of ``pid`` and its descendants, summed, in bytes (0 when gone)."""
+    try:
+        import psutil
+    except ImportError:  # without psutil (it comes with dask[distributed]): the process alone, from /proc
+        try:
+            return int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+        except OSError:
+            return 0
+    try:
+        root = psutil.Process(pid)
+        total = root.memory_info().rss
+        for child in root.children(recursive=True):
+            try:
+                total += child.memory_info().rss
+            except psutil.Error:
+                pass
+        return total
+    except psutil.Error:
+        return 0
+
+
+def children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def evaluate(args: list[str], out: Path) -> tuple[float, float, int, dict]:
+    """Run ``companion evaluate ARGS --out OUT --quiet``: wall seconds, CPU seconds of the whole process tree
+    (its workers are waited for, so their times are in the command's), peak tree RSS, the merged summary."""
+    cpu0 = children_cpu_s()
+    cmd = [sys.executable, "-m", "companion.cli", "evaluate", *args, "--out", str(out), "--quiet"]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    peak = 0
+    stop = threading.Event()
+
+    def sample():
+        nonlocal peak
+        while not stop.is_set():
+            peak = max(peak, tree_rss(proc.pid))
+            stop.wait(0.2)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    stdout, stderr = proc.communicate()
+    wall = time.perf_counter() - t0
+    stop.set()
+    sampler.join()
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{stderr}")
+    return wall, children_cpu_s() - cpu0, peak, json.loads((out / "summary.json").read_text())["summary"]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--n", type=int, default=2000)
+    parser.add_argument("--model", default="straight")
+    parser.add_argument("--models-dir", default=None)
+    parser.add_argument("--resolver", default="cone")
+    parser.add_argument("--sensor", default=None, help="a sensor preset for every encounter (e.g. adsb)")
+    parser.add_argument("--big", type=int, default=0, help="also run this many encounters (e.g. 1000000)")
+    parser.add_argument("--big-workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--out", default=None, help="the large run's directory (kept; default: a temporary one)")
+    args = parser.parse_args()
+    common = ["--model", args.model, "--seed", "1", "--resolver", args.resolver]
+    if args.models_dir:
+        common += ["--models-dir", args.models_dir]
+    if args.sensor:
+        common += ["--sensor", args.sensor]
+    scratch = Path(tempfile.mkdtemp(prefix="bench_scale_"))
+    try:
+        print(f"evaluate --model {args.model} --resolver {args.resolver}{' --sensor ' + args.sensor if args.sensor else ''}"
+              f", {args.n} encounters, seed 1 ({os.cpu_count()} cores)")
+        load = os.getloadavg()[0]
+        print(f"load average before: {load:.2f}" + (" (other processes are running: the figures below are skewed)"
+                                                     if load > 0.5 else ""))
+        print(f"{'engine':>34} {'wall s':>8} {'enc/s':>8} {'enc/s/worker':>13} {'CPU s':>7} {'enc/CPU s':>10} "
+              f"{'peak MB':>8}")
+        results = {}
+        for workers in (1, 2):
+            wall, cpu, peak, summary = evaluate(common + ["--n", str(args.n), "--workers", str(workers)],
+                                                scratch / f"w{workers}")
+            results[workers] = (wall, summary, cpu)
+            engine = "in one process (--workers 1)" if workers == 1 else f"local Dask, --workers {workers}"
+            print(f"{engine:>34} {wall:>8.1f} {args.n / wall:>8.1f} {args.n / wall / workers:>13.1f} {cpu:>7.1f} "
+                  f"{args.n / cpu:>10.1f} {peak / 2**20:>8.0f}")
+        print(f"speed-up 1 -> 2 workers: {results[1][0] / results[2][0]:.2f}x in wall time; "
+              f"{2 * results[1][2] / results[2][2]:.2f}x if each worker had a core to itself (2 x the ratio of CPU "
+              f"times: other load on the machine does not change it); summaries identical: "
+              f"{results[1][1] == results[2][1]}")
+        if args.big:
+            out = Path(args.out) if args.out else scratch / "big"
+            if out.exists() and not (out / "run.json").exists():
+                raise SystemExit(f"{out} exists and is not a run directory")
+            wall, cpu, peak, summary = evaluate(common + ["--n", str(args.big), "--workers", str(args.big_workers)],
+                                                out)
+            print(f"large run: {args.big} encounters on {args.big_workers} workers: {wall:.0f} s wall "
+                  f"({args.big / wall:.1f} enc/s, {wall / 60:.1f} min), {cpu:.0f} CPU s ({args.big / cpu:.1f} enc per "
+                  f"CPU s), peak memory {peak / 2**20:.0f} MB "
+                  f"(all processes), {summary['encounters']} encounters in the summary; run directory {out}")
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
