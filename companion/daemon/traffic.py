@@ -63,6 +63,8 @@ ALT_RANGE_M = (-500.0, 20_000.0)
 #: Queued reports beyond this are applied at once, so that a table nobody reads stays small.
 MAX_QUEUED = 4096
 _M_PER_DEG = 111_320.0
+#: A track turning at least this fast is kept by :func:`within_reach` whatever its straight line.
+TURNING_RAD_S = math.radians(1.0)
 
 
 def track_label(key: tuple) -> str:
@@ -380,7 +382,8 @@ def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: flo
     """The tracks the resolver can be affected by, in the same order: within detection range and the
     vertical band (as :func:`companion.core.detection.in_detection_range`), and able to come
     within ``r1_m + margin_m`` of anywhere the ownship can be within ``lookahead_s`` (its speed times
-    the look-ahead, whatever its heading). A track outside all of that cannot shape a decision;
+    the look-ahead, whatever its heading) along its straight line, or turning (a resolver may weigh
+    the circle it flies). A track outside all of that cannot shape a decision;
     leaving it out keeps the resolver's cost independent of far-away traffic. With ``max_tracks``,
     only that many of the nearest are kept (the resolver's cost grows with the tracks it weighs)."""
     tr = snapshot.traffic
@@ -393,7 +396,10 @@ def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: flo
     vv = np.einsum("nk,nk->n", v, v)
     t = np.clip(-np.einsum("nk,nk->n", rel, v) / np.where(vv > 1e-9, vv, 1.0), 0.0, params.lookahead_s)
     closest = np.hypot(*(rel + v * t[:, None]).T)
-    keep &= closest <= speed_m_s * params.lookahead_s + params.r1_m + params.margin_m
+    near = closest <= speed_m_s * params.lookahead_s + params.r1_m + params.margin_m
+    if tr.turn_rate_rad_s is not None:  # a turning track's straight line says little of where it can be
+        near |= np.abs(tr.turn_rate_rad_s) >= TURNING_RAD_S
+    keep &= near
     idx = np.flatnonzero(keep)
     if max_tracks is not None and len(idx) > max_tracks:
         idx = np.sort(idx[np.argsort(d2[idx], kind="stable")[:max_tracks]])

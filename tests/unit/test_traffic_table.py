@@ -220,6 +220,13 @@ def test_within_reach_keeps_what_can_matter_in_the_lookahead():
     snap = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams(lookahead_s=60.0))
     assert snap.labels == ("000001",)
     assert snap.traffic.position_ne_m.shape == (1, 2) and snap.age_s.shape == (1,)
+    # the one flying away, turning at 6 deg/s (its reports say so): its circle may matter, so it stays
+    for k in range(1, 6):
+        h = 6.0 * k
+        table.ingest_adsb(report(icao=2, north_m=1500 + 20 * k, east_m=2.0 * k * k, heading_deg=h, speed_m_s=20),
+                          float(k))
+    turning = within_reach(table.snapshot(5.0), np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams(lookahead_s=60.0))
+    assert "000002" in turning.labels and turning.traffic.turn_rate_rad_s[turning.labels.index("000002")] > 0.05
 
 
 def test_within_reach_keeps_only_the_nearest_when_asked():
