@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -136,8 +137,6 @@ def main(argv=None) -> int:
     p.add_argument("--sensor", default="adsb", choices=sorted(PRESETS), help="the sensing compared with the truth")
     p.add_argument("--workers", type=int, default=None)
     args = p.parse_args(argv)
-    import os
-
     models_dir = args.models_dir or os.environ.get("COMPANION_ENCOUNTER_MODELS")
     sets = build_sets(args.out / "sets", args.n, args.seed, models_dir, args.traffic_samples, args.per_window)
     results = {}

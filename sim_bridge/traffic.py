@@ -32,10 +32,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.config.scenario import Intruder
-from companion.core.sensing import SensorParams, draw, encounter_generator, sense
+from companion.core.sensing import PRESETS, SensorParams, draw, encounter_generator, sense
 
 #: A perfect receiver (the sensing defaults: 2 Hz, no noise, no latency, nothing lost).
-PERFECT = SensorParams()
+PERFECT = PRESETS["perfect"]
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,7 @@ from typing import cast
 import numpy as np
 
 from companion.core import sensing
+from companion.core.geometry import bearing, wrap_angle
 from companion.core.resolvers import OwnshipKinematics, ResolverParams, RouteTarget, Traffic, make_resolver
 from companion.core.route import Routes, pad_to_longest
 from companion.core.tracking import DEFAULT_STALE_S, VELOCITY, TrackBank
@@ -334,8 +335,7 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
             tracks_act = tuple(x[act] for x in tracks)
             intr_pos, intr_vel = _intruder_states(p0[act], v[act], tracks_act, t)
             _, earlier_vel = _intruder_states(p0[act], v[act], tracks_act, max(0.0, t - TURN_WINDOW_S))
-            turn = np.angle(np.exp(1j * (np.arctan2(intr_vel[..., 1], intr_vel[..., 0])
-                                         - np.arctan2(earlier_vel[..., 1], earlier_vel[..., 0])))) / TURN_WINDOW_S
+            turn = wrap_angle(bearing(intr_vel[..., :2]) - bearing(earlier_vel[..., :2])) / TURN_WINDOW_S
             traffic = Traffic(intr_pos[..., :2], intr_pos[..., 2], intr_vel[..., :2], intr_vel[..., 2], valid[act],
                               turn)
         wp = routes.waypoints_ne_m[rows_all, index]

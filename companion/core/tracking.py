@@ -36,6 +36,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.core.geometry import bearing, wrap_angle
+
 #: How long a track lives unheard (s), in the daemon's table and the fast-time loop alike.
 DEFAULT_STALE_S = 5.0
 #: Reports faster than this are not believed (m/s); ADS-B encodes up to ~600 m/s anyway.
@@ -134,8 +136,7 @@ class TrackBank:
         vel = np.where(smooth[:, None], old_vel + VELOCITY_SMOOTHING * (vel - old_vel), vel)
         # The course's rate of turn between the track's last velocity and this one, smoothed likewise.
         turning = smooth & (since > 1e-6)
-        course_change = np.angle(np.exp(1j * (np.arctan2(vel[:, 1], vel[:, 0])
-                                              - np.arctan2(old_vel[:, 1], old_vel[:, 0]))))
+        course_change = wrap_angle(bearing(vel[:, :2]) - bearing(old_vel[:, :2]))
         old_turn = self.turn_rate_rad_s[ix]
         rate = course_change / np.where(turning, since, 1.0)
         turn = np.where(turning, old_turn + VELOCITY_SMOOTHING * (rate - old_turn), np.where(continuing, old_turn, 0.0))

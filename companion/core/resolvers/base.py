@@ -17,6 +17,7 @@ rather than kept, so a caller can snapshot, replay or batch it.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar, Self
@@ -192,13 +193,16 @@ class BatchResolver:
     def __init__(self, params: ResolverParams | None = None):
         self.params = params or ResolverParams()
         #: The design constants given to the constructor (its keyword arguments besides ``params``),
-        #: so that :meth:`with_params` can build the same resolver again. A subclass with
-        #: constants sets it in its ``__init__``.
+        #: as they were given: what a tuning study reports. A subclass with constants sets it in its
+        #: ``__init__``.
         self.options: dict[str, Any] = {}
 
     def with_params(self, params: ResolverParams) -> BatchResolver:
-        """The same resolver (same class, same design constants) with other ``params``."""
-        return type(self)(params, **self.options)
+        """The same resolver (same class, same design constants and what was built from them) with other
+        ``params``: a shallow copy, cheap enough for every step of a batch whose rows come and go."""
+        clone = copy.copy(self)
+        clone.params = params
+        return clone
 
     def without_margin(self) -> BatchResolver:
         """The same resolver with ``margin_m = 0``: the zones without their safety margin, every

@@ -131,14 +131,16 @@ class ConeResolver(BatchResolver):
 
     def threats(self, own: OwnshipKinematics, traffic: Traffic) -> np.ndarray:
         """(E, N): the intruders this resolver weighs (:func:`detection.threats`, with the zones
-        inflated as far as avoidance ever inflates them)."""
+        inflated as far as avoidance ever inflates them, and the circles of those that orbit)."""
+        return self._threats(own, traffic, self._orbits(traffic))
+
+    def _threats(self, own: OwnshipKinematics, traffic: Traffic, orbit) -> np.ndarray:
         max_inflation = 1.0 + max(self._exit_inflation, self._choice_inflation, 0.0)
         extra = None
         if self._growth_of_speed:
             speed = np.hypot(traffic.velocity_ne_m_s[..., 0], traffic.velocity_ne_m_s[..., 1])
             extra = self._growth_of_speed * speed * self.params.column("lookahead_s")
         threat = detection.threats(own, traffic, self.params, max_inflation, extra)
-        orbit = self._orbits(traffic)
         if orbit is not None:  # or the circle's: its centre, still, reached within its radius more
             orbiting, centre, radius = orbit
             circling = dataclasses.replace(traffic, position_ne_m=centre, velocity_ne_m_s=np.zeros_like(centre))
@@ -163,7 +165,8 @@ class ConeResolver(BatchResolver):
     def decide_batch(self, own: OwnshipKinematics, traffic: Traffic, route: RouteTarget, state: ConeState):
         out = Decisions.follow_route(route)
         new_state = ConeState.initial(len(out.avoiding))
-        threat = self.threats(own, traffic)
+        orbit = self._orbits(traffic)
+        threat = self._threats(own, traffic, orbit)
         rows = np.flatnonzero(threat.any(axis=1))
         if rows.size == 0:
             return out, new_state
@@ -175,13 +178,11 @@ class ConeResolver(BatchResolver):
         params_r = self.params.take(rows)
         zones = detection.intruder_zones(traffic_r, params_r)
         if self._growth_of_speed:
-            speed = np.hypot(traffic_r.velocity_ne_m_s[..., 0], traffic_r.velocity_ne_m_s[..., 1])
-            zones = zones.growing(self._growth_of_speed * speed / zones.semi_major_m)
-        orbit = self._orbits(traffic_r)
+            zones = zones.growing(self._growth_of_speed * zones.speed_m_s / zones.semi_major_m)
         if orbit is not None:
             # Both predictions: the zone along its course, and, for an intruder flying a circle, the
             # circle widened by the zone (a column more per intruder, held still).
-            orbiting, centre, radius = orbit
+            orbiting, centre, radius = (a[rows][:, cols] for a in orbit)
             size = radius + zones.semi_major_m
             circles = EllipseZones(centre, zones.axis_along_ne, size, size, np.zeros_like(centre), np.zeros_like(size))
             zones = zones.beside(circles)
