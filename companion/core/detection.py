@@ -39,6 +39,7 @@ from companion.core.geometry import (
     closest_reachable_m,
     ellipse_zones,
     ray_entry_time,
+    ray_inside_interval,
     unit_vector,
     vertical_threat,
     wrap_angle,
@@ -87,8 +88,9 @@ def intruder_zones(traffic: Traffic, params: ResolverParams) -> EllipseZones:
 
 
 def inside(own: OwnshipKinematics, zones: EllipseZones) -> np.ndarray:
-    """(E, N) bool: the ownship is inside (or on) each zone."""
-    return zone_distance_sq(zones, own.position_ne_m[:, None, :]) <= 1.0
+    """(E, N) bool: the ownship is inside (or on) each zone (of those that exist now)."""
+    inside = zone_distance_sq(zones, own.position_ne_m[:, None, :]) <= 1.0
+    return inside if zones.window_s is None else inside & (zones.window_s[..., 0] <= 0.0)
 
 
 def entry_times(own: OwnshipKinematics, zones: EllipseZones, headings_rad: np.ndarray, arc_pieces: int) -> np.ndarray:
@@ -130,7 +132,19 @@ def entry_times(own: OwnshipKinematics, zones: EllipseZones, headings_rad: np.nd
     entry = ray_entry_time(zones, (off_u, off_w), (vel_u, vel_w), steps)
     last = np.arange(pieces + 1)[None, None, :, None] == pieces  # the straight line runs on
     within = last | (entry < piece_s)  # a chord only counts for its own duration
-    return np.where(within, steps + entry, np.inf).min(axis=2)
+    entry = np.where(within, steps + entry, np.inf)
+    windowed = zones.windowed()
+    if windowed is not None and windowed.any():
+        # A zone that exists only for a while: the first moment inside it within both its window
+        # and the segment's (being inside when it appears counts: it is ahead, not being left).
+        t_in, t_out = ray_inside_interval(zones, (off_u, off_w), (vel_u, vel_w))
+        window = zones.window_s[..., None, None, :]
+        lo = np.maximum(steps, window[..., 0])
+        hi = np.minimum(np.where(last, np.inf, steps + piece_s), window[..., 1])
+        first = np.maximum(steps + t_in, lo)
+        in_window = np.where(first <= np.minimum(steps + t_out, hi), first, np.inf)
+        entry = np.where(windowed[..., None, None], in_window, entry)
+    return entry.min(axis=2)
 
 
 def route_entry_times(own: OwnshipKinematics, zones: EllipseZones, route: RouteTarget, lookahead_s,

@@ -72,6 +72,10 @@ class EllipseZones:
     #: Z (1/s): the zone grows with prediction time, both semi-axes times ``1 + growth * t`` (the
     #: prediction's uncertainty); None: it keeps its size.
     growth_per_s: np.ndarray | None = None
+    #: Z + (2,) seconds ahead of now: the zone exists only from ``[..., 0]`` to ``[..., 1]`` (one piece
+    #: of a turning intruder's predicted path; its centre is where that piece's line is at t = 0).
+    #: Such zones do not grow. None: every zone exists at all times.
+    window_s: np.ndarray | None = None
 
     @property
     def axis_across_ne(self) -> np.ndarray:
@@ -83,7 +87,8 @@ class EllipseZones:
     def scaled(self, factor) -> EllipseZones:
         """The same zones with both semi-axes multiplied by ``factor`` (a float or an array broadcast to Z)."""
         return EllipseZones(self.center_ne_m, self.axis_along_ne, self.semi_major_m * factor,
-                            self.semi_minor_m * factor, self.velocity_ne_m_s, self.speed_m_s, self.growth_per_s)
+                            self.semi_minor_m * factor, self.velocity_ne_m_s, self.speed_m_s, self.growth_per_s,
+                            self.window_s)
 
     def take(self, rows: np.ndarray) -> EllipseZones:
         """The zones of ``rows`` (a sorted index array over the first axis); itself when that is every row."""
@@ -91,7 +96,8 @@ class EllipseZones:
             return self
         return EllipseZones(self.center_ne_m[rows], self.axis_along_ne[rows], self.semi_major_m[rows],
                             self.semi_minor_m[rows], self.velocity_ne_m_s[rows], self.speed_m_s[rows],
-                            None if self.growth_per_s is None else self.growth_per_s[rows])
+                            None if self.growth_per_s is None else self.growth_per_s[rows],
+                            None if self.window_s is None else self.window_s[rows])
 
     def beside(self, other: EllipseZones) -> EllipseZones:
         """These zones and ``other``'s side by side along the second axis (more zones per row)."""
@@ -101,10 +107,25 @@ class EllipseZones:
         if self.growth_per_s is not None or other.growth_per_s is not None:
             growth = both(*(np.zeros(z.semi_major_m.shape) if z.growth_per_s is None else z.growth_per_s
                             for z in (self, other)))
+        window = None
+        if self.window_s is not None or other.window_s is not None:
+            window = both(*(z.windows() for z in (self, other)))
         return EllipseZones(both(self.center_ne_m, other.center_ne_m), both(self.axis_along_ne, other.axis_along_ne),
                             both(self.semi_major_m, other.semi_major_m), both(self.semi_minor_m, other.semi_minor_m),
                             both(self.velocity_ne_m_s, other.velocity_ne_m_s), both(self.speed_m_s, other.speed_m_s),
-                            growth)
+                            growth, window)
+
+    def windows(self) -> np.ndarray:
+        """Z + (2,): when each zone exists (``window_s``; ``(0, inf)`` where it always does)."""
+        if self.window_s is not None:
+            return self.window_s
+        return np.broadcast_to(np.array([0.0, np.inf]), self.semi_major_m.shape + (2,))
+
+    def windowed(self) -> np.ndarray | None:
+        """Z bool: the zones that exist only for a while (None: none do)."""
+        if self.window_s is None:
+            return None
+        return (self.window_s[..., 0] > 0.0) | np.isfinite(self.window_s[..., 1])
 
     def growing(self, growth_per_s) -> EllipseZones:
         """The same zones growing by ``growth_per_s`` (1/s, broadcast to Z) of their size per second ahead."""
@@ -117,13 +138,15 @@ class EllipseZones:
         dt = np.asarray(dt_s, dtype=float).reshape((-1,) + (1,) * self.semi_major_m.ndim) if np.ndim(dt_s) else dt_s
         center = self.center_ne_m + self.velocity_ne_m_s * dt
         if self.growth_per_s is None:
+            window = None if self.window_s is None else self.window_s - dt
             return EllipseZones(center, self.axis_along_ne, self.semi_major_m, self.semi_minor_m,
-                                self.velocity_ne_m_s, self.speed_m_s)
+                                self.velocity_ne_m_s, self.speed_m_s, None, window)
         # Grown by then, and growing on at the same metres per second.
         dt_z = dt[..., 0] if np.ndim(dt) else dt
         scale = 1.0 + self.growth_per_s * dt_z
         return EllipseZones(center, self.axis_along_ne, self.semi_major_m * scale, self.semi_minor_m * scale,
-                            self.velocity_ne_m_s, self.speed_m_s, self.growth_per_s / scale)
+                            self.velocity_ne_m_s, self.speed_m_s, self.growth_per_s / scale,
+                            None if self.window_s is None else self.window_s - dt)
 
     def shape_matrix(self) -> np.ndarray:
         """``M`` of paper eq. 1 in centred form, Z + (2, 2): x in zone iff (x-c)^T M (x-c) <= 1."""
@@ -270,6 +293,19 @@ def blocked_cone(zones: EllipseZones, own_ne_m) -> BlockedCone:
     return BlockedCone(np.where(inside, 0.0, left), np.where(inside, TWO_PI, width))
 
 
+def _ray_quadratic(zones: EllipseZones, start_uw_m, velocity_uw_m_s):
+    """``a t^2 + 2 half_b t + c``: a point's zone-frame distance squared from the unit circle, ``|p + v t|^2 - 1``."""
+    start_u, start_w = start_uw_m
+    vel_u, vel_w = velocity_uw_m_s
+    inv_a, inv_b = zones.inverse_semi_axes(max(np.ndim(start_u), np.ndim(vel_u)))
+    pu, pw = start_u * inv_a, start_w * inv_b
+    vu, vw = vel_u * inv_a, vel_w * inv_b
+    a = vu * vu + vw * vw
+    half_b = pu * vu + pw * vw
+    c = pu * pu + pw * pw - 1.0
+    return a, half_b, c
+
+
 def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0) -> np.ndarray:
     """Seconds until a point moving at constant velocity relative to each zone enters it.
 
@@ -289,14 +325,7 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     to ``Z + extra``): still a quadratic, ``|p + v t|^2 = (s0 + g t)^2``; when the zone grows
     faster than the point moves relative to it, it catches the point whatever its heading.
     """
-    start_u, start_w = start_uw_m
-    vel_u, vel_w = velocity_uw_m_s
-    inv_a, inv_b = zones.inverse_semi_axes(max(np.ndim(start_u), np.ndim(vel_u)))
-    pu, pw = start_u * inv_a, start_w * inv_b
-    vu, vw = vel_u * inv_a, vel_w * inv_b
-    a = vu * vu + vw * vw
-    half_b = pu * vu + pw * vw
-    c = pu * pu + pw * pw - 1.0
+    a, half_b, c = _ray_quadratic(zones, start_uw_m, velocity_uw_m_s)
     if zones.growth_per_s is not None:
         g = zones._fit(zones.growth_per_s, np.ndim(a))
         s0 = 1.0 + g * start_s
@@ -317,6 +346,26 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
         hit_time = np.where(linear, t_linear, t_in)
     inside_staying = (c <= 0) & approaching
     return np.where(outside_hit, hit_time, np.where(inside_staying, 0.0, np.inf))
+
+
+def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s) -> tuple[np.ndarray, np.ndarray]:
+    """``(t_in, t_out)``: from when to when (seconds from the ray's start, ``t_in`` negative when it
+    starts inside) a point moving as in :func:`ray_entry_time` is inside each zone; ``(inf, -inf)``
+    when never. For zones that exist only for a while (:attr:`EllipseZones.window_s`), which do not
+    grow: the caller intersects this with their window."""
+    a, half_b, c = _ray_quadratic(zones, start_uw_m, velocity_uw_m_s)
+    disc = half_b * half_b - a * c
+    moving = a > 1e-18
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = np.sqrt(np.maximum(disc, 0.0))
+        t_in = (-half_b - root) / a
+        t_out = (-half_b + root) / a
+    crossing = moving & (disc >= 0)
+    # Not moving relative to the zone: inside for ever, or never.
+    still_inside = ~moving & (c <= 0)
+    t_in = np.where(crossing, t_in, np.where(still_inside, -np.inf, np.inf))
+    t_out = np.where(crossing, t_out, np.where(still_inside, np.inf, -np.inf))
+    return t_in, t_out
 
 
 def closest_reachable_m(relative_ne_m, intruder_velocity_ne_m_s, own_speed_m_s, horizon_s) -> np.ndarray:

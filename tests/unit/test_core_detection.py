@@ -5,6 +5,7 @@ chords, then the straight line) in small time steps beside the moving zone; the 
 against the entry times it is meant to bound.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -75,6 +76,34 @@ def test_entry_time_is_the_first_time_the_flown_path_is_inside(t_cpa, miss_n, mi
     assert (depth(times[before]) > 1.0 - 1e-6).all()
     if np.isfinite(t_entry):
         assert depth(np.array([t_entry]))[0] == pytest.approx(1.0, abs=1e-6)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.floats(0, 60), st.floats(-250, 250), st.floats(-250, 250), vel, vel, st.floats(-math.pi, math.pi),
+       st.floats(-3.0, 3.0), st.floats(3, 25), st.floats(0, 50), st.floats(1, 60) | st.just(math.inf))
+def test_a_zone_that_exists_for_a_while_is_entered_when_the_path_is_first_inside_it_then(
+        t_cpa, miss_n, miss_e, vn, ve, h0, turn, rate, opens_s, lasts_s):
+    # One piece of a turning intruder's predicted path: its zone exists from opens_s for lasts_s;
+    # being inside it when it appears counts as entering it then.
+    if opens_s == 0.0 and math.isinf(lasts_s):
+        return  # a zone that always exists: the ordinary rules (a path leaving it is not blocked)
+    own = own_batch(0.0, 0.0, h0, 20.0, rate)
+    n, e = 20.0 * t_cpa * unit_vector(h0) + np.array([miss_n, miss_e]) - np.array([vn, ve]) * t_cpa
+    zones = detection.intruder_zones(traffic_batch([(n, e, vn, ve)]), PARAMS)
+    window = np.array([[[opens_s, opens_s + lasts_s]]])
+    zones = dataclasses.replace(zones, window_s=window)
+    heading = h0 + turn
+    t_entry = detection.entry_times(own, zones, np.array([[heading]]), PIECES)[0, 0, 0]
+    zone = ellipse_zones(np.array([n, e]), np.array([vn, ve]), PARAMS.r1_m, PARAMS.r2_m, PARAMS.margin_m)
+    times = np.linspace(0.0, 300.0, 30001)
+    inside = zone_distance_sq(zone, flown(own, heading, times) - np.array([vn, ve]) * times[:, None]) <= 1.0
+    inside &= (times >= opens_s) & (times <= opens_s + lasts_s)
+    if np.isfinite(t_entry):
+        assert not inside[times < t_entry - 0.02].any()
+        assert inside[np.abs(times - t_entry) <= 0.02].any()
+    else:  # never inside while it exists (a graze shorter than the sampling aside)
+        assert not inside[1:-1].any() or inside.sum() <= 2
+    assert detection.inside(own, zones)[0, 0] == (opens_s == 0.0 and zone_distance_sq(zone, own.position_ne_m)[0] <= 1.0)
 
 
 def test_straight_ahead_is_the_plain_relative_ray():

@@ -146,6 +146,19 @@ def test_cone_with_orbit_zones_keeps_clear_of_the_circle_a_turning_intruder_flie
     assert not orbiting.decide(own_at(), intruder, NORTH)[0].avoiding  # no turn rate known: straight
 
 
+@pytest.mark.parametrize("turn_deg_s, avoids", [(-3.0, True), (3.0, False), (0.0, False)])
+def test_cone_with_turn_prediction_sees_where_a_turning_intruder_is_going(turn_deg_s, avoids):
+    """An intruder 1200 m right of the route flies north beside us at 50 m/s: straight on it stays clear.
+    Turning left at 3 deg/s (a 955 m circle) it comes round across the route ahead of us: with the
+    turn predicted (pieces of its turn, each while it flies it) the route is blocked; turning the
+    other way, or not at all, it is not; without turn prediction (the default) it is not weighed."""
+    intruder = traffic((-255.0, 1200.0, 50.0, 0.0))
+    turning = dataclasses.replace(intruder, turn_rate_rad_s=np.array([math.radians(turn_deg_s)]))
+    predicting = ConeResolver(ResolverParams(), turn_min_deg_s=1.0)
+    assert predicting.decide(own_at(), turning, NORTH)[0].avoiding == avoids
+    assert not ConeResolver(ResolverParams()).decide(own_at(), turning, NORTH)[0].avoiding
+
+
 def test_cone_ignores_vertically_separated_traffic():
     r = ConeResolver(ResolverParams())
     t = traffic((1500.0, 0.0, -20.0, 0.0))

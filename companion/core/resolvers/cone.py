@@ -100,13 +100,16 @@ class ConeResolver(BatchResolver):
     def __init__(self, params: ResolverParams | None = None, heading_step_deg: float = 5.0,
                  exit_inflation: float = 0.05, choice_inflation: float | None = None, turn_weight: float = 0.1,
                  settle_deg: float = 5.0, progress_limit_deg: float = 90.0, arc_pieces: int = 4,
-                 growth_of_speed: float = 0.0, orbit_min_turn_deg_s: float = 4.0, orbit_max_radius_m: float = 250.0):
+                 growth_of_speed: float = 0.0, orbit_min_turn_deg_s: float = 4.0, orbit_max_radius_m: float = 250.0,
+                 turn_min_deg_s: float = 0.0, turn_horizon_s: float = 30.0, turn_max_deg: float = 90.0,
+                 turn_pieces: int = 4):
         super().__init__(params)
         self.options = {"heading_step_deg": heading_step_deg, "exit_inflation": exit_inflation,
                         "choice_inflation": choice_inflation, "turn_weight": turn_weight, "settle_deg": settle_deg,
                         "progress_limit_deg": progress_limit_deg, "arc_pieces": arc_pieces,
                         "growth_of_speed": growth_of_speed, "orbit_min_turn_deg_s": orbit_min_turn_deg_s,
-                        "orbit_max_radius_m": orbit_max_radius_m}
+                        "orbit_max_radius_m": orbit_max_radius_m, "turn_min_deg_s": turn_min_deg_s,
+                        "turn_horizon_s": turn_horizon_s, "turn_max_deg": turn_max_deg, "turn_pieces": turn_pieces}
         count = round(180.0 / heading_step_deg)
         # Offsets from the route heading, clockwise positive; 0 and 180 deg are included.
         offsets = np.arange(-count + 1, count + 1) * (math.pi / count)
@@ -128,13 +131,20 @@ class ConeResolver(BatchResolver):
         # clear as well as its zone along its course (docs/resolver.md; 0 turns it off).
         self._orbit_min_turn_rad_s = math.radians(orbit_min_turn_deg_s)
         self._orbit_max_radius_m = orbit_max_radius_m
+        # An intruder turning at least this fast (and not orbiting) is also predicted along its turn: up to
+        # turn_horizon_s ahead or turn_max_deg of turn, as turn_pieces chords, then straight on (0: off).
+        self._turn_min_rad_s = math.radians(turn_min_deg_s)
+        self._turn_horizon_s = turn_horizon_s
+        self._turn_max_rad = math.radians(turn_max_deg)
+        self._turn_pieces = int(turn_pieces)
 
     def threats(self, own: OwnshipKinematics, traffic: Traffic) -> np.ndarray:
         """(E, N): the intruders this resolver weighs (:func:`detection.threats`, with the zones
         inflated as far as avoidance ever inflates them, and the circles of those that orbit)."""
-        return self._threats(own, traffic, self._orbits(traffic))
+        orbit = self._orbits(traffic)
+        return self._threats(own, traffic, orbit, self._turns(traffic, orbit))
 
-    def _threats(self, own: OwnshipKinematics, traffic: Traffic, orbit) -> np.ndarray:
+    def _threats(self, own: OwnshipKinematics, traffic: Traffic, orbit, turns) -> np.ndarray:
         max_inflation = 1.0 + max(self._exit_inflation, self._choice_inflation, 0.0)
         extra = None
         if self._growth_of_speed:
@@ -145,7 +155,49 @@ class ConeResolver(BatchResolver):
             orbiting, centre, radius = orbit
             circling = dataclasses.replace(traffic, position_ne_m=centre, velocity_ne_m_s=np.zeros_like(centre))
             threat |= orbiting & detection.threats(own, circling, self.params, max_inflation, radius)
+        if turns is not None:  # or one of the pieces of its turn, each taken as its whole line
+            turning, pieces = turns
+            for centre, velocity, _ in pieces:
+                along = dataclasses.replace(traffic, position_ne_m=centre, velocity_ne_m_s=velocity)
+                threat |= turning & detection.threats(own, along, self.params, max_inflation)
         return threat
+
+    def _turns(self, traffic: Traffic, orbit):
+        """The predicted turns of the intruders that turn (and do not orbit): which (E, N), and the pieces
+        of their paths, each (centre at t = 0 of its line (E, N, 2), velocity (E, N, 2), window (E, N, 2));
+        None: none turn."""
+        if not self._turn_min_rad_s or traffic.turn_rate_rad_s is None:
+            return None
+        rate = traffic.turn_rate_rad_s
+        vel = traffic.velocity_ne_m_s
+        speed = np.hypot(vel[..., 0], vel[..., 1])
+        turning = (np.abs(rate) >= self._turn_min_rad_s) & (speed > 1.0)
+        if orbit is not None:
+            turning &= ~orbit[0]
+        if not turning.any():
+            return None
+        rate = np.where(turning, rate, 1.0)
+        horizon = np.minimum(self._turn_horizon_s, self._turn_max_rad / np.abs(rate))
+        course = np.arctan2(vel[..., 1], vel[..., 0])
+        radius = (speed / rate)[..., None]
+        pieces = []
+        tau = [horizon * (j / self._turn_pieces) for j in range(self._turn_pieces + 1)]
+
+        def at(t):  # where the turn has taken the intruder t seconds ahead, and its course then
+            c = course + rate * t
+            arc = np.stack([np.sin(c) - np.sin(course), np.cos(course) - np.cos(c)], axis=-1)
+            return traffic.position_ne_m + radius * arc, c
+
+        start, _ = at(tau[0])
+        for t0, t1 in zip(tau[:-1], tau[1:]):
+            end, heading = at(t1)
+            velocity = (end - start) / (t1 - t0)[..., None]
+            pieces.append((start - velocity * t0[..., None], velocity, np.stack([t0, t1], axis=-1)))
+            start = end
+        # Then straight on along the course the turn ended on.
+        velocity = speed[..., None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+        pieces.append((start - velocity * tau[-1][..., None], velocity, np.stack([tau[-1], np.full_like(horizon, np.inf)], axis=-1)))
+        return turning, pieces
 
     def _orbits(self, traffic: Traffic):
         """(E, N) which intruders fly a circle, its centre (E, N, 2) and radius (E, N); None: none do."""
@@ -166,7 +218,8 @@ class ConeResolver(BatchResolver):
         out = Decisions.follow_route(route)
         new_state = ConeState.initial(len(out.avoiding))
         orbit = self._orbits(traffic)
-        threat = self._threats(own, traffic, orbit)
+        turns = self._turns(traffic, orbit)
+        threat = self._threats(own, traffic, orbit, turns)
         rows = np.flatnonzero(threat.any(axis=1))
         if rows.size == 0:
             return out, new_state
@@ -179,6 +232,7 @@ class ConeResolver(BatchResolver):
         zones = detection.intruder_zones(traffic_r, params_r)
         if self._growth_of_speed:
             zones = zones.growing(self._growth_of_speed * zones.speed_m_s / zones.semi_major_m)
+        along_cols, along_threat = cols, threat_r
         if orbit is not None:
             # Both predictions: the zone along its course, and, for an intruder flying a circle, the
             # circle widened by the zone (a column more per intruder, held still).
@@ -188,6 +242,17 @@ class ConeResolver(BatchResolver):
             zones = zones.beside(circles)
             threat_r = np.concatenate([threat_r, threat_r & orbiting], axis=1)
             cols = np.concatenate([cols, cols])
+        if turns is not None:
+            # And, for an intruder that turns, its zone along each piece of its turn while it flies it.
+            turning = turns[0][rows][:, along_cols]
+            for centre, velocity, window in turns[1]:
+                piece = dataclasses.replace(traffic_r, position_ne_m=centre[rows][:, along_cols],
+                                            velocity_ne_m_s=velocity[rows][:, along_cols])
+                piece_zones = dataclasses.replace(detection.intruder_zones(piece, params_r),
+                                                  window_s=window[rows][:, along_cols])
+                zones = zones.beside(piece_zones)
+                threat_r = np.concatenate([threat_r, along_threat & turning], axis=1)
+                cols = np.concatenate([cols, along_cols])
         pieces = self._arc_pieces
         route_heading = route.desired_heading_rad[rows]
 
