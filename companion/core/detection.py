@@ -138,7 +138,7 @@ def entry_times(own: OwnshipKinematics, zones: EllipseZones, headings_rad: np.nd
         # A zone that exists only for a while: the first moment inside it within both its window
         # and the segment's (being inside when it appears counts: it is ahead, not being left).
         t_in, t_out = ray_inside_interval(zones, (off_u, off_w), (vel_u, vel_w))
-        window = zones.window_s[..., None, None, :]
+        window = zones.windows()[..., None, None, :]
         lo = np.maximum(steps, window[..., 0])
         hi = np.minimum(np.where(last, np.inf, steps + piece_s), window[..., 1])
         first = np.maximum(steps + t_in, lo)
