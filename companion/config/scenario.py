@@ -216,6 +216,8 @@ class ResolverSettings:
     lookahead_s: float = ResolverParams.lookahead_s
     vertical_separation_m: float = ResolverParams.vertical_separation_m
     unsafe_check: bool = ResolverParams.unsafe_check  # paper mode only: sec. 4.2
+    min_alt_m: float = ResolverParams.min_alt_m  # the floor and ceiling of vertical resolutions
+    max_alt_m: float = ResolverParams.max_alt_m
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -316,6 +318,8 @@ RESOLVER_FIELDS = {
     "lookahead_s": Field(kind="number", default=ResolverSettings.lookahead_s, check=positive),
     "vertical_separation_m": Field(kind="number", default=ResolverSettings.vertical_separation_m, check=non_negative),
     "unsafe_check": Field(kind="bool", default=ResolverSettings.unsafe_check),
+    "min_alt_m": Field(kind="number", default=ResolverSettings.min_alt_m),
+    "max_alt_m": Field(kind="number", default=ResolverSettings.max_alt_m),
 }
 SIMULATION_FIELDS = {
     "dt_s": Field(kind="number", default=SimulationSettings.dt_s, check=time_step),
@@ -428,7 +432,11 @@ def read_zone(raw, source: str) -> ZoneSettings:
 
 def read_resolver(raw, source: str) -> ResolverSettings:
     """A ``[resolver]`` table, checked."""
-    return ResolverSettings(**read_section(raw, RESOLVER_FIELDS, source, "resolver"))
+    resolver = ResolverSettings(**read_section(raw, RESOLVER_FIELDS, source, "resolver"))
+    if resolver.max_alt_m <= resolver.min_alt_m:
+        raise ConfigError(source, "resolver.max_alt_m",
+                          f"must be above min_alt_m = {resolver.min_alt_m:g}, got {resolver.max_alt_m:g}")
+    return resolver
 
 
 def read_sensor(raw, source: str) -> SensorParams:
@@ -460,7 +468,7 @@ def read_sensor_option(text: str) -> SensorParams:
 def resolver_params(zone: ZoneSettings, resolver: ResolverSettings) -> ResolverParams:
     """The zone and resolver settings as the core's resolvers take them."""
     return ResolverParams(zone.r1_m, zone.r2_m, zone.margin_m, resolver.detection_range_m, resolver.lookahead_s,
-                          resolver.vertical_separation_m, resolver.unsafe_check)
+                          resolver.vertical_separation_m, resolver.unsafe_check, resolver.min_alt_m, resolver.max_alt_m)
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -207,7 +207,9 @@ class Guidance:
         self.plane_command = config.plane_command
         self._last_command_s = -math.inf
         self._last_command_heading: float | None = None
-        self._altitude_sent_for: int | None = None  # the leg (seq) whose altitude ArduPlane has been given
+        # the leg (seq) and altitude ArduPlane has been given: sent again when either changes
+        self._altitude_sent_for: tuple[int | None, float] | None = None
+        self._resolution_alt_m: float | None = None  # the vertical resolution being flown, None: the route's
         # after a return to AUTO, and after a hand-over
         tight = resolver.without_margin() if isinstance(resolver, BatchResolver) else resolver
         self._guard = ReentryGuard(resolver=tight)
@@ -425,7 +427,7 @@ class Guidance:
         cfg = self.config
         own = OwnshipKinematics(fix.position_ne_m, fix.alt_m,
                                 np.array([fix.velocity_north_m_s, fix.velocity_east_m_s]), fix.climb_m_s,
-                                fix.course_rad, cfg.speed_m_s, cfg.turn_rate_rad_s)
+                                fix.course_rad, cfg.speed_m_s, cfg.turn_rate_rad_s, self._target_alt_m(fix))
         snapshot = within_reach(snapshot, fix.position_ne_m, fix.alt_m, cfg.speed_m_s, self.resolver.params,
                                 MAX_RESOLVER_TRACKS)
         self._last_snapshot = snapshot
@@ -482,6 +484,7 @@ class Guidance:
         self._event(now, "decision", heading_deg=round(math.degrees(decision.heading_rad) % 360.0, 2),
                     route_deg=round(math.degrees(float(route.desired_heading_rad)) % 360.0, 2),
                     avoiding=decision.avoiding, threat=self._label(threat), seq=self._leg_seq(),
+                    resolution_alt_m=None if decision.alt_m is None else round(decision.alt_m, 1),
                     tracks=len(snapshot.keys), north_m=round(fix.north_m, 1), east_m=round(fix.east_m, 1),
                     alt_m=round(fix.alt_m, 1))
         return out
@@ -502,7 +505,7 @@ class Guidance:
         else:
             self._pending.settle()
         out += self._collision(now, snapshot, threat, force=True)
-        out += self._command(now, decision.heading_rad, force=True)
+        out += self._command(now, decision.heading_rad, force=True, alt_m=decision.alt_m)
         return out
 
     def _avoid(self, now, decision, threat, triggers, snapshot) -> list:
@@ -526,7 +529,7 @@ class Guidance:
             if now - self._clear_since_s >= cfg.clear_hold_s:
                 return out + self._rejoin(now, snapshot)
         force = self._threat is not None and self._threat in triggers
-        out += self._command(now, decision.heading_rad, force=force)
+        out += self._command(now, decision.heading_rad, force=force, alt_m=decision.alt_m)
         return out
 
     def _rejoin(self, now, snapshot) -> list:
@@ -591,8 +594,10 @@ class Guidance:
 
     # --- commands ----------------------------------------------------------------------
 
-    def _command(self, now: float, heading_rad: float, force: bool = False) -> list:
+    def _command(self, now: float, heading_rad: float, force: bool = False, alt_m: float | None = None) -> list:
+        """The heading to steer, at ``alt_m`` (a vertical resolution) or the route's altitude (None)."""
         cfg = self.config
+        force = force or alt_m != self._resolution_alt_m  # a vertical resolution starts or ends: said at once
         since = now - self._last_command_s
         if since < cfg.min_command_interval_s and not force:  # forced: new threat information (its report rate)
             return []
@@ -605,9 +610,10 @@ class Guidance:
             return []
         self._last_command_s = now
         self._last_command_heading = heading_rad
+        self._resolution_alt_m = alt_m
         self._refusals.sent(counts=self._guided_seen)
         fix, sys, comp = self.last_fix, self.target_system, self.target_component
-        target_alt = self._target_alt_m(fix)
+        target_alt = self._target_alt_m(fix) if alt_m is None else alt_m
         if self.autopilot.velocity_steers:  # else a heading command (ArduPlane)
             climb = commands.climb_rate(target_alt, fix.alt_m, cfg.max_climb_rate_m_s)
             return [commands.velocity_target(now, heading_rad, cfg.speed_m_s, climb, sys, comp)]
@@ -619,8 +625,8 @@ class Guidance:
         accel = cfg.speed_m_s * cfg.turn_rate_rad_s  # the centripetal acceleration of the limiting turn
         out = [commands.change_heading(heading_rad, accel, sys, comp)]
         seq = self._leg_seq()
-        if self._altitude_sent_for != seq:
-            self._altitude_sent_for = seq
+        if self._altitude_sent_for != (seq, target_alt):
+            self._altitude_sent_for = (seq, target_alt)
             _, _, alt = self._geodetic(fix.north_m, fix.east_m, target_alt)
             out.append(commands.altitude_target(now, alt, sys, comp))  # the altitude is what ArduPlane takes from it
         return out

@@ -25,13 +25,16 @@ class ScriptedResolver:
 
     def __init__(self):
         self.avoiding, self.heading_rad = False, 0.0
+        self.alt_m: float | None = None  # a vertical resolution while avoiding
+        self.route_alt_m: float | None = None  # the route's altitude guidance gave it last
 
     def initial_state(self, e=1):
         return None
 
     def decide(self, own, traffic, route, state):
+        self.route_alt_m = None if own.route_alt_m is None else float(own.route_alt_m)
         if self.avoiding:
-            return Decision(self.heading_rad, True, 0), state
+            return Decision(self.heading_rad, True, 0, None, self.alt_m), state
         return Decision(float(route.desired_heading_rad), False, -1), state
 
 

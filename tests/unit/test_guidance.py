@@ -133,6 +133,32 @@ def test_copter_gets_velocity_and_yaw_targets():
     assert target.yaw_rad == pytest.approx(math.pi / 2)
 
 
+def test_a_vertical_resolution_is_flown_by_the_climb_of_the_velocity_target_then_the_route_again():
+    g, resolver, modes = make("copter")
+    resolver.avoiding, resolver.alt_m = True, 60.0  # 60 m below the route's 120 m
+    out = run(g, 0.0, 0.2)
+    assert resolver.route_alt_m == pytest.approx(120.0)  # the resolver knows the route's altitude
+    target = of(out, SetPositionTargetGlobalInt)[0]
+    assert target.velocity_down_m_s > 0.0  # descending (NED: down positive), at the climb limit
+    resolver.alt_m = None  # the resolution ends (still avoiding by heading): back up to the route
+    out = run(g, 0.2, 0.4)
+    assert of(out, SetPositionTargetGlobalInt)[0].velocity_down_m_s == pytest.approx(0.0)  # fix at 120 m
+
+
+def test_a_plane_is_given_the_resolution_altitude_when_it_starts_and_the_route_s_when_it_ends():
+    g, resolver, modes = make("plane")
+    resolver.avoiding = True
+    out = run(g, 0.0, 1.0)
+    altitudes = [r.alt_m for r in of(out, SetPositionTargetGlobalInt)]
+    assert altitudes == [pytest.approx(120.0)]  # once for the leg, as before
+    resolver.alt_m = 200.0
+    out = run(g, 1.0, 2.0)
+    assert [r.alt_m for r in of(out, SetPositionTargetGlobalInt)] == [pytest.approx(200.0)]  # at once, once
+    resolver.alt_m = None
+    out = run(g, 2.0, 3.0)
+    assert [r.alt_m for r in of(out, SetPositionTargetGlobalInt)] == [pytest.approx(120.0)]
+
+
 def _avoid_and_rejoin(g, resolver, modes):
     resolver.avoiding = True
     run(g, 0.0, 1.0)

@@ -159,6 +159,42 @@ def test_cone_with_turn_prediction_sees_where_a_turning_intruder_is_going(turn_d
     assert not ConeResolver(ResolverParams()).decide(own_at(), turning, NORTH)[0].avoiding
 
 
+def _at_route_alt(own, route_alt_m=100.0):
+    return dataclasses.replace(own, route_alt_m=np.array(route_alt_m))
+
+
+@pytest.mark.parametrize("intruder_alt_m, route_alt_m, expected_alt_m", [
+    (100.0, 100.0, 30.0),  # co-altitude: up is capped at the 120 m ceiling (20 m), down reaches the floor (70 m)
+    (90.0, 100.0, 30.0),  # below us: climbing gains 30 m (capped), descending to the floor 60 m
+    (40.0, 100.0, 120.0),  # far below: descending is blocked by the floor, climbing gains 80 m
+    (100.0, 140.0, 30.0),  # a route above the ceiling is not climbed from: down to the floor gains 70 m
+])
+def test_cone_vertical_resolution_goes_away_from_a_late_intruder_within_floor_and_ceiling(
+        intruder_alt_m, route_alt_m, expected_alt_m):
+    """A head-on 400 m ahead (the route enters its zone in ~6 s: too late for turning alone): away from it
+    vertically, to vertical_separation + 20 m from it, the side that separates more within 30-120 m."""
+    own = _at_route_alt(dataclasses.replace(own_at(), alt_m=np.array(route_alt_m)), route_alt_m)
+    intruder = dataclasses.replace(traffic((400.0, 0.0, -30.0, 0.0)), alt_m=np.array([intruder_alt_m]))
+    r = ConeResolver(ResolverParams(), vertical=True, vertical_within_s=20.0)
+    d, state = r.decide(own, intruder, NORTH)
+    assert d.avoiding
+    assert d.alt_m == pytest.approx(expected_alt_m)
+    # Kept for the conflict, though the intruder climbs.
+    climbing = dataclasses.replace(intruder, alt_m=np.array([intruder_alt_m + 10.0]))
+    d2, _ = r.decide(own, climbing, NORTH, state)
+    assert d2.avoiding and d2.alt_m == d.alt_m
+
+
+def test_cone_vertical_resolution_is_for_late_conflicts_only_and_not_without_it():
+    own = _at_route_alt(own_at())
+    far = traffic((1900.0, 0.0, -30.0, 0.0))  # head-on 1.9 km out: the route enters its zone in ~35 s
+    d, _ = ConeResolver(ResolverParams(), vertical=True, vertical_within_s=20.0).decide(own, far, NORTH)
+    assert d.avoiding and d.alt_m is None
+    late = traffic((400.0, 0.0, -30.0, 0.0))
+    assert ConeResolver(ResolverParams()).decide(own, late, NORTH)[0].alt_m is None  # vertical off
+    assert ConeResolver(ResolverParams(), vertical=True).decide(own_at(), late, NORTH)[0].alt_m is None  # no route alt
+
+
 def test_cone_ignores_vertically_separated_traffic():
     r = ConeResolver(ResolverParams())
     t = traffic((1500.0, 0.0, -20.0, 0.0))

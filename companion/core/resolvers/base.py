@@ -56,8 +56,8 @@ class Batch:
 
     @classmethod
     def one(cls, *values):
-        """A batch of one from unbatched values."""
-        return cls(*(np.asarray(v)[None, ...] for v in values))
+        """A batch of one from unbatched values (None stays None)."""
+        return cls(*(None if v is None else np.asarray(v)[None, ...] for v in values))
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,9 @@ class OwnshipKinematics(Batch):
     heading_rad: np.ndarray  # (E,)
     speed_m_s: np.ndarray  # (E,) the speed the resolved course will be flown at
     turn_rate_rad_s: np.ndarray  # (E,) the vehicle's turn-rate limit at that speed
+    #: (E,) the altitude the route flies at here (a vertical resolution leaves it and comes back); None:
+    #: the ownship's own altitude, and no vertical resolution.
+    route_alt_m: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -117,12 +120,13 @@ class Decisions(Batch):
     avoiding: np.ndarray  # (E,) bool
     threat_index: np.ndarray  # (E,) the intruder slot that shaped it, -1 for none
     aim_ne_m: np.ndarray  # (E, 2) a contact point aimed at (for plots), NaN for none
+    alt_m: np.ndarray  # (E,) the altitude to fly at, NaN for the route's
 
     @classmethod
     def follow_route(cls, route: RouteTarget) -> Decisions:
         e = route.desired_heading_rad.shape[0]
         return cls(np.array(route.desired_heading_rad, dtype=float), np.zeros(e, bool), np.full(e, -1),
-                   np.full((e, 2), np.nan))
+                   np.full((e, 2), np.nan), np.full(e, np.nan))
 
 
 @dataclass(frozen=True)
@@ -133,6 +137,7 @@ class Decision:
     avoiding: bool
     threat_index: int = -1
     aim_ne_m: tuple[float, float] | None = None
+    alt_m: float | None = None  # None: the route's altitude
 
 
 @dataclass(frozen=True)
@@ -150,6 +155,11 @@ class ResolverParams:
     lookahead_s: Any = 90.0
     vertical_separation_m: Any = 100.0
     unsafe_check: Any = True
+    #: The floor and ceiling of vertical resolutions (m, local altitude): ground clearance, and the
+    #: ceiling drones fly under. A route above the ceiling (or below the floor) is never climbed from
+    #: (descended from) further.
+    min_alt_m: Any = 30.0
+    max_alt_m: Any = 120.0
 
     @classmethod
     def stack(cls, rows) -> ResolverParams:
@@ -229,7 +239,8 @@ class BatchResolver:
         route_b = RouteTarget.one(route.desired_heading_rad, route.waypoint_ne_m, next_heading)
         d, state = self.decide_batch(own_b, traffic_b, route_b, state if state is not None else self.initial_state(1))
         aim = None if np.isnan(d.aim_ne_m[0]).any() else (float(d.aim_ne_m[0, 0]), float(d.aim_ne_m[0, 1]))
-        return Decision(float(d.heading_rad[0]), bool(d.avoiding[0]), int(d.threat_index[0]), aim), state
+        alt = None if np.isnan(d.alt_m[0]) else float(d.alt_m[0])
+        return Decision(float(d.heading_rad[0]), bool(d.avoiding[0]), int(d.threat_index[0]), aim, alt), state
 
 
 class NoneResolver(BatchResolver):

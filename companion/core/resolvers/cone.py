@@ -75,10 +75,11 @@ class ConeState(Batch):
     avoiding: np.ndarray  # (E,) bool
     side: np.ndarray  # (E,) +1: deviating clockwise of the route heading, -1 anticlockwise, 0 none yet
     heading_rad: np.ndarray  # (E,) the heading commanded last while avoiding
+    alt_m: np.ndarray  # (E,) the altitude of this conflict's vertical resolution, NaN: none
 
     @classmethod
     def initial(cls, e: int) -> ConeState:
-        return cls(np.zeros(e, bool), np.zeros(e, int), np.full(e, np.nan))
+        return cls(np.zeros(e, bool), np.zeros(e, int), np.full(e, np.nan), np.full(e, np.nan))
 
 
 def _next_heading(route: RouteTarget, rows: np.ndarray) -> np.ndarray:
@@ -102,14 +103,17 @@ class ConeResolver(BatchResolver):
                  settle_deg: float = 5.0, progress_limit_deg: float = 90.0, arc_pieces: int = 4,
                  growth_of_speed: float = 0.0, orbit_min_turn_deg_s: float = 4.0, orbit_max_radius_m: float = 250.0,
                  turn_min_deg_s: float = 0.0, turn_horizon_s: float = 30.0, turn_max_deg: float = 90.0,
-                 turn_pieces: int = 4):
+                 turn_pieces: int = 4, vertical: bool = False, vertical_buffer_m: float = 20.0,
+                 vertical_within_s: float = math.inf):
         super().__init__(params)
         self.options = {"heading_step_deg": heading_step_deg, "exit_inflation": exit_inflation,
                         "choice_inflation": choice_inflation, "turn_weight": turn_weight, "settle_deg": settle_deg,
                         "progress_limit_deg": progress_limit_deg, "arc_pieces": arc_pieces,
                         "growth_of_speed": growth_of_speed, "orbit_min_turn_deg_s": orbit_min_turn_deg_s,
                         "orbit_max_radius_m": orbit_max_radius_m, "turn_min_deg_s": turn_min_deg_s,
-                        "turn_horizon_s": turn_horizon_s, "turn_max_deg": turn_max_deg, "turn_pieces": turn_pieces}
+                        "turn_horizon_s": turn_horizon_s, "turn_max_deg": turn_max_deg, "turn_pieces": turn_pieces,
+                        "vertical": vertical, "vertical_buffer_m": vertical_buffer_m,
+                        "vertical_within_s": vertical_within_s}
         count = round(180.0 / heading_step_deg)
         # Offsets from the route heading, clockwise positive; 0 and 180 deg are included.
         offsets = np.arange(-count + 1, count + 1) * (math.pi / count)
@@ -137,6 +141,12 @@ class ConeResolver(BatchResolver):
         self._turn_horizon_s = turn_horizon_s
         self._turn_max_rad = math.radians(turn_max_deg)
         self._turn_pieces = int(turn_pieces)
+        # Beside the heading, a conflict may take the ownship away vertically from the intruder that
+        # blocks its route, to vertical_separation_m + vertical_buffer_m from it within the floor and
+        # ceiling (docs/resolver.md). The heading is chosen as if at the route's altitude.
+        self._vertical = vertical
+        self._vertical_buffer_m = vertical_buffer_m
+        self._vertical_within_s = vertical_within_s
 
     def threats(self, own: OwnshipKinematics, traffic: Traffic) -> np.ndarray:
         """(E, N): the intruders this resolver weighs (:func:`detection.threats`, with the zones
@@ -220,6 +230,10 @@ class ConeResolver(BatchResolver):
         orbit = self._orbits(traffic)
         turns = self._turns(traffic, orbit)
         threat = self._threats(own, traffic, orbit, turns)
+        vertical = self._vertical and own.route_alt_m is not None
+        if own.route_alt_m is not None and self._vertical:  # and those met at the route's altitude, flown back to
+            level = dataclasses.replace(own, alt_m=own.route_alt_m, climb_m_s=np.zeros_like(own.climb_m_s))
+            threat |= self._threats(level, traffic, orbit, turns)
         rows = np.flatnonzero(threat.any(axis=1))
         if rows.size == 0:
             return out, new_state
@@ -304,9 +318,41 @@ class ConeResolver(BatchResolver):
         new_side = np.where(new_side == 0, 1, new_side)
         heading = np.where(still, heading, route_heading)
         blocking = np.where(still, cols[np.argmin(first_route, axis=1)], -1)
-        out = out.put(rows, Decisions(heading, still, blocking, np.full((len(rows), 2), np.nan)))
+        alt = np.full(len(rows), np.nan)
+        if vertical:
+            alt = self._vertical_resolution(own_f, traffic, rows, blocking, first_route.min(axis=1), old, params_f)
+            alt = np.where(still, alt, np.nan)
+        out = out.put(rows, Decisions(heading, still, blocking, np.full((len(rows), 2), np.nan), alt))
         return out, new_state.put(rows, ConeState(still, np.where(still, new_side, 0),
-                                                  np.where(still, heading, np.nan)))
+                                                  np.where(still, heading, np.nan), alt))
+
+    def _vertical_resolution(self, own: OwnshipKinematics, traffic: Traffic, rows: np.ndarray, blocking: np.ndarray,
+                             entry_s: np.ndarray, old: ConeState, params: ResolverParams) -> np.ndarray:
+        """(F,) the altitude to fly at for each conflict, NaN: the route's.
+
+        Kept for the conflict once chosen (no flip-flop); chosen when it starts: away from the blocking
+        intruder (its altitude when the route would enter its zone, its climb held), to
+        ``vertical_separation_m + vertical_buffer_m`` from it within the floor and ceiling, the side
+        that separates more (the smaller change on a tie); none when neither separates more than the
+        route's altitude does."""
+        assert own.route_alt_m is not None
+        route_alt = own.route_alt_m
+        slot = np.maximum(blocking, 0)
+        t = np.where(np.isfinite(entry_s), np.maximum(entry_s, 0.0), 0.0)
+        intruder_alt = traffic.alt_m[rows, slot] + traffic.climb_m_s[rows, slot] * t
+        wanted = params.vertical_separation_m + self._vertical_buffer_m
+        floor = np.minimum(params.min_alt_m, route_alt)  # a route below the floor is not climbed from
+        ceiling = np.maximum(params.max_alt_m, route_alt)
+        up = np.clip(intruder_alt + wanted, floor, ceiling)
+        down = np.clip(intruder_alt - wanted, floor, ceiling)
+        gain_up = np.minimum(up - intruder_alt, wanted)
+        gain_down = np.minimum(intruder_alt - down, wanted)
+        pick_up = (gain_up > gain_down) | ((gain_up == gain_down) & (np.abs(up - route_alt) <= np.abs(down - route_alt)))
+        target = np.where(pick_up, up, down)
+        better = np.maximum(gain_up, gain_down) > np.abs(route_alt - intruder_alt) + 1.0
+        urgent = entry_s < self._vertical_within_s
+        new = np.where(better & urgent & (blocking >= 0), target, np.nan)
+        return np.where(old.avoiding, old.alt_m, new)
 
     def _choose(self, fan: Fan, own: OwnshipKinematics, zones: EllipseZones, threat: np.ndarray,
                 route_heading: np.ndarray, previous: np.ndarray, old: ConeState, params: ResolverParams):

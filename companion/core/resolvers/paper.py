@@ -67,7 +67,7 @@ class PaperResolver(BatchResolver):
         avoid = np.where(p.unsafe_check, self._path_blocked(zones, own_ne, psi_wp), True)
         heading = np.where(avoid, psi_cp, psi_wp)
         aim = np.where(avoid[:, None], aim, np.nan)
-        return out.put(rows, Decisions(heading, avoid, nearest, aim)), state
+        return out.put(rows, Decisions(heading, avoid, nearest, aim, np.full(len(rows), np.nan))), state
 
     @staticmethod
     def _path_blocked(zones, own_ne: np.ndarray, psi_wp: np.ndarray) -> np.ndarray:
