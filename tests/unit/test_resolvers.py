@@ -164,10 +164,11 @@ def _at_route_alt(own, route_alt_m=100.0):
 
 
 @pytest.mark.parametrize("intruder_alt_m, route_alt_m, expected_alt_m", [
-    (100.0, 100.0, 30.0),  # co-altitude: up is capped at the 120 m ceiling (20 m), down reaches the floor (70 m)
-    (90.0, 100.0, 30.0),  # below us: climbing gains 30 m (capped), descending to the floor 60 m
-    (40.0, 100.0, 120.0),  # far below: descending is blocked by the floor, climbing gains 80 m
-    (100.0, 140.0, 30.0),  # a route above the ceiling is not climbed from: down to the floor gains 70 m
+    (100.0, 100.0, 30.0),  # level: up is capped at the 120 m ceiling (20 m), down reaches the floor (70 m)
+    (90.0, 100.0, 120.0),  # below us: up (never through its altitude), to the ceiling
+    (40.0, 100.0, 120.0),  # far below: up, 80 m from it at the ceiling
+    (130.0, 100.0, 30.0),  # above us: down to the floor
+    (100.0, 160.0, 160.0),  # below a route above the ceiling: that is not climbed from, and down is through it
 ])
 def test_cone_vertical_resolution_goes_away_from_a_late_intruder_within_floor_and_ceiling(
         intruder_alt_m, route_alt_m, expected_alt_m):
@@ -178,6 +179,9 @@ def test_cone_vertical_resolution_goes_away_from_a_late_intruder_within_floor_an
     r = ConeResolver(ResolverParams(), vertical=True, vertical_within_s=20.0)
     d, state = r.decide(own, intruder, NORTH)
     assert d.avoiding
+    if expected_alt_m == route_alt_m:
+        assert d.alt_m is None  # no vertical resolution
+        return
     assert d.alt_m == pytest.approx(expected_alt_m)
     # Kept for the conflict, though the intruder climbs.
     climbing = dataclasses.replace(intruder, alt_m=np.array([intruder_alt_m + 10.0]))

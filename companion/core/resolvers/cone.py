@@ -82,6 +82,10 @@ class ConeState(Batch):
         return cls(np.zeros(e, bool), np.zeros(e, int), np.full(e, np.nan), np.full(e, np.nan))
 
 
+#: An intruder within this of the route's altitude is level with it: a vertical resolution may go either way.
+LEVEL_M = 5.0
+
+
 def _next_heading(route: RouteTarget, rows: np.ndarray) -> np.ndarray:
     if route.next_heading_rad is None:
         return np.full(len(rows), np.nan)
@@ -331,10 +335,10 @@ class ConeResolver(BatchResolver):
         """(F,) the altitude to fly at for each conflict, NaN: the route's.
 
         Kept for the conflict once chosen (no flip-flop); chosen when it starts: away from the blocking
-        intruder (its altitude when the route would enter its zone, its climb held), to
-        ``vertical_separation_m + vertical_buffer_m`` from it within the floor and ceiling, the side
-        that separates more (the smaller change on a tie); none when neither separates more than the
-        route's altitude does."""
+        intruder (its altitude when the route would enter its zone, its climb held; never through it
+        unless level with it, within ``LEVEL_M``), to ``vertical_separation_m + vertical_buffer_m`` from
+        it within the floor and ceiling, the side that separates more (the smaller change on a tie);
+        none when that separates no more than the route's altitude does."""
         assert own.route_alt_m is not None
         route_alt = own.route_alt_m
         slot = np.maximum(blocking, 0)
@@ -345,11 +349,13 @@ class ConeResolver(BatchResolver):
         ceiling = np.maximum(params.max_alt_m, route_alt)
         up = np.clip(intruder_alt + wanted, floor, ceiling)
         down = np.clip(intruder_alt - wanted, floor, ceiling)
-        gain_up = np.minimum(up - intruder_alt, wanted)
-        gain_down = np.minimum(intruder_alt - down, wanted)
+        # Never through its altitude (unless level with it): away from an intruder above or below.
+        side = route_alt - intruder_alt
+        gain_up = np.where(side >= -LEVEL_M, np.minimum(up - intruder_alt, wanted), -np.inf)
+        gain_down = np.where(side <= LEVEL_M, np.minimum(intruder_alt - down, wanted), -np.inf)
         pick_up = (gain_up > gain_down) | ((gain_up == gain_down) & (np.abs(up - route_alt) <= np.abs(down - route_alt)))
         target = np.where(pick_up, up, down)
-        better = np.maximum(gain_up, gain_down) > np.abs(route_alt - intruder_alt) + 1.0
+        better = np.maximum(gain_up, gain_down) > np.abs(side) + 1.0
         urgent = entry_s < self._vertical_within_s
         new = np.where(better & urgent & (blocking >= 0), target, np.nan)
         return np.where(old.avoiding, old.alt_m, new)
