@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.core.geometry import wrap_angle
-from companion.core.tracks import pad_tracks, track_state
+from companion.core.tracks import pad_tracks, track_states
 
 CO_ALTITUDE_M = 100.0
 NMAC_HORIZONTAL_M = 15.0
@@ -63,7 +63,7 @@ def outcome(scenario, trace, resolver: str) -> Outcome:
         rows = [i.track_rows() for i in scenario.intruders]
         if any(r is not None for r in rows):  # a tracked intruder's zone turns with the segment it flies
             times, points, tracked = pad_tracks(rows)
-            _, along_track = track_state(times, points, trace.t_s[:, None])  # (T, N, 3)
+            _, along_track = track_states(times, points, trace.t_s)  # (T, N, 3)
             v = np.where(tracked[None, :, None], along_track[..., :2], v[None])  # (T, N, 2)
         equipped = np.array([getattr(i, "equipped", False) for i in scenario.intruders])
         if equipped.any() and len(trace.t_s) > 1:  # an equipped intruder manoeuvres: its zone follows its course

@@ -51,21 +51,35 @@ class Routes:
         return cls(np.asarray(starts, dtype=float).reshape(-1, 2), padded.reshape(len(waypoint_lists), -1, 2),
                    np.array([len(w) for w in waypoint_lists]), **kwargs)
 
-    def _leg(self, index):
-        rows = np.arange(len(index))
-        end = self.waypoints_ne_m[rows, index]
-        start = np.where((index == 0)[:, None], self.start_ne_m, self.waypoints_ne_m[rows, np.maximum(index - 1, 0)])
-        return start, end
+    @cached_property
+    def _legs(self) -> dict[str, np.ndarray]:
+        """What each leg (the one ending at each waypoint) is, found once: ``(E * W, ...)`` arrays, row
+        ``e * W + i`` for route ``e``'s waypoint ``i`` (see :meth:`_pick`)."""
+        e, w = self.waypoints_ne_m.shape[:2]
+        end = self.waypoints_ne_m
+        start = np.concatenate([self.start_ne_m[:, None], end[:, :-1]], axis=1)
+        leg = end - start
+        turn = np.abs(self._next_headings - np.arctan2(leg[..., 1], leg[..., 0]))
+        turn = np.minimum(turn % (2 * np.pi), 2 * np.pi - turn % (2 * np.pi))
+        length = np.hypot(leg[..., 0], leg[..., 1])
+        legs = {"start": start, "end": end, "leg": leg, "has_length": np.einsum("ewk,ewk->ew", leg, leg) > 0,
+                # the turn's anticipation distance per metre of turn radius
+                "anticipation": np.tan(np.minimum(turn, np.radians(150.0)) / 2.0),
+                "length": length, "unit": leg / np.where(length > 1e-9, length, 1.0)[..., None],
+                "next_heading": self._next_headings}
+        return {name: a.reshape((e * w,) + a.shape[2:]) for name, a in legs.items()}
+
+    def _pick(self, index: np.ndarray, *names: str) -> list[np.ndarray]:
+        """The legs' ``names`` at each route's ``index``: one flat take each (cheaper than fancy indexing)."""
+        at = np.arange(len(index)) * self.waypoints_ne_m.shape[1] + index
+        legs = self._legs
+        return [legs[name].take(at, axis=0) for name in names]
 
     def advance(self, position_ne_m: np.ndarray, index: np.ndarray, turn_radius_m: np.ndarray) -> np.ndarray:
         """The waypoint to fly to, after passing a reached one (at most one per call)."""
-        start, end = self._leg(index)
-        leg = end - start
-        beyond = (np.einsum("ek,ek->e", position_ne_m - end, leg) > 0) & (np.einsum("ek,ek->e", leg, leg) > 0)
-        turn = np.abs(self.next_heading(index) - np.arctan2(leg[:, 1], leg[:, 0]))
-        turn = np.minimum(turn % (2 * np.pi), 2 * np.pi - turn % (2 * np.pi))
-        anticipation = turn_radius_m * np.tan(np.minimum(turn, np.radians(150.0)) / 2.0)
-        near = np.hypot(*(position_ne_m - end).T) <= np.maximum(self.acceptance_m, anticipation)
+        end, leg, has_length, anticipation = self._pick(index, "end", "leg", "has_length", "anticipation")
+        beyond = (np.einsum("ek,ek->e", position_ne_m - end, leg) > 0) & has_length
+        near = np.hypot(*(position_ne_m - end).T) <= np.maximum(self.acceptance_m, turn_radius_m * anticipation)
         return np.where((index < self.count - 1) & (near | beyond), index + 1, index)
 
     @cached_property
@@ -77,15 +91,12 @@ class Routes:
 
     def next_heading(self, index: np.ndarray) -> np.ndarray:
         """The course of the leg after ``waypoints[index]``; NaN after the last waypoint."""
-        return self._next_headings[np.arange(len(index)), index]
+        return self._pick(index, "next_heading")[0]
 
     def target_point(self, position_ne_m: np.ndarray, index: np.ndarray) -> np.ndarray:
-        start, end = self._leg(index)
+        start, end, length, unit = self._pick(index, "start", "end", "length", "unit")
         if self.mode == "direct":
             return end
-        leg = end - start
-        length = np.hypot(leg[:, 0], leg[:, 1])
-        unit = leg / np.where(length > 1e-9, length, 1.0)[:, None]
         ahead = np.einsum("ek,ek->e", position_ne_m - start, unit) + self.lookahead_m
         carrot = start + unit * ahead[:, None]
         return np.where((ahead >= length)[:, None], end, carrot)

@@ -110,6 +110,13 @@ def draw(rng: np.random.Generator, intruders: int) -> np.ndarray:
     return rng.standard_normal((intruders, DRAWS))
 
 
+def draws(rng: np.random.Generator, intruders: int, reports: int) -> np.ndarray:
+    """The draws of ``reports`` successive reports, ``(reports, intruders, DRAWS)``: the same numbers as
+    ``reports`` calls of :func:`draw` (a generator's normals come one after another, however many a call
+    takes), for a loop that takes them a block at a time."""
+    return rng.standard_normal((reports, intruders, DRAWS))
+
+
 def sense(params: SensorParams, position: np.ndarray, velocity: np.ndarray,
           draws: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Reported positions and velocities (``(..., 3)``, from the true ones ``latency_s`` old) and

@@ -36,7 +36,9 @@ equipped intruder's own row sees the truth.
 Encounters that share a resolver, sensor and time step are flown in lockstep (their zones,
 detection ranges and look-aheads being per-row arrays when they differ)
 as one batch (arrays over encounters), which is what makes the evaluation
-fast; the outcome of each is the same as flying it alone. Deterministic: no
+fast; the outcome of each is the same as flying it alone. The resolver takes the active rows about
+:data:`RESOLVE_SLOTS` rows x intruder slots at a time: its arrays over rows, slots, path segments and
+headings outgrow the cache in larger calls. Deterministic: no
 clocks, no randomness, no I/O.
 """
 
@@ -54,7 +56,7 @@ from companion.core.geometry import bearing, wrap_angle
 from companion.core.resolvers import OwnshipKinematics, ResolverParams, RouteTarget, Traffic, make_resolver
 from companion.core.route import Routes, pad_to_longest
 from companion.core.tracking import DEFAULT_STALE_S, VELOCITY, TrackBank
-from companion.core.tracks import pad_tracks, track_state
+from companion.core.tracks import Tracks, pad_tracks
 from companion.core.vehicle import (
     ALTITUDE_GAIN_1_S,
     Setpoint,
@@ -65,6 +67,8 @@ from companion.core.vehicle import (
 )
 
 REACHED_M = 30.0
+#: Rows times intruder slots per resolver call (see the loop).
+RESOLVE_SLOTS = 1024
 #: Without a sensor, a tracked intruder's turn rate is its course change over the last this many
 #: seconds (what a tracker sees: no look into its future).
 TURN_WINDOW_S = 4.0
@@ -121,13 +125,14 @@ def _where_state(mask, new: VehicleState, old: VehicleState) -> VehicleState:
     return VehicleState(*(np.where(mask, getattr(new, f), getattr(old, f)) for f in VehicleState.__slots__))
 
 
-def _intruder_states(p0, v, tracks, t: float):
-    """Positions and velocities ``(..., N, 3)`` of the intruders at time ``t``: constant-velocity ones
-    as ever, tracked ones along their tracks (position and segment velocity)."""
+def _intruder_states(p0, v, tracks: tuple[Tracks, np.ndarray] | None, t: float):
+    """Positions and velocities ``(E, N, 3)`` of the intruders at time ``t``: constant-velocity ones
+    as ever, tracked ones (``tracks``: their tracks and which are tracked) along their tracks
+    (position and segment velocity)."""
     if tracks is None:
         return p0 + v * t, v
-    times, points, tracked = tracks
-    along, velocity = track_state(times, points, t)
+    along_tracks, tracked = tracks
+    along, velocity = along_tracks.state(t)
     return np.where(tracked[..., None], along, p0 + v * t), np.where(tracked[..., None], velocity, v)
 
 
@@ -166,18 +171,27 @@ def _ownships_see(traffic: Traffic, believed: Traffic) -> Traffic:
 class _Receiver:
     """What the ownships of a batch hear of their intruders: reports into the daemon's tracker."""
 
+    #: Reports drawn ahead at a time: one generator call per encounter per block instead of per report.
+    BLOCK = 32
+
     def __init__(self, scenarios, n: int, steps: int):
         self.sensor = scenarios[0].sensor  # one group: the same sensor but for its seed
         self.generators = [sensing.encounter_generator(s.sensor.seed, s.id) for s in scenarios]
         self.widths = [len(s.intruders) for s in scenarios]
+        self._draws = np.zeros((self.BLOCK, len(scenarios), n, sensing.DRAWS))
+        self._drawn = self.BLOCK  # reports of the block taken
         self.bank = TrackBank(len(scenarios), n, DEFAULT_STALE_S)
-        self.reported = np.full((steps, len(scenarios), n, 3), np.nan)
-        self.reported_velocity = np.full((steps, len(scenarios), n, 3), np.nan)
-        self.believed = np.full((steps, len(scenarios), n, 3), np.nan)
+        # A row per step, written as the loop reaches it (most batches end well before their longest time
+        # limit: the rest is never touched, so never paged in).
+        self.reported = np.empty((steps, len(scenarios), n, 3))
+        self.reported_velocity = np.empty((steps, len(scenarios), n, 3))
+        self.believed = np.empty((steps, len(scenarios), n, 3))
         self._next = 0  # the next report's index: report j is at j / rate_hz
 
-    def due(self, t: float) -> list[float]:
-        """The times of the reports heard by ``t`` and not yet taken."""
+    def due(self, k: int, t: float) -> list[float]:
+        """The times of the reports heard at step ``k`` (time ``t``) and not yet taken; none recorded yet."""
+        self.reported[k] = np.nan
+        self.reported_velocity[k] = np.nan
         period = 1.0 / self.sensor.rate_hz
         times = []
         while self._next * period <= t + 1e-9:
@@ -187,17 +201,21 @@ class _Receiver:
 
     def hear(self, k: int, t_report: float, position, velocity, listening) -> None:
         """One report of every intruder (true states ``latency_s`` old, ``(E, N, 3)``) where ``listening``."""
-        draws = np.zeros(position.shape[:2] + (sensing.DRAWS,))
-        for i, (generator, width) in enumerate(zip(self.generators, self.widths)):
-            draws[i, :width] = sensing.draw(generator, width)  # every encounter: its stream is its own
+        if self._drawn == self.BLOCK:
+            for i, (generator, width) in enumerate(zip(self.generators, self.widths)):
+                # Every encounter, listening or not: its stream is its own, report after report.
+                self._draws[:, i, :width] = sensing.draws(generator, width, self.BLOCK)
+            self._drawn = 0
+        draws = self._draws[self._drawn]
+        self._drawn += 1
         reported_position, reported_velocity, lost = sensing.sense(self.sensor, position, velocity, draws)
-        heard = listening & ~lost
-        rows, slots = np.nonzero(heard)
-        self.bank.update(rows, slots, reported_position[heard], reported_velocity[heard], np.full(len(rows), VELOCITY),
+        rows, slots = np.nonzero(listening & ~lost)
+        heard_position, heard_velocity = reported_position[rows, slots], reported_velocity[rows, slots]
+        self.bank.update(rows, slots, heard_position, heard_velocity, np.full(len(rows), VELOCITY),
                          np.full(len(rows), t_report - self.sensor.latency_s), ~self.bank.live[rows, slots],
                          self.sensor.reported_nacp, self.sensor.reported_nacv)
-        self.reported[k][heard] = reported_position[heard]
-        self.reported_velocity[k][heard] = reported_velocity[heard]
+        self.reported[k, rows, slots] = heard_position
+        self.reported_velocity[k, rows, slots] = heard_velocity
 
     def tracks(self, k: int, t: float, valid) -> Traffic:
         """The tracks of every ownship row dead-reckoned to ``t`` (after expiry), as the resolver takes them."""
@@ -248,13 +266,15 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
             v[i, j] = (intr.velocity_north_m_s, intr.velocity_east_m_s, intr.velocity_up_m_s)
             valid[i, j] = True
     vel_ne, climb = v[..., :2], v[..., 2]
-    # Tracked intruders: padded (E, N, K) times and (E, N, K, 3) points; None when there are none,
-    # which keeps the constant-velocity arithmetic exactly as it was.
+    # Tracked intruders: their (E, N) tracks and which are tracked; None when there are none, which keeps
+    # the constant-velocity arithmetic exactly as it was. They are asked at three times that each move on
+    # step after step (now, TURN_WINDOW_S ago, a report's), each through its own Tracks (see there).
     track_rows = [s.intruders[j].track_rows() if j < len(s.intruders) else None for s in scenarios for j in range(n)]
-    tracks = None
+    tracks = earlier = heard_at = None
     if any(r is not None for r in track_rows):
         tt, tp, tm = pad_tracks(track_rows)
-        tracks = (tt.reshape(e, n, -1), tp.reshape(e, n, -1, 3), tm.reshape(e, n))
+        times, points, tracked = tt.reshape(e, n, -1), tp.reshape(e, n, -1, 3), tm.reshape(e, n)
+        tracks, earlier, heard_at = ((Tracks(times, points), tracked) for _ in range(3))
 
     r = e + q  # rows: the ownships, then the agents
     first = routes.waypoints_ne_m[:, 0]
@@ -277,7 +297,7 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
     own = np.zeros((steps, r, 3))
     heading = np.zeros((steps, r))
     avoiding = np.zeros((steps, r), bool)
-    aim = np.full((steps, r, 2), np.nan)
+    aim = np.empty((steps, r, 2))  # a row per step, NaN when the loop reaches it (see _Receiver)
     index = np.zeros(r, int)
     active = np.ones(r, bool)
     reached = np.zeros(e, bool)
@@ -286,23 +306,30 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
     receiver = None if scenarios[0].sensor is None else _Receiver(scenarios, n, steps)
     # With sensing, an equipped intruder is reported from where its row was when the report's state was true.
     own_velocity = np.zeros((steps, r, 3)) if receiver is not None and q else None
+    # Tracked intruders' true positions, step by step (the trace's: found once, as the loop goes).
+    truth = np.zeros((steps, e, n, 3)) if tracks is not None else None
     for k in range(steps):
+        t = k * dt
         own[k, :, 0], own[k, :, 1], own[k, :, 2] = state.north_m, state.east_m, state.alt_m
+        if q or tracks is not None:
+            intr_pos, intr_vel = _intruder_states(p0, v, tracks, t)
+            if truth is not None:
+                truth[k] = intr_pos
         if own_velocity is not None:
             own_velocity[k] = np.stack([state.velocity_north_m_s, state.velocity_east_m_s, state.velocity_up_m_s], -1)
         heading[k] = state.heading_rad
+        aim[k] = np.nan
         rows_used[active[:e]] = k + 1
         pos = np.stack([state.north_m, state.east_m], axis=-1)
         arrived = active[:e] & (np.linalg.norm(own[k, :e] - final, axis=1) <= REACHED_M)
         reached |= arrived
         active[:e] &= ~arrived & (k < limit_steps - 1)
         active[e:] = active[owner]  # an agent flies while its encounter does
-        t = k * dt
         believed = None  # heard and tracked before the loop may end: the trace's last row has its tracks
         if receiver is not None:
-            for t_report in receiver.due(t):
+            for t_report in receiver.due(k, t):
                 then_s = max(0.0, t_report - receiver.sensor.latency_s)
-                seen_pos, seen_vel = _intruder_states(p0, v, tracks, then_s)
+                seen_pos, seen_vel = _intruder_states(p0, v, heard_at, then_s)
                 if own_velocity is not None:
                     then = min(k, math.floor(then_s / dt + 1e-9))
                     seen_pos, seen_vel = seen_pos.copy(), seen_vel.copy()
@@ -312,16 +339,15 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         if not active.any():
             break
         act = np.flatnonzero(active)
-        index[act] = routes.advance(pos, index, turn_radius)[act]
+        index = np.where(active, routes.advance(pos, index, turn_radius), index)
         # The batch state holds (E,) arrays (np.asarray only tells the type checker so; it copies nothing).
         heading_now, alt_now, climb_now = (np.asarray(x) for x in (state.heading_rad, state.alt_m,
                                                                      state.velocity_up_m_s))
         desired = routes.heading(pos, heading_now, index, turn_radius)
-        kin = OwnshipKinematics(pos[act], alt_now[act], np.stack([state.velocity_north_m_s,
-                                                                  state.velocity_east_m_s], axis=-1)[act],
-                                climb_now[act], heading_now[act], speed[act], turn_rate[act])
+        # Built whole, then the active rows taken: no copies while every row flies (take returns it whole).
+        kin = OwnshipKinematics(pos, alt_now, np.stack([state.velocity_north_m_s, state.velocity_east_m_s], axis=-1),
+                                climb_now, heading_now, speed, turn_rate).take(act)
         if q:
-            intr_pos, intr_vel = _intruder_states(p0, v, tracks, t)
             traffic = _agent_traffic(intr_pos, intr_vel, state, owner, slot, valid)
             if believed is not None:
                 traffic = _ownships_see(traffic, believed)
@@ -331,27 +357,30 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         elif tracks is None:
             traffic = Traffic(p0[act, :, :2] + vel_ne[act] * t, p0[act, :, 2] + climb[act] * t, vel_ne[act],
                               climb[act], valid[act])
-        else:
-            tracks_act = tuple(x[act] for x in tracks)
-            intr_pos, intr_vel = _intruder_states(p0[act], v[act], tracks_act, t)
-            _, earlier_vel = _intruder_states(p0[act], v[act], tracks_act, max(0.0, t - TURN_WINDOW_S))
+        else:  # every row (the tracks are asked whole, not copied row by row), then the active ones
+            _, earlier_vel = _intruder_states(p0, v, earlier, max(0.0, t - TURN_WINDOW_S))
             turn = wrap_angle(bearing(intr_vel[..., :2]) - bearing(earlier_vel[..., :2])) / TURN_WINDOW_S
-            traffic = Traffic(intr_pos[..., :2], intr_pos[..., 2], intr_vel[..., :2], intr_vel[..., 2], valid[act],
-                              turn)
-        wp = routes.waypoints_ne_m[rows_all, index]
-        route = RouteTarget(desired[act], wp[act], routes.next_heading(index)[act])
-        deciding = resolver if shared else resolver.with_params(resolver.params.take(act))
-        decision, new_state = deciding.decide_batch(kin, traffic, route, resolver_state.take(act))
-        resolver_state = resolver_state.put(act, new_state)
-        avoiding[k, act] = decision.avoiding
-        aim[k, act] = decision.aim_ne_m
+            traffic = Traffic(intr_pos[..., :2], intr_pos[..., 2], intr_vel[..., :2], intr_vel[..., 2], valid,
+                              turn).take(act)
+        route = RouteTarget(desired, routes.waypoints_ne_m[rows_all, index], routes.next_heading(index)).take(act)
         course = np.array(desired)
-        course[act] = decision.heading_rad
+        # Fewer rows per call when they have many intruder slots (RESOLVE_SLOTS: the module docstring).
+        chunk = max(1, RESOLVE_SLOTS // traffic.slots)
+        for c in range(0, len(act), chunk):
+            part = np.arange(c, min(c + chunk, len(act)))
+            rows = act[part]
+            deciding = resolver if shared else resolver.with_params(resolver.params.take(rows))
+            decision, new_state = deciding.decide_batch(kin.take(part), traffic.take(part), route.take(part),
+                                                        resolver_state.take(rows))
+            resolver_state = resolver_state.put(rows, new_state)
+            avoiding[k, rows] = decision.avoiding
+            aim[k, rows] = decision.aim_ne_m
+            course[rows] = decision.heading_rad
         alt_setpoint = wp_alt[rows_all, index]
         if q:
             alt_setpoint[e:] = agent_alt0 + agent_climb * (t + 1.0 / ALTITUDE_GAIN_1_S)
         new = step_arrays(state, Setpoint(course, speed, alt_setpoint), limits, dt)
-        state = _where_state(active, new, state)
+        state = new if act.size == r else _where_state(active, new, state)
 
     traces = []
     t_all = np.arange(steps) * dt
@@ -359,10 +388,10 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         rows = rows_used[i]
         m = len(s.intruders)
         t_s = t_all[:rows]
-        intr = p0[i, None, :m] + t_s[:, None, None] * v[i, None, :m]
-        if tracks is not None and tracks[2][i, :m].any():
-            along, _ = track_state(tracks[0][i, None, :m], tracks[1][i, None, :m], t_s[:, None])
-            intr = np.where(tracks[2][i, None, :m, None], along, intr)
+        if truth is not None:
+            intr = truth[:rows, i, :m].copy()
+        else:
+            intr = p0[i, None, :m] + t_s[:, None, None] * v[i, None, :m]
         intruder_avoiding = None
         mine = np.flatnonzero(owner == i)
         if mine.size:  # equipped intruders: their true (manoeuvring) positions, from their rows

@@ -10,7 +10,8 @@ starts there is the one flown (its velocity is reported), so a point's position 
 
 :func:`track_state` is the one implementation: it takes padded arrays over any leading shape
 (encounters x intruders in the fast-time loop, one intruder for a scenario record) and a time
-that broadcasts against them. Rows shorter than the longest track are padded with ``+inf``
+that broadcasts against them; :class:`Tracks` holds such arrays for a loop that asks them at
+time after time. Rows shorter than the longest track are padded with ``+inf``
 times (see :func:`pad_tracks`), which no time reaches, so the segment found for each row is
 found among its own points only. numpy only, no I/O, deterministic.
 """
@@ -36,17 +37,81 @@ def track_state(times_s, points_nea_m, t_s) -> tuple[np.ndarray, np.ndarray]:
     k = times.shape[-1]
     shape = np.broadcast_shapes(times.shape[:-1], t.shape)
     tb = np.broadcast_to(times, shape + (k,))
-    pb = np.broadcast_to(points, shape + (k, 3))
-    tt = np.broadcast_to(t, shape)
-    length = np.isfinite(tb).sum(axis=-1)
+    return _along(tb, np.broadcast_to(points, shape + (k, 3)), np.broadcast_to(t, shape), _lengths(tb))
+
+
+def track_states(times_s: np.ndarray, points_nea_m: np.ndarray, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``track_state(times_s, points_nea_m, t_s[:, None])`` for ``M`` tracks (``(M, K)``, ``(M, K, 3)``) over
+    a run's ``T`` times: ``(T, M, 3)`` each, the same numbers, each track's segments found by a binary
+    search over its points rather than a comparison of every time with every point."""
+    times = np.asarray(times_s, dtype=float)
+    points = np.asarray(points_nea_m, dtype=float)
+    t = np.asarray(t_s, dtype=float)
+    m, k = times.shape
+    passed = np.stack([np.searchsorted(row, t, side="right") for row in times], axis=-1)  # points at or before t
+    seg = np.clip(passed - 1, 0, _lengths(times) - 2) + np.arange(m) * k  # (T, M) flat indices
+    flat_t, flat_p = times.reshape(-1), points.reshape(-1, 3)
+    return _interpolate(flat_t.take(seg), flat_t.take(seg + 1), flat_p.take(seg, axis=0), flat_p.take(seg + 1, axis=0),
+                        t[:, None], times[:, 0])
+
+
+class Tracks:
+    """Padded tracks (as :func:`track_state` takes them) asked again and again at one time for all, a
+    time that mostly moves on: the fast-time loop's intruders, step after step. It keeps how many points
+    of each track lie at or before the last time asked, and moves that count on by the few points passed
+    since, instead of counting all ``K`` points at every call (going back in time counts afresh); the
+    points are looked up in flat copies of the arrays (one ``take`` each)."""
+
+    def __init__(self, times_s: np.ndarray, points_nea_m: np.ndarray):
+        self.times_s = np.asarray(times_s, dtype=float)
+        self.points_nea_m = np.asarray(points_nea_m, dtype=float)
+        k = self.times_s.shape[-1]
+        self._lengths = _lengths(self.times_s)
+        self._first_s = self.times_s[..., 0]
+        self._flat_times = self.times_s.reshape(-1)
+        self._flat_points = self.points_nea_m.reshape(-1, 3)
+        self._row_start = np.arange(self._lengths.size).reshape(self._lengths.shape) * k  # flat index of point 0
+        self._last_point = self._row_start + k - 1
+        self._passed = self._row_start.copy()  # flat index of the first point after self._last_s
+        self._last_s = -np.inf
+
+    def state(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`track_state` of every track at ``t_s`` (seconds)."""
+        if t_s < self._last_s:
+            self._passed = self._row_start.copy()
+        self._last_s = t_s
+        while True:  # +inf padding is never passed: a count stops at its track's length
+            upcoming = self._flat_times.take(np.minimum(self._passed, self._last_point))
+            passing = (self._passed <= self._last_point) & (upcoming <= t_s)
+            if not passing.any():
+                break
+            self._passed += passing
+        # the segment flown: as track_state finds it
+        seg = self._row_start + np.clip(self._passed - self._row_start - 1, 0, self._lengths - 2)
+        return _interpolate(self._flat_times.take(seg), self._flat_times.take(seg + 1),
+                            self._flat_points.take(seg, axis=0), self._flat_points.take(seg + 1, axis=0),
+                            t_s, self._first_s)
+
+
+def _lengths(times: np.ndarray) -> np.ndarray:
+    return np.isfinite(times).sum(axis=-1)
+
+
+def _along(tb: np.ndarray, pb: np.ndarray, tt, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`track_state` of tracks ``tb`` (..., K), ``pb`` (..., K, 3) of ``length`` points at times ``tt``
+    (shaped as ``tb[..., 0]``)."""
     # the segment flown: the last point at or before t, at most the last segment's start
     seg = np.clip((tb <= tt[..., None]).sum(axis=-1) - 1, 0, length - 2)[..., None]
-    t0 = np.take_along_axis(tb, seg, axis=-1)[..., 0]
-    t1 = np.take_along_axis(tb, seg + 1, axis=-1)[..., 0]
-    p0 = np.take_along_axis(pb, seg[..., None], axis=-2)[..., 0, :]
-    p1 = np.take_along_axis(pb, seg[..., None] + 1, axis=-2)[..., 0, :]
+    return _interpolate(np.take_along_axis(tb, seg, axis=-1)[..., 0], np.take_along_axis(tb, seg + 1, axis=-1)[..., 0],
+                        np.take_along_axis(pb, seg[..., None], axis=-2)[..., 0, :],
+                        np.take_along_axis(pb, seg[..., None] + 1, axis=-2)[..., 0, :], tt, tb[..., 0])
+
+
+def _interpolate(t0, t1, p0, p1, tt, first_s) -> tuple[np.ndarray, np.ndarray]:
+    """Position and velocity at ``tt`` on the segments from ``p0`` at ``t0`` to ``p1`` at ``t1`` of tracks
+    whose first point is at ``first_s``."""
     span = t1 - t0
-    f = ((np.maximum(tt, tb[..., 0]) - t0) / span)[..., None]  # before the first point: at it
+    f = ((np.maximum(tt, first_s) - t0) / span)[..., None]  # before the first point: at it
     position = p0 * (1.0 - f) + p1 * f  # exact at both ends of the segment
     velocity = (p1 - p0) / span[..., None]
     return position, velocity

@@ -18,7 +18,7 @@ sim_bridge steps one vehicle through :meth:`PlaneModel.step` /
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -96,8 +96,30 @@ def step_arrays(state: VehicleState, setpoint: Setpoint, limits: VehicleLimits, 
     """One step of every vehicle; planes and copters picked by ``limits.is_copter``."""
     climb = np.clip(ALTITUDE_GAIN_1_S * (setpoint.alt_m - state.alt_m), -limits.max_climb_rate_m_s,
                     limits.max_climb_rate_m_s)
+    c = limits.is_copter
+    # Each model's arithmetic only for the vehicles that fly it.
+    if not np.any(c):
+        dn, de, vn, ve, heading = _plane_step(state, setpoint, limits, dt_s)
+    elif np.all(c):
+        dn, de, vn, ve, heading = _copter_step(state, setpoint, limits, dt_s)
+    else:
+        dn, de, vn, ve, heading = (np.empty(np.shape(c)) for _ in range(5))
+        for model_step, rows in ((_plane_step, np.flatnonzero(~c)), (_copter_step, np.flatnonzero(c))):
+            moved = model_step(_rows(state, rows), _rows(setpoint, rows), _rows(limits, rows), dt_s)
+            for whole, part in zip((dn, de, vn, ve, heading), moved):
+                whole[rows] = part
+    return VehicleState(state.north_m + dn, state.east_m + de, state.alt_m + climb * dt_s, vn, ve, climb, heading)
 
-    # Plane: bounded turn along an exact arc at constant speed.
+
+def _rows(batch, rows: np.ndarray):
+    """A batch dataclass (:class:`VehicleState`, :class:`Setpoint`, :class:`VehicleLimits`) of ``rows`` only
+    (a field shared by every row kept as it is)."""
+    return type(batch)(*(v[rows] if np.ndim(v) else v for v in (getattr(batch, f.name) for f in fields(batch))))
+
+
+def _plane_step(state: VehicleState, setpoint: Setpoint, limits: VehicleLimits, dt_s: float):
+    """A plane's move north and east, its new velocity (north, east) and heading: a bounded turn along
+    an exact arc at constant speed."""
     turn = wrap_angle(setpoint.course_rad - state.heading_rad)
     max_turn = limits.max_turn_rate_rad_s * dt_s
     turn = np.clip(turn, -max_turn, max_turn)
@@ -106,11 +128,15 @@ def step_arrays(state: VehicleState, setpoint: Setpoint, limits: VehicleLimits, 
     v = limits.speed_m_s
     turning = np.abs(turn) > 1e-9
     radius = v * dt_s / np.where(turning, turn, 1.0)
-    plane_dn = np.where(turning, radius * (np.sin(h1) - np.sin(h0)), v * dt_s * np.cos(h0))
-    plane_de = np.where(turning, radius * (np.cos(h0) - np.cos(h1)), v * dt_s * np.sin(h0))
+    dn = np.where(turning, radius * (np.sin(h1) - np.sin(h0)), v * dt_s * np.cos(h0))
+    de = np.where(turning, radius * (np.cos(h0) - np.cos(h1)), v * dt_s * np.sin(h0))
     h1 = wrap_angle(h1)
+    return dn, de, v * np.cos(h1), v * np.sin(h1), h1
 
-    # Copter: velocity towards the command, bounded acceleration and speed.
+
+def _copter_step(state: VehicleState, setpoint: Setpoint, limits: VehicleLimits, dt_s: float):
+    """A copter's move north and east, its new velocity (north, east) and heading: velocity towards the
+    command, bounded acceleration and speed."""
     speed = np.clip(setpoint.speed_m_s, 0.0, limits.speed_m_s)
     dvn = speed * np.cos(setpoint.course_rad) - state.velocity_north_m_s
     dve = speed * np.sin(setpoint.course_rad) - state.velocity_east_m_s
@@ -129,21 +155,10 @@ def step_arrays(state: VehicleState, setpoint: Setpoint, limits: VehicleLimits, 
     new_speed = np.hypot(vn, ve)
     vn = np.where(capped, new_speed * np.cos(capped_course), vn)
     ve = np.where(capped, new_speed * np.sin(capped_course), ve)
-    copter_dn = 0.5 * (state.velocity_north_m_s + vn) * dt_s  # trapezoidal: exact for constant acceleration
-    copter_de = 0.5 * (state.velocity_east_m_s + ve) * dt_s
-    copter_h = np.where(np.hypot(vn, ve) > 1e-6, np.arctan2(ve, vn), state.heading_rad)
-
-    c = limits.is_copter
-    heading = np.where(c, copter_h, h1)
-    return VehicleState(
-        state.north_m + np.where(c, copter_dn, plane_dn),
-        state.east_m + np.where(c, copter_de, plane_de),
-        state.alt_m + climb * dt_s,
-        np.where(c, vn, v * np.cos(h1)),
-        np.where(c, ve, v * np.sin(h1)),
-        climb,
-        heading,
-    )
+    dn = 0.5 * (state.velocity_north_m_s + vn) * dt_s  # trapezoidal: exact for constant acceleration
+    de = 0.5 * (state.velocity_east_m_s + ve) * dt_s
+    heading = np.where(np.hypot(vn, ve) > 1e-6, np.arctan2(ve, vn), state.heading_rad)
+    return dn, de, vn, ve, heading
 
 
 def _as_float_state(state: VehicleState) -> VehicleState:

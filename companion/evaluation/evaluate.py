@@ -15,6 +15,7 @@ from concurrent.futures import ProcessPoolExecutor
 from contextlib import nullcontext
 from dataclasses import asdict
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from tqdm import tqdm
@@ -23,9 +24,21 @@ from companion.config.traces import write_trace
 from companion.core.metrics import Outcome, outcome
 from companion.core.simulate import simulate_batch
 
-#: Encounters flown in lockstep per batch: large enough to amortise numpy's per-call
-#: cost, small enough to keep every worker busy and the progress bar moving.
-BATCH = 256
+#: Encounters flown in lockstep per batch: large enough to amortise numpy's per-call cost (most of a
+#: step's work is per call, not per row: the world sets fly ~1.5x faster in batches of 1024 than of
+#: 256), small enough to keep every worker busy and the progress bar moving.
+BATCH = 1024
+
+
+def batches(scenarios, size: int) -> list[list[int]]:
+    """The indices of ``scenarios`` in batches of at most ``size``, by number of intruders, then time limit.
+
+    A batch has as many intruder slots as its most crowded encounter, and the resolver's arrays are as
+    wide as the slots any row finds a threat in, so encounters with as many intruders fly together. A
+    batch flies until its last encounter ends, and a route's length sets its time limit and, roughly, its
+    flight, so encounters of like length fly together instead of most rows waiting for the longest."""
+    order = sorted(range(len(scenarios)), key=lambda i: (len(scenarios[i].intruders), scenarios[i].time_limit_s()))
+    return [order[i:i + size] for i in range(0, len(order), size)]
 
 
 def run_batch(job: tuple) -> list[Outcome]:
@@ -44,17 +57,19 @@ def run_all(scenarios, resolver: str | None, trace_dir: str | Path | None = None
     """Outcomes in input order; ``resolver=None`` uses each scenario's own mode."""
     workers = workers or os.cpu_count() or 1
     size = max(1, min(BATCH, -(-len(scenarios) // workers)))
-    jobs = [(scenarios[i:i + size], resolver, trace_dir) for i in range(0, len(scenarios), size)]
+    chunks = batches(scenarios, size)
+    jobs = [([scenarios[i] for i in chunk], resolver, trace_dir) for chunk in chunks]
     bar = tqdm(total=len(scenarios), desc=label or resolver or "evaluate", unit="enc", disable=not progress,
                dynamic_ncols=True)
-    results: list[Outcome] = []
+    results: list[Outcome | None] = [None] * len(scenarios)
     try:
         serial = workers == 1 or len(jobs) == 1
         with nullcontext() if serial else ProcessPoolExecutor(max_workers=workers) as pool:
-            for batch in (map if serial else pool.map)(run_batch, jobs):
-                results += batch
+            for chunk, batch in zip(chunks, (map if serial else pool.map)(run_batch, jobs)):
+                for i, o in zip(chunk, batch):
+                    results[i] = o
                 bar.update(len(batch))
-        return results
+        return cast("list[Outcome]", results)  # every slot filled: each scenario is in one batch
     finally:
         bar.close()
 

@@ -43,7 +43,7 @@ from pathlib import Path
 from companion.config.scenario import encounter_object, scenario_from_dict
 from companion.config.schema import ConfigError
 from companion.evaluation import summary as S
-from companion.evaluation.evaluate import BATCH, run_batch
+from companion.evaluation.evaluate import BATCH, batches, run_batch
 
 #: Encounters per shard unless told otherwise: a few batches, a few seconds of work.
 SHARD_SIZE = 1024
@@ -165,9 +165,10 @@ def run_shard(plan: Plan, shard: Shard, out_dir: str | None = None) -> dict:
         trace_dir = None
         if plan.trace_dir is not None and name in plan.runs:
             trace_dir = Path(plan.trace_dir) / name if len(plan.runs) > 1 and name else Path(plan.trace_dir)
-        outcomes: list = []
-        for i in range(0, len(scenarios), BATCH):
-            outcomes += run_batch((scenarios[i:i + BATCH], name, trace_dir))
+        outcomes: list = [None] * len(scenarios)
+        for chunk in batches(scenarios, BATCH):
+            for i, o in zip(chunk, run_batch(([scenarios[i] for i in chunk], name, trace_dir))):
+                outcomes[i] = o
         by_run[name] = outcomes
     flown = plan.flown()
     baseline_at = None if plan.baseline is None else flown.index(plan.baseline)

@@ -18,7 +18,7 @@ from companion.config.schema import ConfigError
 from companion.config.traces import read_trace
 from companion.core.sensing import SensorParams
 from companion.core.simulate import simulate, simulate_batch
-from companion.core.tracks import pad_tracks, track_state
+from companion.core.tracks import Tracks, pad_tracks, track_state, track_states
 from sim_bridge.traffic import TrafficSource
 
 # north at 10 m/s for 10 s, then east at 5 m/s and climbing 1 m/s for 20 s
@@ -97,6 +97,30 @@ def test_batch_interpolation_equals_the_scalar_one_on_random_tracks():
             if 0.0 <= t <= arr[-1, 0]:
                 expected = [np.interp(t, arr[:, 0], arr[:, c]) for c in (1, 2, 3)]
                 np.testing.assert_allclose(p, expected, rtol=1e-9, atol=1e-6)
+
+
+
+def test_tracks_asked_step_after_step_are_track_state_bit_for_bit():
+    """The loop's Tracks (points passed counted on from the last time asked) and track_states (a run's times
+    at once, by binary search) give track_state's very numbers, times moving on by steps shorter and longer
+    than the segments, on a point, and going back."""
+    rng = np.random.default_rng(8)
+    tracks = []
+    for _ in range(9):
+        k = int(rng.integers(2, 12))
+        times = np.concatenate([[0.0], np.cumsum(rng.choice([0.5, 1.0, 2.5, 7.0], k - 1))])
+        tracks.append(np.column_stack([times, rng.uniform(-3000.0, 3000.0, (k, 3))]).tolist())
+    times, points, _ = pad_tracks(tracks)
+    times, points = times.reshape(3, 3, -1), points.reshape(3, 3, -1, 3)
+    along = Tracks(times, points)
+    asked = list(np.arange(0.0, 60.0, 0.5)) + [3.0, 2.5, 100.0, 0.0, 12.25, 12.25, 200.0]
+    for t in asked:
+        for got, expected in zip(along.state(float(t)), track_state(times, points, t)):
+            assert np.array_equal(got, expected), t
+    flat_times, flat_points = times.reshape(9, -1), points.reshape(9, -1, 3)
+    ts = np.array(asked + [-1.0])
+    for got, expected in zip(track_states(flat_times, flat_points, ts), track_state(flat_times, flat_points, ts[:, None])):
+        assert np.array_equal(got, expected)
 
 
 # --- the schema -----------------------------------------------------------------------------
