@@ -7,7 +7,9 @@ Definitions (issue 2):
 * NMAC: closer than ``NMAC_HORIZONTAL_M`` horizontally and ``NMAC_VERTICAL_M`` vertically;
 * extra path: (path flown + what is left to the final waypoint) / route length - 1;
 * heading reversals: how often the turn direction changes between turns of
-  more than ``TURN_DEADBAND_RAD_S`` (a weave left-right-left counts 2).
+  more than ``TURN_DEADBAND_RAD_S`` (a weave left-right-left counts 2);
+* altitude deviation: the largest height above or below the route (its altitude at the route point
+  nearest horizontally, interpolated along its leg) over the flight.
 """
 
 from __future__ import annotations
@@ -39,12 +41,29 @@ class Outcome:
     avoidance_s: float
     heading_reversals: int
     duration_s: float
+    alt_deviation_m: float = 0.0
 
 
 def heading_reversals(heading_rad: np.ndarray, dt_s: float) -> int:
     rate = wrap_angle(np.diff(heading_rad)) / dt_s
     signs = np.sign(rate[np.abs(rate) > TURN_DEADBAND_RAD_S])
     return int(np.count_nonzero(signs[1:] != signs[:-1]))
+
+
+def alt_deviation_m(scenario, own_nea_m: np.ndarray) -> float:
+    """The largest |altitude - the route's altitude| (m) of the ownship positions ``own_nea_m`` (T, 3)."""
+    o = scenario.ownship
+    route = np.array([(o.north_m, o.east_m, o.alt_m)] + [(w.north_m, w.east_m, w.alt_m) for w in o.waypoints])
+    start, leg = route[:-1], np.diff(route, axis=0)  # (L, 3)
+    length_sq = np.maximum(np.einsum("lk,lk->l", leg[:, :2], leg[:, :2]), 1e-9)
+    rel = own_nea_m[:, None, :2] - start[None, :, :2]  # (T, L, 2)
+    f = np.clip(np.einsum("tlk,lk->tl", rel, leg[:, :2]) / length_sq, 0.0, 1.0)
+    nearest = start[None, :, :2] + f[..., None] * leg[None, :, :2]
+    d = np.hypot(*(own_nea_m[:, None, :2] - nearest).transpose(2, 0, 1))  # (T, L)
+    k = np.argmin(d, axis=1)
+    t = np.arange(len(own_nea_m))
+    route_alt = start[k, 2] + f[t, k] * leg[k, 2]
+    return float(np.abs(own_nea_m[:, 2] - route_alt).max()) if len(own_nea_m) else 0.0
 
 
 def outcome(scenario, trace, resolver: str) -> Outcome:
@@ -86,5 +105,5 @@ def outcome(scenario, trace, resolver: str) -> Outcome:
         los=los, nmac=nmac, reached=trace.reached, extra_path=extra,
         avoidance_s=float(trace.avoiding.sum() * trace.dt_s),
         heading_reversals=heading_reversals(trace.own_heading_rad, trace.dt_s),
-        duration_s=float(trace.t_s[-1]),
+        duration_s=float(trace.t_s[-1]), alt_deviation_m=alt_deviation_m(scenario, own),
     )

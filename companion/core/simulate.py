@@ -344,9 +344,13 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
         heading_now, alt_now, climb_now = (np.asarray(x) for x in (state.heading_rad, state.alt_m,
                                                                      state.velocity_up_m_s))
         desired = routes.heading(pos, heading_now, index, turn_radius)
+        # The altitude each row's route flies at (an agent's: its climb held), left by vertical resolutions.
+        alt_setpoint = wp_alt[rows_all, index]
+        if q:
+            alt_setpoint[e:] = agent_alt0 + agent_climb * (t + 1.0 / ALTITUDE_GAIN_1_S)
         # Built whole, then the active rows taken: no copies while every row flies (take returns it whole).
         kin = OwnshipKinematics(pos, alt_now, np.stack([state.velocity_north_m_s, state.velocity_east_m_s], axis=-1),
-                                climb_now, heading_now, speed, turn_rate).take(act)
+                                climb_now, heading_now, speed, turn_rate, alt_setpoint.copy()).take(act)
         if q:
             traffic = _agent_traffic(intr_pos, intr_vel, state, owner, slot, valid)
             if believed is not None:
@@ -376,9 +380,7 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
             avoiding[k, rows] = decision.avoiding
             aim[k, rows] = decision.aim_ne_m
             course[rows] = decision.heading_rad
-        alt_setpoint = wp_alt[rows_all, index]
-        if q:
-            alt_setpoint[e:] = agent_alt0 + agent_climb * (t + 1.0 / ALTITUDE_GAIN_1_S)
+            alt_setpoint[rows] = np.where(np.isnan(decision.alt_m), alt_setpoint[rows], decision.alt_m)
         new = step_arrays(state, Setpoint(course, speed, alt_setpoint), limits, dt)
         state = new if act.size == r else _where_state(active, new, state)
 

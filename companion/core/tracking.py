@@ -17,16 +17,21 @@ slot's successive reports in successive calls), and applies to each, vectorised:
   kept aside; when :data:`JUMP_CONFIRM_REPORTS` reports in a row agree with each other (each within
   reach of the one before) the track is taken to have really moved and starts again there
   (``RELOCATED``). A track whose last observation is older than ``stale_s`` is not compared;
-* **velocity**: a report with a velocity (``VELOCITY``) is smoothed into the track's
+* **velocity**: a report with a velocity (``VELOCITY``) is smoothed into the track's, turned on at
+  the track's rate of turn to the report's time (a steady turn is followed without lag)
   (:data:`VELOCITY_SMOOTHING`, when the previous report is at most
-  :data:`VELOCITY_SMOOTHING_GAP_S` old and neither is a restart); a report with a speed and no
+  :data:`VELOCITY_SMOOTHING_GAP_S` old and neither is a restart), unless it differs from that by
+  more than :data:`MANOEUVRE_M_S` (more than report noise makes: the aircraft manoeuvres), when
+  it is taken as it is; a report with a speed and no
   direction (``SPEED_ONLY``: the speed in the north component) takes its direction from the
   track's last position, when it is at least :data:`MIN_DIFF_DT_S` older, else it is still; a
   report without velocity (``STILL``) leaves the track still;
 * **turn rate**: successive velocities' change of course over the time between them, smoothed as
   the velocity is (:data:`VELOCITY_SMOOTHING`), when both are known and at most
   :data:`VELOCITY_SMOOTHING_GAP_S` apart; 0 for a new or restarted track;
-* positions are taken as reported; NACp and NACv are kept as reported (-1: not known).
+* **position**: where a velocity is smoothed, the reported position is smoothed likewise into the
+  track's dead-reckoned one (:data:`POSITION_SMOOTHING`; taken as it is in a manoeuvre, a restart or
+  after a gap); NACp and NACv are kept as reported (-1: not known).
 
 :meth:`TrackBank.expire` forgets tracks whose observation is older than ``stale_s``;
 :meth:`TrackBank.project` dead-reckons every live track along its velocity to a decision time.
@@ -54,6 +59,13 @@ MIN_DIFF_DT_S = 0.3
 #: report is at most VELOCITY_SMOOTHING_GAP_S old; after a longer gap the report is taken as it is.
 VELOCITY_SMOOTHING = 0.4
 VELOCITY_SMOOTHING_GAP_S = 3.0
+#: A reported velocity this far (m/s, horizontally) from the track's is a manoeuvre, not noise: taken at once
+#: (ADS-B velocities are good to ~1 m/s at NACv 3, a turn at 3 deg/s changes a 100 m/s velocity by 5 m/s a
+#: second). Measured on the world sets (docs/resolver.md): smoothing through manoeuvres lost separation.
+MANOEUVRE_M_S = 6.0
+#: Each report moves the track's position this fraction of the way from where the track had it
+#: dead-reckoned to the reported one (an alpha filter: ADS-B position noise halved in the resolver's view).
+POSITION_SMOOTHING = 0.5
 
 # What a report carries of its velocity.
 STILL, VELOCITY, SPEED_ONLY = 0, 1, 2
@@ -133,13 +145,24 @@ class TrackBank:
         continuing = take & old & (outcome == ACCEPTED)
         smooth = continuing & known & self.velocity_known[ix] & (since <= VELOCITY_SMOOTHING_GAP_S)
         old_vel = self.velocity_m_s[ix]
-        vel = np.where(smooth[:, None], old_vel + VELOCITY_SMOOTHING * (vel - old_vel), vel)
+        old_turn = self.turn_rate_rad_s[ix]
+        # The track's velocity turned on at its rate of turn to this report's time: what it expects.
+        turned = old_turn * np.where(smooth, since, 0.0)
+        cos, sin = np.cos(turned), np.sin(turned)
+        expected = np.stack([old_vel[:, 0] * cos - old_vel[:, 1] * sin, old_vel[:, 0] * sin + old_vel[:, 1] * cos,
+                             old_vel[:, 2]], axis=-1)
+        change = vel[:, :2] - expected[:, :2]
+        manoeuvre = np.einsum("mk,mk->m", change, change) > MANOEUVRE_M_S**2
+        gain = np.where(manoeuvre, 1.0, VELOCITY_SMOOTHING)
+        vel = np.where(smooth[:, None], expected + gain[:, None] * (vel - expected), vel)
         # The course's rate of turn between the track's last velocity and this one, smoothed likewise.
         turning = smooth & (since > 1e-6)
         course_change = wrap_angle(bearing(vel[:, :2]) - bearing(old_vel[:, :2]))
-        old_turn = self.turn_rate_rad_s[ix]
         rate = course_change / np.where(turning, since, 1.0)
         turn = np.where(turning, old_turn + VELOCITY_SMOOTHING * (rate - old_turn), np.where(continuing, old_turn, 0.0))
+        steady = smooth & ~manoeuvre
+        predicted = old_pos + old_vel * np.where(steady, since, 0.0)[:, None]
+        pos = np.where(steady[:, None], predicted + POSITION_SMOOTHING * (pos - predicted), pos)
         t = (row[take], slot[take])
         self.position_m[t] = pos[take]
         self.velocity_m_s[t] = vel[take]

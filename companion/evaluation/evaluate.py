@@ -90,6 +90,7 @@ def _stats(outcomes: list[Outcome]) -> dict:
         "min_separation_median_m": float(np.median(seps)) if seps else None,
         "avoidance_s_mean": float(np.mean([o.avoidance_s for o in outcomes])),
         "heading_reversals_mean": float(np.mean([o.heading_reversals for o in outcomes])),
+        "alt_deviation_p95_m": float(np.percentile([o.alt_deviation_m for o in outcomes], 95)),
     }
 
 
@@ -103,8 +104,8 @@ def summarise(outcomes: list[Outcome]) -> dict:
 def format_table(summaries: dict[str, dict]) -> str:
     """A Markdown table: a row per category and resolver."""
     lines = ["| category | resolver | n | NMAC % | LoS % | reached % | extra path mean % | extra path p95 % "
-             "| median min sep m | avoiding s | reversals |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| median min sep m | avoiding s | reversals | alt dev p95 m |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     categories = sorted({c for s in summaries.values() for c in s["by_category"]}) + ["all"]
     for category in categories:
         for name, summary in summaries.items():
@@ -115,7 +116,8 @@ def format_table(summaries: dict[str, dict]) -> str:
             lines.append(
                 f"| {category} | {name} | {s['n']} | {100 * s['nmac_rate']:.1f} | {100 * s['los_rate']:.1f} "
                 f"| {100 * s['reached_rate']:.1f} | {100 * s['extra_path_mean']:.2f} | {100 * s['extra_path_p95']:.2f} "
-                f"| {sep} | {s['avoidance_s_mean']:.1f} | {s['heading_reversals_mean']:.1f} |")
+                f"| {sep} | {s['avoidance_s_mean']:.1f} | {s['heading_reversals_mean']:.1f} "
+                f"| {s['alt_deviation_p95_m']:.0f} |")
     return "\n".join(lines)
 
 

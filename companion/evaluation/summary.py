@@ -8,9 +8,10 @@ A *partial summary* holds, per resolver and category, integers only:
 * ``extra_path_nano``, ``avoidance_nano``: the sums of the extra path (a fraction of the route) and
   of the time avoiding (s), each encounter's value rounded to an integer number of 1e-9 first
   (the mean then differs from the float mean by less than 1e-9);
-* ``extra_path_hist`` and ``min_sep_hist``: fixed-bin histograms, sparse (``{bin: count}``, the bin
-  ``floor(value / width)``): :data:`EXTRA_PATH_BIN` = 1e-4 (0.01 percentage points of extra path),
-  :data:`MIN_SEP_BIN_M` = 1 m. No range limit: a bin exists when an encounter falls in it;
+* ``extra_path_hist``, ``min_sep_hist`` and ``alt_dev_hist``: fixed-bin histograms, sparse (``{bin: count}``,
+  the bin ``floor(value / width)``): :data:`EXTRA_PATH_BIN` = 1e-4 (0.01 percentage points of extra path),
+  :data:`MIN_SEP_BIN_M` = 1 m, :data:`ALT_DEV_BIN_M` = 1 m of altitude deviation. No range limit: a bin
+  exists when an encounter falls in it;
 
 and per resolver, category and event (:data:`~companion.evaluation.risk.EVENTS`) the paired
 ``[a, b, c, d]`` counts against the baseline (both, resolver only, baseline only, neither), from
@@ -36,6 +37,7 @@ from companion.evaluation.risk import EVENTS, risk_ratios_from_counts
 #: Histogram bin widths: extra path (a fraction of the route) and minimum separation (m).
 EXTRA_PATH_BIN = 1e-4
 MIN_SEP_BIN_M = 1.0
+ALT_DEV_BIN_M = 1.0
 #: Sums of floats are kept as integers of this unit.
 NANO = 1e-9
 _COUNTS = ("n", "nmac", "los", "reached", "reversals", "extra_path_nano", "avoidance_nano", "min_sep_n")
@@ -47,7 +49,7 @@ def empty() -> dict:
 
 
 def _stats() -> dict:
-    return {**{k: 0 for k in _COUNTS}, "extra_path_hist": {}, "min_sep_hist": {}}
+    return {**{k: 0 for k in _COUNTS}, "extra_path_hist": {}, "min_sep_hist": {}, "alt_dev_hist": {}}
 
 
 def _bin(value: float, width: float) -> str:
@@ -69,6 +71,8 @@ def add_outcomes(summary: dict, outcomes: Iterable) -> None:
         s["avoidance_nano"] += round(o.avoidance_s / NANO)
         b = _bin(o.extra_path, EXTRA_PATH_BIN)
         s["extra_path_hist"][b] = s["extra_path_hist"].get(b, 0) + 1
+        b = _bin(o.alt_deviation_m, ALT_DEV_BIN_M)
+        s["alt_dev_hist"][b] = s["alt_dev_hist"].get(b, 0) + 1
         if o.min_separation_m is not None:
             s["min_sep_n"] += 1
             b = _bin(o.min_separation_m, MIN_SEP_BIN_M)
@@ -112,6 +116,7 @@ def _merge_stats(into: dict, other: dict) -> None:
         into[k] += other[k]
     _merge_hist(into["extra_path_hist"], other["extra_path_hist"])
     _merge_hist(into["min_sep_hist"], other["min_sep_hist"])
+    _merge_hist(into["alt_dev_hist"], other["alt_dev_hist"])
 
 
 def merge(into: dict, other: dict) -> dict:
@@ -173,6 +178,7 @@ def _finish(s: dict) -> dict:
         "min_separation_median_m": sep,
         "avoidance_s_mean": s["avoidance_nano"] * NANO / n,
         "heading_reversals_mean": s["reversals"] / n,
+        "alt_deviation_p95_m": hist_quantile(s["alt_dev_hist"], 0.95, ALT_DEV_BIN_M),
     }
 
 

@@ -337,6 +337,7 @@ class SitlRun:
             "min_separation_m": None if result.min_separation_m is None else round(result.min_separation_m, 1),
             "los": result.los, "nmac": result.nmac, "reached": result.reached,
             "extra_path": round(result.extra_path, 4), "avoidance_s": round(result.avoidance_s, 1),
+            "alt_deviation_m": round(result.alt_deviation_m, 1),
             "mode_changes": self.mode_changes(), "modes": sequence,
             "final_mode": sequence[-1] if sequence else None,
             "duration_s": round(result.duration_s, 1),

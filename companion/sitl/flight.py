@@ -165,6 +165,7 @@ class ScenarioFlight(BinarySitlRun):
             "min_separation_m": None if result.min_separation_m is None else round(result.min_separation_m, 1),
             "los": result.los, "nmac": result.nmac, "reached": result.reached,
             "extra_path": round(result.extra_path, 4), "avoidance_s": round(result.avoidance_s, 1),
+            "alt_deviation_m": round(result.alt_deviation_m, 1),
             "mode_changes": max(len(flown) - 1, 0), "modes": sequence, "final_mode": sequence[-1] if sequence else None,
             "duration_s": round(result.duration_s, 1),
             "guided_entries_seen": sequence.count(guided),

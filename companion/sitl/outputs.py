@@ -13,7 +13,7 @@ def format_summary(s: dict) -> str:
     sep = "n/a" if s["min_separation_m"] is None else f"{s['min_separation_m']:.1f}"
     return (f"{s['scenario']} [{s['resolver']}, {s['autopilot']}, sitl x{s['speedup']:g}] min_separation_m={sep} los={s['los']} "
             f"nmac={s['nmac']} reached={s['reached']} extra_path={100 * s['extra_path']:.2f}% "
-            f"avoidance_s={s['avoidance_s']:.1f} mode_changes={s['mode_changes']} ({' -> '.join(s['modes'])})")
+            f"avoidance_s={s['avoidance_s']:.1f} alt_deviation_m={s['alt_deviation_m']:.1f} mode_changes={s['mode_changes']} ({' -> '.join(s['modes'])})")
 
 
 def format_daemon_line(s: dict) -> str:

@@ -195,7 +195,7 @@ def test_cone_vertical_resolution_is_for_late_conflicts_only_and_not_without_it(
     d, _ = ConeResolver(ResolverParams(), vertical=True, vertical_within_s=20.0).decide(own, far, NORTH)
     assert d.avoiding and d.alt_m is None
     late = traffic((400.0, 0.0, -30.0, 0.0))
-    assert ConeResolver(ResolverParams()).decide(own, late, NORTH)[0].alt_m is None  # vertical off
+    assert ConeResolver(ResolverParams(), vertical=False).decide(own, late, NORTH)[0].alt_m is None  # vertical off
     assert ConeResolver(ResolverParams(), vertical=True).decide(own_at(), late, NORTH)[0].alt_m is None  # no route alt
 
 
@@ -239,7 +239,8 @@ def test_decide_is_deterministic_and_batch_equals_single():
     singles = [r.decide(*row)[0] for row in rows]
     assert singles == [r.decide(*row)[0] for row in rows]
     fields = list(OwnshipKinematics.__dataclass_fields__)
-    own_b = OwnshipKinematics(*(np.stack([np.asarray(getattr(o, f)) for o, _, _ in rows]) for f in fields))
+    own_b = OwnshipKinematics(*(None if getattr(rows[0][0], f) is None else
+                                np.stack([np.asarray(getattr(o, f)) for o, _, _ in rows]) for f in fields))
     traffic_b = Traffic(np.stack([t.position_ne_m for _, t, _ in rows]), np.stack([t.alt_m for _, t, _ in rows]),
                         np.stack([t.velocity_ne_m_s for _, t, _ in rows]), np.stack([t.climb_m_s for _, t, _ in rows]),
                         np.ones((len(rows), 3), bool))

@@ -1,6 +1,7 @@
 """The fast-time loop: invariance, batching, the metrics' definitions."""
 
 import math
+import types
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.config.scenario import scenario_from_dict
-from companion.core.metrics import heading_reversals, outcome
+from companion.core.metrics import alt_deviation_m, heading_reversals, outcome
 from companion.core.simulate import simulate, simulate_batch
 from companion.evaluation.encounters import generate
 
@@ -111,3 +112,14 @@ def test_heading_reversals_count_turn_direction_changes():
     assert heading_reversals(right, dt) == 0
     assert heading_reversals(weave, dt) == 1
     assert heading_reversals(np.zeros(20), dt) == 0
+
+
+def test_the_altitude_deviation_is_measured_from_the_route_s_altitude_along_its_legs():
+    """A route climbing from 100 m to 200 m over 1000 m north, then level east: a point halfway up the
+    first leg flown at 180 m is 30 m above it; a point on the second leg at 190 m, 10 m below."""
+    point = types.SimpleNamespace
+    scenario = point(ownship=point(north_m=0.0, east_m=0.0, alt_m=100.0,
+                                   waypoints=[point(north_m=1000.0, east_m=0.0, alt_m=200.0),
+                                              point(north_m=1000.0, east_m=1000.0, alt_m=200.0)]))
+    assert alt_deviation_m(scenario, np.array([[500.0, 5.0, 180.0]])) == pytest.approx(30.0)
+    assert alt_deviation_m(scenario, np.array([[1010.0, 600.0, 190.0], [0.0, 0.0, 100.0]])) == pytest.approx(10.0)

@@ -318,10 +318,11 @@ def test_clock_traffic_and_summary_of_a_flown_run(tmp_path, capsys):
 
 def test_format_summary():
     s = {"scenario": "case1", "resolver": "cone", "autopilot": "ardupilot", "speedup": 10.0, "min_separation_m": 103.94,
-         "los": False, "nmac": False, "reached": True, "extra_path": 0.01234, "avoidance_s": 12.34, "mode_changes": 2,
+         "los": False, "nmac": False, "reached": True, "extra_path": 0.01234, "avoidance_s": 12.34, "alt_deviation_m": 40.04, "mode_changes": 2,
          "modes": ["AUTO", "GUIDED", "AUTO"]}
     assert format_summary(s) == ("case1 [cone, ardupilot, sitl x10] min_separation_m=103.9 los=False nmac=False "
-                                 "reached=True extra_path=1.23% avoidance_s=12.3 mode_changes=2 (AUTO -> GUIDED -> AUTO)")
+                                 "reached=True extra_path=1.23% avoidance_s=12.3 alt_deviation_m=40.0 mode_changes=2 "
+                                 "(AUTO -> GUIDED -> AUTO)")
     assert "min_separation_m=n/a" in format_summary({**s, "min_separation_m": None})
 
 

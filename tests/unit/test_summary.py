@@ -24,7 +24,7 @@ def fake(rng, k, resolver):
     return SimpleNamespace(id=f"{'ab'[k % 2]}-{k}", category="ab"[k % 2], resolver=resolver,
                            nmac=bool(rng.random() < 0.2), los=bool(rng.random() < 0.4), reached=bool(rng.random() < 0.9),
                            extra_path=float(rng.gamma(1.0, 0.02) - 0.001), avoidance_s=float(rng.uniform(0, 80)),
-                           heading_reversals=int(rng.integers(0, 4)),
+                           heading_reversals=int(rng.integers(0, 4)), alt_deviation_m=float(rng.uniform(0, 120)),
                            min_separation_m=None if rng.random() < 0.1 else float(rng.uniform(0, 500)))
 
 
@@ -60,6 +60,8 @@ def test_finalised_counts_equal_the_list_summary_and_quantiles_are_within_their_
                     assert got[key] == pytest.approx(value, abs=S.EXTRA_PATH_BIN / 2 + 1e-12)
                 elif key == "min_separation_median_m":
                     assert got[key] == pytest.approx(value, abs=S.MIN_SEP_BIN_M / 2 + 1e-12)
+                elif key == "alt_deviation_p95_m":
+                    assert got[key] == pytest.approx(value, abs=S.ALT_DEV_BIN_M / 2 + 1e-12)
                 elif isinstance(value, float):
                     assert got[key] == pytest.approx(value, abs=1e-9)
                 else:

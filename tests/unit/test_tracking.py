@@ -38,10 +38,12 @@ def test_rows_are_independent_and_each_follows_the_rules():
     assert list(out) == [tracking.ACCEPTED] * 3
     out = bank.update(np.array([0, 1, 2]), np.array([0, 1, 0]),
                       np.array([[9000, 0, 0], [90, 0, 0], [5, 0, 0]], float),
-                      np.array([[10, 0, 0], [0, 0, 0], [20, 0, 0]], float), np.full(3, V), np.array([1.0, 4.0, 1.0]))
+                      np.array([[10, 0, 0], [0, 0, 0], [14, 0, 0]], float), np.full(3, V), np.array([1.0, 4.0, 1.0]))
     assert list(out) == [tracking.JUMP, tracking.OUT_OF_ORDER, tracking.ACCEPTED]
     assert bank.position_m[0, 0, 0] == 0.0 and bank.position_m[1, 1, 0] == 100.0
-    assert bank.velocity_m_s[2, 0, 0] == pytest.approx(10 + tracking.VELOCITY_SMOOTHING * 10)
+    assert bank.velocity_m_s[2, 0, 0] == pytest.approx(10 + tracking.VELOCITY_SMOOTHING * 4)
+    # reported at 5 m, dead-reckoned to 10 m: the track between them
+    assert bank.position_m[2, 0, 0] == pytest.approx(10 + tracking.POSITION_SMOOTHING * (5 - 10))
     assert one(bank, 0, 0, (9005, 0, 0), vel=(12, 0, 0), t=1.5) == tracking.RELOCATED  # agrees with the kept-aside report
     assert bank.position_m[0, 0, 0] == 9005.0 and bank.reports[0, 0] == 2
     assert bank.velocity_m_s[0, 0, 0] == 12.0  # a restart is not smoothed
@@ -71,14 +73,32 @@ def test_expiry_projection_and_a_new_aircraft_in_a_slot():
 def test_a_steady_turn_is_estimated_and_a_restart_forgets_it():
     bank = tracking.TrackBank(1, 1, stale_s=5.0)
     rate = math.radians(6.0)  # clockwise
-    for k in range(12):
+    for k in range(25):
         h = rate * k
         one(bank, 0, 0, (30 * k * math.cos(h), 30 * k * math.sin(h), 0), vel=(30 * math.cos(h), 30 * math.sin(h), 0),
             t=float(k))
-    # the smoothed velocity lags but turns at the same rate: the estimate converges on it
+    # the track's velocity turns on at its rate between reports: it does not lag, and the rate converges
     assert bank.turn_rate_rad_s[0, 0] == pytest.approx(rate, rel=0.02)
-    one(bank, 0, 0, (5000, 0, 0), vel=(30, 0, 0), t=12.0, new=True)
+    h = rate * 24
+    assert math.atan2(bank.velocity_m_s[0, 0, 1], bank.velocity_m_s[0, 0, 0]) == pytest.approx(h, abs=1e-3)
+    one(bank, 0, 0, (5000, 0, 0), vel=(30, 0, 0), t=25.0, new=True)
     assert bank.turn_rate_rad_s[0, 0] == 0.0
+
+
+def test_a_manoeuvre_is_taken_at_once_and_noise_is_smoothed():
+    """A velocity more than MANOEUVRE_M_S from the track's (turned on at its rate) is a manoeuvre: taken as
+    reported, the position too; within it, velocity and position are smoothed."""
+    bank = tracking.TrackBank(1, 2, stale_s=5.0)
+    bank.update(np.array([0, 0]), np.array([0, 1]), np.zeros((2, 3)), np.array([[50, 0, 0], [50, 0, 0]], float),
+                np.full(2, V), np.zeros(2))
+    # slot 0 reports 3 m/s off (noise), slot 1 a 30 deg turn at 50 m/s (25 m/s off), each 10 m off position
+    turned = 50.0 * np.array([math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0])
+    bank.update(np.array([0, 0]), np.array([0, 1]), np.array([[60, 0, 0], [60, 0, 0]], float),
+                np.array([[53, 0, 0], turned], float), np.full(2, V), np.ones(2))
+    assert bank.velocity_m_s[0, 0, 0] == pytest.approx(50 + tracking.VELOCITY_SMOOTHING * 3)
+    assert bank.position_m[0, 0, 0] == pytest.approx(50 + tracking.POSITION_SMOOTHING * 10)
+    np.testing.assert_allclose(bank.velocity_m_s[0, 1], turned)
+    assert bank.position_m[0, 1, 0] == 60.0
 
 
 def _crossing(sensor, icao="A00001", seed=0, ident="straight-x"):

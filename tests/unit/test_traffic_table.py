@@ -149,7 +149,8 @@ def test_a_report_that_jumps_kilometres_is_dropped_and_the_track_stays():
     table.ingest_adsb(report(north_m=995), 11.0)  # the real track goes on
     table.ingest_adsb(report(north_m=-7000), 11.5)  # a second, different jump: not confirmed
     assert table.dropped == {"jump": 2} and table.relocated == 0 and table.accepted == 2
-    assert table.snapshot(11.5).traffic.position_ne_m[0, 0] == pytest.approx(995.0, abs=0.5)
+    # still, 1000 m then 995 m: the track halfway from where it was (POSITION_SMOOTHING)
+    assert table.snapshot(11.5).traffic.position_ne_m[0, 0] == pytest.approx(997.5, abs=0.5)
 
 
 def test_a_track_that_really_moved_is_followed_after_two_consistent_reports():
@@ -240,14 +241,16 @@ def test_within_reach_keeps_only_the_nearest_when_asked():
     assert sorted(snap.labels) == ["000002", "000003"]
 
 
-def test_velocity_is_smoothed_over_successive_reports():
+def test_velocity_is_smoothed_over_successive_reports_unless_it_manoeuvres():
     table = TrafficTable(ORIGIN)
     table.ingest_adsb(report(heading_deg=270, speed_m_s=10), 0.0)
-    table.ingest_adsb(report(heading_deg=270, speed_m_s=20), 0.5)
+    table.ingest_adsb(report(heading_deg=270, speed_m_s=15), 0.5)
     v = table.snapshot(0.5).traffic.velocity_ne_m_s[0]
-    assert v[1] == pytest.approx(-14.0, abs=0.01)  # 40 % of the way from 10 to 20 m/s
-    table.ingest_adsb(report(heading_deg=270, speed_m_s=20), 10.0)  # after a long gap: as reported
-    assert table.snapshot(10.0).traffic.velocity_ne_m_s[0][1] == pytest.approx(-20.0, abs=0.01)
+    assert v[1] == pytest.approx(-12.0, abs=0.01)  # 40 % of the way from 10 to 15 m/s: noise, perhaps
+    table.ingest_adsb(report(heading_deg=270, speed_m_s=20), 1.0)  # 8 m/s from the track's: a manoeuvre
+    assert table.snapshot(1.0).traffic.velocity_ne_m_s[0][1] == pytest.approx(-20.0, abs=0.01)
+    table.ingest_adsb(report(heading_deg=270, speed_m_s=25), 10.0)  # after a long gap: as reported
+    assert table.snapshot(10.0).traffic.velocity_ne_m_s[0][1] == pytest.approx(-25.0, abs=0.01)
 
 
 @pytest.mark.parametrize("changes, reason", [

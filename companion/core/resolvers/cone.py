@@ -104,11 +104,11 @@ class ConeResolver(BatchResolver):
 
     def __init__(self, params: ResolverParams | None = None, heading_step_deg: float = 5.0,
                  exit_inflation: float = 0.05, choice_inflation: float | None = None, turn_weight: float = 0.1,
-                 settle_deg: float = 5.0, progress_limit_deg: float = 90.0, arc_pieces: int = 4,
+                 settle_deg: float = 10.0, progress_limit_deg: float = 90.0, arc_pieces: int = 4,
                  growth_of_speed: float = 0.0, orbit_min_turn_deg_s: float = 4.0, orbit_max_radius_m: float = 250.0,
                  turn_min_deg_s: float = 0.0, turn_horizon_s: float = 30.0, turn_max_deg: float = 90.0,
-                 turn_pieces: int = 4, vertical: bool = False, vertical_buffer_m: float = 20.0,
-                 vertical_within_s: float = math.inf):
+                 turn_pieces: int = 4, vertical: bool = True, vertical_buffer_m: float = 20.0,
+                 vertical_within_s: float = 20.0):
         super().__init__(params)
         self.options = {"heading_step_deg": heading_step_deg, "exit_inflation": exit_inflation,
                         "choice_inflation": choice_inflation, "turn_weight": turn_weight, "settle_deg": settle_deg,
