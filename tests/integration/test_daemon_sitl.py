@@ -111,3 +111,25 @@ def test_daemon_rides_out_a_simulator_restart(sitl, decisions):
     assert not summary["los"] and summary["reached"] and summary["modes"] == ["AUTO", "GUIDED", "AUTO"]
     events = {e.get("event") for e in decisions(run)}
     assert {"autopilot_silent", "autopilot_back", "autopilot_rebooted"} <= events
+
+
+@pytest.mark.parametrize("autopilot, modes", [("ardupilot", ["AUTO", "GUIDED", "AUTO"]),
+                                              ("px4", ["MISSION", "OFFBOARD", "MISSION"])])
+@pytest.mark.slow
+def test_a_late_intruder_is_avoided_by_climbing_too_and_the_route_s_altitude_is_flown_again(sitl, autopilot, modes,
+                                                                                            decisions):
+    """configs/sitl_late_headon.toml: a 50 m/s head-on first seen 14 s from its zone. The daemon turns and
+    climbs (the resolver's vertical resolution, towards the 120 m ceiling), in one GUIDED/OFFBOARD entry, and
+    the mission brings the copter back down to its 50 m."""
+    run = sitl("sitl_late_headon.toml", speedup=10.0, autopilot=autopilot)
+    run.start()
+    assert run.run_to_end()
+    run.stop()
+    summary, trace, _ = run.summary(True)
+    assert not summary["los"] and not summary["nmac"] and summary["reached"]
+    assert summary["modes"] == modes and summary["mode_changes"] == 2
+    resolved = [e["resolution_alt_m"] for e in decisions(run) if e.get("event") == "decision" and e.get("avoiding")]
+    assert resolved and set(resolved) == {120.0}  # chosen once, kept for the conflict
+    alt = trace.own_nea_m[:, 2]
+    assert alt.max() > 50.0 + 20.0 and summary["alt_deviation_m"] > 20.0  # it did climb
+    assert abs(alt[-1] - 50.0) < 5.0  # and is back at the route's altitude
