@@ -378,9 +378,10 @@ def _finite(*values) -> bool:
 
 
 def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: float, speed_m_s: float,
-                 params, max_tracks: int | None = None) -> TrafficSnapshot:
+                 params, max_tracks: int | None = None, route_alt_m: float | None = None) -> TrafficSnapshot:
     """The tracks the resolver can be affected by, in the same order: within detection range and the
-    vertical band (as :func:`companion.core.detection.in_detection_range`), and able to come
+    vertical band (as :func:`companion.core.detection.in_detection_range`) of the ownship or of the
+    route's altitude ``route_alt_m`` (which a vertical resolution leaves and comes back to), and able to come
     within ``r1_m + margin_m`` of anywhere the ownship can be within ``lookahead_s`` (its speed times
     the look-ahead, whatever its heading) along its straight line, or turning (a resolver may weigh
     the circle it flies). A track outside all of that cannot shape a decision;
@@ -391,7 +392,10 @@ def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: flo
         return snapshot
     rel = tr.position_ne_m - own_ne_m[None, :]
     d2 = np.einsum("nk,nk->n", rel, rel)
-    keep = (d2 <= params.detection_range_m ** 2) & (np.abs(tr.alt_m - own_alt_m) <= params.vertical_separation_m)
+    band = np.abs(tr.alt_m - own_alt_m) <= params.vertical_separation_m
+    if route_alt_m is not None:
+        band |= np.abs(tr.alt_m - route_alt_m) <= params.vertical_separation_m
+    keep = (d2 <= params.detection_range_m ** 2) & band
     v = tr.velocity_ne_m_s
     vv = np.einsum("nk,nk->n", v, v)
     t = np.clip(-np.einsum("nk,nk->n", rel, v) / np.where(vv > 1e-9, vv, 1.0), 0.0, params.lookahead_s)

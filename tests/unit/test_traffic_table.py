@@ -221,6 +221,11 @@ def test_within_reach_keeps_what_can_matter_in_the_lookahead():
     snap = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams(lookahead_s=60.0))
     assert snap.labels == ("000001",)
     assert snap.traffic.position_ne_m.shape == (1, 2) and snap.age_s.shape == (1,)
+    # climbed 250 m away from the route's 120 m (a vertical resolution): the head-on is still weighed,
+    # for the route it flies back to, and the one 280 m above the route is now in our band
+    climbed = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 370.0, 20.0, ResolverParams(lookahead_s=60.0),
+                           route_alt_m=120.0)
+    assert climbed.labels == ("000001", "000003")
     # the one flying away, turning at 6 deg/s (its reports say so): its circle may matter, so it stays
     for k in range(1, 6):
         h = 6.0 * k
