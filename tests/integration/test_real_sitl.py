@@ -70,6 +70,15 @@ def test_scenario_beside_real_ardupilot(tmp_path, scenario, vehicle, conflicts):
     run.cleanup()
 
 
+@needs("copter")
+def test_a_vertical_resolution_beside_real_arducopter(tmp_path):
+    """configs/sitl_late_headon.toml: the late head-on avoided by turning and climbing (4.6.2: up 47 m, 84.8 m)."""
+    run = _fly(RealSitlRun(CONFIGS / "sitl_late_headon.toml", Path(_binary("copter")), SPEEDUP, log_dir=tmp_path / "logs"))
+    s = _assert_avoided(run, tmp_path, 1)
+    assert s["alt_deviation_m"] > 20.0, s
+    run.cleanup()
+
+
 def _fly(run: RealSitlRun, during=None) -> RealSitlRun:
     try:
         run.start()
