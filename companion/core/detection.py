@@ -93,46 +93,91 @@ def inside(own: OwnshipKinematics, zones: EllipseZones) -> np.ndarray:
     return inside if zones.window_s is None else inside & (zones.window_s[..., 0] <= 0.0)
 
 
-def entry_times(own: OwnshipKinematics, zones: EllipseZones, headings_rad: np.ndarray, arc_pieces: int) -> np.ndarray:
+def entry_times(own: OwnshipKinematics, zones: EllipseZones, headings_rad: np.ndarray, arc_pieces: int,
+                mask: np.ndarray | None = None) -> np.ndarray:
     """(E, N, H) seconds until each ownship, turning onto each heading of ``headings_rad`` (E, H), enters
     each zone of ``zones`` (E, N); ``inf`` for never.
 
     The path is ``arc_pieces`` chords of the rate-limited turn, then the straight line: ``S =
-    arc_pieces + 1`` segments, each a ray from where the ownship is at the segment's start. This
-    is the hot path (arrays are (E, N, S, H)), so the segment starts are built in axis components
+    arc_pieces + 1`` segments, each a ray from where the ownship is at the segment's start.
+    ``mask`` (E, N) bool: only those zones are looked at, the others are ``inf`` (the resolver
+    asks for its threats, a fraction of the slots). Each element is computed alike either way.
+    """
+    path = _own_path(own, headings_rad, arc_pieces)
+    if mask is None or mask.all():
+        return _zone_entry(zones, own.position_ne_m, path)
+    # Only the masked (row, slot) pairs, as one flat batch of zones (Z = (pairs,)).
+    e, n = np.nonzero(mask)
+    entry = np.full(mask.shape + headings_rad.shape[-1:], np.inf)
+    entry[e, n] = _zone_entry(zones.at((e, n)), own.position_ne_m, path, e)
+    return entry
+
+
+def _own_path(own: OwnshipKinematics, headings_rad: np.ndarray, pieces: int) -> tuple[np.ndarray, ...]:
+    """The ownship's side of :func:`entry_times`, per row and heading: for each segment its north and east
+    velocity, its start time, and the ownship's north and east offset from now then, (E, S, H); and one piece's
+    duration (E, 1, H)."""
+    shape = (len(headings_rad), pieces + 1, headings_rad.shape[1])
+    speed = own.speed_m_s[:, None, None]
+    piece = wrap_angle(headings_rad - own.heading_rad[:, None])[:, None, :] / pieces  # (E, 1, H) signed
+    turn = np.abs(piece)
+    piece_s = turn / own.turn_rate_rad_s[:, None, None]  # duration of one piece of arc
+    half = 0.5 * turn
+    # A chord is shorter than its arc by sin(x)/x; flown in the arc's time, it is flown slower.
+    curved = half > 1e-6
+    chord_speed = speed * np.where(curved, np.sin(half) / np.where(curved, half, 1.0), 1.0)
+    chord = own.heading_rad[:, None, None] + (np.arange(pieces)[None, :, None] + 0.5) * piece  # (E, P, H)
+    # Velocity along each segment, north and east apart (contiguous arrays: see EllipseZones.project),
+    # written in place rather than concatenated.
+    vn, ve, own_n, own_e = (np.empty(shape) for _ in range(4))
+    for velocity, component in ((vn, np.cos), (ve, np.sin)):
+        chords = velocity[:, :-1]
+        component(chord, out=chords)
+        chords *= chord_speed
+        np.multiply(speed, component(headings_rad)[:, None, :], out=velocity[:, -1:])
+    steps = np.arange(pieces + 1)[None, :, None] * piece_s  # segment start times
+    # Where the ownship is at the start of each segment, from where it is now: the running sum of the
+    # segments before it (as np.cumsum adds, which is slow along a middle axis), times their duration.
+    for offset, velocity in ((own_n, vn), (own_e, ve)):
+        offset[:, 0] = 0.0
+        offset[:, 1] = velocity[:, 0]
+        for k in range(2, pieces + 1):
+            np.add(offset[:, k - 1], velocity[:, k - 1], out=offset[:, k])
+        offset *= piece_s
+    return vn, ve, steps, own_n, own_e, piece_s
+
+
+def _zone_entry(zones: EllipseZones, own_ne_m: np.ndarray, path: tuple[np.ndarray, ...],
+                rows: np.ndarray | None = None) -> np.ndarray:
+    """The zones' side of :func:`entry_times`: the first entry over the segments into each zone, Z + (H,).
+
+    The ownship's position ``own_ne_m`` (E, 2) and ``path`` (:func:`_own_path`) are per row; ``rows`` is
+    each zone's row, Z = (pairs,); None: Z = (E, N), the zones of every row.
+
+    This is the hot path (arrays Z + (S, H)), so the segment starts are built in axis components
     by linearity (ownship now + its offset along the path - the zone's motion, which lies along
     the major axis) instead of as stacked vectors.
     """
-    pieces = arc_pieces
-    speed = own.speed_m_s[:, None, None]
-    piece = wrap_angle(headings_rad - own.heading_rad[:, None])[:, None, :] / pieces  # (E, 1, H) signed
-    piece_s = np.abs(piece) / own.turn_rate_rad_s[:, None, None]  # duration of one piece of arc
-    half = 0.5 * np.abs(piece)
-    # A chord is shorter than its arc by sin(x)/x; flown in the arc's time, it is flown slower.
-    chord_speed = speed * np.where(half > 1e-6, np.sin(half) / np.where(half > 1e-6, half, 1.0), 1.0)
-    chord = own.heading_rad[:, None, None] + (np.arange(pieces)[None, :, None] + 0.5) * piece  # (E, P, H)
-    # Velocity along each segment, north and east apart (contiguous arrays: see EllipseZones.project).
-    vn = np.concatenate([chord_speed * np.cos(chord), speed * np.cos(headings_rad)[:, None, :]], axis=1)  # (E, S, H)
-    ve = np.concatenate([chord_speed * np.sin(chord), speed * np.sin(headings_rad)[:, None, :]], axis=1)
-    vn, ve = vn[:, None], ve[:, None]  # (E, 1, S, H): broadcast over intruders
-    piece_s = piece_s[:, None]  # (E, 1, 1, H)
-    steps = np.arange(pieces + 1)[None, None, :, None] * piece_s  # segment start times (E, 1, S, H)
-    # Where the ownship is at the start of each segment, from where it is now.
-    own_n = np.concatenate([np.zeros_like(vn[:, :, :1]), np.cumsum(vn[:, :, :-1], axis=2)], axis=2) * piece_s
-    own_e = np.concatenate([np.zeros_like(ve[:, :, :1]), np.cumsum(ve[:, :, :-1], axis=2)], axis=2) * piece_s
-    rel_u, rel_w = zones.axis_components(own.position_ne_m[:, None, :] - zones.center_ne_m)  # (E, N)
-    off_u, off_w = zones.project(own_n, own_e)  # (E, N, S, H)
-    vel_u, vel_w = zones.project(vn, ve)
+    def of_zones(a):  # a row's array for each of its zones, gathered where used: fewer live temporaries
+        return a[:, None] if rows is None else a[rows]
+
+    vn, ve, steps, own_n, own_e, piece_s = path
+    pieces = vn.shape[-2] - 1
+    rel_u, rel_w = zones.axis_components(of_zones(own_ne_m) - zones.center_ne_m)  # Z
+    off_u, off_w = zones.project(of_zones(own_n), of_zones(own_e))  # Z + (S, H)
+    vel_u, vel_w = zones.project(of_zones(vn), of_zones(ve))
+    steps, piece_s = of_zones(steps), of_zones(piece_s)
     zone_speed = zones.speed_m_s[..., None, None]
-    # In place: these arrays are ours, and fewer (E, N, S, H) temporaries keep the hot path in cache.
+    # In place: these arrays are ours, and fewer Z + (S, H) temporaries keep the hot path in cache.
     off_u += rel_u[..., None, None]
     off_u -= zone_speed * steps
     off_w += rel_w[..., None, None]
     vel_u -= zone_speed
     entry = ray_entry_time(zones, (off_u, off_w), (vel_u, vel_w), steps)
-    last = np.arange(pieces + 1)[None, None, :, None] == pieces  # the straight line runs on
+    last = np.arange(pieces + 1)[:, None] == pieces  # (S, 1): the straight line runs on
     within = last | (entry < piece_s)  # a chord only counts for its own duration
-    entry = np.where(within, steps + entry, np.inf)
+    entry += steps
+    np.copyto(entry, np.inf, where=~within)
     windowed = zones.windowed()
     if windowed is not None and windowed.any():
         # A zone that exists only for a while: the first moment inside it within both its window
@@ -144,21 +189,22 @@ def entry_times(own: OwnshipKinematics, zones: EllipseZones, headings_rad: np.nd
         first = np.maximum(steps + t_in, lo)
         in_window = np.where(first <= np.minimum(steps + t_out, hi), first, np.inf)
         entry = np.where(windowed[..., None, None], in_window, entry)
-    return entry.min(axis=2)
+    return entry.min(axis=-2)
 
 
 def route_entry_times(own: OwnshipKinematics, zones: EllipseZones, route: RouteTarget, lookahead_s,
-                      arc_pieces: int, straight: np.ndarray | None = None) -> np.ndarray:
+                      arc_pieces: int, straight: np.ndarray | None = None, mask: np.ndarray | None = None) -> np.ndarray:
     """(E, N) seconds to the first zone entry flying the route: its heading up to the waypoint, then the
     next leg (``inf`` for never).
 
     Without a next leg, or with the waypoint beyond ``lookahead_s``, this is the path along the route
     heading. The turn at the waypoint is taken as instant: the zones' margin covers the corner that
     the turn cuts. ``straight`` is the (E, N) entry along the route heading when the caller has it.
-    ``lookahead_s``: one value, or one per row (E,).
+    ``lookahead_s``: one value, or one per row (E,). ``mask``: as for :func:`entry_times` (``straight``
+    is then ``inf`` outside it too).
     """
     if straight is None:
-        straight = entry_times(own, zones, route.desired_heading_rad[:, None], arc_pieces)[..., 0]
+        straight = entry_times(own, zones, route.desired_heading_rad[:, None], arc_pieces, mask)[..., 0]
     to_waypoint = route.waypoint_ne_m - own.position_ne_m
     t_turn = np.hypot(to_waypoint[:, 0], to_waypoint[:, 1]) / own.speed_m_s
     next_heading = route.next_heading_rad if route.next_heading_rad is not None else np.full(len(t_turn), np.nan)
@@ -173,6 +219,7 @@ def route_entry_times(own: OwnshipKinematics, zones: EllipseZones, route: RouteT
         own_t = own.take(t)
         at_turn = replace(own_t, position_ne_m=route.waypoint_ne_m[t], alt_m=own_t.alt_m + own_t.climb_m_s * dt,
                           velocity_ne_m_s=own_t.speed_m_s[:, None] * unit_vector(heading), heading_rad=heading)
-        next_leg = entry_times(at_turn, zones.take(t).moved(dt), heading[:, None], arc_pieces)[..., 0]
+        next_leg = entry_times(at_turn, zones.take(t).moved(dt), heading[:, None], arc_pieces,
+                               None if mask is None else mask[t])[..., 0]
         first[t] = np.minimum(first[t], next_leg + dt[:, None])
     return first

@@ -99,6 +99,14 @@ class EllipseZones:
                             None if self.growth_per_s is None else self.growth_per_s[rows],
                             None if self.window_s is None else self.window_s[rows])
 
+    def at(self, index: tuple[np.ndarray, ...]) -> EllipseZones:
+        """The zones at ``index`` (integer arrays over the leading axes of Z, as from ``np.nonzero``), Z
+        becoming the index arrays' shape."""
+        return EllipseZones(self.center_ne_m[index], self.axis_along_ne[index], self.semi_major_m[index],
+                            self.semi_minor_m[index], self.velocity_ne_m_s[index], self.speed_m_s[index],
+                            None if self.growth_per_s is None else self.growth_per_s[index],
+                            None if self.window_s is None else self.window_s[index])
+
     def beside(self, other: EllipseZones) -> EllipseZones:
         """These zones and ``other``'s side by side along the second axis (more zones per row)."""
         def both(a, b):
@@ -172,7 +180,13 @@ class EllipseZones:
         faster than on the strided halves of stacked vectors."""
         ux = self._fit(self.axis_along_ne[..., 0], np.ndim(north))
         uy = self._fit(self.axis_along_ne[..., 1], np.ndim(north))
-        return north * ux + east * uy, east * ux - north * uy
+        along = north * ux
+        term = east * uy
+        along += term
+        across = east * ux
+        np.multiply(north, uy, out=term)
+        across -= term
+        return along, across
 
     def inverse_semi_axes(self, ndim: int) -> tuple[np.ndarray, np.ndarray]:
         """``1/a`` and ``1/b`` (1/metres), shaped to broadcast against ``ndim``-axis arrays of axis components.
@@ -300,9 +314,17 @@ def _ray_quadratic(zones: EllipseZones, start_uw_m, velocity_uw_m_s):
     inv_a, inv_b = zones.inverse_semi_axes(max(np.ndim(start_u), np.ndim(vel_u)))
     pu, pw = start_u * inv_a, start_w * inv_b
     vu, vw = vel_u * inv_a, vel_w * inv_b
-    a = vu * vu + vw * vw
-    half_b = pu * vu + pw * vw
-    c = pu * pu + pw * pw - 1.0
+    # In place where the arrays are ours: fewer temporaries on the resolver's hot path.
+    half_b = pu * vu
+    half_b += pw * vw
+    a, c = vu, pu
+    a *= vu
+    vw *= vw
+    a += vw
+    c *= pu
+    pw *= pw
+    c += pw
+    c -= 1.0
     return a, half_b, c
 
 
@@ -326,26 +348,38 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     faster than the point moves relative to it, it catches the point whatever its heading.
     """
     a, half_b, c = _ray_quadratic(zones, start_uw_m, velocity_uw_m_s)
-    if zones.growth_per_s is not None:
-        g = zones._fit(zones.growth_per_s, np.ndim(a))
+    growth = zones.growth_per_s
+    if growth is not None:
+        g = zones._fit(growth, np.ndim(a))
         s0 = 1.0 + g * start_s
         a = a - g * g
         half_b = half_b - s0 * g
         c = c + 1.0 - s0 * s0
-    disc = half_b * half_b - a * c
+    disc = half_b * half_b
+    root = a * c
+    disc -= root
     with np.errstate(divide="ignore", invalid="ignore"):
-        t_in = (-half_b - np.sqrt(np.maximum(disc, 0.0))) / a
-        t_linear = -c / (2.0 * half_b)
+        np.maximum(disc, 0.0, out=root)
+        np.sqrt(root, out=root)
+        t_in = -half_b
+        t_in -= root
+        t_in /= a
     approaching = half_b < 0
-    # a < 0: a zone growing faster than the point recedes reaches it (one positive root).
-    outside_hit = (c > 0) & (disc > 0) & ((approaching & (a > 0)) | (a < 0))
+    reaches = approaching & (a > 0)
+    if growth is not None:  # a < 0: a zone growing faster than the point recedes reaches it (one positive root)
+        reaches |= a < 0
+    outside_hit = (c > 0) & (disc > 0) & reaches
     hit_time = t_in
-    if zones.growth_per_s is not None:
+    if growth is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_linear = -c / (2.0 * half_b)
         linear = (c > 0) & (a == 0) & approaching
         outside_hit = outside_hit | linear
         hit_time = np.where(linear, t_linear, t_in)
-    inside_staying = (c <= 0) & approaching
-    return np.where(outside_hit, hit_time, np.where(inside_staying, 0.0, np.inf))
+    inside_staying = (c <= 0) & approaching  # never where outside_hit (c > 0 there)
+    np.copyto(hit_time, np.inf, where=~outside_hit)
+    np.copyto(hit_time, 0.0, where=inside_staying)
+    return hit_time
 
 
 def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s) -> tuple[np.ndarray, np.ndarray]:

@@ -141,6 +141,34 @@ def test_threats_include_every_intruder_that_blocks_some_heading(seed):
     assert not (blocks & seen & ~threat).any()
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["plain", "growing", "windowed"]))
+def test_masked_entry_times_are_the_unmasked_ones_bit_for_bit(seed, kind):
+    # The resolver asks only for its threats: the same numbers, inf elsewhere.
+    rng = np.random.default_rng(seed)
+    e, n = 6, 9
+    heading = rng.uniform(-math.pi, math.pi, e)
+    speed = rng.uniform(8, 25, e)
+    own = OwnshipKinematics(rng.uniform(-200, 200, (e, 2)), rng.uniform(60, 150, e),
+                            speed[:, None] * unit_vector(heading), np.zeros(e), heading, speed,
+                            np.radians(rng.uniform(3, 25, e)))
+    tr = Traffic(rng.uniform(-1500, 1500, (e, n, 2)), rng.uniform(60, 150, (e, n)), rng.uniform(-30, 30, (e, n, 2)),
+                 np.zeros((e, n)), np.ones((e, n), bool))
+    zones = detection.intruder_zones(tr, PARAMS)
+    if kind == "growing":
+        zones = zones.growing(rng.uniform(0.0, 0.05, (e, n)))
+    elif kind == "windowed":
+        opens = rng.choice([0.0, 5.0, 20.0], (e, n))
+        zones = dataclasses.replace(zones, window_s=np.stack([opens, opens + rng.choice([10.0, np.inf], (e, n))], -1))
+    mask = rng.random((e, n)) < 0.4
+    headings = heading[:, None] + np.radians(np.arange(-180, 180, 5))[None]
+    want = np.where(mask[..., None], detection.entry_times(own, zones, headings, PIECES), np.inf)
+    np.testing.assert_array_equal(detection.entry_times(own, zones, headings, PIECES, mask), want)
+    route = RouteTarget(heading, own.position_ne_m + 800.0 * unit_vector(heading), heading + 1.0)
+    want = np.where(mask, detection.route_entry_times(own, zones, route, 90.0, PIECES), np.inf)
+    np.testing.assert_array_equal(detection.route_entry_times(own, zones, route, 90.0, PIECES, mask=mask), want)
+
+
 def test_route_entry_looks_past_the_waypoint():
     # An intruder sitting on the next leg (east of the waypoint), nowhere near the first one (north).
     own = own_batch(0.0, 0.0, 0.0, 20.0, 15.0)

@@ -125,6 +125,10 @@ class ConeResolver(BatchResolver):
         near = np.abs(offsets) <= math.radians(45.0) + 1e-9
         self._whole: Fan = (offsets, side_of, count - 1)
         self._inner: Fan = (offsets[near], side_of[near], int(np.flatnonzero(offsets[near] == 0.0)[0]))
+        # Where the inner fan's headings (its grid, then the previous command) lie in the whole fan's,
+        # and the whole fan's others: a row searched in both computes each heading once.
+        self._inner_in_whole = np.append(np.flatnonzero(near), len(offsets))
+        self._outside_inner = np.flatnonzero(~near)
         self._exit_inflation = exit_inflation
         self._arc_pieces = arc_pieces
         self._choice_inflation = exit_inflation if choice_inflation is None else choice_inflation
@@ -285,10 +289,10 @@ class ConeResolver(BatchResolver):
             m = np.flatnonzero(~fan)
             own_m, zones_m = own_r.take(m), zones.take(m)  # rows not avoiding: zones not inflated
             params_m = params_r.take(m)
-            first = detection.route_entry_times(own_m, zones_m, route_r.take(m), params_m.lookahead_s, pieces)
+            first = detection.route_entry_times(own_m, zones_m, route_r.take(m), params_m.lookahead_s, pieces,
+                                                mask=threat_r[m])  # non-threats: inf
             inside = detection.inside(own_m, zones_m)
-            fan[m] = ((np.where(threat_r[m], first, np.inf) < params_m.column("lookahead_s"))
-                      | (inside & threat_r[m])).any(axis=1)
+            fan[m] = ((first < params_m.column("lookahead_s")) | (inside & threat_r[m])).any(axis=1)
             if not fan.any():
                 return out, new_state
         f = np.flatnonzero(fan)
@@ -301,18 +305,18 @@ class ConeResolver(BatchResolver):
         previous = np.where(old.avoiding, old.heading_rad, route_heading)
         choice = zones.scaled(np.where(old.avoiding, 1.0 + self._choice_inflation, 1.0)[:, None])
         inner = self._choose(self._inner, own_f, choice, threat_f, route_heading, previous, old, params_f)
-        heading, chosen_side, found, straight = inner
+        heading, chosen_side, found, inner_entry = inner
         if not found.all():
             o = np.flatnonzero(~found)
             whole = self._choose(self._whole, own_f.take(o), choice.take(o), threat_f[o], route_heading[o],
-                                 previous[o], old.take(o), params_f.take(o))
+                                 previous[o], old.take(o), params_f.take(o), inner_entry[o])
             heading[o], chosen_side[o] = whole[0], whole[1]
         exit_zones = zones.scaled(inflation[:, None])
         # The route column of the fan was tested against the choice zones: reusable only when those
         # are the exit zones.
-        reuse = straight if self._choice_inflation == self._exit_inflation else None
-        first_route = detection.route_entry_times(own_f, exit_zones, route_f, params_f.lookahead_s, pieces, reuse)
-        first_route = np.where(threat_f, first_route, np.inf)
+        reuse = inner_entry[..., self._inner[2]] if self._choice_inflation == self._exit_inflation else None
+        first_route = detection.route_entry_times(own_f, exit_zones, route_f, params_f.lookahead_s, pieces, reuse,
+                                                  threat_f)  # non-threats: inf
         # The conflict is over when the route is free and the ownship outside every zone.
         inside = detection.inside(own_f, exit_zones) & threat_f
         still = ((first_route < params_f.column("lookahead_s")) | inside).any(axis=1)
@@ -361,19 +365,28 @@ class ConeResolver(BatchResolver):
         return np.where(old.avoiding, old.alt_m, new)
 
     def _choose(self, fan: Fan, own: OwnshipKinematics, zones: EllipseZones, threat: np.ndarray,
-                route_heading: np.ndarray, previous: np.ndarray, old: ConeState, params: ResolverParams):
+                route_heading: np.ndarray, previous: np.ndarray, old: ConeState, params: ResolverParams,
+                inner_entry: np.ndarray | None = None):
         """The heading to fly from one fan of offsets, per row, with ``zones`` already inflated.
 
         Returns the heading, its side, whether the kept side had a free heading in this fan
         (when it did, a wider fan cannot do better: cost grows with the offset faster than the
-        turn term can shrink), and the (F, N) entry times along the route heading itself.
+        turn term can shrink), and the (F, N, H) entry times of its headings (the grid's, then
+        the previous command's). ``inner_entry``: those of the inner fan for these rows, when this
+        is the whole fan (which holds its headings): only the others are computed.
         """
-        offsets_grid, side_grid, route_k = fan
+        offsets_grid, side_grid, _ = fan
         headings = np.concatenate([route_heading[:, None] + offsets_grid, previous[:, None]], axis=1)
         offsets = wrap_angle(headings - route_heading[:, None])
         side_of = np.concatenate([np.broadcast_to(side_grid, (len(headings), len(offsets_grid))),
                                   np.sign(offsets[:, -1:])], axis=1)
-        entry = np.where(threat[..., None], detection.entry_times(own, zones, headings, self._arc_pieces), np.inf)
+        if inner_entry is None:
+            entry = detection.entry_times(own, zones, headings, self._arc_pieces, threat)  # non-threats: inf
+        else:
+            entry = np.empty(threat.shape + headings.shape[1:])
+            entry[..., self._inner_in_whole] = inner_entry
+            outside = self._outside_inner
+            entry[..., outside] = detection.entry_times(own, zones, headings[:, outside], self._arc_pieces, threat)
         first_entry = entry.min(axis=1)  # (F, H)
         free = first_entry >= params.column("lookahead_s")
         side = old.side[:, None]
@@ -391,4 +404,4 @@ class ConeResolver(BatchResolver):
         k = np.where(keep_previous, headings.shape[1] - 1, k)
         # Boxed in: the heading whose first entry is latest.
         k = np.where(allowed.any(axis=1), k, np.argmax(first_entry, axis=1))
-        return wrap_angle(headings[r, k]), side_of[r, k].astype(int), found, entry[:, :, route_k]
+        return wrap_angle(headings[r, k]), side_of[r, k].astype(int), found, entry
