@@ -120,18 +120,23 @@ def test_straight_ahead_is_the_plain_relative_ray():
     np.testing.assert_allclose(got, want, rtol=1e-9)
 
 
-@settings(max_examples=40, deadline=None)
-@given(st.integers(0, 2**32 - 1))
-def test_threats_include_every_intruder_that_blocks_some_heading(seed):
-    rng = np.random.default_rng(seed)
-    e, n = 8, 12
+def random_batch(rng, e: int, n: int, spread_m: float, valid: np.ndarray):
+    """E random ownships near the origin and N random intruders each within ``spread_m``, and the headings."""
     heading = rng.uniform(-math.pi, math.pi, e)
     speed = rng.uniform(8, 25, e)
     own = OwnshipKinematics(rng.uniform(-200, 200, (e, 2)), rng.uniform(60, 150, e),
                             speed[:, None] * unit_vector(heading), np.zeros(e), heading, speed,
                             np.radians(rng.uniform(3, 25, e)))
-    tr = Traffic(rng.uniform(-4000, 4000, (e, n, 2)), rng.uniform(60, 150, (e, n)), rng.uniform(-30, 30, (e, n, 2)),
-                 np.zeros((e, n)), rng.random((e, n)) < 0.9)
+    tr = Traffic(rng.uniform(-spread_m, spread_m, (e, n, 2)), rng.uniform(60, 150, (e, n)),
+                 rng.uniform(-30, 30, (e, n, 2)), np.zeros((e, n)), valid)
+    return own, tr, heading
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_threats_include_every_intruder_that_blocks_some_heading(seed):
+    rng = np.random.default_rng(seed)
+    own, tr, heading = random_batch(rng, 8, 12, 4000.0, rng.random((8, 12)) < 0.9)
     inflation = 1.05
     threat = detection.threats(own, tr, PARAMS, inflation)
     headings = heading[:, None] + np.radians(np.arange(-180, 180, 5))[None]
@@ -147,13 +152,7 @@ def test_masked_entry_times_are_the_unmasked_ones_bit_for_bit(seed, kind):
     # The resolver asks only for its threats: the same numbers, inf elsewhere.
     rng = np.random.default_rng(seed)
     e, n = 6, 9
-    heading = rng.uniform(-math.pi, math.pi, e)
-    speed = rng.uniform(8, 25, e)
-    own = OwnshipKinematics(rng.uniform(-200, 200, (e, 2)), rng.uniform(60, 150, e),
-                            speed[:, None] * unit_vector(heading), np.zeros(e), heading, speed,
-                            np.radians(rng.uniform(3, 25, e)))
-    tr = Traffic(rng.uniform(-1500, 1500, (e, n, 2)), rng.uniform(60, 150, (e, n)), rng.uniform(-30, 30, (e, n, 2)),
-                 np.zeros((e, n)), np.ones((e, n), bool))
+    own, tr, heading = random_batch(rng, e, n, 1500.0, np.ones((e, n), bool))
     zones = detection.intruder_zones(tr, PARAMS)
     if kind == "growing":
         zones = zones.growing(rng.uniform(0.0, 0.05, (e, n)))
