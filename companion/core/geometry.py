@@ -19,7 +19,8 @@ Zones come in any batch shape ``Z``: ``(N,)`` intruders for one ownship, or
 ``(E, N)`` for E encounters flown in lockstep. Vectors given to a zone method
 have shape ``Z + extra + (2,)`` (the zone's arrays are broadcast over the extra
 axes: candidate paths, segments), and there is no Python loop over intruders.
-Pure numpy: no I/O, no clocks, deterministic.
+Pure numpy: no I/O, no clocks, deterministic. Over 400 lines because every entry-time variant
+(growing zones, zones that exist for a while) shares the one ray quadratic, written for the hot path.
 """
 
 from __future__ import annotations

@@ -39,7 +39,8 @@ as one batch (arrays over encounters), which is what makes the evaluation
 fast; the outcome of each is the same as flying it alone. The resolver takes the active rows about
 :data:`RESOLVE_SLOTS` rows x intruder slots at a time: its arrays over rows, slots, path segments and
 headings outgrow the cache in larger calls. Deterministic: no
-clocks, no randomness, no I/O.
+clocks, no randomness, no I/O. Over 400 lines: the one lockstep loop carries ownships, equipped
+intruders and the sensed world together, so that every encounter is flown by the same arithmetic.
 """
 
 from __future__ import annotations

@@ -35,6 +35,9 @@ zone, so this is the paper's blocked-cone idea made exact and moving.
   ``orbit_max_radius_m`` (a thermalling glider, an orbiting helicopter) gets a second zone: that
   circle widened by the zone's semi-major axis, held still. Its turn rate is the tracker's
   (``Traffic.turn_rate_rad_s``); without one the intruder is taken as straight.
+* A conflict seen late (its route enters the blocking zone within ``vertical_within_s``) also
+  gets a vertical resolution: away from that intruder, within the floor and ceiling, kept for the
+  conflict, the heading still chosen as if at the route's altitude.
 
 All intruders are handled at once: an ``(E, N, H)`` array of entry times,
 min over N. Which intruders take part (a cheap prefilter drops those that cannot
@@ -43,6 +46,9 @@ intruders fast) and when each path enters each zone is detection
 (:mod:`companion.core.detection`); this module only chooses the heading.
 
 Units: SI (metres, seconds), headings in radians clockwise from north.
+
+Over 400 lines because the heading fan, the orbit and turn predictions and the vertical resolution
+share one decision's threats, zones and state; each is a method of its own.
 """
 
 from __future__ import annotations
