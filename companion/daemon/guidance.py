@@ -281,6 +281,8 @@ class Guidance:
                                            f"{self._mode_name(self.modes['AVOID'])} keeps this conflict")
                 else:
                     out += self._set_phase(Phase.MONITOR, now_s, f"DAA: clear, mission resumed at item {self.current_seq}")
+            elif custom_mode == self._pending.entered_from and self._pending.outstanding:
+                pass  # our switch is on its way (from a Hold we took up again: PX4's, after our silence)
             elif custom_mode != guided:
                 self._handover.deferring = False
                 out += self._stand_down(now_s, f"mode changed to {self._mode_name(custom_mode)}",
@@ -541,6 +543,7 @@ class Guidance:
         if self.leg is not None:
             self.current_seq = seq
         out.append(MissionSetCurrent(target_system=self.target_system, target_component=self.target_component, seq=seq))
+        self._pending.entered_from = self.mode
         out.append(self._request_mode(now, self.modes["AUTO"], 1))
         self._leg_from_vehicle = True
         self.leg = None  # AUTO flies from here to the item: rebuild the leg from the fix

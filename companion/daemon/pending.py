@@ -36,7 +36,8 @@ class PendingMode:
     heartbeat, or given up), sent again at ``retry_s``: ``timeout_s`` after it went unless answered, or
     :func:`backoff_s` after a refusal. ``tries`` (the attempts of the latest request, 1 for the first send)
     outlives the request, for the record of a late refusal. ``entered_from`` is the mode the vehicle was in
-    when we went in to avoid (its heartbeats may still show it while GUIDED is on its way)."""
+    when we went in to avoid, or asked for the mission back (its heartbeats may still show it while our
+    switch is on its way)."""
 
     mode: int | None = None
     sent_s: float | None = None  # None: nothing outstanding

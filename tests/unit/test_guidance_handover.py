@@ -13,7 +13,7 @@ import pytest
 from companion.core.geometry import wrap_angle
 from companion.core.resolvers import Decision
 from companion.daemon.guidance import Guidance, GuidanceConfig, OwnshipFix, Phase, RouteItem
-from companion.protocol import CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt, ardupilot
+from companion.protocol import CommandLong, MissionSetCurrent, SetPositionTargetGlobalInt, ardupilot, px4
 from companion.protocol import constants as C
 from companion.protocol.autopilots import family
 from tests.unit.guidance_helpers import (
@@ -169,6 +169,24 @@ def test_px4_hold_after_our_silence_is_handed_back_to_the_mission_when_clear():
     assert set_modes(out) == ["MISSION"] and g.phase == Phase.REJOIN
     g.on_heartbeat(MISSION, True, 8.5)
     assert g.phase == Phase.MONITOR
+
+
+def test_px4_hold_heartbeats_while_the_mission_is_on_its_way_are_not_a_pilot_s_hold():
+    """Handing back from PX4's Hold after our silence: heartbeats still showing that Hold (queued before the
+    switch, or before PX4 acted on it) are our switch on its way, not a pilot choosing Hold (the SITL loop
+    stood down here beside a stale Hold and left the vehicle in it, one run in five); another mode is."""
+    g, resolver = px4_offboard_then_silent()
+    resolver.avoiding = False
+    assert set_modes(run(g, 8.0, 8.1)) == ["MISSION"] and g.phase == Phase.REJOIN
+    g.on_heartbeat(HOLD, True, 8.2)
+    assert g.phase == Phase.REJOIN
+    g.on_heartbeat(MISSION, True, 8.5)
+    assert g.phase == Phase.MONITOR and g.auto_returns == 1
+    g, resolver = px4_offboard_then_silent()
+    resolver.avoiding = False
+    run(g, 8.0, 8.1)
+    g.on_heartbeat(px4.custom_mode(px4.MAIN_MODE_AUTO, px4.SUB_MODE_AUTO_RTL), True, 8.2)  # someone's RTL
+    assert g.phase == Phase.STOOD_DOWN
 
 
 def test_px4_hold_after_our_silence_in_a_conflict_is_steered_again():
