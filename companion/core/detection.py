@@ -63,12 +63,14 @@ def in_detection_range(own: OwnshipKinematics, traffic: Traffic, params: Resolve
 
 
 def threats(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams, max_inflation: float = 1.0,
-            extra_reach_m: np.ndarray | None = None) -> np.ndarray:
+            extra_reach_m: np.ndarray | None = None, level_alt_m: np.ndarray | None = None) -> np.ndarray:
     """(E, N) bool: intruders seen that the ownship could bring inside a zone within the lookahead.
 
     Wherever it flew at its speed (turns ignored, so this is a superset), could it come within
     the zone's largest semi-axis times ``max_inflation``, the most a caller ever inflates the zones,
-    plus ``extra_reach_m`` (E, N) where its zones are larger than that?
+    plus ``extra_reach_m`` (E, N) where its zones are larger than that? ``level_alt_m`` (E,): an
+    altitude the ownship will fly back to, level (the route's, left by a vertical resolution); an
+    intruder within the vertical gate of it counts as well as one within that of the ownship.
     """
     rel = traffic.position_ne_m - own.position_ne_m[:, None, :]
     reach = (params.column("r1_m") + params.column("margin_m")) * max_inflation
@@ -76,8 +78,11 @@ def threats(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams, ma
     if extra_reach_m is not None:
         reach = reach + extra_reach_m * max_inflation
     near = closest_reachable_m(rel, traffic.velocity_ne_m_s, own.speed_m_s[:, None], lookahead) <= reach
-    vertical = vertical_threat(own.alt_m[:, None], traffic.alt_m, params.column("vertical_separation_m"),
-                               own.climb_m_s[:, None], traffic.climb_m_s, lookahead)
+    separation = params.column("vertical_separation_m")
+    vertical = vertical_threat(own.alt_m[:, None], traffic.alt_m, separation, own.climb_m_s[:, None],
+                               traffic.climb_m_s, lookahead)
+    if level_alt_m is not None:
+        vertical |= vertical_threat(level_alt_m[:, None], traffic.alt_m, separation, 0.0, traffic.climb_m_s, lookahead)
     return in_range(own, traffic, params) & near & vertical & traffic.valid
 
 

@@ -168,22 +168,23 @@ class ConeResolver(BatchResolver):
         orbit = self._orbits(traffic)
         return self._threats(own, traffic, orbit, self._turns(traffic, orbit))
 
-    def _threats(self, own: OwnshipKinematics, traffic: Traffic, orbit, turns) -> np.ndarray:
+    def _threats(self, own: OwnshipKinematics, traffic: Traffic, orbit, turns,
+                 level_alt_m: np.ndarray | None = None) -> np.ndarray:
         max_inflation = 1.0 + max(self._exit_inflation, self._choice_inflation, 0.0)
         extra = None
         if self._growth_of_speed:
             speed = np.hypot(traffic.velocity_ne_m_s[..., 0], traffic.velocity_ne_m_s[..., 1])
             extra = self._growth_of_speed * speed * self.params.column("lookahead_s")
-        threat = detection.threats(own, traffic, self.params, max_inflation, extra)
+        threat = detection.threats(own, traffic, self.params, max_inflation, extra, level_alt_m)
         if orbit is not None:  # or the circle's: its centre, still, reached within its radius more
             orbiting, centre, radius = orbit
             circling = dataclasses.replace(traffic, position_ne_m=centre, velocity_ne_m_s=np.zeros_like(centre))
-            threat |= orbiting & detection.threats(own, circling, self.params, max_inflation, radius)
+            threat |= orbiting & detection.threats(own, circling, self.params, max_inflation, radius, level_alt_m)
         if turns is not None:  # or one of the pieces of its turn, each taken as its whole line
             turning, pieces = turns
             for centre, velocity, _ in pieces:
                 along = dataclasses.replace(traffic, position_ne_m=centre, velocity_ne_m_s=velocity)
-                threat |= turning & detection.threats(own, along, self.params, max_inflation)
+                threat |= turning & detection.threats(own, along, self.params, max_inflation, None, level_alt_m)
         return threat
 
     def _turns(self, traffic: Traffic, orbit):
@@ -243,11 +244,9 @@ class ConeResolver(BatchResolver):
         new_state = ConeState.initial(len(out.avoiding))
         orbit = self._orbits(traffic)
         turns = self._turns(traffic, orbit)
-        threat = self._threats(own, traffic, orbit, turns)
-        vertical = self._vertical and own.route_alt_m is not None
-        if own.route_alt_m is not None and self._vertical:  # and those met at the route's altitude, flown back to
-            level = dataclasses.replace(own, alt_m=own.route_alt_m, climb_m_s=np.zeros_like(own.climb_m_s))
-            threat |= self._threats(level, traffic, orbit, turns)
+        # With vertical resolutions, those met at the route's altitude (flown back to) are threats too.
+        route_alt = own.route_alt_m if self._vertical else None
+        threat = self._threats(own, traffic, orbit, turns, route_alt)
         rows = np.flatnonzero(threat.any(axis=1))
         if rows.size == 0:
             return out, new_state
@@ -333,7 +332,7 @@ class ConeResolver(BatchResolver):
         heading = np.where(still, heading, route_heading)
         blocking = np.where(still, cols[np.argmin(first_route, axis=1)], -1)
         alt = np.full(len(rows), np.nan)
-        if vertical:
+        if route_alt is not None:
             alt = self._vertical_resolution(own_f, traffic, rows, blocking, first_route.min(axis=1), old, params_f)
             alt = np.where(still, alt, np.nan)
         out = out.put(rows, Decisions(heading, still, blocking, np.full((len(rows), 2), np.nan), alt))
