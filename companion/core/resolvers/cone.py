@@ -213,7 +213,7 @@ class ConeResolver(BatchResolver):
             arc = np.stack([np.sin(c) - np.sin(course), np.cos(course) - np.cos(c)], axis=-1)
             return traffic.position_ne_m + radius * arc, c
 
-        start, _ = at(tau[0])
+        start = traffic.position_ne_m
         for t0, t1 in zip(tau[:-1], tau[1:]):
             end, heading = at(t1)
             velocity = (end - start) / (t1 - t0)[..., None]
