@@ -52,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.core import frames, tracking
+from companion.core.geometry import vertical_threat
 from companion.core.resolvers import Traffic
 from companion.protocol import AdsbVehicle, GlobalPositionInt
 from companion.protocol import constants as C
@@ -65,6 +66,9 @@ MAX_QUEUED = 4096
 _M_PER_DEG = 111_320.0
 #: A track turning at least this fast is kept by :func:`within_reach` whatever its straight line.
 TURNING_RAD_S = math.radians(1.0)
+#: :func:`within_reach`'s vertical band over the zones' vertical extent: room for the most a resolver
+#: inflates its zones (the cone: 5 %).
+ZONE_INFLATION_SLACK = 1.25
 
 
 def track_label(key: tuple) -> str:
@@ -378,23 +382,27 @@ def _finite(*values) -> bool:
 
 
 def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: float, speed_m_s: float,
-                 params, max_tracks: int | None = None, route_alt_m: float | None = None) -> TrafficSnapshot:
-    """The tracks the resolver can be affected by, in the same order: within detection range and the
-    vertical band (as :func:`companion.core.detection.in_detection_range`) of the ownship or of the
-    route's altitude ``route_alt_m`` (which a vertical resolution leaves and comes back to), and able to come
-    within ``r1_m + margin_m`` of anywhere the ownship can be within ``lookahead_s`` (its speed times
-    the look-ahead, whatever its heading) along its straight line, or turning (a resolver may weigh
-    the circle it flies). A track outside all of that cannot shape a decision;
-    leaving it out keeps the resolver's cost independent of far-away traffic. With ``max_tracks``,
-    only that many of the nearest are kept (the resolver's cost grows with the tracks it weighs)."""
+                 params, max_tracks: int | None = None, route_alt_m: float | None = None,
+                 own_climb_m_s: float = 0.0) -> TrafficSnapshot:
+    """The tracks the resolver can be affected by, in the same order: within detection range; coming
+    within the vertical band (``vertical_separation_m`` and the margin, which bound the zones vertically,
+    with room for their inflation) of the ownship (climbing at ``own_climb_m_s``) or of the
+    route's altitude ``route_alt_m`` (which a vertical resolution leaves and comes back to) within
+    ``lookahead_s``, each holding its climb; and able to come within ``r1_m + margin_m`` of anywhere
+    the ownship can be within ``lookahead_s`` (its speed times the look-ahead, whatever its heading)
+    along its straight line, or turning (a resolver may weigh the circle it flies). A track outside
+    all of that cannot shape a decision; leaving it out keeps the resolver's cost independent of
+    far-away traffic. With ``max_tracks``, only that many of the nearest are kept (the resolver's cost
+    grows with the tracks it weighs)."""
     tr = snapshot.traffic
     if len(snapshot.keys) == 0:
         return snapshot
     rel = tr.position_ne_m - own_ne_m[None, :]
     d2 = np.einsum("nk,nk->n", rel, rel)
-    band = np.abs(tr.alt_m - own_alt_m) <= params.vertical_separation_m
+    gate_m = (params.vertical_separation_m + params.margin_m) * ZONE_INFLATION_SLACK
+    band = vertical_threat(own_alt_m, tr.alt_m, gate_m, own_climb_m_s, tr.climb_m_s, params.lookahead_s)
     if route_alt_m is not None:
-        band |= np.abs(tr.alt_m - route_alt_m) <= params.vertical_separation_m
+        band |= vertical_threat(route_alt_m, tr.alt_m, gate_m, 0.0, tr.climb_m_s, params.lookahead_s)
     keep = (d2 <= params.detection_range_m ** 2) & band
     v = tr.velocity_ne_m_s
     vv = np.einsum("nk,nk->n", v, v)

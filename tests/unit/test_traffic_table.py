@@ -218,14 +218,24 @@ def test_within_reach_keeps_what_can_matter_in_the_lookahead():
     table.ingest_adsb(report(icao=2, north_m=1900, east_m=0, heading_deg=0, speed_m_s=20), 0.0)  # flying away
     table.ingest_adsb(report(icao=3, north_m=500, east_m=0, alt_m=400.0), 0.0)  # far above
     table.ingest_adsb(report(icao=4, north_m=-3000, east_m=0, heading_deg=0, speed_m_s=60), 0.0)  # beyond range
+    # far below now, climbing through our level within the look-ahead
+    table.ingest_adsb(report(icao=5, north_m=1500, east_m=0, alt_m=-200.0, heading_deg=180, speed_m_s=20,
+                             climb_m_s=8.0), 0.0)
     snap = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams(lookahead_s=60.0))
-    assert snap.labels == ("000001",)
-    assert snap.traffic.position_ne_m.shape == (1, 2) and snap.age_s.shape == (1,)
+    assert snap.labels == ("000001", "000005")
+    # the ownship descending at 8 m/s towards the one far above: it comes into the band too
+    descending = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams(lookahead_s=60.0),
+                              own_climb_m_s=-8.0)
+    assert "000003" not in descending.labels
+    climbing = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams(lookahead_s=60.0),
+                            own_climb_m_s=4.0)
+    assert "000003" in climbing.labels
+    assert snap.traffic.position_ne_m.shape == (2, 2) and snap.age_s.shape == (2,)
     # climbed 250 m away from the route's 120 m (a vertical resolution): the head-on is still weighed,
     # for the route it flies back to, and the one 280 m above the route is now in our band
     climbed = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 370.0, 20.0, ResolverParams(lookahead_s=60.0),
                            route_alt_m=120.0)
-    assert climbed.labels == ("000001", "000003")
+    assert climbed.labels == ("000001", "000003", "000005")
     # the one flying away, turning at 6 deg/s (its reports say so): its circle may matter, so it stays
     for k in range(1, 6):
         h = 6.0 * k
