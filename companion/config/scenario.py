@@ -207,6 +207,7 @@ class ZoneSettings:
     r1_m: float = ResolverParams.r1_m
     r2_m: float = ResolverParams.r2_m
     margin_m: float = ResolverParams.margin_m
+    r3_m: float | None = None  # the zones' vertical semi-axis; None: none (the cylinder)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -311,6 +312,7 @@ ZONE_FIELDS = {
     "r1_m": Field(kind="number", default=ZoneSettings.r1_m, check=positive),
     "r2_m": Field(kind="number", default=ZoneSettings.r2_m, check=positive),
     "margin_m": Field(kind="number", default=ZoneSettings.margin_m, check=non_negative),
+    "r3_m": Field(kind="number", default=None, check=positive),
 }
 RESOLVER_FIELDS = {
     "mode": Field(kind="string", default=ResolverSettings.mode, check=one_of(RESOLVER_MODES)),
@@ -467,8 +469,11 @@ def read_sensor_option(text: str) -> SensorParams:
 
 def resolver_params(zone: ZoneSettings, resolver: ResolverSettings) -> ResolverParams:
     """The zone and resolver settings as the core's resolvers take them."""
-    return ResolverParams(zone.r1_m, zone.r2_m, zone.margin_m, resolver.detection_range_m, resolver.lookahead_s,
-                          resolver.vertical_separation_m, resolver.unsafe_check, resolver.min_alt_m, resolver.max_alt_m)
+    return ResolverParams(r1_m=zone.r1_m, r2_m=zone.r2_m, margin_m=zone.margin_m,
+                          r3_m=math.inf if zone.r3_m is None else zone.r3_m,
+                          detection_range_m=resolver.detection_range_m, lookahead_s=resolver.lookahead_s,
+                          vertical_separation_m=resolver.vertical_separation_m, unsafe_check=resolver.unsafe_check,
+                          min_alt_m=resolver.min_alt_m, max_alt_m=resolver.max_alt_m)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -514,6 +519,7 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     data["intruders"] = [_intruder_to_dict(i) for i in scenario.intruders]
     data["ownship"] = {k: v for k, v in data["ownship"].items() if v is not None}
     data["simulation"] = {k: v for k, v in data["simulation"].items() if v is not None}
+    data["zone"] = {k: v for k, v in data["zone"].items() if v is not None}  # r3_m: only when given
     if scenario.sensor is None:
         del data["sensor"]  # perfect sensing: sets without a sensor are written as before
     else:

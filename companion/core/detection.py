@@ -78,7 +78,8 @@ def threats(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams, ma
     if extra_reach_m is not None:
         reach = reach + extra_reach_m * max_inflation
     near = closest_reachable_m(rel, traffic.velocity_ne_m_s, own.speed_m_s[:, None], lookahead) <= reach
-    separation = params.column("vertical_separation_m")
+    # The zones' vertical extent: the ellipsoid's, cut at the vertical separation and its margin.
+    separation = np.minimum(params.column("r3_m"), half_height_m(params)) * max_inflation
     vertical = vertical_threat(own.alt_m[:, None], traffic.alt_m, separation, own.climb_m_s[:, None],
                                traffic.climb_m_s, lookahead)
     if level_alt_m is not None:
@@ -87,14 +88,22 @@ def threats(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams, ma
 
 
 def intruder_zones(traffic: Traffic, params: ResolverParams) -> EllipseZones:
-    """The (E, N) zones of the traffic (semi-axes ``r1 + margin``, ``r2 + margin``), not inflated."""
-    return ellipse_zones(traffic.position_ne_m, traffic.velocity_ne_m_s, params.column("r1_m"), params.column("r2_m"),
-                         params.column("margin_m"))
+    """The (E, N) zones of the traffic, not inflated: ellipsoids of semi-axes ``r1 + margin``, ``r2 + margin``
+    and ``r3`` about each intruder, climbing with it, cut at :func:`half_height_m` above and below."""
+    zones = ellipse_zones(traffic.position_ne_m, traffic.velocity_ne_m_s, params.column("r1_m"),
+                          params.column("r2_m"), params.column("margin_m"))
+    return zones.with_vertical(traffic.alt_m, traffic.climb_m_s, params.column("r3_m"), half_height_m(params))
+
+
+def half_height_m(params: ResolverParams):
+    """How far the zones reach above and below their intruders: ``vertical_separation_m`` and the margin
+    (the margin is a clearance the resolver aims for vertically as well as horizontally)."""
+    return params.column("vertical_separation_m") + params.column("margin_m")
 
 
 def inside(own: OwnshipKinematics, zones: EllipseZones) -> np.ndarray:
     """(E, N) bool: the ownship is inside (or on) each zone (of those that exist now)."""
-    inside = zone_distance_sq(zones, own.position_ne_m[:, None, :]) <= 1.0
+    inside = zone_distance_sq(zones, own.position_ne_m[:, None, :], own.alt_m[:, None]) <= 1.0  # slab included
     return inside if zones.window_s is None else inside & (zones.window_s[..., 0] <= 0.0)
 
 
@@ -110,11 +119,11 @@ def entry_times(own: OwnshipKinematics, zones: EllipseZones, headings_rad: np.nd
     """
     path = _own_path(own, headings_rad, arc_pieces)
     if mask is None or mask.all():
-        return _zone_entry(zones, own.position_ne_m, path)
+        return _zone_entry(zones, own, path)
     # Only the masked (row, slot) pairs, as one flat batch of zones (Z = (pairs,)).
     e, n = np.nonzero(mask)
     entry = np.full(mask.shape + headings_rad.shape[-1:], np.inf)
-    entry[e, n] = _zone_entry(zones.at((e, n)), own.position_ne_m, path, e)
+    entry[e, n] = _zone_entry(zones.at((e, n)), own, path, e)
     return entry
 
 
@@ -152,12 +161,13 @@ def _own_path(own: OwnshipKinematics, headings_rad: np.ndarray, pieces: int) -> 
     return vn, ve, steps, own_n, own_e, piece_s
 
 
-def _zone_entry(zones: EllipseZones, own_ne_m: np.ndarray, path: tuple[np.ndarray, ...],
+def _zone_entry(zones: EllipseZones, own: OwnshipKinematics, path: tuple[np.ndarray, ...],
                 rows: np.ndarray | None = None) -> np.ndarray:
     """The zones' side of :func:`entry_times`: the first entry over the segments into each zone, Z + (H,).
 
-    The ownship's position ``own_ne_m`` (E, 2) and ``path`` (:func:`_own_path`) are per row; ``rows`` is
-    each zone's row, Z = (pairs,); None: Z = (E, N), the zones of every row.
+    The ownship ``own`` and ``path`` (:func:`_own_path`) are per row; ``rows`` is each zone's row,
+    Z = (pairs,); None: Z = (E, N), the zones of every row. Vertically the ownship holds its climb
+    (the turns are horizontal).
 
     This is the hot path (arrays Z + (S, H)), so the segment starts are built in axis components
     by linearity (ownship now + its offset along the path - the zone's motion, which lies along
@@ -168,7 +178,7 @@ def _zone_entry(zones: EllipseZones, own_ne_m: np.ndarray, path: tuple[np.ndarra
 
     vn, ve, steps, own_n, own_e, piece_s = path
     pieces = vn.shape[-2] - 1
-    rel_u, rel_w = zones.axis_components(of_zones(own_ne_m) - zones.center_ne_m)  # Z
+    rel_u, rel_w = zones.axis_components(of_zones(own.position_ne_m) - zones.center_ne_m)  # Z
     off_u, off_w = zones.project(of_zones(own_n), of_zones(own_e))  # Z + (S, H)
     vel_u, vel_w = zones.project(of_zones(vn), of_zones(ve))
     steps, piece_s = of_zones(steps), of_zones(piece_s)
@@ -178,23 +188,42 @@ def _zone_entry(zones: EllipseZones, own_ne_m: np.ndarray, path: tuple[np.ndarra
     off_u -= zone_speed * steps
     off_w += rel_w[..., None, None]
     vel_u -= zone_speed
-    entry = ray_entry_time(zones, (off_u, off_w), (vel_u, vel_w), steps)
+    now_z = zones.vertical_components(of_zones(own.alt_m), of_zones(own.climb_m_s))
+    vertical = None
+    if now_z is not None:  # the height above each zone's centre at each segment's start, and its rate
+        rel_z, climb_z = now_z[0][..., None, None], now_z[1][..., None, None]
+        vertical = (rel_z + climb_z * steps, climb_z)
+    entry = ray_entry_time(zones, (off_u, off_w), (vel_u, vel_w), steps, vertical)
     last = np.arange(pieces + 1)[:, None] == pieces  # (S, 1): the straight line runs on
     within = last | (entry < piece_s)  # a chord only counts for its own duration
     entry += steps
     np.copyto(entry, np.inf, where=~within)
-    windowed = zones.windowed()
-    if windowed is not None and windowed.any():
-        # A zone that exists only for a while: the first moment inside it within both its window
-        # and the segment's (being inside when it appears counts: it is ahead, not being left).
-        t_in, t_out = ray_inside_interval(zones, (off_u, off_w), (vel_u, vel_w))
-        window = zones.windows()[..., None, None, :]
-        lo = np.maximum(steps, window[..., 0])
-        hi = np.minimum(np.where(last, np.inf, steps + piece_s), window[..., 1])
-        first = np.maximum(steps + t_in, lo)
-        in_window = np.where(first <= np.minimum(steps + t_out, hi), first, np.inf)
-        entry = np.where(windowed[..., None, None], in_window, entry)
+    # When each zone exists: its window (a piece of a turn), within which the ownship is inside its
+    # slab (the vertical separation above and below a climbing or descending intruder).
+    windows = zones.window_s if now_z is None else zones.slab_windows(now_z)
+    if windows is not None:
+        windowed = (windows[..., 0] > 0.0) | (windows[..., 1] < np.inf)  # not from now on for ever
+        if windowed.any():
+            entry = np.where(windowed[..., None, None],
+                             _windowed_entry(zones, (off_u, off_w), (vel_u, vel_w), vertical, windows, steps,
+                                             np.where(last, np.inf, steps + piece_s)), entry)
     return entry.min(axis=-2)
+
+
+def _windowed_entry(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m, windows: np.ndarray,
+                    steps: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Entry times (Z + (S, H)) into zones that exist only within ``windows`` (Z + (2,), seconds from now),
+    along segments from ``steps`` to ``ends``: the first moment inside a zone within both. Being inside
+    when the zone appears counts (it is ahead of us); being inside and moving out when it already
+    exists does not (the escape is not blocked, as in :func:`ray_entry_time`)."""
+    t_in, t_out = ray_inside_interval(zones, start_uw_m, velocity_uw_m_s, vertical_m)
+    window = windows[..., None, None, :]
+    lo = np.maximum(steps, window[..., 0])
+    hi = np.minimum(ends, window[..., 1])
+    first = np.maximum(steps + t_in, lo)
+    with np.errstate(invalid="ignore"):  # inf - inf where never inside: not leaving
+        leaving = (t_in <= 0.0) & (t_in + t_out <= 0.0) & (window[..., 0] <= steps)
+    return np.where((first <= np.minimum(steps + t_out, hi)) & ~leaving, first, np.inf)
 
 
 def route_entry_times(own: OwnshipKinematics, zones: EllipseZones, route: RouteTarget, lookahead_s,

@@ -25,7 +25,7 @@ Pure numpy: no I/O, no clocks, deterministic. Over 400 lines because every entry
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -77,6 +77,12 @@ class EllipseZones:
     #: of a turning intruder's predicted path; its centre is where that piece's line is at t = 0).
     #: Such zones do not grow. None: every zone exists at all times.
     window_s: np.ndarray | None = None
+    #: Z: the zones' vertical extent, ``(alt_m, climb_m_s, semi_vertical_m, half_height_m)`` (metres, m/s,
+    #: metres, metres): the ellipsoid of semi-axes (a, b, c = semi_vertical_m) about the intruder's
+    #: altitude (the paper's 3D future work), cut to the slab within ``half_height_m`` of it (the
+    #: vertical separation); ``alt_m`` is the centre's altitude at t = 0 of its line, as ``center_ne_m``
+    #: is. None: the ellipse alone, unbounded vertically (the paper's 2D zone).
+    vertical: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def axis_across_ne(self) -> np.ndarray:
@@ -86,27 +92,33 @@ class EllipseZones:
         return len(self.semi_major_m)
 
     def scaled(self, factor) -> EllipseZones:
-        """The same zones with both semi-axes multiplied by ``factor`` (a float or an array broadcast to Z)."""
-        return EllipseZones(self.center_ne_m, self.axis_along_ne, self.semi_major_m * factor,
-                            self.semi_minor_m * factor, self.velocity_ne_m_s, self.speed_m_s, self.growth_per_s,
-                            self.window_s)
+        """The same zones with every semi-axis multiplied by ``factor`` (a float or an array broadcast to Z)."""
+        vertical = self.vertical
+        if vertical is not None:
+            vertical = (vertical[0], vertical[1], vertical[2] * factor, vertical[3] * factor)
+        return replace(self, semi_major_m=self.semi_major_m * factor, semi_minor_m=self.semi_minor_m * factor,
+                       vertical=vertical)
+
+    def _indexed(self, index) -> EllipseZones:
+        """Every array of the zones indexed by ``index`` over the leading axes of Z."""
+        def of(value):
+            if value is None:
+                return None
+            if isinstance(value, tuple):
+                return tuple(v[index] for v in value)
+            return value[index]
+        return EllipseZones(*(of(getattr(self, f.name)) for f in fields(self)))
 
     def take(self, rows: np.ndarray) -> EllipseZones:
         """The zones of ``rows`` (a sorted index array over the first axis); itself when that is every row."""
         if len(rows) == len(self) and rows[-1] == len(rows) - 1:
             return self
-        return EllipseZones(self.center_ne_m[rows], self.axis_along_ne[rows], self.semi_major_m[rows],
-                            self.semi_minor_m[rows], self.velocity_ne_m_s[rows], self.speed_m_s[rows],
-                            None if self.growth_per_s is None else self.growth_per_s[rows],
-                            None if self.window_s is None else self.window_s[rows])
+        return self._indexed(rows)
 
     def at(self, index: tuple[np.ndarray, ...]) -> EllipseZones:
         """The zones at ``index`` (integer arrays over the leading axes of Z, as from ``np.nonzero``), Z
         becoming the index arrays' shape."""
-        return EllipseZones(self.center_ne_m[index], self.axis_along_ne[index], self.semi_major_m[index],
-                            self.semi_minor_m[index], self.velocity_ne_m_s[index], self.speed_m_s[index],
-                            None if self.growth_per_s is None else self.growth_per_s[index],
-                            None if self.window_s is None else self.window_s[index])
+        return self._indexed(index)
 
     def beside(self, other: EllipseZones) -> EllipseZones:
         """These zones and ``other``'s side by side along the second axis (more zones per row)."""
@@ -119,10 +131,15 @@ class EllipseZones:
         window = None
         if self.window_s is not None or other.window_s is not None:
             window = both(*(z.windows() for z in (self, other)))
+        if (self.vertical is None) != (other.vertical is None):
+            raise ValueError("zones with a vertical extent and zones without cannot lie side by side")
+        vertical = None
+        if self.vertical is not None and other.vertical is not None:
+            vertical = tuple(both(mine, theirs) for mine, theirs in zip(self.vertical, other.vertical))
         return EllipseZones(both(self.center_ne_m, other.center_ne_m), both(self.axis_along_ne, other.axis_along_ne),
                             both(self.semi_major_m, other.semi_major_m), both(self.semi_minor_m, other.semi_minor_m),
                             both(self.velocity_ne_m_s, other.velocity_ne_m_s), both(self.speed_m_s, other.speed_m_s),
-                            growth, window)
+                            growth, window, vertical)
 
     def windows(self) -> np.ndarray:
         """Z + (2,): when each zone exists (``window_s``; ``(0, inf)`` where it always does)."""
@@ -130,32 +147,50 @@ class EllipseZones:
             return self.window_s
         return np.broadcast_to(np.array([0.0, np.inf]), self.semi_major_m.shape + (2,))
 
-    def windowed(self) -> np.ndarray | None:
-        """Z bool: the zones that exist only for a while (None: none do)."""
-        if self.window_s is None:
-            return None
-        return (self.window_s[..., 0] > 0.0) | np.isfinite(self.window_s[..., 1])
-
     def growing(self, growth_per_s) -> EllipseZones:
         """The same zones growing by ``growth_per_s`` (1/s, broadcast to Z) of their size per second ahead."""
         g = np.broadcast_to(np.asarray(growth_per_s, dtype=float), self.semi_major_m.shape)
-        return EllipseZones(self.center_ne_m, self.axis_along_ne, self.semi_major_m, self.semi_minor_m,
-                            self.velocity_ne_m_s, self.speed_m_s, g)
+        return replace(self, growth_per_s=g, window_s=None)
 
     def moved(self, dt_s) -> EllipseZones:
         """The zones ``dt_s`` seconds later (a float, or one per row of the first axis), moved with their intruders."""
         dt = np.asarray(dt_s, dtype=float).reshape((-1,) + (1,) * self.semi_major_m.ndim) if np.ndim(dt_s) else dt_s
-        center = self.center_ne_m + self.velocity_ne_m_s * dt
+        dt_z = dt[..., 0] if np.ndim(dt) else dt  # broadcast to Z
+        moved = replace(self, center_ne_m=self.center_ne_m + self.velocity_ne_m_s * dt,
+                        window_s=None if self.window_s is None else self.window_s - dt)
+        if self.vertical is not None:
+            alt, climb, semi, half_height = self.vertical
+            moved = replace(moved, vertical=(alt + climb * dt_z, climb, semi, half_height))
         if self.growth_per_s is None:
-            window = None if self.window_s is None else self.window_s - dt
-            return EllipseZones(center, self.axis_along_ne, self.semi_major_m, self.semi_minor_m,
-                                self.velocity_ne_m_s, self.speed_m_s, None, window)
+            return moved
         # Grown by then, and growing on at the same metres per second.
-        dt_z = dt[..., 0] if np.ndim(dt) else dt
         scale = 1.0 + self.growth_per_s * dt_z
-        return EllipseZones(center, self.axis_along_ne, self.semi_major_m * scale, self.semi_minor_m * scale,
-                            self.velocity_ne_m_s, self.speed_m_s, self.growth_per_s / scale,
-                            None if self.window_s is None else self.window_s - dt)
+        return replace(moved.scaled(scale), growth_per_s=self.growth_per_s / scale)
+
+    def with_vertical(self, alt_m, climb_m_s, semi_vertical_m, half_height_m) -> EllipseZones:
+        """These zones in 3D (:attr:`vertical`): centred at ``alt_m`` climbing at ``climb_m_s``, vertical
+        semi-axis ``semi_vertical_m``, cut at ``half_height_m`` above and below (each broadcast to Z)."""
+        shape = self.semi_major_m.shape
+
+        def fit(value):
+            return np.broadcast_to(np.asarray(value, dtype=float), shape)
+        return replace(self, vertical=(fit(alt_m), fit(climb_m_s), fit(semi_vertical_m), fit(half_height_m)))
+
+    def vertical_components(self, own_alt_m, own_climb_m_s) -> tuple[np.ndarray, np.ndarray] | None:
+        """A point at ``own_alt_m`` climbing at ``own_climb_m_s`` (broadcast to Z) relative to each zone's
+        centre: its height above it (m) and vertical velocity (m/s), Z each; None for 2D zones."""
+        if self.vertical is None:
+            return None
+        alt, climb, _, _ = self.vertical
+        return own_alt_m - alt, own_climb_m_s - climb
+
+    def slab_windows(self, vertical_m: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        """Z + (2,): when a point at ``vertical_m`` (:meth:`vertical_components`) is within each zone's slab
+        (:func:`slab_interval`), intersected with the zone's window."""
+        assert self.vertical is not None
+        t_in, t_out = slab_interval(vertical_m[0], vertical_m[1], self.vertical[3])
+        window = self.windows()
+        return np.stack([np.maximum(window[..., 0], t_in), np.minimum(window[..., 1], t_out)], axis=-1)
 
     def shape_matrix(self) -> np.ndarray:
         """``M`` of paper eq. 1 in centred form, Z + (2, 2): x in zone iff (x-c)^T M (x-c) <= 1."""
@@ -232,12 +267,34 @@ def ellipse_zones(position_ne_m, velocity_ne_m_s, r1_m, r2_m, margin_m) -> Ellip
     return EllipseZones(pos, along, a, b, vel, speed)
 
 
-def zone_distance_sq(zones: EllipseZones, point_ne_m) -> np.ndarray:
-    """``(x-c)^T M (x-c)`` (dimensionless) for points broadcast to Z + (2,): <= 1 means inside."""
+def zone_distance_sq(zones: EllipseZones, point_ne_m, point_alt_m=None) -> np.ndarray:
+    """``(x-c)^T M (x-c)`` (dimensionless) for points broadcast to Z + (2,): <= 1 means inside. For
+    ellipsoids (:attr:`EllipseZones.vertical`), ``point_alt_m`` (broadcast to Z) adds the vertical term;
+    None: the horizontal ellipse alone."""
     along, across = zones.axis_components(np.asarray(point_ne_m, dtype=float) - zones.center_ne_m)
     inv_a, inv_b = zones.inverse_semi_axes(along.ndim)
     pu, pw = along * inv_a, across * inv_b  # the zone frame
-    return pu * pu + pw * pw
+    distance = pu * pu + pw * pw
+    if zones.vertical is not None and point_alt_m is not None:
+        alt, _, semi, half_height = zones.vertical
+        height = point_alt_m - alt
+        distance = np.where(np.abs(height) <= half_height, distance + (height / semi) ** 2, np.inf)
+    return distance
+
+
+def slab_interval(height_m, rate_m_s, half_height_m) -> tuple[np.ndarray, np.ndarray]:
+    """``(t_in, t_out)``: from when to when (seconds from now; ``-inf``/``inf`` for always) a height
+    ``height_m`` changing at ``rate_m_s`` lies within ``half_height_m`` of zero; ``(inf, -inf)`` when never.
+    Arguments broadcast."""
+    height, rate, half = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (height_m, rate_m_s, half_height_m)))
+    moving = rate != 0.0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # a still height: the where below
+        t_low = (-half - height) / rate
+        t_high = (half - height) / rate
+    within = np.abs(height) <= half
+    t_in = np.where(moving, np.minimum(t_low, t_high), np.where(within, -np.inf, np.inf))
+    t_out = np.where(moving, np.maximum(t_low, t_high), np.where(within, np.inf, -np.inf))
+    return t_in, t_out
 
 
 def contact_points(zones: EllipseZones, normal_ne) -> tuple[np.ndarray, np.ndarray]:
@@ -308,11 +365,14 @@ def blocked_cone(zones: EllipseZones, own_ne_m) -> BlockedCone:
     return BlockedCone(np.where(inside, 0.0, left), np.where(inside, TWO_PI, width))
 
 
-def _ray_quadratic(zones: EllipseZones, start_uw_m, velocity_uw_m_s):
-    """``a t^2 + 2 half_b t + c``: a point's zone-frame distance squared from the unit circle, ``|p + v t|^2 - 1``."""
+def _ray_quadratic(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m=None):
+    """``a t^2 + 2 half_b t + c``: a point's zone-frame distance squared from the unit circle, ``|p + v t|^2 - 1``
+    (the unit sphere with ``vertical_m``: the point's height above the centre and its vertical velocity
+    relative to it, metres and m/s, broadcast to the components' shape)."""
     start_u, start_w = start_uw_m
     vel_u, vel_w = velocity_uw_m_s
-    inv_a, inv_b = zones.inverse_semi_axes(max(np.ndim(start_u), np.ndim(vel_u)))
+    ndim = max(np.ndim(start_u), np.ndim(vel_u))
+    inv_a, inv_b = zones.inverse_semi_axes(ndim)
     pu, pw = start_u * inv_a, start_w * inv_b
     vu, vw = vel_u * inv_a, vel_w * inv_b
     # In place where the arrays are ours: fewer temporaries on the resolver's hot path.
@@ -326,10 +386,16 @@ def _ray_quadratic(zones: EllipseZones, start_uw_m, velocity_uw_m_s):
     pw *= pw
     c += pw
     c -= 1.0
+    if vertical_m is not None and zones.vertical is not None:
+        inv_c = zones._fit(1.0 / zones.vertical[2], ndim)
+        pz, vz = vertical_m[0] * inv_c, vertical_m[1] * inv_c
+        half_b += pz * vz
+        a += vz * vz
+        c += pz * pz
     return a, half_b, c
 
 
-def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0) -> np.ndarray:
+def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0, vertical_m=None) -> np.ndarray:
     """Seconds until a point moving at constant velocity relative to each zone enters it.
 
     ``start_uw_m`` is the point relative to the zone centre and ``velocity_uw_m_s`` its
@@ -347,8 +413,12 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     1 + g start_s`` at the ray's start (``start_s``: when the ray starts, ahead of now, broadcast
     to ``Z + extra``): still a quadratic, ``|p + v t|^2 = (s0 + g t)^2``; when the zone grows
     faster than the point moves relative to it, it catches the point whatever its heading.
+
+    For ellipsoids, ``vertical_m`` is the point's ``(height above the centre, vertical velocity
+    relative to it)`` (:meth:`EllipseZones.vertical_components`); the ray is then 3D and the zone
+    the unit sphere. Without it a 3D zone is taken at the point's level, as an ellipse.
     """
-    a, half_b, c = _ray_quadratic(zones, start_uw_m, velocity_uw_m_s)
+    a, half_b, c = _ray_quadratic(zones, start_uw_m, velocity_uw_m_s, vertical_m)
     growth = zones.growth_per_s
     if growth is not None:
         g = zones._fit(growth, np.ndim(a))
@@ -383,12 +453,13 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     return hit_time
 
 
-def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s) -> tuple[np.ndarray, np.ndarray]:
+def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s,
+                        vertical_m=None) -> tuple[np.ndarray, np.ndarray]:
     """``(t_in, t_out)``: from when to when (seconds from the ray's start, ``t_in`` negative when it
-    starts inside) a point moving as in :func:`ray_entry_time` is inside each zone; ``(inf, -inf)``
-    when never. For zones that exist only for a while (:attr:`EllipseZones.window_s`), which do not
-    grow: the caller intersects this with their window."""
-    a, half_b, c = _ray_quadratic(zones, start_uw_m, velocity_uw_m_s)
+    starts inside) a point moving as in :func:`ray_entry_time` (``vertical_m`` as there) is inside each
+    zone; ``(inf, -inf)`` when never. For zones that exist only for a while
+    (:attr:`EllipseZones.window_s`), which do not grow: the caller intersects this with their window."""
+    a, half_b, c = _ray_quadratic(zones, start_uw_m, velocity_uw_m_s, vertical_m)
     disc = half_b * half_b - a * c
     moving = a > 1e-18
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -78,6 +78,40 @@ def test_entry_time_is_the_first_time_the_flown_path_is_inside(t_cpa, miss_n, mi
         assert depth(np.array([t_entry]))[0] == pytest.approx(1.0, abs=1e-6)
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0, 60), st.floats(-200, 200), st.floats(-200, 200), vel, vel, st.floats(-math.pi, math.pi),
+       st.floats(-3.0, 3.0), st.floats(-300, 300), st.floats(-10, 10), st.floats(-5, 5), st.floats(60, 400),
+       st.sampled_from([1.0, 1.05]))
+def test_entry_into_the_3d_zone_is_the_first_time_inside_the_ellipsoid_and_its_slab(
+        t_cpa, miss_n, miss_e, vn, ve, h0, turn, height_m, intruder_climb, own_climb, r3_m, inflation):
+    # The zone of an intruder height_m below (or above), climbing at intruder_climb, the ownship climbing
+    # at own_climb: the ellipsoid of semi-axes (r1 + margin, r2 + margin, r3) cut at 100 m + margin above
+    # and below, both moving with the intruder.
+    params = dataclasses.replace(PARAMS, r3_m=r3_m)
+    own = dataclasses.replace(own_batch(0.0, 0.0, h0, 20.0, 6.0), climb_m_s=np.array([own_climb]))
+    n, e = 20.0 * t_cpa * unit_vector(h0) + np.array([miss_n, miss_e]) - np.array([vn, ve]) * t_cpa
+    traffic = dataclasses.replace(traffic_batch([(n, e, vn, ve)]), alt_m=np.array([[100.0 + height_m]]),
+                                  climb_m_s=np.array([[intruder_climb]]))
+    zones = detection.intruder_zones(traffic, params).scaled(inflation)
+    heading = h0 + turn
+    t_entry = detection.entry_times(own, zones, np.array([[heading]]), PIECES)[0, 0, 0]
+    zone = ellipse_zones(np.array([n, e]), np.array([vn, ve]), PARAMS.r1_m * inflation, PARAMS.r2_m * inflation,
+                         PARAMS.margin_m * inflation)
+    times = np.linspace(0.0, 300.0, 30001)
+    height = (own_climb - intruder_climb) * times - height_m  # the ownship above the intruder
+    horizontal = zone_distance_sq(zone, flown(own, heading, times) - np.array([vn, ve]) * times[:, None])
+    depth = horizontal + (height / (r3_m * inflation)) ** 2
+    inside = (depth <= 1.0) & (np.abs(height) <= (PARAMS.vertical_separation_m + PARAMS.margin_m) * inflation)
+    assert detection.inside(own, zones)[0, 0] == inside[0]
+    if inside[0]:
+        return  # starting inside: "leaving" is not blocked, a different rule
+    if np.isfinite(t_entry):
+        assert not inside[times < t_entry - 0.02].any()
+        assert inside[np.abs(times - t_entry) <= 0.02].any()
+    else:  # never inside (a graze shorter than the sampling aside)
+        assert inside.sum() <= 2
+
+
 @settings(max_examples=150, deadline=None)
 @given(st.floats(0, 60), st.floats(-250, 250), st.floats(-250, 250), vel, vel, st.floats(-math.pi, math.pi),
        st.floats(-3.0, 3.0), st.floats(3, 25), st.floats(0, 50), st.floats(1, 60) | st.just(math.inf))
@@ -98,7 +132,9 @@ def test_a_zone_that_exists_for_a_while_is_entered_when_the_path_is_first_inside
     times = np.linspace(0.0, 300.0, 30001)
     inside = zone_distance_sq(zone, flown(own, heading, times) - np.array([vn, ve]) * times[:, None]) <= 1.0
     inside &= (times >= opens_s) & (times <= opens_s + lasts_s)
-    if np.isfinite(t_entry):
+    if inside[0]:  # inside a zone that exists now: the ordinary rules (a path leaving it is not blocked)
+        pass
+    elif np.isfinite(t_entry):
         assert not inside[times < t_entry - 0.02].any()
         assert inside[np.abs(times - t_entry) <= 0.02].any()
     else:  # never inside while it exists (a graze shorter than the sampling aside)

@@ -280,3 +280,36 @@ def test_without_margin_of_cone_flies_the_smaller_zones():
 def test_none_resolver_ignores_everything():
     d, _ = NoneResolver().decide(own_at(), traffic((100.0, 0.0, -20.0, 0.0)), NORTH)
     assert d.heading_rad == 0.0 and not d.avoiding
+
+
+def test_cone_zones_hold_only_while_a_climbing_intruder_is_within_their_height():
+    # Head-on, 2000 m out, closing at 50 m/s: the meeting is 40 s away.
+    def head_on(alt_m, climb_m_s):
+        return Traffic(np.array([[2000.0, 0.0]]), np.array([alt_m]), np.array([[-30.0, 0.0]]), np.array([climb_m_s]))
+
+    cone = make_resolver("cone", ResolverParams())
+    # 400 m below, climbing at 5 m/s: 200 m below at the meeting, through our level only 40 s after it.
+    late, _ = cone.decide(own_at(), head_on(-300.0, 5.0), NORTH)
+    assert not late.avoiding
+    # 300 m below, climbing at 7.5 m/s: level with us at the meeting.
+    meets, _ = cone.decide(own_at(), head_on(-200.0, 7.5), NORTH)
+    assert meets.avoiding and meets.heading_rad != 0.0
+    # Level, 110 m below: within the zones' height (vertical separation and margin), not a loss of separation.
+    assert cone.decide(own_at(), head_on(-10.0, 0.0), NORTH)[0].avoiding
+    assert not cone.decide(own_at(), head_on(-30.0, 0.0), NORTH)[0].avoiding
+    # The paper's 2D zones gate on the current altitude alone.
+    assert not make_resolver("paper", ResolverParams()).decide(own_at(), head_on(-200.0, 7.5), NORTH)[0].avoiding
+
+
+def test_cone_ellipsoid_zones_are_smaller_off_the_intruders_level():
+    # r3_m gives the paper's ellipsoid. A head-on 80 m below passing 75 m abeam is inside the cylinder's
+    # zone (r2 + margin = 80 m across) but outside the ellipsoid of r3 = 150 m, whose cross-section
+    # 80 m off its centre is 0.85 of it (68 m across); 60 m abeam is inside both.
+    def abeam(east_m):
+        return Traffic(np.array([[1900.0, east_m]]), np.array([20.0]), np.array([[-30.0, 0.0]]), np.zeros(1))
+
+    cylinder = make_resolver("cone", ResolverParams())
+    ellipsoid = make_resolver("cone", ResolverParams(r3_m=150.0))
+    assert cylinder.decide(own_at(), abeam(75.0), NORTH)[0].avoiding
+    assert not ellipsoid.decide(own_at(), abeam(75.0), NORTH)[0].avoiding
+    assert ellipsoid.decide(own_at(), abeam(60.0), NORTH)[0].avoiding

@@ -60,6 +60,8 @@ def test_defaults_fill_in():
     (("intruders", 0, "velocity_east_m_s"), float("nan"), "intruders[0].velocity_east_m_s", "finite"),
     (("zone", "r2_m"), 500.0, "zone.r2_m", "must not exceed r1_m = 120"),
     (("zone", "margin_m"), -1.0, "zone.margin_m", "must be >= 0"),
+    (("zone", "r3_m"), 0.0, "zone.r3_m", "must be > 0, got 0.0"),
+    (("zone", "r3_m"), float("inf"), "zone.r3_m", "must be a finite number, got inf"),
     (("resolver", "mode"), "magic", "resolver.mode", "must be one of 'cone', 'paper', 'none'"),
     (("simulation", "dt_s"), 2.0, "simulation.dt_s", "<= 1 s"),
     (("origin", "lat_deg"), 95.0, "origin.lat_deg", "within [-90, 90]"),
@@ -122,6 +124,18 @@ def test_round_trip_through_dict():
     s = scenario_from_dict({**MINIMAL, "id": "headon-7"}, "x")
     again = scenario_from_dict(json.loads(json.dumps(scenario_to_dict(s))), "x")
     assert again == s and again.category == "headon"
+
+
+def test_the_vertical_semi_axis_is_the_cylinders_unless_given():
+    import math
+
+    from companion.config.scenario import resolver_params
+    plain = scenario_from_dict(MINIMAL, "x")
+    assert plain.zone.r3_m is None and resolver_params(plain.zone, plain.resolver).r3_m == math.inf
+    assert "r3_m" not in scenario_to_dict(plain)["zone"]  # sets without one are written as before
+    ellipsoid = scenario_from_dict(with_change(("zone", "r3_m"), 194.0), "x")
+    assert resolver_params(ellipsoid.zone, ellipsoid.resolver).r3_m == 194.0
+    assert scenario_from_dict(json.loads(json.dumps(scenario_to_dict(ellipsoid))), "x") == ellipsoid
 
 
 def test_cli_reports_one_line_without_traceback(tmp_path, capsys):

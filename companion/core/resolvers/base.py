@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar, Self
 
@@ -154,6 +155,11 @@ class ResolverParams:
     detection_range_m: Any = 2000.0
     lookahead_s: Any = 90.0
     vertical_separation_m: Any = 100.0
+    #: The zones' vertical semi-axis (m): the cone's zones are ellipsoids of semi-axes (r1 + margin,
+    #: r2 + margin, r3) about their intruders, cut at ``vertical_separation_m + margin_m`` above and below;
+    #: ``inf`` (the default, measured in docs/resolver.md): the ellipse's cylinder, the volume a loss
+    #: of separation is counted in, with the margin. The paper mode's zones are its 2D ellipses.
+    r3_m: Any = math.inf
     unsafe_check: Any = True
     #: The floor and ceiling of vertical resolutions (m, local altitude): ground clearance, and the
     #: ceiling drones fly under. A route above the ceiling (or below the floor) is never climbed from
@@ -215,9 +221,10 @@ class BatchResolver:
         return clone
 
     def without_margin(self) -> BatchResolver:
-        """The same resolver with ``margin_m = 0``: the zones without their safety margin, every
-        other setting and design constant kept (the daemon's test of a real conflict)."""
-        return self.with_params(dataclasses.replace(self.params, margin_m=0.0))
+        """The same resolver with the protected zones themselves: no margin and no vertical semi-axis
+        (the volume a loss of separation is counted in), every other setting and design constant kept
+        (the daemon's test of a real conflict)."""
+        return self.with_params(dataclasses.replace(self.params, margin_m=0.0, r3_m=math.inf))
 
     def initial_state(self, e: int = 1):
         return self.state_type.initial(e)

@@ -253,7 +253,12 @@ class ConeResolver(BatchResolver):
         # Only the intruder slots that threaten some row take part.
         threat_rows = threat[rows]
         cols = np.flatnonzero(threat_rows.any(axis=0))
-        own_r, traffic_r, old = own.take(rows), traffic.take(rows).columns(cols), state.take(rows)
+        traffic_r, old = traffic.take(rows).columns(cols), state.take(rows)
+        # The zones are met at the route's altitude, level, when vertical resolutions may leave it (the
+        # heading is chosen for the altitude flown back to); otherwise where the ownship is, climbing as it does.
+        own_r = own.take(rows)
+        if route_alt is not None:
+            own_r = dataclasses.replace(own_r, alt_m=route_alt[rows], climb_m_s=np.zeros(len(rows)))
         threat_r = threat_rows[:, cols]
         params_r = self.params.take(rows)
         zones = detection.intruder_zones(traffic_r, params_r)
@@ -265,7 +270,8 @@ class ConeResolver(BatchResolver):
             # circle widened by the zone (a column more per intruder, held still).
             orbiting, centre, radius = (a[rows][:, cols] for a in orbit)
             size = radius + zones.semi_major_m
-            circles = EllipseZones(centre, zones.axis_along_ne, size, size, np.zeros_like(centre), np.zeros_like(size))
+            circles = EllipseZones(centre, zones.axis_along_ne, size, size, np.zeros_like(centre), np.zeros_like(size),
+                                   vertical=zones.vertical)
             zones = zones.beside(circles)
             threat_r = np.concatenate([threat_r, threat_r & orbiting], axis=1)
             cols = np.concatenate([cols, cols])
