@@ -20,6 +20,10 @@ traffic arrays are ``(E, N, ...)``, candidate headings ``(E, H)``.
   then the straight line. Each segment is a ray in the intruder's moving frame, the
   ownship moving at ``v_own - v_int``; :func:`geometry.ray_entry_time` solves it in
   the zone frame. The first entry over the segments is the path's entry time.
+* *In 3D*: the zones of :func:`intruder_zones` reach :func:`half_height_m` above and below their
+  intruder (an ellipsoid with ``r3_m``, else the ellipse's cylinder) and climb with it; the ownship
+  holds its climb. Being within that height is a time window per zone, the same for every heading,
+  so a climbing intruder blocks a path only while the path is level with it.
 * *Route entry* (:func:`route_entry_times`): the route's heading up to the next
   waypoint, then the next leg, with the turn at the waypoint taken as instant.
 

@@ -35,6 +35,8 @@ zone, so this is the paper's blocked-cone idea made exact and moving.
   ``orbit_max_radius_m`` (a thermalling glider, an orbiting helicopter) gets a second zone: that
   circle widened by the zone's semi-major axis, held still. Its turn rate is the tracker's
   (``Traffic.turn_rate_rad_s``); without one the intruder is taken as straight.
+* The zones are 3D (:func:`detection.intruder_zones`): an intruder climbing or descending through
+  our level blocks a heading only while the heading's path is within the zones' height of it.
 * A conflict seen late (its route enters the blocking zone within ``vertical_within_s``) also
   gets a vertical resolution: away from that intruder, within the floor and ceiling, kept for the
   conflict, the heading still chosen as if at the route's altitude.
