@@ -194,23 +194,41 @@ def _zone_entry(zones: EllipseZones, own: OwnshipKinematics, path: tuple[np.ndar
     vel_u -= zone_speed
     now_z = zones.vertical_components(of_zones(own.alt_m), of_zones(own.climb_m_s))
     vertical = None
-    if now_z is not None:  # the height above each zone's centre at each segment's start, and its rate
-        rel_z, climb_z = now_z[0][..., None, None], now_z[1][..., None, None]
-        vertical = (rel_z + climb_z * steps, climb_z)
-    entry = ray_entry_time(zones, (off_u, off_w), (vel_u, vel_w), steps, vertical)
+    if now_z is not None and zones.vertical is not None and np.isfinite(zones.vertical[2]).any():  # ellipsoids: the height
+        rel_z, climb_z = now_z[0][..., None, None], now_z[1][..., None, None]  # above each zone's centre at
+        vertical = (rel_z + climb_z * steps, climb_z)  # each segment's start, and its rate
     last = np.arange(pieces + 1)[:, None] == pieces  # (S, 1): the straight line runs on
+    # When each zone exists: its window (a piece of a turn), within which the ownship is inside its
+    # slab (the vertical separation above and below a climbing or descending intruder).
+    windows = zones.window_s
+    if now_z is not None and zones.vertical is not None and \
+            (now_z[1].any() or (np.abs(now_z[0]) > zones.vertical[3]).any()):  # else: level, all within it
+        windows = zones.slab_windows(now_z)
+    windowed = never = None
+    if windows is not None:
+        # A zone that never exists is never entered; one that exists for a while takes the windowed path.
+        never = windows[..., 0] > windows[..., 1]
+        windowed = ~never & ((windows[..., 0] > 0.0) | (windows[..., 1] < np.inf))
+    ends = np.where(last, np.inf, steps + piece_s)
+    if windows is not None and windowed is not None and windowed.any() and zones.growth_per_s is None:
+        # Every zone by the windowed rule (for one that always exists it is the plain rule): one pass.
+        entry = _windowed_entry(zones, (off_u, off_w), (vel_u, vel_w), vertical, windows, steps, ends)
+        return entry.min(axis=-2)
+    entry = ray_entry_time(zones, (off_u, off_w), (vel_u, vel_w), steps, vertical)
     within = last | (entry < piece_s)  # a chord only counts for its own duration
     entry += steps
     np.copyto(entry, np.inf, where=~within)
-    # When each zone exists: its window (a piece of a turn), within which the ownship is inside its
-    # slab (the vertical separation above and below a climbing or descending intruder).
-    windows = zones.window_s if now_z is None else zones.slab_windows(now_z)
-    if windows is not None:
-        windowed = (windows[..., 0] > 0.0) | (windows[..., 1] < np.inf)  # not from now on for ever
-        if windowed.any():
-            entry = np.where(windowed[..., None, None],
-                             _windowed_entry(zones, (off_u, off_w), (vel_u, vel_w), vertical, windows, steps,
-                                             np.where(last, np.inf, steps + piece_s)), entry)
+    if never is not None:
+        entry[never] = np.inf
+    if windows is not None and windowed is not None and windowed.any():  # growing zones beside windowed ones
+        k = np.nonzero(windowed)
+        shape = windowed.shape
+
+        def sub(a):  # the windowed zones' part of a Z + extra array (or one that broadcasts to it)
+            return np.broadcast_to(a, shape + np.shape(a)[len(shape):])[k]
+        sub_vertical = None if vertical is None else (sub(vertical[0]), sub(vertical[1]))
+        entry[k] = _windowed_entry(zones.at(k), (sub(off_u), sub(off_w)), (sub(vel_u), sub(vel_w)), sub_vertical,
+                                   sub(windows), sub(steps), sub(ends))
     return entry.min(axis=-2)
 
 

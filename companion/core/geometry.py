@@ -25,7 +25,7 @@ Pure numpy: no I/O, no clocks, deterministic. Over 400 lines because every entry
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -100,14 +100,15 @@ class EllipseZones:
                        vertical=vertical)
 
     def _indexed(self, index) -> EllipseZones:
-        """Every array of the zones indexed by ``index`` over the leading axes of Z."""
-        def of(value):
-            if value is None:
-                return None
-            if isinstance(value, tuple):
-                return tuple(v[index] for v in value)
-            return value[index]
-        return EllipseZones(*(of(getattr(self, f.name)) for f in fields(self)))
+        """Every array of the zones indexed by ``index`` over the leading axes of Z (written out: this is
+        on the resolver's hot path)."""
+        vertical = self.vertical
+        if vertical is not None:
+            vertical = (vertical[0][index], vertical[1][index], vertical[2][index], vertical[3][index])
+        return EllipseZones(self.center_ne_m[index], self.axis_along_ne[index], self.semi_major_m[index],
+                            self.semi_minor_m[index], self.velocity_ne_m_s[index], self.speed_m_s[index],
+                            None if self.growth_per_s is None else self.growth_per_s[index],
+                            None if self.window_s is None else self.window_s[index], vertical)
 
     def take(self, rows: np.ndarray) -> EllipseZones:
         """The zones of ``rows`` (a sorted index array over the first axis); itself when that is every row."""
@@ -172,8 +173,11 @@ class EllipseZones:
         semi-axis ``semi_vertical_m``, cut at ``half_height_m`` above and below (each broadcast to Z)."""
         shape = self.semi_major_m.shape
 
-        def fit(value):
-            return np.broadcast_to(np.asarray(value, dtype=float), shape)
+        def fit(value):  # np.full for a scalar setting: cheaper than broadcast_to on the hot path
+            value = np.asarray(value, dtype=float)
+            if value.shape == shape:
+                return value
+            return np.full(shape, value) if value.ndim == 0 else np.broadcast_to(value, shape)
         return replace(self, vertical=(fit(alt_m), fit(climb_m_s), fit(semi_vertical_m), fit(half_height_m)))
 
     def vertical_components(self, own_alt_m, own_climb_m_s) -> tuple[np.ndarray, np.ndarray] | None:
@@ -286,14 +290,18 @@ def slab_interval(height_m, rate_m_s, half_height_m) -> tuple[np.ndarray, np.nda
     """``(t_in, t_out)``: from when to when (seconds from now; ``-inf``/``inf`` for always) a height
     ``height_m`` changing at ``rate_m_s`` lies within ``half_height_m`` of zero; ``(inf, -inf)`` when never.
     Arguments broadcast."""
-    height, rate, half = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (height_m, rate_m_s, half_height_m)))
+    height, rate, half = (np.asarray(v, dtype=float) for v in (height_m, rate_m_s, half_height_m))
+    within = np.abs(height) <= half
+    always, never = np.where(within, -np.inf, np.inf), np.where(within, np.inf, -np.inf)
+    if not rate.any():  # level traffic, the common case: no division
+        return np.broadcast_to(always, np.broadcast_shapes(always.shape, rate.shape)), \
+            np.broadcast_to(never, np.broadcast_shapes(never.shape, rate.shape))
     moving = rate != 0.0
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # a still height: the where below
         t_low = (-half - height) / rate
         t_high = (half - height) / rate
-    within = np.abs(height) <= half
-    t_in = np.where(moving, np.minimum(t_low, t_high), np.where(within, -np.inf, np.inf))
-    t_out = np.where(moving, np.maximum(t_low, t_high), np.where(within, np.inf, -np.inf))
+    t_in = np.where(moving, np.minimum(t_low, t_high), always)
+    t_out = np.where(moving, np.maximum(t_low, t_high), never)
     return t_in, t_out
 
 
