@@ -37,8 +37,8 @@ Encounters that share a resolver, sensor and time step are flown in lockstep (th
 detection ranges and look-aheads being per-row arrays when they differ)
 as one batch (arrays over encounters), which is what makes the evaluation
 fast; the outcome of each is the same as flying it alone. The resolver takes the active rows about
-:data:`RESOLVE_SLOTS` rows x intruder slots at a time: its arrays over rows, slots, path segments and
-headings outgrow the cache in larger calls. Deterministic: no
+:data:`RESOLVE_SLOTS` rows x intruder slots at a time: fewer calls cost less Python, but its arrays
+over rows, slots, path segments and headings outgrow the caches in much larger ones. Deterministic: no
 clocks, no randomness, no I/O. Over 400 lines: the one lockstep loop carries ownships, equipped
 intruders and the sensed world together, so that every encounter is flown by the same arithmetic.
 """
@@ -68,8 +68,10 @@ from companion.core.vehicle import (
 )
 
 REACHED_M = 30.0
-#: Rows times intruder slots per resolver call (see the loop).
-RESOLVE_SLOTS = 1024
+#: Rows times intruder slots per resolver call (see the loop): a batch of 2048 one-intruder encounters
+#: in four calls (straight encounters: 185 encounters per CPU second at 1024, 370 at 8192, 260 at 16384
+#: in batches of 2048-4096, with evaluate's allocator settings).
+RESOLVE_SLOTS = 8192
 #: Without a sensor, a tracked intruder's turn rate is its course change over the last this many
 #: seconds (what a tracker sees: no look into its future).
 TURN_WINDOW_S = 4.0

@@ -25,9 +25,39 @@ from companion.core.metrics import Outcome, outcome
 from companion.core.simulate import simulate_batch
 
 #: Encounters flown in lockstep per batch: large enough to amortise numpy's per-call cost (most of a
-#: step's work is per call, not per row: the world sets fly ~1.5x faster in batches of 1024 than of
-#: 256), small enough to keep every worker busy and the progress bar moving.
-BATCH = 1024
+#: step's work is per call, not per row: straight encounters fly at about 185 encounters per CPU second
+#: in batches of 1024, 370 in batches of 2048 with the resolver's calls as wide, 390 in batches of 4096),
+#: small enough to keep every worker busy and a worker's memory low (about 430 MB at 2048 for GA
+#: encounters through ADS-B-like sensing; 790 MB at 4096). docs/scale.md has the figures.
+BATCH = 2048
+#: What glibc's malloc is asked for once per evaluating process (mallopt): blocks up to 32 MiB (the
+#: resolver's largest temporaries) from its heap rather than each mapped and unmapped anew, and freed
+#: memory kept for the next step. The page faults of that churn cost up to half the run time and
+#: made it vary by as much from run to run (docs/scale.md).
+MMAP_THRESHOLD_B = 32 * 2**20
+TRIM_THRESHOLD_B = 2**30
+_allocator_tuned = False
+
+
+def keep_freed_memory() -> None:
+    """Tune glibc's malloc for the simulation (:data:`MMAP_THRESHOLD_B`); once per process, and nothing
+    where the C library is not glibc."""
+    global _allocator_tuned
+    if _allocator_tuned:
+        return
+    _allocator_tuned = True
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError, TypeError):  # not glibc (musl, macOS, Windows): its own allocator
+        return
+    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's malloc.h
+    mallopt(m_mmap_threshold, MMAP_THRESHOLD_B)
+    mallopt(m_trim_threshold, TRIM_THRESHOLD_B)
 
 
 def batches(scenarios, size: int) -> list[list[int]]:
@@ -43,6 +73,7 @@ def batches(scenarios, size: int) -> list[list[int]]:
 
 def run_batch(job: tuple) -> list[Outcome]:
     scenarios, resolver, trace_dir = job
+    keep_freed_memory()  # in this process, which may be a pool's or a Dask cluster's worker
     traces = simulate_batch(scenarios, resolver)
     results = []
     for scenario, trace in zip(scenarios, traces):

@@ -45,8 +45,8 @@ from companion.config.schema import ConfigError
 from companion.evaluation import summary as S
 from companion.evaluation.evaluate import BATCH, batches, run_batch
 
-#: Encounters per shard unless told otherwise: a few batches, a few seconds of work.
-SHARD_SIZE = 1024
+#: Encounters per shard unless told otherwise: one batch, a few seconds of work.
+SHARD_SIZE = BATCH
 RUN_FILE = "run.json"
 SUMMARY_FILE = "summary.json"
 
@@ -293,20 +293,16 @@ def _run_dask(plan: Plan, todo: list[Shard], done, out_dir: str | None, workers:
               log) -> str:
     import logging
 
-    import dask
     from dask.distributed import Client, LocalCluster, as_completed
 
     local = None
     if cluster is None:
-        # Dask's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536, which also turns off glibc's
-        # adaptive mmap threshold: every temporary array above 128 KiB is then mapped and unmapped, and the
-        # simulation runs about 35 % slower. Unset (None) for our workers; docs/scale.md says how elsewhere.
         # Logs quieter than CRITICAL are silenced: closing the cluster races the workers' heartbeats, which
         # then log a CommClosedError traceback (dask/distributed#7105, #7192); a shard's own failure still
-        # reaches us as its future's exception.
-        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
-            local = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                 host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)
+        # reaches us as its future's exception. (The MALLOC_TRIM_THRESHOLD_ that Dask's nannies give their
+        # workers is overridden in each by run_batch's allocator settings.)
+        local = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                             host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)
         client = Client(local)
         engine = f"dask, local cluster of {len(local.workers)} worker processes"
     else:
