@@ -109,12 +109,14 @@ def _intruder(rng, own, kind, icao, altitude_offset_m=0.0):
 
 
 def _nominal_miss_m(own, intruder, dt=1.0):
-    start = (own["north_m"], own["east_m"])
-    p0 = np.array([intruder["north_m"], intruder["east_m"]])
-    v = np.array([intruder["velocity_north_m_s"], intruder["velocity_east_m_s"]])
+    """The closest the intruder comes to the ownship flying its route, sampled every ``dt`` seconds."""
+    points = np.array([(own["north_m"], own["east_m"])] + [(w["north_m"], w["east_m"]) for w in own["waypoints"]])
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])  # distance at each point
     times = np.arange(0.0, _route_time(own) + dt, dt)
-    return min(float(np.hypot(*(_nominal_position(start, own["waypoints"], own["speed_m_s"], t)[0] - p0 - v * t)))
-               for t in times)
+    flown = np.minimum(own["speed_m_s"] * times, along[-1])  # staying at the end, as _nominal_position does
+    north = np.interp(flown, along, points[:, 0]) - intruder["north_m"] - intruder["velocity_north_m_s"] * times
+    east = np.interp(flown, along, points[:, 1]) - intruder["east_m"] - intruder["velocity_east_m_s"] * times
+    return float(np.hypot(north, east).min())
 
 
 def _clear_intruder(rng, own, icao):
