@@ -286,7 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "summary and summary.json; a rerun with the same arguments continues from it")
     big.add_argument("--outcomes", action="store_true", help="also write per-encounter outcomes as shards "
                        "(DIR/outcomes/NNNNNN.jsonl)")
-    big.add_argument("--shard-size", type=int, help="encounters per shard (default 1024)")
+    big.add_argument("--shard-size", type=int, help="encounters per shard (default 2048)")
     big.add_argument("--max-shards", type=int, metavar="K",
                        help="fly at most K shards this time, then stop (exit status 3; rerun to continue)")
     big.add_argument("--stream", action="store_true", help="the sharded engine on a set file without --out")

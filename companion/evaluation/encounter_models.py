@@ -382,7 +382,7 @@ def generate_model(name: str, n: int, seed: int, directory: str | os.PathLike | 
 def model_encounter(rng: np.random.Generator, model, name: str, k: int, with_geometry: bool = False) -> dict:
     """Encounter ``k`` of model ``name`` drawn from ``rng``: a random drone route, an intruder from the model."""
     own = straight._ownship(rng)
-    intruder, geometry = build_encounter(rng, model, own, f"{(0xB00000 + k) & 0xFFFFFF:06X}")
+    intruder, geometry = build_encounter(rng, model, own, straight.icao_address(0xB00000, k))
     encounter = {"id": f"{name}-{k:05d}", "ownship": own, "intruders": [intruder], "zone": dict(straight.ZONE)}
     if with_geometry:
         encounter["geometry"] = geometry

@@ -139,13 +139,19 @@ def generate(n: int, seed: int) -> list[dict]:
     return [encounter(rng, k) for k in range(n)]
 
 
+def icao_address(base: int, n: int) -> str:
+    """The ``n``-th generated ICAO address from ``base``: ``base + n`` while that fits in 24 bits, then on
+    around them, never 0 (not an address; a scenario refuses it), as six hex digits."""
+    return f"{(base - 1 + n) % 0xFFFFFF + 1:06X}"
+
+
 def encounter(rng: np.random.Generator, k: int) -> dict:
     """The ``k``-th encounter of the category cycle, drawn from ``rng``."""
     kind = CATEGORIES[k % len(CATEGORIES)]
     own = _ownship(rng)
 
     def icao(j: int) -> str:
-        return f"{(0xA00000 + 16 * k + j) & 0xFFFFFF:06X}"
+        return icao_address(0xA00000, 16 * k + j)
 
     if kind == "multi":
         count = int(rng.integers(2, 5))

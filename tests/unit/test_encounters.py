@@ -22,3 +22,16 @@ def test_conflicts_are_conflicts_and_clear_ones_are_clear():
             assert not r.los, r.id
         elif r.category != "multi":
             assert r.los, r.id  # flying the route into it is a loss of separation
+
+
+def test_generated_addresses_stay_valid_past_24_bits():
+    from companion.config.scenario import scenario_from_dict
+    from companion.evaluation.encounter_models import generate_range
+    from companion.evaluation.encounters import icao_address
+
+    assert icao_address(0xA00000, 5) == "A00005"  # as before, while it fits
+    assert icao_address(0xA00000, 0x1000000 - 0xA00000) == "000001"  # then around, past 0
+    assert icao_address(0xB00000, 0x4FFFFF) == "FFFFFF"
+    # the straight generator's 393,216th encounter once had the address 000000, which a scenario refuses
+    for e in generate_range("straight", 1, 393214, 393218, None):
+        scenario_from_dict(e, "generated")
