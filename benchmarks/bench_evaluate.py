@@ -2,7 +2,7 @@
 
     python benchmarks/bench_evaluate.py [--n N] [--resolver NAME ...]
 
-Generates N mixed encounters (default 1024, seed 3; 3 km routes, about 150 s of flight each),
+Generates N mixed encounters (default 4096: two batches; seed 3; 3 km routes, about 150 s of flight each),
 flies them on one worker process and prints encounters per second and
 simulated seconds per wall second, for each resolver, in three worlds: as generated (one zone for
 all), with every encounter its own zone, margin, detection range and look-ahead (as recorded and
@@ -29,7 +29,7 @@ PRESETS_ADSB = {k: v for k, v in vars(PRESETS["adsb"]).items() if v is not None}
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--n", type=int, default=1024)
+    parser.add_argument("--n", type=int, default=4096)
     parser.add_argument("--resolver", nargs="*", default=["cone", "paper", "none"])
     args = parser.parse_args()
     generated = generate(args.n, seed=3)

@@ -9,8 +9,8 @@ prints encounters per second for each, their ratio, and whether the two summarie
 (they must be). Wall times include the start-up (and the cluster's). ``--big N`` then runs N
 encounters on ``--big-workers`` workers into ``--out`` and prints its wall time and the peak
 memory of the whole process tree (the command, the scheduler and the workers; resident set sizes
-summed, sampled every 0.2 s). The default (2,000 straight encounters, cone) takes about a minute
-on two cores.
+summed, sampled every 0.2 s). The default (8,192 straight encounters, cone: four shards, so that two
+workers share them) takes about a minute on two cores.
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def evaluate(args: list[str], out: Path) -> tuple[float, float, int, dict]:
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--n", type=int, default=2000)
+    parser.add_argument("--n", type=int, default=8192)
     parser.add_argument("--model", default="straight")
     parser.add_argument("--models-dir", default=None)
     parser.add_argument("--resolver", default="cone")
@@ -123,11 +123,17 @@ def main() -> int:
             out = Path(args.out) if args.out else scratch / "big"
             if out.exists() and not (out / "run.json").exists():
                 raise SystemExit(f"{out} exists and is not a run directory")
+            from companion.evaluation.scale import SHARD_SIZE
+
+            # A run directory with finished shards is resumed: the rates are of what this call flies.
+            done = len(list((out / "shards").glob("*.json"))) if out.exists() else 0
+            flown = max(1, args.big - done * SHARD_SIZE)
+            resumed = f", resuming after {done} finished shards" if done else ""
             wall, cpu, peak, summary = evaluate(common + ["--n", str(args.big), "--workers", str(args.big_workers)],
                                                 out)
-            print(f"large run: {args.big} encounters on {args.big_workers} workers: {wall:.0f} s wall "
-                  f"({args.big / wall:.1f} enc/s, {wall / 60:.1f} min), {cpu:.0f} CPU s ({args.big / cpu:.1f} enc per "
-                  f"CPU s), peak memory {peak / 2**20:.0f} MB "
+            print(f"large run: {args.big} encounters on {args.big_workers} workers{resumed}: {flown} flown in "
+                  f"{wall:.0f} s wall ({flown / wall:.1f} enc/s, {wall / 60:.1f} min), {cpu:.0f} CPU s "
+                  f"({flown / cpu:.1f} enc per CPU s), peak memory {peak / 2**20:.0f} MB "
                   f"(all processes), {summary['encounters']} encounters in the summary; run directory {out}")
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
