@@ -19,6 +19,8 @@ import math
 
 import numpy as np
 
+from companion.core.metrics import CO_ALTITUDE_M
+
 CATEGORIES = ("crossing", "headon", "tailchase", "overtaken", "multi", "clear", "vertical")
 ZONE = {"r1_m": 120.0, "r2_m": 60.0, "margin_m": 20.0}
 CLEAR_MISS_M = 4.0 * (ZONE["r1_m"] + ZONE["margin_m"])  # far outside any zone
@@ -79,27 +81,41 @@ def random_route(rng):
     return own, lambda t: _nominal_position(start, own["waypoints"], own["speed_m_s"], t), _route_time(own)
 
 
+def _inside_protected_zone(relative_ne_m, velocity_ne_m_s) -> bool:
+    """Whether a point ``relative_ne_m`` from an intruder flying ``velocity_ne_m_s`` is inside its r1/r2
+    ellipse (the margin left out: a loss of separation)."""
+    speed = float(np.hypot(*velocity_ne_m_s)) or 1.0
+    along = float(relative_ne_m @ velocity_ne_m_s) / speed
+    across = float(relative_ne_m[1] * velocity_ne_m_s[0] - relative_ne_m[0] * velocity_ne_m_s[1]) / speed
+    return (along / ZONE["r1_m"]) ** 2 + (across / ZONE["r2_m"]) ** 2 <= 1.0
+
+
 def _intruder(rng, own, kind, icao, altitude_offset_m=0.0):
-    """An intruder of ``kind`` whose track meets the ownship's nominal path."""
+    """An intruder of ``kind`` whose track meets the ownship's nominal path, and that does not start in
+    loss of separation (drawn again otherwise: a crossing aimed at the course after a waypoint turn can
+    start where the ownship does, three such in a million encounters, each an NMAC before any decision)."""
     speed = own["speed_m_s"]
     start = (own["north_m"], own["east_m"])
-    t_cpa = float(rng.uniform(40.0, min(100.0, 0.8 * _route_time(own))))
-    where, direction = _nominal_position(start, own["waypoints"], speed, t_cpa)
-    course = math.atan2(direction[1], direction[0])
-    if kind == "crossing":
-        rel, v = rng.choice([-1, 1]) * rng.uniform(math.radians(45), math.radians(135)), rng.uniform(8, 25)
-    elif kind == "headon":
-        rel, v = math.pi + rng.uniform(-math.radians(15), math.radians(15)), rng.uniform(8, 25)
-    elif kind == "tailchase":
-        rel, v = rng.uniform(-math.radians(15), math.radians(15)), rng.uniform(0.3, 0.7) * speed
-    else:  # overtaken
-        rel, v = rng.uniform(-math.radians(15), math.radians(15)), rng.uniform(1.4, 2.0) * speed
-    vel = v * np.array([math.cos(course + rel), math.sin(course + rel)])
-    relative = speed * direction - vel
-    across = np.array([-relative[1], relative[0]]) / (float(np.hypot(*relative)) or 1.0)
-    miss = rng.uniform(-0.5, 0.5) * ZONE["r2_m"]
-    meet = where + miss * across
-    p0 = meet - vel * t_cpa
+    while True:
+        t_cpa = float(rng.uniform(40.0, min(100.0, 0.8 * _route_time(own))))
+        where, direction = _nominal_position(start, own["waypoints"], speed, t_cpa)
+        course = math.atan2(direction[1], direction[0])
+        if kind == "crossing":
+            rel, v = rng.choice([-1, 1]) * rng.uniform(math.radians(45), math.radians(135)), rng.uniform(8, 25)
+        elif kind == "headon":
+            rel, v = math.pi + rng.uniform(-math.radians(15), math.radians(15)), rng.uniform(8, 25)
+        elif kind == "tailchase":
+            rel, v = rng.uniform(-math.radians(15), math.radians(15)), rng.uniform(0.3, 0.7) * speed
+        else:  # overtaken
+            rel, v = rng.uniform(-math.radians(15), math.radians(15)), rng.uniform(1.4, 2.0) * speed
+        vel = v * np.array([math.cos(course + rel), math.sin(course + rel)])
+        relative = speed * direction - vel
+        across = np.array([-relative[1], relative[0]]) / (float(np.hypot(*relative)) or 1.0)
+        miss = rng.uniform(-0.5, 0.5) * ZONE["r2_m"]
+        meet = where + miss * across
+        p0 = meet - vel * t_cpa
+        if altitude_offset_m >= CO_ALTITUDE_M or not _inside_protected_zone(np.asarray(start) - p0, vel):
+            break
     return {
         "icao": icao, "north_m": round(float(p0[0]), 1), "east_m": round(float(p0[1]), 1),
         "alt_m": round(own["alt_m"] + altitude_offset_m + float(rng.uniform(-15, 15)), 1),

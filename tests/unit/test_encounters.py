@@ -35,3 +35,18 @@ def test_generated_addresses_stay_valid_past_24_bits():
     # the straight generator's 393,216th encounter once had the address 000000, which a scenario refuses
     for e in generate_range("straight", 1, 393214, 393218, None):
         scenario_from_dict(e, "generated")
+
+
+def test_conflicting_intruders_do_not_start_in_loss_of_separation():
+    import numpy as np
+
+    from companion.config.scenario import scenario_from_dict
+    from companion.core.metrics import outcome
+    from companion.core.simulate import simulate_batch
+    from companion.evaluation.encounter_models import generate_range
+    # crossing-47600 of seed 1 was drawn starting 4.7 m from the ownship: an NMAC before any decision
+    e = generate_range("straight", 1, 47600, 47601, None)[0]
+    o, it = e["ownship"], e["intruders"][0]
+    assert np.hypot(it["north_m"] - o["north_m"], it["east_m"] - o["east_m"]) > 120.0
+    scenario = scenario_from_dict(e, "generated")
+    assert not outcome(scenario, simulate_batch([scenario], "cone")[0], "cone").nmac
