@@ -27,6 +27,8 @@ import threading
 import time
 from pathlib import Path
 
+from companion.evaluation.scale import SHARD_SIZE
+
 
 def tree_rss(pid: int) -> int:
     """The resident set sizes of ``pid`` and its descendants, summed, in bytes (0 when gone)."""
@@ -123,8 +125,6 @@ def main() -> int:
             out = Path(args.out) if args.out else scratch / "big"
             if out.exists() and not (out / "run.json").exists():
                 raise SystemExit(f"{out} exists and is not a run directory")
-            from companion.evaluation.scale import SHARD_SIZE
-
             # A run directory with finished shards is resumed: the rates are of what this call flies.
             done = len(list((out / "shards").glob("*.json"))) if out.exists() else 0
             flown = max(1, args.big - done * SHARD_SIZE)

@@ -194,33 +194,25 @@ def _zone_entry(zones: EllipseZones, own: OwnshipKinematics, path: tuple[np.ndar
     vel_u -= zone_speed
     now_z = zones.vertical_components(of_zones(own.alt_m), of_zones(own.climb_m_s))
     vertical = None
-    if now_z is not None and zones.vertical is not None and np.isfinite(zones.vertical[2]).any():  # ellipsoids: the height
-        rel_z, climb_z = now_z[0][..., None, None], now_z[1][..., None, None]  # above each zone's centre at
-        vertical = (rel_z + climb_z * steps, climb_z)  # each segment's start, and its rate
+    if now_z is not None and zones.ellipsoidal:  # the height above each zone's centre at each segment's start
+        rel_z, climb_z = now_z[0][..., None, None], now_z[1][..., None, None]
+        vertical = (rel_z + climb_z * steps, climb_z)
     last = np.arange(pieces + 1)[:, None] == pieces  # (S, 1): the straight line runs on
+    ends = np.where(last, np.inf, steps + piece_s)
     # When each zone exists: its window (a piece of a turn), within which the ownship is inside its
     # slab (the vertical separation above and below a climbing or descending intruder).
-    windows = zones.window_s
-    if now_z is not None and zones.vertical is not None and \
-            (now_z[1].any() or (np.abs(now_z[0]) > zones.vertical[3]).any()):  # else: level, all within it
-        windows = zones.slab_windows(now_z)
-    windowed = never = None
-    if windows is not None:
-        # A zone that never exists is never entered; one that exists for a while takes the windowed path.
-        never = windows[..., 0] > windows[..., 1]
-        windowed = ~never & ((windows[..., 0] > 0.0) | (windows[..., 1] < np.inf))
-    ends = np.where(last, np.inf, steps + piece_s)
-    if windows is not None and windowed is not None and windowed.any() and zones.growth_per_s is None:
+    windows = zones.windows_at(now_z)
+    if windows is None:
+        return _plain_entry(zones, (off_u, off_w), (vel_u, vel_w), vertical, steps, piece_s, last).min(axis=-2)
+    # A zone that never exists is never entered; one that exists for a while takes the windowed rule.
+    never = windows[..., 0] > windows[..., 1]
+    windowed = ~never & ((windows[..., 0] > 0.0) | (windows[..., 1] < np.inf))
+    if windowed.any() and zones.growth_per_s is None:
         # Every zone by the windowed rule (for one that always exists it is the plain rule): one pass.
-        entry = _windowed_entry(zones, (off_u, off_w), (vel_u, vel_w), vertical, windows, steps, ends)
-        return entry.min(axis=-2)
-    entry = ray_entry_time(zones, (off_u, off_w), (vel_u, vel_w), steps, vertical)
-    within = last | (entry < piece_s)  # a chord only counts for its own duration
-    entry += steps
-    np.copyto(entry, np.inf, where=~within)
-    if never is not None:
-        entry[never] = np.inf
-    if windows is not None and windowed is not None and windowed.any():  # growing zones beside windowed ones
+        return _windowed_entry(zones, (off_u, off_w), (vel_u, vel_w), vertical, windows, steps, ends).min(axis=-2)
+    entry = _plain_entry(zones, (off_u, off_w), (vel_u, vel_w), vertical, steps, piece_s, last)
+    entry[never] = np.inf
+    if windowed.any():  # growing zones beside windowed ones (which do not grow)
         k = np.nonzero(windowed)
         shape = windowed.shape
 
@@ -230,6 +222,17 @@ def _zone_entry(zones: EllipseZones, own: OwnshipKinematics, path: tuple[np.ndar
         entry[k] = _windowed_entry(zones.at(k), (sub(off_u), sub(off_w)), (sub(vel_u), sub(vel_w)), sub_vertical,
                                    sub(windows), sub(steps), sub(ends))
     return entry.min(axis=-2)
+
+
+def _plain_entry(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m, steps: np.ndarray,
+                 piece_s: np.ndarray, last: np.ndarray) -> np.ndarray:
+    """Entry times (Z + (S, H)) into zones that always exist, along each segment from ``steps``: a chord
+    (of duration ``piece_s``) only for its own duration, the ``last`` segment for ever."""
+    entry = ray_entry_time(zones, start_uw_m, velocity_uw_m_s, steps, vertical_m)
+    within = last | (entry < piece_s)
+    entry += steps
+    np.copyto(entry, np.inf, where=~within)
+    return entry
 
 
 def _windowed_entry(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m, windows: np.ndarray,

@@ -188,11 +188,22 @@ class EllipseZones:
         alt, climb, _, _ = self.vertical
         return own_alt_m - alt, own_climb_m_s - climb
 
-    def slab_windows(self, vertical_m: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-        """Z + (2,): when a point at ``vertical_m`` (:meth:`vertical_components`) is within each zone's slab
-        (:func:`slab_interval`), intersected with the zone's window."""
-        assert self.vertical is not None
-        t_in, t_out = slab_interval(vertical_m[0], vertical_m[1], self.vertical[3])
+    @property
+    def ellipsoidal(self) -> bool:
+        """Whether some zone has a finite vertical semi-axis (else each is its ellipse's cylinder, or 2D)."""
+        return self.vertical is not None and bool(np.isfinite(self.vertical[2]).any())
+
+    def windows_at(self, vertical_m: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray | None:
+        """Z + (2,): when each zone exists for a point at ``vertical_m`` (:meth:`vertical_components`): its
+        window (:attr:`window_s`) within the time the point is inside its slab (:func:`slab_interval`).
+        ``window_s`` itself (None: always) for 2D zones, or when the point is level and inside every slab."""
+        if vertical_m is None or self.vertical is None:
+            return self.window_s
+        height, rate = vertical_m
+        half_height = self.vertical[3]
+        if not rate.any() and (np.abs(height) <= half_height).all():  # the common case: nothing to cut
+            return self.window_s
+        t_in, t_out = slab_interval(height, rate, half_height)
         window = self.windows()
         return np.stack([np.maximum(window[..., 0], t_in), np.minimum(window[..., 1], t_out)], axis=-1)
 

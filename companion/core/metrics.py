@@ -66,6 +66,16 @@ def alt_deviation_m(scenario, own_nea_m: np.ndarray) -> float:
     return float(np.abs(own_nea_m[:, 2] - route_alt).max()) if len(own_nea_m) else 0.0
 
 
+def inside_protected_zone(offset_ne_m, course_rad, r1_m: float, r2_m: float) -> np.ndarray:
+    """Whether points ``offset_ne_m`` (..., 2) from intruders on ``course_rad`` (...) lie inside their r1/r2
+    ellipse, the margin left out: the horizontal half of a loss of separation."""
+    offset = np.asarray(offset_ne_m, dtype=float)
+    cos, sin = np.cos(course_rad), np.sin(course_rad)
+    along = offset[..., 0] * cos + offset[..., 1] * sin
+    across = -offset[..., 0] * sin + offset[..., 1] * cos
+    return (along / r1_m) ** 2 + (across / r2_m) ** 2 <= 1.0
+
+
 def outcome(scenario, trace, resolver: str) -> Outcome:
     own = trace.own_nea_m
     intr = trace.intruder_nea_m
@@ -89,9 +99,7 @@ def outcome(scenario, trace, resolver: str) -> Outcome:
             flown = np.gradient(intr[:, :, :2], trace.t_s, axis=0)  # (T, N, 2), from its true positions
             v = np.where(equipped[None, :, None], flown, np.broadcast_to(v, flown.shape))
         course = np.arctan2(v[..., 1], v[..., 0])  # a stationary intruder's zone lies north-south
-        along = d_ne[..., 0] * np.cos(course) + d_ne[..., 1] * np.sin(course)
-        across = -d_ne[..., 0] * np.sin(course) + d_ne[..., 1] * np.cos(course)
-        inside = (along / scenario.zone.r1_m) ** 2 + (across / scenario.zone.r2_m) ** 2 <= 1.0
+        inside = inside_protected_zone(d_ne, course, scenario.zone.r1_m, scenario.zone.r2_m)
         los = bool((inside & co_alt).any())
         nmac = bool(((horizontal < NMAC_HORIZONTAL_M) & (vertical < NMAC_VERTICAL_M)).any())
     steps = np.diff(own[:, :2], axis=0)

@@ -52,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.core import frames, tracking
+from companion.core.detection import half_height_m
 from companion.core.geometry import vertical_threat
 from companion.core.resolvers import Traffic
 from companion.protocol import AdsbVehicle, GlobalPositionInt
@@ -385,8 +386,8 @@ def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: flo
                  params, max_tracks: int | None = None, route_alt_m: float | None = None,
                  own_climb_m_s: float = 0.0) -> TrafficSnapshot:
     """The tracks the resolver can be affected by, in the same order: within detection range; coming
-    within the vertical band (``vertical_separation_m`` and the margin, which bound the zones vertically,
-    with room for their inflation) of the ownship (climbing at ``own_climb_m_s``) or of the
+    within the vertical band (:func:`companion.core.detection.half_height_m`, which bounds the zones
+    vertically, with room for their inflation) of the ownship (climbing at ``own_climb_m_s``) or of the
     route's altitude ``route_alt_m`` (which a vertical resolution leaves and comes back to) within
     ``lookahead_s``, each holding its climb; and able to come within ``r1_m + margin_m`` of anywhere
     the ownship can be within ``lookahead_s`` (its speed times the look-ahead, whatever its heading)
@@ -399,7 +400,7 @@ def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: flo
         return snapshot
     rel = tr.position_ne_m - own_ne_m[None, :]
     d2 = np.einsum("nk,nk->n", rel, rel)
-    gate_m = (params.vertical_separation_m + params.margin_m) * ZONE_INFLATION_SLACK
+    gate_m = half_height_m(params) * ZONE_INFLATION_SLACK
     band = vertical_threat(own_alt_m, tr.alt_m, gate_m, own_climb_m_s, tr.climb_m_s, params.lookahead_s)
     if route_alt_m is not None:
         band |= vertical_threat(route_alt_m, tr.alt_m, gate_m, 0.0, tr.climb_m_s, params.lookahead_s)

@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from companion.core.metrics import CO_ALTITUDE_M
+from companion.core.metrics import CO_ALTITUDE_M, inside_protected_zone
 
 CATEGORIES = ("crossing", "headon", "tailchase", "overtaken", "multi", "clear", "vertical")
 ZONE = {"r1_m": 120.0, "r2_m": 60.0, "margin_m": 20.0}
@@ -81,15 +81,6 @@ def random_route(rng):
     return own, lambda t: _nominal_position(start, own["waypoints"], own["speed_m_s"], t), _route_time(own)
 
 
-def _inside_protected_zone(relative_ne_m, velocity_ne_m_s) -> bool:
-    """Whether a point ``relative_ne_m`` from an intruder flying ``velocity_ne_m_s`` is inside its r1/r2
-    ellipse (the margin left out: a loss of separation)."""
-    speed = float(np.hypot(*velocity_ne_m_s)) or 1.0
-    along = float(relative_ne_m @ velocity_ne_m_s) / speed
-    across = float(relative_ne_m[1] * velocity_ne_m_s[0] - relative_ne_m[0] * velocity_ne_m_s[1]) / speed
-    return (along / ZONE["r1_m"]) ** 2 + (across / ZONE["r2_m"]) ** 2 <= 1.0
-
-
 def _intruder(rng, own, kind, icao, altitude_offset_m=0.0):
     """An intruder of ``kind`` whose track meets the ownship's nominal path, and that does not start in
     loss of separation (drawn again otherwise: a crossing aimed at the course after a waypoint turn can
@@ -114,7 +105,9 @@ def _intruder(rng, own, kind, icao, altitude_offset_m=0.0):
         miss = rng.uniform(-0.5, 0.5) * ZONE["r2_m"]
         meet = where + miss * across
         p0 = meet - vel * t_cpa
-        if altitude_offset_m >= CO_ALTITUDE_M or not _inside_protected_zone(np.asarray(start) - p0, vel):
+        starts_in_conflict = altitude_offset_m < CO_ALTITUDE_M and inside_protected_zone(
+            np.asarray(start) - p0, math.atan2(vel[1], vel[0]), ZONE["r1_m"], ZONE["r2_m"])
+        if not starts_in_conflict:
             break
     return {
         "icao": icao, "north_m": round(float(p0[0]), 1), "east_m": round(float(p0[1]), 1),

@@ -9,6 +9,7 @@ on Dask and merges their partial summaries (:mod:`companion.evaluation.summary`)
 
 from __future__ import annotations
 
+import functools
 import os
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
@@ -36,16 +37,12 @@ BATCH = 2048
 #: made it vary by as much from run to run (docs/scale.md).
 MMAP_THRESHOLD_B = 32 * 2**20
 TRIM_THRESHOLD_B = 2**30
-_allocator_tuned = False
 
 
+@functools.cache  # once per process
 def keep_freed_memory() -> None:
-    """Tune glibc's malloc for the simulation (:data:`MMAP_THRESHOLD_B`); once per process, and nothing
-    where the C library is not glibc."""
-    global _allocator_tuned
-    if _allocator_tuned:
-        return
-    _allocator_tuned = True
+    """Tune glibc's malloc for the simulation (:data:`MMAP_THRESHOLD_B`); nothing where the C library is
+    not glibc."""
     import ctypes
     import ctypes.util
 
