@@ -207,20 +207,11 @@ def _zone_entry(zones: EllipseZones, own: OwnshipKinematics, path: tuple[np.ndar
     # A zone that never exists is never entered; one that exists for a while takes the windowed rule.
     never = windows[..., 0] > windows[..., 1]
     windowed = ~never & ((windows[..., 0] > 0.0) | (windows[..., 1] < np.inf))
-    if windowed.any() and zones.growth_per_s is None:
+    if windowed.any():
         # Every zone by the windowed rule (for one that always exists it is the plain rule): one pass.
         return _windowed_entry(zones, (off_u, off_w), (vel_u, vel_w), vertical, windows, steps, ends).min(axis=-2)
     entry = _plain_entry(zones, (off_u, off_w), (vel_u, vel_w), vertical, steps, piece_s, last)
     entry[never] = np.inf
-    if windowed.any():  # growing zones beside windowed ones (which do not grow)
-        k = np.nonzero(windowed)
-        shape = windowed.shape
-
-        def sub(a):  # the windowed zones' part of a Z + extra array (or one that broadcasts to it)
-            return np.broadcast_to(a, shape + np.shape(a)[len(shape):])[k]
-        sub_vertical = None if vertical is None else (sub(vertical[0]), sub(vertical[1]))
-        entry[k] = _windowed_entry(zones.at(k), (sub(off_u), sub(off_w)), (sub(vel_u), sub(vel_w)), sub_vertical,
-                                   sub(windows), sub(steps), sub(ends))
     return entry.min(axis=-2)
 
 
@@ -241,7 +232,7 @@ def _windowed_entry(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m
     along segments from ``steps`` to ``ends``: the first moment inside a zone within both. Being inside
     when the zone appears counts (it is ahead of us); being inside and moving out when it already
     exists does not (the escape is not blocked, as in :func:`ray_entry_time`)."""
-    t_in, t_out = ray_inside_interval(zones, start_uw_m, velocity_uw_m_s, vertical_m)
+    t_in, t_out = ray_inside_interval(zones, start_uw_m, velocity_uw_m_s, vertical_m, steps)
     window = windows[..., None, None, :]
     lo = np.maximum(steps, window[..., 0])
     hi = np.minimum(ends, window[..., 1])

@@ -472,13 +472,23 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     return hit_time
 
 
-def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s,
-                        vertical_m=None) -> tuple[np.ndarray, np.ndarray]:
+def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m=None,
+                        start_s=0.0) -> tuple[np.ndarray, np.ndarray]:
     """``(t_in, t_out)``: from when to when (seconds from the ray's start, ``t_in`` negative when it
-    starts inside) a point moving as in :func:`ray_entry_time` (``vertical_m`` as there) is inside each
-    zone; ``(inf, -inf)`` when never. For zones that exist only for a while
-    (:attr:`EllipseZones.window_s`), which do not grow: the caller intersects this with their window."""
+    starts inside) a point moving as in :func:`ray_entry_time` (``vertical_m`` and, for growing zones,
+    ``start_s`` as there) is inside each zone; ``(inf, -inf)`` when never. For zones that exist only for
+    a while (:attr:`EllipseZones.window_s`, a slab): the caller intersects this with their window.
+
+    A zone growing faster than the point moves relative to it keeps the point once it has it: ``t_out``
+    is then ``inf``."""
     a, half_b, c = _ray_quadratic(zones, start_uw_m, velocity_uw_m_s, vertical_m)
+    growth = zones.growth_per_s
+    if growth is not None:
+        g = zones._fit(growth, np.ndim(a))
+        s0 = 1.0 + g * start_s
+        a = a - g * g
+        half_b = half_b - s0 * g
+        c = c + 1.0 - s0 * s0
     disc = half_b * half_b - a * c
     moving = a > 1e-18
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -488,6 +498,15 @@ def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s,
     crossing = moving & (disc >= 0)
     # Not moving relative to the zone: inside for ever, or never.
     still_inside = ~moving & (c <= 0)
+    if growth is not None:
+        # Outgrowing the point (a < 0): inside from the positive root (or now) for ever; at a = 0, from
+        # the linear root when approaching.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            caught_at = np.where(a < -1e-18, t_in, -c / (2.0 * half_b))
+        caught = ~moving & (c > 0) & (((a < -1e-18) & (disc >= 0)) | ((np.abs(a) <= 1e-18) & (half_b < 0)))
+        t_in = np.where(caught, caught_at, t_in)
+        t_out = np.where(caught, np.inf, t_out)
+        crossing = crossing | caught
     t_in = np.where(crossing, t_in, np.where(still_inside, -np.inf, np.inf))
     t_out = np.where(crossing, t_out, np.where(still_inside, np.inf, -np.inf))
     return t_in, t_out

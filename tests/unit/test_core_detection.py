@@ -81,18 +81,21 @@ def test_entry_time_is_the_first_time_the_flown_path_is_inside(t_cpa, miss_n, mi
 @settings(max_examples=200, deadline=None)
 @given(st.floats(0, 60), st.floats(-200, 200), st.floats(-200, 200), vel, vel, st.floats(-math.pi, math.pi),
        st.floats(-3.0, 3.0), st.floats(-300, 300), st.floats(-10, 10), st.floats(-5, 5), st.floats(60, 400),
-       st.sampled_from([1.0, 1.05]))
+       st.sampled_from([1.0, 1.05]), st.sampled_from([0.0, 0.01, 0.05]))
 def test_entry_into_the_3d_zone_is_the_first_time_inside_the_ellipsoid_and_its_slab(
-        t_cpa, miss_n, miss_e, vn, ve, h0, turn, height_m, intruder_climb, own_climb, r3_m, inflation):
+        t_cpa, miss_n, miss_e, vn, ve, h0, turn, height_m, intruder_climb, own_climb, r3_m, inflation, growth):
     # The zone of an intruder height_m below (or above), climbing at intruder_climb, the ownship climbing
     # at own_climb: the ellipsoid of semi-axes (r1 + margin, r2 + margin, r3) cut at 100 m + margin above
-    # and below, both moving with the intruder.
+    # and below, both moving with the intruder; the ellipsoid (not the slab) growing by ``growth`` of its
+    # size a second.
     params = dataclasses.replace(PARAMS, r3_m=r3_m)
     own = dataclasses.replace(own_batch(0.0, 0.0, h0, 20.0, 6.0), climb_m_s=np.array([own_climb]))
     n, e = 20.0 * t_cpa * unit_vector(h0) + np.array([miss_n, miss_e]) - np.array([vn, ve]) * t_cpa
     traffic = dataclasses.replace(traffic_batch([(n, e, vn, ve)]), alt_m=np.array([[100.0 + height_m]]),
                                   climb_m_s=np.array([[intruder_climb]]))
     zones = detection.intruder_zones(traffic, params).scaled(inflation)
+    if growth:
+        zones = zones.growing(growth)
     heading = h0 + turn
     t_entry = detection.entry_times(own, zones, np.array([[heading]]), PIECES)[0, 0, 0]
     zone = ellipse_zones(np.array([n, e]), np.array([vn, ve]), PARAMS.r1_m * inflation, PARAMS.r2_m * inflation,
@@ -100,7 +103,7 @@ def test_entry_into_the_3d_zone_is_the_first_time_inside_the_ellipsoid_and_its_s
     times = np.linspace(0.0, 300.0, 30001)
     height = (own_climb - intruder_climb) * times - height_m  # the ownship above the intruder
     horizontal = zone_distance_sq(zone, flown(own, heading, times) - np.array([vn, ve]) * times[:, None])
-    depth = horizontal + (height / (r3_m * inflation)) ** 2
+    depth = (horizontal + (height / (r3_m * inflation)) ** 2) / (1.0 + growth * times) ** 2
     inside = (depth <= 1.0) & (np.abs(height) <= (PARAMS.vertical_separation_m + PARAMS.margin_m) * inflation)
     assert detection.inside(own, zones)[0, 0] == inside[0]
     if inside[0]:
