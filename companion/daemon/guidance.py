@@ -432,7 +432,7 @@ class Guidance:
                                 np.array([fix.velocity_north_m_s, fix.velocity_east_m_s]), fix.climb_m_s,
                                 fix.course_rad, cfg.speed_m_s, cfg.turn_rate_rad_s, route_alt)
         snapshot = within_reach(snapshot, fix.position_ne_m, fix.alt_m, cfg.speed_m_s, self.resolver.params,
-                                MAX_RESOLVER_TRACKS, route_alt, fix.climb_m_s)
+                                MAX_RESOLVER_TRACKS, route_alt, fix.climb_m_s, self.resolver.growth_of_speed)
         self._last_snapshot = snapshot
         decision, self.resolver_state = self.resolver.decide(own, snapshot.traffic, route, self.resolver_state)
         threat = snapshot.keys[decision.threat_index] if 0 <= decision.threat_index < len(snapshot.keys) else None

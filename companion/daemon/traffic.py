@@ -384,14 +384,16 @@ def _finite(*values) -> bool:
 
 def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: float, speed_m_s: float,
                  params, max_tracks: int | None = None, route_alt_m: float | None = None,
-                 own_climb_m_s: float = 0.0) -> TrafficSnapshot:
+                 own_climb_m_s: float = 0.0, growth_of_speed: float = 0.0) -> TrafficSnapshot:
     """The tracks the resolver can be affected by, in the same order: within detection range; coming
     within the vertical band (:func:`companion.core.detection.half_height_m`, which bounds the zones
     vertically, with room for their inflation) of the ownship (climbing at ``own_climb_m_s``) or of the
     route's altitude ``route_alt_m`` (which a vertical resolution leaves and comes back to) within
     ``lookahead_s``, each holding its climb; and able to come within ``r1_m + margin_m`` of anywhere
     the ownship can be within ``lookahead_s`` (its speed times the look-ahead, whatever its heading)
-    along its straight line, or turning (a resolver may weigh the circle it flies). A track outside
+    along its straight line (plus what its zone grows by over the look-ahead: ``growth_of_speed`` times
+    its speed, :attr:`BatchResolver.growth_of_speed`), or turning (a resolver may weigh the circle it
+    flies). A track outside
     all of that cannot shape a decision; leaving it out keeps the resolver's cost independent of
     far-away traffic. With ``max_tracks``, only that many of the nearest are kept (the resolver's cost
     grows with the tracks it weighs)."""
@@ -409,7 +411,8 @@ def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: flo
     vv = np.einsum("nk,nk->n", v, v)
     t = np.clip(-np.einsum("nk,nk->n", rel, v) / np.where(vv > 1e-9, vv, 1.0), 0.0, params.lookahead_s)
     closest = np.hypot(*(rel + v * t[:, None]).T)
-    near = closest <= speed_m_s * params.lookahead_s + params.r1_m + params.margin_m
+    grown_m = growth_of_speed * np.sqrt(vv) * params.lookahead_s * ZONE_INFLATION_SLACK
+    near = closest <= speed_m_s * params.lookahead_s + params.r1_m + params.margin_m + grown_m
     if tr.turn_rate_rad_s is not None:  # a turning track's straight line says little of where it can be
         near |= np.abs(tr.turn_rate_rad_s) >= TURNING_RAD_S
     keep &= near

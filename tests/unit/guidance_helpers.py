@@ -22,6 +22,7 @@ class ScriptedResolver:
 
     name = "scripted"
     params = ResolverParams()
+    growth_of_speed = 0.0
 
     def __init__(self):
         self.avoiding, self.heading_rad = False, 0.0

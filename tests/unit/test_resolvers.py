@@ -308,8 +308,9 @@ def test_cone_ellipsoid_zones_are_smaller_off_the_intruders_level():
     def abeam(east_m):
         return Traffic(np.array([[1900.0, east_m]]), np.array([20.0]), np.array([[-30.0, 0.0]]), np.zeros(1))
 
-    cylinder = make_resolver("cone", ResolverParams())
-    ellipsoid = make_resolver("cone", ResolverParams(r3_m=150.0))
+    # Zones of a fixed size: the shapes alone compared.
+    cylinder = make_resolver("cone", ResolverParams(), growth_of_speed=0.0)
+    ellipsoid = make_resolver("cone", ResolverParams(r3_m=150.0), growth_of_speed=0.0)
     assert cylinder.decide(own_at(), abeam(75.0), NORTH)[0].avoiding
     assert not ellipsoid.decide(own_at(), abeam(75.0), NORTH)[0].avoiding
     assert ellipsoid.decide(own_at(), abeam(60.0), NORTH)[0].avoiding

@@ -245,6 +245,24 @@ def test_within_reach_keeps_what_can_matter_in_the_lookahead():
     assert "000002" in turning.labels and turning.traffic.turn_rate_rad_s[turning.labels.index("000002")] > 0.05
 
 
+def test_within_reach_allows_for_zones_that_grow_with_prediction_time():
+    from companion.core.resolvers import ResolverParams, make_resolver
+    from companion.daemon.traffic import within_reach
+
+    params = ResolverParams(lookahead_s=60.0)
+    # A fast one passing abeam, 150 m beyond what a zone of today's size reaches in the look-ahead, but
+    # within what the cone's zone grows by (5 % of 80 m/s over 60 s: 240 m).
+    abeam_m = 20.0 * 60.0 + params.r1_m + params.margin_m + 150.0
+    table = TrafficTable(ORIGIN)
+    table.ingest_adsb(report(icao=1, north_m=-500, east_m=abeam_m, heading_deg=0, speed_m_s=80), 0.0)
+    cone = make_resolver("cone", params)
+    assert cone.growth_of_speed == pytest.approx(0.05)
+    kept = within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, params,
+                        growth_of_speed=cone.growth_of_speed)
+    assert kept.labels == ("000001",)
+    assert within_reach(table.snapshot(0.0), np.array([0.0, 0.0]), 120.0, 20.0, params).labels == ()
+
+
 def test_within_reach_keeps_only_the_nearest_when_asked():
     from companion.core.resolvers import ResolverParams
     from companion.daemon.traffic import within_reach

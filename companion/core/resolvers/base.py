@@ -205,6 +205,9 @@ class BatchResolver:
     #: leg, cross-track) or "direct" (straight at the waypoint, as the paper does).
     route_mode = "leg"
     state_type: Any = NoState  # a Batch dataclass with a classmethod initial(e)
+    #: How fast its zones grow with prediction time, m/s per m/s of their intruder's speed (what a
+    #: prefilter of the traffic must allow for).
+    growth_of_speed = 0.0
 
     def __init__(self, params: ResolverParams | None = None):
         self.params = params or ResolverParams()

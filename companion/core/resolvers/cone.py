@@ -113,7 +113,7 @@ class ConeResolver(BatchResolver):
     def __init__(self, params: ResolverParams | None = None, heading_step_deg: float = 5.0,
                  exit_inflation: float = 0.05, choice_inflation: float | None = None, turn_weight: float = 0.1,
                  settle_deg: float = 10.0, progress_limit_deg: float = 90.0, arc_pieces: int = 4,
-                 growth_of_speed: float = 0.0, orbit_min_turn_deg_s: float = 4.0, orbit_max_radius_m: float = 250.0,
+                 growth_of_speed: float = 0.05, orbit_min_turn_deg_s: float = 4.0, orbit_max_radius_m: float = 250.0,
                  turn_min_deg_s: float = 0.0, turn_horizon_s: float = 30.0, turn_max_deg: float = 90.0,
                  turn_pieces: int = 4, vertical: bool = True, vertical_buffer_m: float = 20.0,
                  vertical_within_s: float = 20.0):
@@ -145,7 +145,7 @@ class ConeResolver(BatchResolver):
         self._progress_limit_rad = math.radians(progress_limit_deg)
         # Zones grow with prediction time by this fraction of their intruder's speed (m/s per m/s): what
         # a turn or a speed change can take an intruder from its straight line, to first order.
-        self._growth_of_speed = growth_of_speed
+        self.growth_of_speed = growth_of_speed
         # An intruder turning at least this fast, on a circle no larger than this, may be flying that
         # circle (a thermalling glider, an orbiting aircraft): the circle widened by the zone is kept
         # clear as well as its zone along its course (docs/resolver.md; 0 turns it off).
@@ -174,9 +174,9 @@ class ConeResolver(BatchResolver):
                  level_alt_m: np.ndarray | None = None) -> np.ndarray:
         max_inflation = 1.0 + max(self._exit_inflation, self._choice_inflation, 0.0)
         extra = None
-        if self._growth_of_speed:
+        if self.growth_of_speed:
             speed = np.hypot(traffic.velocity_ne_m_s[..., 0], traffic.velocity_ne_m_s[..., 1])
-            extra = self._growth_of_speed * speed * self.params.column("lookahead_s")
+            extra = self.growth_of_speed * speed * self.params.column("lookahead_s")
         threat = detection.threats(own, traffic, self.params, max_inflation, extra, level_alt_m)
         if orbit is not None:  # or the circle's: its centre, still, reached within its radius more
             orbiting, centre, radius = orbit
@@ -264,8 +264,8 @@ class ConeResolver(BatchResolver):
         threat_r = threat_rows[:, cols]
         params_r = self.params.take(rows)
         zones = detection.intruder_zones(traffic_r, params_r)
-        if self._growth_of_speed:
-            zones = zones.growing(self._growth_of_speed * zones.speed_m_s / zones.semi_major_m)
+        if self.growth_of_speed:
+            zones = zones.growing(self.growth_of_speed * zones.speed_m_s / zones.semi_major_m)
         along_cols, along_threat = cols, threat_r
         if orbit is not None:
             # Both predictions: the zone along its course, and, for an intruder flying a circle, the
