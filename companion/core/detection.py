@@ -245,11 +245,13 @@ def _windowed_entry(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m
 def route_entry_times(own: OwnshipKinematics, zones: EllipseZones, route: RouteTarget, lookahead_s,
                       arc_pieces: int, straight: np.ndarray | None = None, mask: np.ndarray | None = None) -> np.ndarray:
     """(E, N) seconds to the first zone entry flying the route: its heading up to the waypoint, then the
-    next leg (``inf`` for never).
+    next leg, or, where the waypoint is the route's last, held there (``inf`` for never).
 
-    Without a next leg, or with the waypoint beyond ``lookahead_s``, this is the path along the route
-    heading. The turn at the waypoint is taken as instant: the zones' margin covers the corner that
-    the turn cuts. ``straight`` is the (E, N) entry along the route heading when the caller has it.
+    With the waypoint beyond ``lookahead_s``, this is the path along the route heading. The turn at the
+    waypoint is taken as instant: the zones' margin covers the corner that the turn cuts. After the last
+    waypoint the route says nothing of where the ownship goes: it is taken to stay there (a copter
+    holds, a plane loiters about it), not to fly on along the leg, which would meet traffic the route
+    never does. ``straight`` is the (E, N) entry along the route heading when the caller has it.
     ``lookahead_s``: one value, or one per row (E,). ``mask``: as for :func:`entry_times` (``straight``
     is then ``inf`` outside it too).
     """
@@ -258,17 +260,21 @@ def route_entry_times(own: OwnshipKinematics, zones: EllipseZones, route: RouteT
     to_waypoint = route.waypoint_ne_m - own.position_ne_m
     t_turn = np.hypot(to_waypoint[:, 0], to_waypoint[:, 1]) / own.speed_m_s
     next_heading = route.next_heading_rad if route.next_heading_rad is not None else np.full(len(t_turn), np.nan)
-    turning = np.isfinite(next_heading) & (t_turn < lookahead_s)
-    t_turn = np.where(turning, t_turn, np.inf)
+    ends = t_turn < lookahead_s
+    t_turn = np.where(ends, t_turn, np.inf)
     first = np.where(straight < t_turn[:, None], straight, np.inf)
-    if turning.any():
-        t = np.flatnonzero(turning)
+    if ends.any():
+        t = np.flatnonzero(ends)
         dt = t_turn[t]
-        heading = next_heading[t]
-        # The ownship at the waypoint, on the next leg's course; the zones moved on with their intruders.
+        last = ~np.isfinite(next_heading[t])
         own_t = own.take(t)
+        heading = np.where(last, own_t.heading_rad, next_heading[t])
+        # The ownship at the waypoint, on the next leg's course (or still, level, at the last); the zones
+        # moved on with their intruders.
+        speed = np.where(last, 0.0, own_t.speed_m_s)
         at_turn = replace(own_t, position_ne_m=route.waypoint_ne_m[t], alt_m=own_t.alt_m + own_t.climb_m_s * dt,
-                          velocity_ne_m_s=own_t.speed_m_s[:, None] * unit_vector(heading), heading_rad=heading)
+                          velocity_ne_m_s=speed[:, None] * unit_vector(heading), heading_rad=heading,
+                          speed_m_s=speed, climb_m_s=np.where(last, 0.0, own_t.climb_m_s))
         next_leg = entry_times(at_turn, zones.take(t).moved(dt), heading[:, None], arc_pieces,
                                None if mask is None else mask[t])[..., 0]
         first[t] = np.minimum(first[t], next_leg + dt[:, None])

@@ -215,6 +215,8 @@ def test_route_entry_looks_past_the_waypoint():
     assert np.isinf(straight).all()
     last_leg = RouteTarget(np.zeros(1), np.array([[1000.0, 0.0]]), np.full(1, np.nan))
     np.testing.assert_array_equal(detection.route_entry_times(own, zones, last_leg, 90.0, PIECES), straight)
+    # Beyond the lookahead the waypoint is not reached: the leg's heading, whether it is the last or not.
+    np.testing.assert_array_equal(detection.route_entry_times(own, zones, last_leg, 45.0, PIECES), straight)
     dogleg = RouteTarget(np.zeros(1), np.array([[1000.0, 0.0]]), np.full(1, math.pi / 2))
     t = detection.route_entry_times(own, zones, dogleg, 90.0, PIECES)[0, 0]
     # 50 s to the waypoint, then (700 - 80) m at 20 m/s: a stationary zone lies north-south, so
@@ -222,6 +224,21 @@ def test_route_entry_looks_past_the_waypoint():
     assert t == pytest.approx(50.0 + 620.0 / 20.0)
     # Beyond the lookahead the turn is not looked at.
     assert np.isinf(detection.route_entry_times(own, zones, dogleg, 45.0, PIECES)).all()
+
+
+def test_route_entry_ends_at_the_last_waypoint_and_holds_there():
+    # The route ends 1000 m north (50 s). An intruder crossing the leg's line 600 m beyond the waypoint
+    # (at 80 s, when flying on would meet it) is nothing to the route; one crossing the waypoint itself
+    # at 70 s, after the ownship has arrived and holds there, is.
+    own = own_batch(0.0, 0.0, 0.0, 20.0, 15.0)
+    last_leg = RouteTarget(np.zeros(1), np.array([[1000.0, 0.0]]), np.full(1, np.nan))
+    beyond = detection.intruder_zones(traffic_batch([(1600.0, -1600.0, 0.0, 20.0)]), PARAMS)
+    assert np.isfinite(detection.entry_times(own, beyond, own.heading_rad[:, None], PIECES)).all()
+    assert np.isinf(detection.route_entry_times(own, beyond, last_leg, 90.0, PIECES)).all()
+    at_waypoint = detection.intruder_zones(traffic_batch([(1000.0, -1400.0, 0.0, 20.0)]), PARAMS)
+    t = detection.route_entry_times(own, at_waypoint, last_leg, 90.0, PIECES)[0, 0]
+    # Its zone, moving east along its major axis (r1 + margin = 140 m), reaches the waypoint 140 m early.
+    assert t == pytest.approx((1400.0 - 140.0) / 20.0)
 
 
 def test_vertical_and_range_gates():
