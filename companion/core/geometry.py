@@ -461,7 +461,7 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     outside_hit = (c > 0) & (disc > 0) & reaches
     hit_time = t_in
     if growth is not None:
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # used only where half_b < 0
             t_linear = -c / (2.0 * half_b)
         linear = (c > 0) & (a == 0) & approaching
         outside_hit = outside_hit | linear
@@ -501,7 +501,7 @@ def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertic
     if growth is not None:
         # Outgrowing the point (a < 0): inside from the positive root (or now) for ever; at a = 0, from
         # the linear root when approaching.
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             caught_at = np.where(a < -1e-18, t_in, -c / (2.0 * half_b))
         caught = ~moving & (c > 0) & (((a < -1e-18) & (disc >= 0)) | ((np.abs(a) <= 1e-18) & (half_b < 0)))
         t_in = np.where(caught, caught_at, t_in)

@@ -19,7 +19,7 @@ slot's successive reports in successive calls), and applies to each, vectorised:
   (``RELOCATED``). A track whose last observation is older than ``stale_s`` is not compared;
 * **velocity**: a report with a velocity (``VELOCITY``) is smoothed into the track's, turned on at
   the track's rate of turn to the report's time (a steady turn is followed without lag)
-  (:data:`VELOCITY_SMOOTHING`, when the previous report is at most
+  (:data:`VELOCITY_SMOOTHING`, the climb :data:`CLIMB_SMOOTHING`, when the previous report is at most
   :data:`VELOCITY_SMOOTHING_GAP_S` old and neither is a restart), unless it differs from that by
   more than :data:`MANOEUVRE_M_S` (more than report noise makes: the aircraft manoeuvres), when
   it is taken as it is; a report with a speed and no
@@ -59,6 +59,11 @@ MIN_DIFF_DT_S = 0.3
 #: report is at most VELOCITY_SMOOTHING_GAP_S old; after a longer gap the report is taken as it is.
 VELOCITY_SMOOTHING = 0.4
 VELOCITY_SMOOTHING_GAP_S = 3.0
+#: The climb rate is smoothed more (the same rule, this fraction a report): over a 90 s look-ahead a
+#: reported climb 1 m/s off is 90 m, and ADS-B's vertical rate is that noisy, so a level aircraft 150 m
+#: above looked as if it might come down to us. Measured on the world sets (docs/resolver.md): fewer
+#: manoeuvres for nothing, no more losses of separation. A manoeuvre takes the climb at once as well.
+CLIMB_SMOOTHING = 0.15
 #: A reported velocity this far (m/s, horizontally) from the track's is a manoeuvre, not noise: taken at once
 #: (ADS-B velocities are good to ~1 m/s at NACv 3, a turn at 3 deg/s changes a 100 m/s velocity by 5 m/s a
 #: second). Measured on the world sets (docs/resolver.md): smoothing through manoeuvres lost separation.
@@ -153,8 +158,8 @@ class TrackBank:
                              old_vel[:, 2]], axis=-1)
         change = vel[:, :2] - expected[:, :2]
         manoeuvre = np.einsum("mk,mk->m", change, change) > MANOEUVRE_M_S**2
-        gain = np.where(manoeuvre, 1.0, VELOCITY_SMOOTHING)
-        vel = np.where(smooth[:, None], expected + gain[:, None] * (vel - expected), vel)
+        gain = np.where(manoeuvre[:, None], 1.0, np.array([VELOCITY_SMOOTHING, VELOCITY_SMOOTHING, CLIMB_SMOOTHING]))
+        vel = np.where(smooth[:, None], expected + gain * (vel - expected), vel)
         # The course's rate of turn between the track's last velocity and this one, smoothed likewise.
         turning = smooth & (since > 1e-6)
         course_change = wrap_angle(bearing(vel[:, :2]) - bearing(old_vel[:, :2]))

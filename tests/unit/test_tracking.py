@@ -91,11 +91,15 @@ def test_a_manoeuvre_is_taken_at_once_and_noise_is_smoothed():
     bank = tracking.TrackBank(1, 2, stale_s=5.0)
     bank.update(np.array([0, 0]), np.array([0, 1]), np.zeros((2, 3)), np.array([[50, 0, 0], [50, 0, 0]], float),
                 np.full(2, V), np.zeros(2))
-    # slot 0 reports 3 m/s off (noise), slot 1 a 30 deg turn at 50 m/s (25 m/s off), each 10 m off position
-    turned = 50.0 * np.array([math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0])
+    # slot 0 reports 3 m/s off (noise) and climbing at 2 m/s, slot 1 a 30 deg turn at 50 m/s (25 m/s off)
+    # climbing at 2 m/s, each 10 m off position
+    turned = np.append(50.0 * np.array([math.cos(math.radians(30)), math.sin(math.radians(30))]), 2.0)
     bank.update(np.array([0, 0]), np.array([0, 1]), np.array([[60, 0, 0], [60, 0, 0]], float),
-                np.array([[53, 0, 0], turned], float), np.full(2, V), np.ones(2))
+                np.array([[53, 0, 2], turned], float), np.full(2, V), np.ones(2))
     assert bank.velocity_m_s[0, 0, 0] == pytest.approx(50 + tracking.VELOCITY_SMOOTHING * 3)
+    # the climb smoothed more than the horizontal velocity: over a look-ahead its noise is the larger error
+    assert tracking.CLIMB_SMOOTHING < tracking.VELOCITY_SMOOTHING
+    assert bank.velocity_m_s[0, 0, 2] == pytest.approx(tracking.CLIMB_SMOOTHING * 2)
     assert bank.position_m[0, 0, 0] == pytest.approx(50 + tracking.POSITION_SMOOTHING * 10)
     np.testing.assert_allclose(bank.velocity_m_s[0, 1], turned)
     assert bank.position_m[0, 1, 0] == 60.0
