@@ -108,10 +108,10 @@ def test_entry_into_the_3d_zone_is_the_first_time_inside_the_ellipsoid_and_its_s
     assert detection.inside(own, zones)[0, 0] == inside[0]
     if inside[0]:
         return  # starting inside: "leaving" is not blocked, a different rule
-    if np.isfinite(t_entry):
+    if t_entry < times[-1]:
         assert not inside[times < t_entry - 0.02].any()
         assert inside[np.abs(times - t_entry) <= 0.02].any()
-    else:  # never inside (a graze shorter than the sampling aside)
+    else:  # never inside, or only after the time sampled (a graze shorter than the sampling aside)
         assert inside.sum() <= 2
 
 
