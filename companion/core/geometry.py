@@ -414,6 +414,17 @@ def _ray_quadratic(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m=
     return a, half_b, c
 
 
+def _grow_quadratic(zones: EllipseZones, a, half_b, c, growth, start_s) -> None:
+    """Turn the ray quadratic (in place: its arrays are the caller's own) into that of zones growing by
+    ``growth`` (1/s) from ``start_s``: ``|p + v t|^2 = (s0 + g t)^2``, ``s0 = 1 + g start_s``."""
+    g = zones._fit(growth, np.ndim(a))
+    s0 = 1.0 + g * start_s
+    a -= g * g
+    half_b -= s0 * g
+    c += 1.0
+    c -= s0 * s0
+
+
 def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0, vertical_m=None) -> np.ndarray:
     """Seconds until a point moving at constant velocity relative to each zone enters it.
 
@@ -440,11 +451,7 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     a, half_b, c = _ray_quadratic(zones, start_uw_m, velocity_uw_m_s, vertical_m)
     growth = zones.growth_per_s
     if growth is not None:
-        g = zones._fit(growth, np.ndim(a))
-        s0 = 1.0 + g * start_s
-        a = a - g * g
-        half_b = half_b - s0 * g
-        c = c + 1.0 - s0 * s0
+        _grow_quadratic(zones, a, half_b, c, growth, start_s)
     disc = half_b * half_b
     root = a * c
     disc -= root
@@ -461,11 +468,12 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     outside_hit = (c > 0) & (disc > 0) & reaches
     hit_time = t_in
     if growth is not None:
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # used only where half_b < 0
-            t_linear = -c / (2.0 * half_b)
         linear = (c > 0) & (a == 0) & approaching
-        outside_hit = outside_hit | linear
-        hit_time = np.where(linear, t_linear, t_in)
+        if linear.any():
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # used only where half_b < 0
+                t_linear = -c / (2.0 * half_b)
+            outside_hit = outside_hit | linear
+            hit_time = np.where(linear, t_linear, t_in)
     inside_staying = (c <= 0) & approaching  # never where outside_hit (c > 0 there)
     np.copyto(hit_time, np.inf, where=~outside_hit)
     np.copyto(hit_time, 0.0, where=inside_staying)
@@ -484,11 +492,7 @@ def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertic
     a, half_b, c = _ray_quadratic(zones, start_uw_m, velocity_uw_m_s, vertical_m)
     growth = zones.growth_per_s
     if growth is not None:
-        g = zones._fit(growth, np.ndim(a))
-        s0 = 1.0 + g * start_s
-        a = a - g * g
-        half_b = half_b - s0 * g
-        c = c + 1.0 - s0 * s0
+        _grow_quadratic(zones, a, half_b, c, growth, start_s)
     disc = half_b * half_b - a * c
     moving = a > 1e-18
     with np.errstate(divide="ignore", invalid="ignore"):
