@@ -1,7 +1,7 @@
 """Evaluation at scale: the sharded engine serially and on a local Dask cluster, and one large run.
 
     python benchmarks/bench_scale.py [--n N] [--model NAME] [--resolver NAME] [--sensor PRESET]
-                                     [--big N] [--big-workers W] [--out DIR]
+                                     [--big N] [--big-workers W] [--out DIR] [--outcomes]
 
 Runs ``companion evaluate --model NAME --n N --seed 1`` as a command, once with ``--workers 1``
 (in one process) and once with ``--workers 2`` (a local Dask cluster of 2 worker processes), and
@@ -94,6 +94,8 @@ def main() -> int:
     parser.add_argument("--big", type=int, default=0, help="also run this many encounters (e.g. 1000000)")
     parser.add_argument("--big-workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", default=None, help="the large run's directory (kept; default: a temporary one)")
+    parser.add_argument("--outcomes", action="store_true",
+                        help="the large run also writes per-encounter outcomes (to find its rare events again)")
     args = parser.parse_args()
     common = ["--model", args.model, "--seed", "1", "--resolver", args.resolver]
     if args.models_dir:
@@ -129,8 +131,8 @@ def main() -> int:
             done = len(list((out / "shards").glob("*.json"))) if out.exists() else 0
             flown = max(1, args.big - done * SHARD_SIZE)
             resumed = f", resuming after {done} finished shards" if done else ""
-            wall, cpu, peak, summary = evaluate(common + ["--n", str(args.big), "--workers", str(args.big_workers)],
-                                                out)
+            wall, cpu, peak, summary = evaluate(common + ["--n", str(args.big), "--workers", str(args.big_workers)]
+                                                + (["--outcomes"] if args.outcomes else []), out)
             print(f"large run: {args.big} encounters on {args.big_workers} workers{resumed}: {flown} flown in "
                   f"{wall:.0f} s wall ({flown / wall:.1f} enc/s, {wall / 60:.1f} min), {cpu:.0f} CPU s "
                   f"({flown / cpu:.1f} enc per CPU s), peak memory {peak / 2**20:.0f} MB "
