@@ -104,13 +104,17 @@ def test_entry_into_the_3d_zone_is_the_first_time_inside_the_ellipsoid_and_its_s
     height = (own_climb - intruder_climb) * times - height_m  # the ownship above the intruder
     horizontal = zone_distance_sq(zone, flown(own, heading, times) - np.array([vn, ve]) * times[:, None])
     depth = (horizontal + (height / (r3_m * inflation)) ** 2) / (1.0 + growth * times) ** 2
-    inside = (depth <= 1.0) & (np.abs(height) <= (PARAMS.vertical_separation_m + PARAMS.margin_m) * inflation)
-    assert detection.inside(own, zones)[0, 0] == inside[0]
-    if inside[0]:
+    in_slab = np.abs(height) <= (PARAMS.vertical_separation_m + PARAMS.margin_m) * inflation
+    inside = (depth <= 1.0) & in_slab
+    if abs(depth[0] - 1.0) > 1e-9:  # exactly on the boundary either answer is right
+        assert detection.inside(own, zones)[0, 0] == inside[0]
+    if inside[0] or not depth[0] > 1.0 + 1e-9:
         return  # starting inside: "leaving" is not blocked, a different rule
     if t_entry < times[-1]:
         assert not inside[times < t_entry - 0.02].any()
-        assert inside[np.abs(times - t_entry) <= 0.02].any()
+        near = np.abs(times - t_entry) <= 0.02
+        # there, or grazing it (touching the boundary between two samples)
+        assert inside[near].any() or (depth[near].min() <= 1.0 + 1e-3 and in_slab[near].any())
     else:  # never inside, or only after the time sampled (a graze shorter than the sampling aside)
         assert inside.sum() <= 2
 
