@@ -75,7 +75,7 @@ class EllipseZones:
     growth_per_s: np.ndarray | None = None
     #: Z + (2,) seconds ahead of now: the zone exists only from ``[..., 0]`` to ``[..., 1]`` (one piece
     #: of a turning intruder's predicted path; its centre is where that piece's line is at t = 0).
-    #: Such zones do not grow. None: every zone exists at all times.
+    #: None: every zone exists at all times.
     window_s: np.ndarray | None = None
     #: Z: the zones' vertical extent, ``(alt_m, climb_m_s, semi_vertical_m, half_height_m)`` (metres, m/s,
     #: metres, metres): the ellipsoid of semi-axes (a, b, c = semi_vertical_m) about the intruder's
@@ -151,7 +151,7 @@ class EllipseZones:
     def growing(self, growth_per_s) -> EllipseZones:
         """The same zones growing by ``growth_per_s`` (1/s, broadcast to Z) of their size per second ahead."""
         g = np.broadcast_to(np.asarray(growth_per_s, dtype=float), self.semi_major_m.shape)
-        return replace(self, growth_per_s=g, window_s=None)
+        return replace(self, growth_per_s=g)
 
     def moved(self, dt_s) -> EllipseZones:
         """The zones ``dt_s`` seconds later (a float, or one per row of the first axis), moved with their intruders."""
@@ -505,9 +505,10 @@ def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertic
     if growth is not None:
         # Outgrowing the point (a < 0): inside from the positive root (or now) for ever; at a = 0, from
         # the linear root when approaching.
+        outgrown = a < -1e-18  # then a c < 0 where c > 0: two real roots, one of them positive
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            caught_at = np.where(a < -1e-18, t_in, -c / (2.0 * half_b))
-        caught = ~moving & (c > 0) & (((a < -1e-18) & (disc >= 0)) | ((np.abs(a) <= 1e-18) & (half_b < 0)))
+            caught_at = np.where(outgrown, t_in, -c / (2.0 * half_b))
+        caught = (c > 0) & (outgrown | (~moving & (half_b < 0)))
         t_in = np.where(caught, caught_at, t_in)
         t_out = np.where(caught, np.inf, t_out)
         crossing = crossing | caught

@@ -64,6 +64,7 @@ VELOCITY_SMOOTHING_GAP_S = 3.0
 #: above looked as if it might come down to us. Measured on the world sets (docs/resolver.md): fewer
 #: manoeuvres for nothing, no more losses of separation. A manoeuvre takes the climb at once as well.
 CLIMB_SMOOTHING = 0.15
+_SMOOTHING_NEU = np.array([VELOCITY_SMOOTHING, VELOCITY_SMOOTHING, CLIMB_SMOOTHING])  # per component
 #: A reported velocity this far (m/s, horizontally) from the track's is a manoeuvre, not noise: taken at once
 #: (ADS-B velocities are good to ~1 m/s at NACv 3, a turn at 3 deg/s changes a 100 m/s velocity by 5 m/s a
 #: second). Measured on the world sets (docs/resolver.md): smoothing through manoeuvres lost separation.
@@ -158,7 +159,7 @@ class TrackBank:
                              old_vel[:, 2]], axis=-1)
         change = vel[:, :2] - expected[:, :2]
         manoeuvre = np.einsum("mk,mk->m", change, change) > MANOEUVRE_M_S**2
-        gain = np.where(manoeuvre[:, None], 1.0, np.array([VELOCITY_SMOOTHING, VELOCITY_SMOOTHING, CLIMB_SMOOTHING]))
+        gain = np.where(manoeuvre[:, None], 1.0, _SMOOTHING_NEU)
         vel = np.where(smooth[:, None], expected + gain * (vel - expected), vel)
         # The course's rate of turn between the track's last velocity and this one, smoothed likewise.
         turning = smooth & (since > 1e-6)
