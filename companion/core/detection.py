@@ -18,8 +18,9 @@ traffic arrays are ``(E, N, ...)``, candidate headings ``(E, H)``.
   rate-limited turn towards it, an arc of radius ``v / omega`` flown as
   ``arc_pieces`` chords (each with the same ends and duration as its piece of arc),
   then the straight line. Each segment is a ray in the intruder's moving frame, the
-  ownship moving at ``v_own - v_int``; :func:`geometry.ray_entry_time` solves it in
-  the zone frame. The first entry over the segments is the path's entry time.
+  ownship moving at ``v_own - v_int``, solved in the zone frame (:mod:`companion.core.rays`, one
+  compiled loop over zones, headings and segments). The first entry over the segments is the path's
+  entry time.
 * *In 3D*: the zones of :func:`intruder_zones` reach :func:`half_height_m` above and below their
   intruder (an ellipsoid with ``r3_m``, else the ellipse's cylinder) and climb with it; the ownship
   holds its climb. Being within that height is a time window per zone, the same for every heading,
@@ -28,7 +29,7 @@ traffic arrays are ``(E, N, ...)``, candidate headings ``(E, H)``.
   waypoint, then the next leg, with the turn at the waypoint taken as instant.
 
 Units: SI throughout (metres, seconds, m/s), angles in radians clockwise from north.
-Pure numpy: no I/O, no clocks, deterministic.
+numpy, and the compiled loops of :mod:`companion.core.rays`: no I/O, no clocks, deterministic.
 """
 
 from __future__ import annotations
@@ -38,15 +39,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from companion.core import rays
 from companion.core.geometry import (
     EllipseZones,
     closest_reachable_m,
     ellipse_zones,
-    ray_entry_time,
-    ray_inside_interval,
     unit_vector,
     vertical_threat,
-    wrap_angle,
     zone_distance_sq,
 )
 
@@ -122,124 +121,64 @@ def entry_times(own: OwnshipKinematics, zones: EllipseZones, headings_rad: np.nd
     asks for its threats, a fraction of the slots). Each element is computed alike either way.
     """
     path = _own_path(own, headings_rad, arc_pieces)
-    if mask is None or mask.all():
-        return _zone_entry(zones, own, path)
-    # Only the masked (row, slot) pairs, as one flat batch of zones (Z = (pairs,)).
+    shape = zones.semi_major_m.shape
+    if mask is None:
+        mask = np.ones(shape, bool)
     e, n = np.nonzero(mask)
     entry = np.full(mask.shape + headings_rad.shape[-1:], np.inf)
-    entry[e, n] = _zone_entry(zones.at((e, n)), own, path, e)
+    entry[e, n] = _zone_entry(zones, own, path, np.ascontiguousarray(e), e * shape[1] + n)
     return entry
 
 
 def _own_path(own: OwnshipKinematics, headings_rad: np.ndarray, pieces: int) -> tuple[np.ndarray, ...]:
-    """The ownship's side of :func:`entry_times`, per row and heading: for each segment its north and east
-    velocity, its start time, and the ownship's north and east offset from now then, (E, S, H); and one piece's
-    duration (E, 1, H)."""
-    shape = (len(headings_rad), pieces + 1, headings_rad.shape[1])
-    speed = own.speed_m_s[:, None, None]
-    piece = wrap_angle(headings_rad - own.heading_rad[:, None])[:, None, :] / pieces  # (E, 1, H) signed
-    turn = np.abs(piece)
-    piece_s = turn / own.turn_rate_rad_s[:, None, None]  # duration of one piece of arc
-    half = 0.5 * turn
-    # A chord is shorter than its arc by sin(x)/x; flown in the arc's time, it is flown slower.
-    curved = half > 1e-6
-    chord_speed = speed * np.where(curved, np.sin(half) / np.where(curved, half, 1.0), 1.0)
-    chord = own.heading_rad[:, None, None] + (np.arange(pieces)[None, :, None] + 0.5) * piece  # (E, P, H)
-    # Velocity along each segment, north and east apart (contiguous arrays: see EllipseZones.project),
-    # written in place rather than concatenated.
-    vn, ve, own_n, own_e = (np.empty(shape) for _ in range(4))
-    for velocity, component in ((vn, np.cos), (ve, np.sin)):
-        chords = velocity[:, :-1]
-        component(chord, out=chords)
-        chords *= chord_speed
-        np.multiply(speed, component(headings_rad)[:, None, :], out=velocity[:, -1:])
-    steps = np.arange(pieces + 1)[None, :, None] * piece_s  # segment start times
-    # Where the ownship is at the start of each segment, from where it is now: the running sum of the
-    # segments before it (as np.cumsum adds, which is slow along a middle axis), times their duration.
-    for offset, velocity in ((own_n, vn), (own_e, ve)):
-        offset[:, 0] = 0.0
-        offset[:, 1] = velocity[:, 0]
-        for k in range(2, pieces + 1):
-            np.add(offset[:, k - 1], velocity[:, k - 1], out=offset[:, k])
-        offset *= piece_s
-    return vn, ve, steps, own_n, own_e, piece_s
+    """The ownship's side of :func:`entry_times`, per row and heading (:func:`rays.candidate_paths`): for each
+    segment its north and east velocity, its start time, and the ownship's north and east offset from now
+    then, (E, S, H); and one piece's duration (E, H)."""
+    return rays.candidate_paths(_flat(headings_rad, headings_rad.shape[-1]), _flat(own.heading_rad),
+                                _flat(own.speed_m_s), _flat(own.turn_rate_rad_s), pieces)
 
 
-def _zone_entry(zones: EllipseZones, own: OwnshipKinematics, path: tuple[np.ndarray, ...],
-                rows: np.ndarray | None = None) -> np.ndarray:
-    """The zones' side of :func:`entry_times`: the first entry over the segments into each zone, Z + (H,).
+def _flat(values, width: int | None = None) -> np.ndarray:
+    """A writable C-ordered copy of ``values``, one row per zone (the layout the compiled loop is built for)."""
+    return np.array(values, dtype=float, order="C").reshape((-1,) if width is None else (-1, width))
 
-    The ownship ``own`` and ``path`` (:func:`_own_path`) are per row; ``rows`` is each zone's row,
-    Z = (pairs,); None: Z = (E, N), the zones of every row. Vertically the ownship holds its climb
-    (the turns are horizontal).
 
-    This is the hot path (arrays Z + (S, H)), so the segment starts are built in axis components
-    by linearity (ownship now + its offset along the path - the zone's motion, which lies along
-    the major axis) instead of as stacked vectors.
+def _zone_entry(zones: EllipseZones, own: OwnshipKinematics, path: tuple[np.ndarray, ...], rows: np.ndarray,
+                flat: np.ndarray) -> np.ndarray:
+    """The zones' side of :func:`entry_times`: the first entry over the segments into each zone, (pairs, H),
+    for the zones at ``flat`` (indices into the (E, N) zones raveled) of the ownships ``rows``.
+
+    The ownship ``own`` and ``path`` (:func:`_own_path`) are per row. Vertically the ownship holds its
+    climb (the turns are horizontal). The loop over zones, headings and segments is compiled
+    (:func:`rays.entry_times_of_zones`); here the zones are laid out flat for it.
     """
-    def of_zones(a):  # a row's array for each of its zones, gathered where used: fewer live temporaries
-        return a[:, None] if rows is None else a[rows]
-
-    vn, ve, steps, own_n, own_e, piece_s = path
-    pieces = vn.shape[-2] - 1
-    rel_u, rel_w = zones.axis_components(of_zones(own.position_ne_m) - zones.center_ne_m)  # Z
-    off_u, off_w = zones.project(of_zones(own_n), of_zones(own_e))  # Z + (S, H)
-    vel_u, vel_w = zones.project(of_zones(vn), of_zones(ve))
-    steps, piece_s = of_zones(steps), of_zones(piece_s)
-    zone_speed = zones.speed_m_s[..., None, None]
-    # In place: these arrays are ours, and fewer Z + (S, H) temporaries keep the hot path in cache.
-    off_u += rel_u[..., None, None]
-    off_u -= zone_speed * steps
-    off_w += rel_w[..., None, None]
-    vel_u -= zone_speed
-    now_z = zones.vertical_components(of_zones(own.alt_m), of_zones(own.climb_m_s))
-    vertical = None
-    if now_z is not None and zones.ellipsoidal:  # the height above each zone's centre at each segment's start
-        rel_z, climb_z = now_z[0][..., None, None], now_z[1][..., None, None]
-        vertical = (rel_z + climb_z * steps, climb_z)
-    last = np.arange(pieces + 1)[:, None] == pieces  # (S, 1): the straight line runs on
-    ends = np.where(last, np.inf, steps + piece_s)
+    shape = zones.semi_major_m.shape
+    size = int(np.prod(shape))
+    vertical = zones.vertical
+    if vertical is None:
+        zone_alt = zone_climb = inv_c = np.zeros(size)
+    else:
+        zone_alt, zone_climb = _flat(vertical[0]), _flat(vertical[1])
+        inv_c = _flat(1.0 / np.broadcast_to(vertical[2], shape))
+    growth = zones.growth_per_s
     # When each zone exists: its window (a piece of a turn), within which the ownship is inside its
     # slab (the vertical separation above and below a climbing or descending intruder).
-    windows = zones.windows_at(now_z)
-    if windows is None:
-        return _plain_entry(zones, (off_u, off_w), (vel_u, vel_w), vertical, steps, piece_s, last).min(axis=-2)
-    # A zone that never exists is never entered; one that exists for a while takes the windowed rule.
-    never = windows[..., 0] > windows[..., 1]
-    windowed = ~never & ((windows[..., 0] > 0.0) | (windows[..., 1] < np.inf))
-    if windowed.any():
-        # Every zone by the windowed rule (for one that always exists it is the plain rule): one pass.
-        return _windowed_entry(zones, (off_u, off_w), (vel_u, vel_w), vertical, windows, steps, ends).min(axis=-2)
-    entry = _plain_entry(zones, (off_u, off_w), (vel_u, vel_w), vertical, steps, piece_s, last)
-    entry[never] = np.inf
-    return entry.min(axis=-2)
-
-
-def _plain_entry(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m, steps: np.ndarray,
-                 piece_s: np.ndarray, last: np.ndarray) -> np.ndarray:
-    """Entry times (Z + (S, H)) into zones that always exist, along each segment from ``steps``: a chord
-    (of duration ``piece_s``) only for its own duration, the ``last`` segment for ever."""
-    entry = ray_entry_time(zones, start_uw_m, velocity_uw_m_s, steps, vertical_m)
-    within = last | (entry < piece_s)
-    entry += steps
-    np.copyto(entry, np.inf, where=~within)
-    return entry
-
-
-def _windowed_entry(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m, windows: np.ndarray,
-                    steps: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """Entry times (Z + (S, H)) into zones that exist only within ``windows`` (Z + (2,), seconds from now),
-    along segments from ``steps`` to ``ends``: the first moment inside a zone within both. Being inside
-    when the zone appears counts (it is ahead of us); being inside and moving out when it already
-    exists does not (the escape is not blocked, as in :func:`ray_entry_time`)."""
-    t_in, t_out = ray_inside_interval(zones, start_uw_m, velocity_uw_m_s, vertical_m, steps)
-    window = windows[..., None, None, :]
-    lo = np.maximum(steps, window[..., 0])
-    hi = np.minimum(ends, window[..., 1])
-    first = np.maximum(steps + t_in, lo)
-    with np.errstate(invalid="ignore"):  # inf - inf where never inside: not leaving
-        leaving = (t_in <= 0.0) & (t_in + t_out <= 0.0) & (window[..., 0] <= steps)
-    return np.where((first <= np.minimum(steps + t_out, hi)) & ~leaving, first, np.inf)
+    windows = zones.windows_at(zones.vertical_components(own.alt_m[:, None], own.climb_m_s[:, None]))
+    mode = rays.ALWAYS
+    if windows is not None:
+        # A zone that never exists is never entered; one that exists for a while takes the windowed
+        # rule, and then every zone does (for one that always exists it is the plain rule).
+        mine = windows.reshape(-1, 2)[flat]
+        windowed = (mine[:, 0] <= mine[:, 1]) & ((mine[:, 0] > 0.0) | (mine[:, 1] < np.inf))
+        mode = rays.WINDOWED if windowed.any() else rays.SOME_NEVER
+    window = _flat(zones.windows() if windows is None else windows, 2)
+    vn, ve, steps, own_n, own_e, piece_s = path
+    return rays.entry_times_of_zones(
+        flat, rows, _flat(own.position_ne_m, 2), _flat(own.alt_m), _flat(own.climb_m_s),
+        _flat(zones.center_ne_m, 2), _flat(zones.axis_along_ne, 2),
+        _flat(1.0 / np.broadcast_to(zones.semi_major_m, shape)), _flat(1.0 / np.broadcast_to(zones.semi_minor_m, shape)),
+        _flat(zones.speed_m_s), np.zeros(size) if growth is None else _flat(np.broadcast_to(growth, shape)),
+        growth is not None, zone_alt, zone_climb, inv_c, window, mode, vn, ve, steps, own_n, own_e, piece_s)
 
 
 def route_entry_times(own: OwnshipKinematics, zones: EllipseZones, route: RouteTarget, lookahead_s,

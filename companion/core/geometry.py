@@ -19,8 +19,9 @@ Zones come in any batch shape ``Z``: ``(N,)`` intruders for one ownship, or
 ``(E, N)`` for E encounters flown in lockstep. Vectors given to a zone method
 have shape ``Z + extra + (2,)`` (the zone's arrays are broadcast over the extra
 axes: candidate paths, segments), and there is no Python loop over intruders.
-Pure numpy: no I/O, no clocks, deterministic. Over 400 lines because every entry-time variant
-(growing zones, zones that exist for a while) shares the one ray quadratic, written for the hot path.
+Pure numpy (the ray arithmetic itself is :mod:`companion.core.rays`, compiled): no I/O, no clocks,
+deterministic. Over 400 lines because the zones carry every variant the resolver flies (growing, for a
+while, in 3D) and each method keeps them together.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+
+from companion.core import rays
 
 TWO_PI = 2.0 * np.pi
 
@@ -115,11 +118,6 @@ class EllipseZones:
         if len(rows) == len(self) and rows[-1] == len(rows) - 1:
             return self
         return self._indexed(rows)
-
-    def at(self, index: tuple[np.ndarray, ...]) -> EllipseZones:
-        """The zones at ``index`` (integer arrays over the leading axes of Z, as from ``np.nonzero``), Z
-        becoming the index arrays' shape."""
-        return self._indexed(index)
 
     def beside(self, other: EllipseZones) -> EllipseZones:
         """These zones and ``other``'s side by side along the second axis (more zones per row)."""
@@ -384,45 +382,21 @@ def blocked_cone(zones: EllipseZones, own_ne_m) -> BlockedCone:
     return BlockedCone(np.where(inside, 0.0, left), np.where(inside, TWO_PI, width))
 
 
-def _ray_quadratic(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m=None):
-    """``a t^2 + 2 half_b t + c``: a point's zone-frame distance squared from the unit circle, ``|p + v t|^2 - 1``
-    (the unit sphere with ``vertical_m``: the point's height above the centre and its vertical velocity
-    relative to it, metres and m/s, broadcast to the components' shape)."""
+def _ray_elements(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s, vertical_m):
+    """The arguments of the compiled elementwise ray functions (:mod:`companion.core.rays`): every
+    per-element value broadcast to one shape and laid flat, that shape, and whether the zones grow."""
     start_u, start_w = start_uw_m
     vel_u, vel_w = velocity_uw_m_s
     ndim = max(np.ndim(start_u), np.ndim(vel_u))
     inv_a, inv_b = zones.inverse_semi_axes(ndim)
-    pu, pw = start_u * inv_a, start_w * inv_b
-    vu, vw = vel_u * inv_a, vel_w * inv_b
-    # In place where the arrays are ours: fewer temporaries on the resolver's hot path.
-    half_b = pu * vu
-    half_b += pw * vw
-    a, c = vu, pu
-    a *= vu
-    vw *= vw
-    a += vw
-    c *= pu
-    pw *= pw
-    c += pw
-    c -= 1.0
+    height, climb, inv_c = 0.0, 0.0, np.zeros(())  # no vertical term (1/c = 0)
     if vertical_m is not None and zones.vertical is not None:
+        height, climb = vertical_m
         inv_c = zones._fit(1.0 / zones.vertical[2], ndim)
-        pz, vz = vertical_m[0] * inv_c, vertical_m[1] * inv_c
-        half_b += pz * vz
-        a += vz * vz
-        c += pz * pz
-    return a, half_b, c
-
-
-def _grow_quadratic(zones: EllipseZones, a, half_b, c, growth, start_s) -> None:
-    """Turn the ray quadratic (in place: its arrays are the caller's own) into that of zones growing by
-    ``growth`` (1/s) from ``start_s``: ``|p + v t|^2 = (s0 + g t)^2``, ``s0 = 1 + g start_s``."""
-    g = zones._fit(growth, np.ndim(a))
-    s0 = 1.0 + g * start_s
-    a -= g * g
-    half_b -= s0 * g
-    c += 1.0
-    c -= s0 * s0
+    growth = 0.0 if zones.growth_per_s is None else zones._fit(zones.growth_per_s, ndim)
+    values = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (
+        start_u, start_w, vel_u, vel_w, inv_a, inv_b, height, climb, inv_c, growth, start_s)))
+    return [np.array(v, order="C").reshape(-1) for v in values], values[0].shape, zones.growth_per_s is not None
 
 
 def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0, vertical_m=None) -> np.ndarray:
@@ -431,9 +405,8 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     ``start_uw_m`` is the point relative to the zone centre and ``velocity_uw_m_s`` its
     velocity relative to the zone (ownship minus intruder), both given as
     ``(along, across)`` axis components (:meth:`EllipseZones.axis_components`, metres and
-    m/s), arrays of shape ``Z + extra``. Taking components rather than vectors lets a
-    caller build them by linearity without stacking large arrays (the resolver's hot
-    path). In the zone frame entry is the smaller root of ``|p + v t|^2 = 1``.
+    m/s), arrays of shape ``Z + extra``. In the zone frame entry is the smaller root of
+    ``|p + v t|^2 = 1`` (:func:`rays.entry_time`, which the resolver's compiled loop runs too).
 
     Returns ``Z + extra`` seconds: 0 if already inside and not leaving, ``inf`` if never
     entered. A point inside a zone and moving outward counts as leaving (``inf``), so an
@@ -448,36 +421,8 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     relative to it)`` (:meth:`EllipseZones.vertical_components`); the ray is then 3D and the zone
     the unit sphere. Without it a 3D zone is taken at the point's level, as an ellipse.
     """
-    a, half_b, c = _ray_quadratic(zones, start_uw_m, velocity_uw_m_s, vertical_m)
-    growth = zones.growth_per_s
-    if growth is not None:
-        _grow_quadratic(zones, a, half_b, c, growth, start_s)
-    disc = half_b * half_b
-    root = a * c
-    disc -= root
-    with np.errstate(divide="ignore", invalid="ignore"):
-        np.maximum(disc, 0.0, out=root)
-        np.sqrt(root, out=root)
-        t_in = -half_b
-        t_in -= root
-        t_in /= a
-    approaching = half_b < 0
-    reaches = approaching & (a > 0)
-    if growth is not None:  # a < 0: a zone growing faster than the point recedes reaches it (one positive root)
-        reaches |= a < 0
-    outside_hit = (c > 0) & (disc > 0) & reaches
-    hit_time = t_in
-    if growth is not None:
-        linear = (c > 0) & (a == 0) & approaching
-        if linear.any():
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # used only where half_b < 0
-                t_linear = -c / (2.0 * half_b)
-            outside_hit = outside_hit | linear
-            hit_time = np.where(linear, t_linear, t_in)
-    inside_staying = (c <= 0) & approaching  # never where outside_hit (c > 0 there)
-    np.copyto(hit_time, np.inf, where=~outside_hit)
-    np.copyto(hit_time, 0.0, where=inside_staying)
-    return hit_time
+    values, shape, grows = _ray_elements(zones, start_uw_m, velocity_uw_m_s, start_s, vertical_m)
+    return rays.entry_time_of_elements(*values, grows).reshape(shape)
 
 
 def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m=None,
@@ -489,32 +434,9 @@ def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertic
 
     A zone growing faster than the point moves relative to it keeps the point once it has it: ``t_out``
     is then ``inf``."""
-    a, half_b, c = _ray_quadratic(zones, start_uw_m, velocity_uw_m_s, vertical_m)
-    growth = zones.growth_per_s
-    if growth is not None:
-        _grow_quadratic(zones, a, half_b, c, growth, start_s)
-    disc = half_b * half_b - a * c
-    moving = a > 1e-18
-    with np.errstate(divide="ignore", invalid="ignore"):
-        root = np.sqrt(np.maximum(disc, 0.0))
-        t_in = (-half_b - root) / a
-        t_out = (-half_b + root) / a
-    crossing = moving & (disc >= 0)
-    # Not moving relative to the zone: inside for ever, or never.
-    still_inside = ~moving & (c <= 0)
-    if growth is not None:
-        # Outgrowing the point (a < 0): inside from the positive root (or now) for ever; at a = 0, from
-        # the linear root when approaching.
-        outgrown = a < -1e-18  # then a c < 0 where c > 0: two real roots, one of them positive
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            caught_at = np.where(outgrown, t_in, -c / (2.0 * half_b))
-        caught = (c > 0) & (outgrown | (~moving & (half_b < 0)))
-        t_in = np.where(caught, caught_at, t_in)
-        t_out = np.where(caught, np.inf, t_out)
-        crossing = crossing | caught
-    t_in = np.where(crossing, t_in, np.where(still_inside, -np.inf, np.inf))
-    t_out = np.where(crossing, t_out, np.where(still_inside, np.inf, -np.inf))
-    return t_in, t_out
+    values, shape, grows = _ray_elements(zones, start_uw_m, velocity_uw_m_s, start_s, vertical_m)
+    interval = rays.inside_interval_of_elements(*values, grows)
+    return interval[:, 0].reshape(shape), interval[:, 1].reshape(shape)
 
 
 def closest_reachable_m(relative_ne_m, intruder_velocity_ne_m_s, own_speed_m_s, horizon_s) -> np.ndarray:
