@@ -12,13 +12,13 @@ traffic arrays are ``(E, N, ...)``, candidate headings ``(E, H)``.
 * *Threat* (:func:`threats`): seen, not vertically clear over the lookahead (a
   climbing intruder that will cross our level counts), and close enough that the
   ownship, flying anywhere at its speed, could come inside its zone within the
-  lookahead (:func:`geometry.closest_reachable_m`). Turns are ignored, so this is a
+  lookahead (:func:`kernels.closest_reachable`). Turns are ignored, so this is a
   superset of the intruders that can block a heading; it keeps 1000 far intruders cheap.
 * *Entry times* (:func:`entry_times`): for each candidate heading, the path is the
   rate-limited turn towards it, an arc of radius ``v / omega`` flown as
   ``arc_pieces`` chords (each with the same ends and duration as its piece of arc),
   then the straight line. Each segment is a ray in the intruder's moving frame, the
-  ownship moving at ``v_own - v_int``, solved in the zone frame (:mod:`companion.core.rays`, one
+  ownship moving at ``v_own - v_int``, solved in the zone frame (:mod:`companion.core.kernels`, one
   compiled loop over zones, headings and segments). The first entry over the segments is the path's
   entry time.
 * *In 3D*: the zones of :func:`intruder_zones` reach :func:`half_height_m` above and below their
@@ -29,7 +29,7 @@ traffic arrays are ``(E, N, ...)``, candidate headings ``(E, H)``.
   waypoint, then the next leg, with the turn at the waypoint taken as instant.
 
 Units: SI throughout (metres, seconds, m/s), angles in radians clockwise from north.
-numpy, and the compiled loops of :mod:`companion.core.rays`: no I/O, no clocks, deterministic.
+numpy, and the compiled loops of :mod:`companion.core.kernels`: no I/O, no clocks, deterministic.
 """
 
 from __future__ import annotations
@@ -39,13 +39,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from companion.core import rays
+from companion.core import kernels
 from companion.core.geometry import (
     EllipseZones,
-    closest_reachable_m,
     ellipse_zones,
     unit_vector,
-    vertical_threat,
     zone_distance_sq,
 )
 
@@ -75,19 +73,18 @@ def threats(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams, ma
     altitude the ownship will fly back to, level (the route's, left by a vertical resolution); an
     intruder within the vertical gate of it counts as well as one within that of the ownship.
     """
-    rel = traffic.position_ne_m - own.position_ne_m[:, None, :]
-    reach = (params.column("r1_m") + params.column("margin_m")) * max_inflation
-    lookahead = params.column("lookahead_s")
-    if extra_reach_m is not None:
-        reach = reach + extra_reach_m * max_inflation
-    near = closest_reachable_m(rel, traffic.velocity_ne_m_s, own.speed_m_s[:, None], lookahead) <= reach
-    # The zones' vertical extent: the ellipsoid's, cut at the vertical separation and its margin.
-    separation = np.minimum(params.column("r3_m"), half_height_m(params)) * max_inflation
-    vertical = vertical_threat(own.alt_m[:, None], traffic.alt_m, separation, own.climb_m_s[:, None],
-                               traffic.climb_m_s, lookahead)
-    if level_alt_m is not None:
-        vertical |= vertical_threat(level_alt_m[:, None], traffic.alt_m, separation, 0.0, traffic.climb_m_s, lookahead)
-    return in_range(own, traffic, params) & near & vertical & traffic.valid
+    rows = len(own.alt_m)
+
+    def per_row(name):  # a setting as one value per row
+        return np.broadcast_to(np.asarray(getattr(params, name), dtype=float), (rows,))
+    level, extra = level_alt_m is not None, extra_reach_m is not None
+    extra_m = traffic.alt_m if extra_reach_m is None else np.broadcast_to(extra_reach_m, traffic.alt_m.shape)
+    return kernels.threat_mask(
+        own.position_ne_m, own.alt_m, own.climb_m_s, own.speed_m_s, level_alt_m if level else own.alt_m, level,
+        traffic.position_ne_m, traffic.velocity_ne_m_s, traffic.alt_m, traffic.climb_m_s, traffic.valid,
+        per_row("r1_m"), per_row("margin_m"), per_row("lookahead_s"), per_row("detection_range_m"), per_row("r3_m"),
+        per_row("vertical_separation_m") + per_row("margin_m"), float(max_inflation),
+        extra_m, extra)  # (what is passed in place of what is not given is never read)
 
 
 def intruder_zones(traffic: Traffic, params: ResolverParams) -> EllipseZones:
@@ -126,59 +123,41 @@ def entry_times(own: OwnshipKinematics, zones: EllipseZones, headings_rad: np.nd
         mask = np.ones(shape, bool)
     e, n = np.nonzero(mask)
     entry = np.full(mask.shape + headings_rad.shape[-1:], np.inf)
-    entry[e, n] = _zone_entry(zones, own, path, np.ascontiguousarray(e), e * shape[1] + n)
+    entry[e, n] = _zone_entry(zones, own, path, e, n)
     return entry
 
 
 def _own_path(own: OwnshipKinematics, headings_rad: np.ndarray, pieces: int) -> tuple[np.ndarray, ...]:
-    """The ownship's side of :func:`entry_times`, per row and heading (:func:`rays.candidate_paths`): for each
+    """The ownship's side of :func:`entry_times`, per row and heading (:func:`kernels.candidate_paths`): for each
     segment its north and east velocity, its start time, and the ownship's north and east offset from now
     then, (E, S, H); and one piece's duration (E, H)."""
-    return rays.candidate_paths(_flat(headings_rad, headings_rad.shape[-1]), _flat(own.heading_rad),
-                                _flat(own.speed_m_s), _flat(own.turn_rate_rad_s), pieces)
-
-
-def _flat(values, width: int | None = None) -> np.ndarray:
-    """A writable C-ordered copy of ``values``, one row per zone (the layout the compiled loop is built for)."""
-    return np.array(values, dtype=float, order="C").reshape((-1,) if width is None else (-1, width))
+    return kernels.candidate_paths(np.asarray(headings_rad, dtype=float), own.heading_rad, own.speed_m_s,
+                                   own.turn_rate_rad_s, pieces)
 
 
 def _zone_entry(zones: EllipseZones, own: OwnshipKinematics, path: tuple[np.ndarray, ...], rows: np.ndarray,
-                flat: np.ndarray) -> np.ndarray:
-    """The zones' side of :func:`entry_times`: the first entry over the segments into each zone, (pairs, H),
-    for the zones at ``flat`` (indices into the (E, N) zones raveled) of the ownships ``rows``.
+                slots: np.ndarray) -> np.ndarray:
+    """The zones' side of :func:`entry_times`: the first entry over the segments into the (E, N) zones at
+    (``rows``, ``slots``), (pairs, H) (:func:`kernels.entry_times_of_zones`, which says when a zone exists:
+    within its window, while the ownship is within its slab).
 
     The ownship ``own`` and ``path`` (:func:`_own_path`) are per row. Vertically the ownship holds its
-    climb (the turns are horizontal). The loop over zones, headings and segments is compiled
-    (:func:`rays.entry_times_of_zones`); here the zones are laid out flat for it.
+    climb (the turns are horizontal).
     """
     shape = zones.semi_major_m.shape
-    size = int(np.prod(shape))
     vertical = zones.vertical
-    if vertical is None:
-        zone_alt = zone_climb = inv_c = np.zeros(size)
-    else:
-        zone_alt, zone_climb = _flat(vertical[0]), _flat(vertical[1])
-        inv_c = _flat(1.0 / np.broadcast_to(vertical[2], shape))
-    growth = zones.growth_per_s
-    # When each zone exists: its window (a piece of a turn), within which the ownship is inside its
-    # slab (the vertical separation above and below a climbing or descending intruder).
-    windows = zones.windows_at(zones.vertical_components(own.alt_m[:, None], own.climb_m_s[:, None]))
-    mode = rays.ALWAYS
-    if windows is not None:
-        # A zone that never exists is never entered; one that exists for a while takes the windowed
-        # rule, and then every zone does (for one that always exists it is the plain rule).
-        mine = windows.reshape(-1, 2)[flat]
-        windowed = (mine[:, 0] <= mine[:, 1]) & ((mine[:, 0] > 0.0) | (mine[:, 1] < np.inf))
-        mode = rays.WINDOWED if windowed.any() else rays.SOME_NEVER
-    window = _flat(zones.windows() if windows is None else windows, 2)
-    vn, ve, steps, own_n, own_e, piece_s = path
-    return rays.entry_times_of_zones(
-        flat, rows, _flat(own.position_ne_m, 2), _flat(own.alt_m), _flat(own.climb_m_s),
-        _flat(zones.center_ne_m, 2), _flat(zones.axis_along_ne, 2),
-        _flat(1.0 / np.broadcast_to(zones.semi_major_m, shape)), _flat(1.0 / np.broadcast_to(zones.semi_minor_m, shape)),
-        _flat(zones.speed_m_s), np.zeros(size) if growth is None else _flat(np.broadcast_to(growth, shape)),
-        growth is not None, zone_alt, zone_climb, inv_c, window, mode, vn, ve, steps, own_n, own_e, piece_s)
+    none = np.zeros((1,) * len(shape))  # in place of what the zones do not have (never read)
+
+    def full(values):  # a zone value, broadcast to (E, N) without a copy
+        return np.broadcast_to(np.asarray(values, dtype=float), shape)
+    growth, window = zones.growth_per_s, zones.window_s
+    alt, climb, semi, half = (none,) * 4 if vertical is None else (full(v) for v in vertical)
+    return kernels.entry_times_of_zones(
+        rows, slots, own.position_ne_m, own.alt_m, own.climb_m_s, zones.center_ne_m, zones.axis_along_ne,
+        full(zones.semi_major_m), full(zones.semi_minor_m), full(zones.speed_m_s),
+        none if growth is None else full(growth), growth is not None,
+        none[..., None] if window is None else window, window is not None,
+        alt, climb, semi, half, vertical is not None, *path)
 
 
 def route_entry_times(own: OwnshipKinematics, zones: EllipseZones, route: RouteTarget, lookahead_s,

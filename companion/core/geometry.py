@@ -19,7 +19,7 @@ Zones come in any batch shape ``Z``: ``(N,)`` intruders for one ownship, or
 ``(E, N)`` for E encounters flown in lockstep. Vectors given to a zone method
 have shape ``Z + extra + (2,)`` (the zone's arrays are broadcast over the extra
 axes: candidate paths, segments), and there is no Python loop over intruders.
-Pure numpy (the ray arithmetic itself is :mod:`companion.core.rays`, compiled): no I/O, no clocks,
+Pure numpy (the ray arithmetic itself is :mod:`companion.core.kernels`, compiled): no I/O, no clocks,
 deterministic. Over 400 lines because the zones carry every variant the resolver flies (growing, for a
 while, in 3D) and each method keeps them together.
 """
@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from companion.core import rays
+from companion.core import kernels
 
 TWO_PI = 2.0 * np.pi
 
@@ -191,20 +191,6 @@ class EllipseZones:
         """Whether some zone has a finite vertical semi-axis (else each is its ellipse's cylinder, or 2D)."""
         return self.vertical is not None and bool(np.isfinite(self.vertical[2]).any())
 
-    def windows_at(self, vertical_m: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray | None:
-        """Z + (2,): when each zone exists for a point at ``vertical_m`` (:meth:`vertical_components`): its
-        window (:attr:`window_s`) within the time the point is inside its slab (:func:`slab_interval`).
-        ``window_s`` itself (None: always) for 2D zones, or when the point is level and inside every slab."""
-        if vertical_m is None or self.vertical is None:
-            return self.window_s
-        height, rate = vertical_m
-        half_height = self.vertical[3]
-        if not rate.any() and (np.abs(height) <= half_height).all():  # the common case: nothing to cut
-            return self.window_s
-        t_in, t_out = slab_interval(height, rate, half_height)
-        window = self.windows()
-        return np.stack([np.maximum(window[..., 0], t_in), np.minimum(window[..., 1], t_out)], axis=-1)
-
     def shape_matrix(self) -> np.ndarray:
         """``M`` of paper eq. 1 in centred form, Z + (2, 2): x in zone iff (x-c)^T M (x-c) <= 1."""
         u, w = self.axis_along_ne, self.axis_across_ne
@@ -295,25 +281,6 @@ def zone_distance_sq(zones: EllipseZones, point_ne_m, point_alt_m=None) -> np.nd
     return distance
 
 
-def slab_interval(height_m, rate_m_s, half_height_m) -> tuple[np.ndarray, np.ndarray]:
-    """``(t_in, t_out)``: from when to when (seconds from now; ``-inf``/``inf`` for always) a height
-    ``height_m`` changing at ``rate_m_s`` lies within ``half_height_m`` of zero; ``(inf, -inf)`` when never.
-    Arguments broadcast."""
-    height, rate, half = (np.asarray(v, dtype=float) for v in (height_m, rate_m_s, half_height_m))
-    within = np.abs(height) <= half
-    always, never = np.where(within, -np.inf, np.inf), np.where(within, np.inf, -np.inf)
-    if not rate.any():  # level traffic, the common case: no division
-        return np.broadcast_to(always, np.broadcast_shapes(always.shape, rate.shape)), \
-            np.broadcast_to(never, np.broadcast_shapes(never.shape, rate.shape))
-    moving = rate != 0.0
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # a still height: the where below
-        t_low = (-half - height) / rate
-        t_high = (half - height) / rate
-    t_in = np.where(moving, np.minimum(t_low, t_high), always)
-    t_out = np.where(moving, np.maximum(t_low, t_high), never)
-    return t_in, t_out
-
-
 def contact_points(zones: EllipseZones, normal_ne) -> tuple[np.ndarray, np.ndarray]:
     """The two points where lines of normal ``g`` touch each zone (paper eqs. 4-5).
 
@@ -383,8 +350,8 @@ def blocked_cone(zones: EllipseZones, own_ne_m) -> BlockedCone:
 
 
 def _ray_elements(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s, vertical_m):
-    """The arguments of the compiled elementwise ray functions (:mod:`companion.core.rays`): every
-    per-element value broadcast to one shape and laid flat, that shape, and whether the zones grow."""
+    """The arguments of the compiled elementwise ray loops (:mod:`companion.core.kernels`): every per-element
+    value broadcast to one shape and laid flat, that shape, and whether the zones grow."""
     start_u, start_w = start_uw_m
     vel_u, vel_w = velocity_uw_m_s
     ndim = max(np.ndim(start_u), np.ndim(vel_u))
@@ -394,9 +361,8 @@ def _ray_elements(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s, ver
         height, climb = vertical_m
         inv_c = zones._fit(1.0 / zones.vertical[2], ndim)
     growth = 0.0 if zones.growth_per_s is None else zones._fit(zones.growth_per_s, ndim)
-    values = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (
-        start_u, start_w, vel_u, vel_w, inv_a, inv_b, height, climb, inv_c, growth, start_s)))
-    return [np.array(v, order="C").reshape(-1) for v in values], values[0].shape, zones.growth_per_s is not None
+    flat, shape = _elements(start_u, start_w, vel_u, vel_w, inv_a, inv_b, height, climb, inv_c, growth, start_s)
+    return flat, shape, zones.growth_per_s is not None
 
 
 def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0, vertical_m=None) -> np.ndarray:
@@ -406,7 +372,7 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     velocity relative to the zone (ownship minus intruder), both given as
     ``(along, across)`` axis components (:meth:`EllipseZones.axis_components`, metres and
     m/s), arrays of shape ``Z + extra``. In the zone frame entry is the smaller root of
-    ``|p + v t|^2 = 1`` (:func:`rays.entry_time`, which the resolver's compiled loop runs too).
+    ``|p + v t|^2 = 1`` (:func:`kernels.entry_time`, which the resolver's compiled loop runs too).
 
     Returns ``Z + extra`` seconds: 0 if already inside and not leaving, ``inf`` if never
     entered. A point inside a zone and moving outward counts as leaving (``inf``), so an
@@ -422,7 +388,7 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     the unit sphere. Without it a 3D zone is taken at the point's level, as an ellipse.
     """
     values, shape, grows = _ray_elements(zones, start_uw_m, velocity_uw_m_s, start_s, vertical_m)
-    return rays.entry_time_of_elements(*values, grows).reshape(shape)
+    return kernels.entry_time_of_elements(*values, grows).reshape(shape)
 
 
 def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m=None,
@@ -435,43 +401,32 @@ def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertic
     A zone growing faster than the point moves relative to it keeps the point once it has it: ``t_out``
     is then ``inf``."""
     values, shape, grows = _ray_elements(zones, start_uw_m, velocity_uw_m_s, start_s, vertical_m)
-    interval = rays.inside_interval_of_elements(*values, grows)
+    interval = kernels.inside_interval_of_elements(*values, grows)
     return interval[:, 0].reshape(shape), interval[:, 1].reshape(shape)
+
+
+def _elements(*values) -> tuple[list[np.ndarray], tuple[int, ...]]:
+    """``values`` broadcast to one shape and laid flat (the compiled elementwise loops' arguments), and that shape."""
+    arrays = [np.asarray(v, dtype=float) for v in values]
+    shape = np.broadcast_shapes(*(a.shape for a in arrays))
+    return [np.broadcast_to(a, shape).reshape(-1) for a in arrays], shape
 
 
 def closest_reachable_m(relative_ne_m, intruder_velocity_ne_m_s, own_speed_m_s, horizon_s) -> np.ndarray:
     """How close (metres) an ownship flying anywhere at ``own_speed_m_s`` can come to each intruder
-    within ``horizon_s`` seconds: ``min over t in [0, T] of |r0 + v t| - w t`` (negative: it can reach it).
-
-    ``relative_ne_m`` is the intruder seen from the ownship, (..., 2). The function of t is convex
-    (a norm minus a line), so its minimum on the interval is at the stationary point clamped to
-    it: ``(B + C t)^2 = w^2 |r0 + v t|^2`` with ``B = r0.v``, ``C = |v|^2``.
-    """
+    within ``horizon_s`` seconds: ``min over t in [0, T] of |r0 + v t| - w t`` (negative: it can reach it;
+    :func:`kernels.closest_reachable`). ``relative_ne_m`` is the intruder seen from the ownship, (..., 2)."""
     r = np.asarray(relative_ne_m, dtype=float)
     v = np.asarray(intruder_velocity_ne_m_s, dtype=float)
-    w = np.asarray(own_speed_m_s, dtype=float)
-    a = (r * r).sum(-1)
-    b = (r * v).sum(-1)
-    c = (v * v).sum(-1)
-    spread = c - w * w
-    faster = spread > 0  # otherwise the distance can shrink at least as fast as it grows: t = T
-    u = w * np.sqrt(np.maximum(a * c - b * b, 0.0) / np.where(faster, spread, 1.0))
-    t = np.where(faster, (u - b) / np.where(c > 0, c, 1.0), horizon_s)
-    t = np.clip(t, 0.0, horizon_s)
-    return np.sqrt(np.maximum(a + 2.0 * b * t + c * t * t, 0.0)) - w * t
+    flat, shape = _elements(r[..., 0], r[..., 1], v[..., 0], v[..., 1], own_speed_m_s, horizon_s)
+    return kernels.closest_reachable_of_elements(*flat).reshape(shape)
 
 
 def vertical_threat(own_alt_m, intruder_alt_m, vertical_separation_m, own_climb_m_s=0.0,
                     intruder_climb_m_s=0.0, horizon_s=0.0) -> np.ndarray:
-    """Whether intruders come within ``vertical_separation_m`` vertically in [0, horizon_s] seconds.
-
-    Altitudes in metres, climb rates in m/s; every argument broadcasts. With ``horizon_s = 0``
-    this is the plain gate on the current altitude difference.
-    """
-    dz = np.asarray(intruder_alt_m, dtype=float) - own_alt_m
-    if np.ndim(horizon_s) == 0 and horizon_s == 0.0:
-        return np.abs(dz) <= vertical_separation_m
-    dz_end = dz + (np.asarray(intruder_climb_m_s, dtype=float) - own_climb_m_s) * horizon_s
-    # Linear in time: the closest approach is an end point, or zero if the sign changes.
-    closest = np.where(dz * dz_end <= 0.0, 0.0, np.minimum(np.abs(dz), np.abs(dz_end)))
-    return closest <= vertical_separation_m
+    """Whether intruders come within ``vertical_separation_m`` vertically in [0, horizon_s] seconds
+    (:func:`kernels.vertically_close`). Altitudes in metres, climb rates in m/s; every argument broadcasts.
+    With ``horizon_s = 0`` this is the plain gate on the current altitude difference."""
+    flat, shape = _elements(own_alt_m, intruder_alt_m, vertical_separation_m, own_climb_m_s, intruder_climb_m_s,
+                            horizon_s)
+    return kernels.vertically_close_of_elements(*flat).reshape(shape)

@@ -137,13 +137,16 @@ def test_a_zone_that_exists_for_a_while_is_entered_when_the_path_is_first_inside
     t_entry = detection.entry_times(own, zones, np.array([[heading]]), PIECES)[0, 0, 0]
     zone = ellipse_zones(np.array([n, e]), np.array([vn, ve]), PARAMS.r1_m, PARAMS.r2_m, PARAMS.margin_m)
     times = np.linspace(0.0, 300.0, 30001)
-    inside = zone_distance_sq(zone, flown(own, heading, times) - np.array([vn, ve]) * times[:, None]) <= 1.0
-    inside &= (times >= opens_s) & (times <= opens_s + lasts_s)
+    depth = zone_distance_sq(zone, flown(own, heading, times) - np.array([vn, ve]) * times[:, None])
+    exists = (times >= opens_s) & (times <= opens_s + lasts_s)
+    inside = (depth <= 1.0) & exists
     if inside[0]:  # inside a zone that exists now: the ordinary rules (a path leaving it is not blocked)
         pass
     elif np.isfinite(t_entry):
         assert not inside[times < t_entry - 0.02].any()
-        assert inside[np.abs(times - t_entry) <= 0.02].any()
+        near = np.abs(times - t_entry) <= 0.02
+        # there, or grazing it (touching the boundary between two samples, or as the zone appears)
+        assert inside[near].any() or (depth[near & exists].min(initial=np.inf) <= 1.0 + 1e-3)
     else:  # never inside while it exists (a graze shorter than the sampling aside)
         assert not inside[1:-1].any() or inside.sum() <= 2
     assert detection.inside(own, zones)[0, 0] == (opens_s == 0.0 and zone_distance_sq(zone, own.position_ne_m)[0] <= 1.0)
