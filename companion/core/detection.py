@@ -149,7 +149,8 @@ def _zone_entry(zones: EllipseZones, own: OwnshipKinematics, path: tuple[np.ndar
     none = np.zeros((1,) * len(shape))  # in place of what the zones do not have (never read)
 
     def full(values):  # a zone value, broadcast to (E, N) without a copy
-        return np.broadcast_to(np.asarray(values, dtype=float), shape)
+        values = np.asarray(values, dtype=float)
+        return values if values.shape == shape else np.broadcast_to(values, shape)
     growth, window = zones.growth_per_s, zones.window_s
     alt, climb, semi, half = (none,) * 4 if vertical is None else (full(v) for v in vertical)
     return kernels.entry_times_of_zones(
