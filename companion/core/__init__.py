@@ -1,1 +1,1 @@
-"""The pure core: geometry, resolvers, vehicle models. numpy only; no I/O, no clocks, no MAVLink."""
+"""The pure core: geometry, resolvers, vehicle models. numpy (and Numba for detection's inner loops, kernels.py); no I/O, no clocks, no MAVLink."""
