@@ -63,6 +63,11 @@ def in_detection_range(own: OwnshipKinematics, traffic: Traffic, params: Resolve
     return in_range(own, traffic, params) & vertical & traffic.valid
 
 
+def _floats(*values) -> list[np.ndarray]:
+    """``values`` as float arrays (no copy when they are): the compiled loops take float64 only."""
+    return [np.asarray(v, dtype=float) for v in values]
+
+
 def threats(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams, max_inflation: float = 1.0,
             extra_reach_m: np.ndarray | None = None, level_alt_m: np.ndarray | None = None) -> np.ndarray:
     """(E, N) bool: intruders seen that the ownship could bring inside a zone within the lookahead.
@@ -79,9 +84,11 @@ def threats(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams, ma
         return np.broadcast_to(np.asarray(getattr(params, name), dtype=float), (rows,))
     level, extra = level_alt_m is not None, extra_reach_m is not None
     extra_m = traffic.alt_m if extra_reach_m is None else np.broadcast_to(extra_reach_m, traffic.alt_m.shape)
+    extra_m = np.asarray(extra_m, dtype=float)
     return kernels.threat_mask(
-        own.position_ne_m, own.alt_m, own.climb_m_s, own.speed_m_s, level_alt_m if level else own.alt_m, level,
-        traffic.position_ne_m, traffic.velocity_ne_m_s, traffic.alt_m, traffic.climb_m_s, traffic.valid,
+        *_floats(own.position_ne_m, own.alt_m, own.climb_m_s, own.speed_m_s, level_alt_m if level else own.alt_m),
+        level, *_floats(traffic.position_ne_m, traffic.velocity_ne_m_s, traffic.alt_m, traffic.climb_m_s),
+        np.asarray(traffic.valid, dtype=bool),
         per_row("r1_m"), per_row("margin_m"), per_row("lookahead_s"), per_row("detection_range_m"), per_row("r3_m"),
         per_row("vertical_separation_m") + per_row("margin_m"), float(max_inflation),
         extra_m, extra)  # (what is passed in place of what is not given is never read)
@@ -131,8 +138,8 @@ def _own_path(own: OwnshipKinematics, headings_rad: np.ndarray, pieces: int) -> 
     """The ownship's side of :func:`entry_times`, per row and heading (:func:`kernels.candidate_paths`): for each
     segment its north and east velocity, its start time, and the ownship's north and east offset from now
     then, (E, S, H); and one piece's duration (E, H)."""
-    return kernels.candidate_paths(np.asarray(headings_rad, dtype=float), own.heading_rad, own.speed_m_s,
-                                   own.turn_rate_rad_s, pieces)
+    return kernels.candidate_paths(*_floats(headings_rad, own.heading_rad, own.speed_m_s, own.turn_rate_rad_s),
+                                   pieces)
 
 
 def _zone_entry(zones: EllipseZones, own: OwnshipKinematics, path: tuple[np.ndarray, ...], rows: np.ndarray,
@@ -154,10 +161,10 @@ def _zone_entry(zones: EllipseZones, own: OwnshipKinematics, path: tuple[np.ndar
     growth, window = zones.growth_per_s, zones.window_s
     alt, climb, semi, half = (none,) * 4 if vertical is None else (full(v) for v in vertical)
     return kernels.entry_times_of_zones(
-        rows, slots, own.position_ne_m, own.alt_m, own.climb_m_s, zones.center_ne_m, zones.axis_along_ne,
+        rows, slots, *_floats(own.position_ne_m, own.alt_m, own.climb_m_s, zones.center_ne_m, zones.axis_along_ne),
         full(zones.semi_major_m), full(zones.semi_minor_m), full(zones.speed_m_s),
         none if growth is None else full(growth), growth is not None,
-        none[..., None] if window is None else window, window is not None,
+        none[..., None] if window is None else np.asarray(window, dtype=float), window is not None,
         alt, climb, semi, half, vertical is not None, *path)
 
 

@@ -314,3 +314,14 @@ def test_cone_ellipsoid_zones_are_smaller_off_the_intruders_level():
     assert cylinder.decide(own_at(), abeam(75.0), NORTH)[0].avoiding
     assert not ellipsoid.decide(own_at(), abeam(75.0), NORTH)[0].avoiding
     assert ellipsoid.decide(own_at(), abeam(60.0), NORTH)[0].avoiding
+
+
+def test_whole_numbers_are_taken_as_metres_and_seconds_too():
+    # The compiled loops take float64 only; integer arrays (a hand-written script's) are converted, not refused.
+    as_ints = OwnshipKinematics(np.zeros(2, int), 100, np.array([20, 0]), 0, 0, 20, math.radians(15.0))
+    intruder = Traffic(np.array([[1200, 0]]), np.array([100]), np.array([[-20, 0]]), np.array([0]))
+    for name in ("cone", "paper"):
+        r = make_resolver(name, ResolverParams(r1_m=120, r2_m=60, margin_m=20, lookahead_s=90))
+        got, _ = r.decide(as_ints, intruder, RouteTarget(0, np.array([3000, 0])))
+        want, _ = r.decide(own_at(), traffic((1200.0, 0.0, -20.0, 0.0)), NORTH)
+        assert got == want and got.avoiding
