@@ -8,8 +8,10 @@ Runs ``companion evaluate --model NAME --n N --seed 1`` as a command, once with 
 prints encounters per second for each, their ratio, and whether the two summaries are identical
 (they must be). Wall times include the start-up (and the cluster's). ``--big N`` then runs N
 encounters on ``--big-workers`` workers into ``--out`` and prints its wall time and the peak
-memory of the whole process tree (the command, the scheduler and the workers; resident set sizes
-summed, sampled every 0.2 s). The default (8,192 straight encounters, cone: four shards, so that two
+memory of the whole process tree (the command, the scheduler and the workers, sampled every 0.2 s):
+their proportional set sizes summed (a library page that every worker maps counts once, as in
+physical memory), and beside it their resident set sizes summed (every shared page counted in each
+process: an upper bound). The default (8,192 straight encounters, cone: four shards, so that two
 workers share them) takes about a minute on two cores.
 """
 
@@ -30,26 +32,32 @@ from pathlib import Path
 from companion.evaluation.scale import SHARD_SIZE
 
 
-def tree_rss(pid: int) -> int:
-    """The resident set sizes of ``pid`` and its descendants, summed, in bytes (0 when gone)."""
+def tree_memory(pid: int) -> tuple[int, int]:
+    """The memory of ``pid`` and its descendants, in bytes (0 when gone): their proportional set sizes summed
+    (a page shared by k of them counts 1/k in each: the libraries every worker maps, Numba's LLVM among
+    them, count once, as in physical memory), and their resident set sizes summed (shared pages counted
+    in every process that maps them: an upper bound)."""
     try:
         import psutil
     except ImportError:  # without psutil (it comes with dask[distributed]): the process alone, from /proc
         try:
-            return int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-        except OSError:
-            return 0
+            fields = dict(line.split(":", 1) for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines()[1:])
+            return int(fields["Pss"].split()[0]) * 1024, int(fields["Rss"].split()[0]) * 1024
+        except (OSError, KeyError, ValueError):
+            return 0, 0
     try:
         root = psutil.Process(pid)
-        total = root.memory_info().rss
-        for child in root.children(recursive=True):
-            try:
-                total += child.memory_info().rss
-            except psutil.Error:
-                pass
-        return total
+        processes = [root, *root.children(recursive=True)]
     except psutil.Error:
-        return 0
+        return 0, 0
+    pss = rss = 0
+    for process in processes:
+        try:
+            info = process.memory_full_info()
+        except psutil.Error:
+            continue
+        pss, rss = pss + info.pss, rss + info.rss
+    return pss, rss
 
 
 def children_cpu_s() -> float:
@@ -57,20 +65,22 @@ def children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def evaluate(args: list[str], out: Path) -> tuple[float, float, int, dict]:
+def evaluate(args: list[str], out: Path) -> tuple[float, float, tuple[int, int], dict]:
     """Run ``companion evaluate ARGS --out OUT --quiet``: wall seconds, CPU seconds of the whole process tree
-    (its workers are waited for, so their times are in the command's), peak tree RSS, the merged summary."""
+    (its workers are waited for, so their times are in the command's), the tree's peak memory (PSS and RSS
+    sums, :func:`tree_memory`), the merged summary."""
     cpu0 = children_cpu_s()
     cmd = [sys.executable, "-m", "companion.cli", "evaluate", *args, "--out", str(out), "--quiet"]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    peak = 0
+    peak_pss = peak_rss = 0
     stop = threading.Event()
 
     def sample():
-        nonlocal peak
+        nonlocal peak_pss, peak_rss
         while not stop.is_set():
-            peak = max(peak, tree_rss(proc.pid))
+            pss, rss = tree_memory(proc.pid)
+            peak_pss, peak_rss = max(peak_pss, pss), max(peak_rss, rss)
             stop.wait(0.2)
 
     sampler = threading.Thread(target=sample, daemon=True)
@@ -81,7 +91,8 @@ def evaluate(args: list[str], out: Path) -> tuple[float, float, int, dict]:
     sampler.join()
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{stderr}")
-    return wall, children_cpu_s() - cpu0, peak, json.loads((out / "summary.json").read_text())["summary"]
+    summary = json.loads((out / "summary.json").read_text())["summary"]
+    return wall, children_cpu_s() - cpu0, (peak_pss, peak_rss), summary
 
 
 def main() -> int:
@@ -110,7 +121,7 @@ def main() -> int:
         print(f"load average before: {load:.2f}" + (" (other processes are running: the figures below are skewed)"
                                                      if load > 0.5 else ""))
         print(f"{'engine':>34} {'wall s':>8} {'enc/s':>8} {'enc/s/worker':>13} {'CPU s':>7} {'enc/CPU s':>10} "
-              f"{'peak MB':>8}")
+              f"{'peak MB PSS':>12} {'RSS sum':>8}")
         results = {}
         for workers in (1, 2):
             wall, cpu, peak, summary = evaluate(common + ["--n", str(args.n), "--workers", str(workers)],
@@ -118,7 +129,7 @@ def main() -> int:
             results[workers] = (wall, summary, cpu)
             engine = "in one process (--workers 1)" if workers == 1 else f"local Dask, --workers {workers}"
             print(f"{engine:>34} {wall:>8.1f} {args.n / wall:>8.1f} {args.n / wall / workers:>13.1f} {cpu:>7.1f} "
-                  f"{args.n / cpu:>10.1f} {peak / 2**20:>8.0f}")
+                  f"{args.n / cpu:>10.1f} {peak[0] / 2**20:>12.0f} {peak[1] / 2**20:>8.0f}")
         print(f"speed-up 1 -> 2 workers: {results[1][0] / results[2][0]:.2f}x in wall time; "
               f"{2 * results[1][2] / results[2][2]:.2f}x if each worker had a core to itself (2 x the ratio of CPU "
               f"times: other load on the machine does not change it); summaries identical: "
@@ -135,8 +146,8 @@ def main() -> int:
                                                 + (["--outcomes"] if args.outcomes else []), out)
             print(f"large run: {args.big} encounters on {args.big_workers} workers{resumed}: {flown} flown in "
                   f"{wall:.0f} s wall ({flown / wall:.1f} enc/s, {wall / 60:.1f} min), {cpu:.0f} CPU s "
-                  f"({flown / cpu:.1f} enc per CPU s), peak memory {peak / 2**20:.0f} MB "
-                  f"(all processes), {summary['encounters']} encounters in the summary; run directory {out}")
+                  f"({flown / cpu:.1f} enc per CPU s), peak memory {peak[0] / 2**20:.0f} MB PSS, {peak[1] / 2**20:.0f} MB "
+                  f"RSS summed (all processes), {summary['encounters']} encounters in the summary; run directory {out}")
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     return 0

@@ -8,6 +8,12 @@ import time
 import pytest
 from hypothesis import settings
 
+from companion.core import compiled
+
+# The core's compiled loops built (on a fresh clone: once, about 10 s) before any test starts a daemon
+# process, which then only loads them.
+compiled()
+
 settings.register_profile("ci", derandomize=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")

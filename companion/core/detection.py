@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from companion.core import kernels
+from companion.core import compiled
 from companion.core.geometry import (
     EllipseZones,
     ellipse_zones,
@@ -80,12 +80,13 @@ def threats(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams, ma
     """
     rows = len(own.alt_m)
 
-    def per_row(name):  # a setting as one value per row
-        return np.broadcast_to(np.asarray(getattr(params, name), dtype=float), (rows,))
+    def per_row(name):  # a setting as one value per row (np.full for a shared one: cheaper than broadcast_to)
+        value = np.asarray(getattr(params, name), dtype=float)
+        return np.full(rows, value) if value.ndim == 0 else np.broadcast_to(value, (rows,))
     level, extra = level_alt_m is not None, extra_reach_m is not None
     extra_m = traffic.alt_m if extra_reach_m is None else np.broadcast_to(extra_reach_m, traffic.alt_m.shape)
     extra_m = np.asarray(extra_m, dtype=float)
-    return kernels.threat_mask(
+    return compiled().threat_mask(
         *_floats(own.position_ne_m, own.alt_m, own.climb_m_s, own.speed_m_s, level_alt_m if level else own.alt_m),
         level, *_floats(traffic.position_ne_m, traffic.velocity_ne_m_s, traffic.alt_m, traffic.climb_m_s),
         np.asarray(traffic.valid, dtype=bool),
@@ -138,7 +139,7 @@ def _own_path(own: OwnshipKinematics, headings_rad: np.ndarray, pieces: int) -> 
     """The ownship's side of :func:`entry_times`, per row and heading (:func:`kernels.candidate_paths`): for each
     segment its north and east velocity, its start time, and the ownship's north and east offset from now
     then, (E, S, H); and one piece's duration (E, H)."""
-    return kernels.candidate_paths(*_floats(headings_rad, own.heading_rad, own.speed_m_s, own.turn_rate_rad_s),
+    return compiled().candidate_paths(*_floats(headings_rad, own.heading_rad, own.speed_m_s, own.turn_rate_rad_s),
                                    pieces)
 
 
@@ -160,7 +161,7 @@ def _zone_entry(zones: EllipseZones, own: OwnshipKinematics, path: tuple[np.ndar
         return values if values.shape == shape else np.broadcast_to(values, shape)
     growth, window = zones.growth_per_s, zones.window_s
     alt, climb, semi, half = (none,) * 4 if vertical is None else (full(v) for v in vertical)
-    return kernels.entry_times_of_zones(
+    return compiled().entry_times_of_zones(
         rows, slots, *_floats(own.position_ne_m, own.alt_m, own.climb_m_s, zones.center_ne_m, zones.axis_along_ne),
         full(zones.semi_major_m), full(zones.semi_minor_m), full(zones.speed_m_s),
         none if growth is None else full(growth), growth is not None,

@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from companion.core import kernels
+from companion.core import compiled
 
 TWO_PI = 2.0 * np.pi
 
@@ -388,7 +388,7 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     the unit sphere. Without it a 3D zone is taken at the point's level, as an ellipse.
     """
     values, shape, grows = _ray_elements(zones, start_uw_m, velocity_uw_m_s, start_s, vertical_m)
-    return kernels.entry_time_of_elements(*values, grows).reshape(shape)
+    return compiled().entry_time_of_elements(*values, grows).reshape(shape)
 
 
 def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertical_m=None,
@@ -401,7 +401,7 @@ def ray_inside_interval(zones: EllipseZones, start_uw_m, velocity_uw_m_s, vertic
     A zone growing faster than the point moves relative to it keeps the point once it has it: ``t_out``
     is then ``inf``."""
     values, shape, grows = _ray_elements(zones, start_uw_m, velocity_uw_m_s, start_s, vertical_m)
-    interval = kernels.inside_interval_of_elements(*values, grows)
+    interval = compiled().inside_interval_of_elements(*values, grows)
     return interval[:, 0].reshape(shape), interval[:, 1].reshape(shape)
 
 
@@ -419,7 +419,7 @@ def closest_reachable_m(relative_ne_m, intruder_velocity_ne_m_s, own_speed_m_s, 
     r = np.asarray(relative_ne_m, dtype=float)
     v = np.asarray(intruder_velocity_ne_m_s, dtype=float)
     flat, shape = _elements(r[..., 0], r[..., 1], v[..., 0], v[..., 1], own_speed_m_s, horizon_s)
-    return kernels.closest_reachable_of_elements(*flat).reshape(shape)
+    return compiled().closest_reachable_of_elements(*flat).reshape(shape)
 
 
 def vertical_threat(own_alt_m, intruder_alt_m, vertical_separation_m, own_climb_m_s=0.0,
@@ -429,4 +429,4 @@ def vertical_threat(own_alt_m, intruder_alt_m, vertical_separation_m, own_climb_
     With ``horizon_s = 0`` this is the plain gate on the current altitude difference."""
     flat, shape = _elements(own_alt_m, intruder_alt_m, vertical_separation_m, own_climb_m_s, intruder_climb_m_s,
                             horizon_s)
-    return kernels.vertically_close_of_elements(*flat).reshape(shape)
+    return compiled().vertically_close_of_elements(*flat).reshape(shape)

@@ -36,6 +36,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from companion.config.scenario import RESOLVER_MODES
+from companion.core import compiled
 from companion.daemon.config import DaemonConfig, SigningConfig, key_file_flag, load_config
 from companion.daemon.link import Link, open_link
 from companion.daemon.session import Session
@@ -356,6 +357,7 @@ def cmd_run(args) -> int:
     if not connect:
         print(f"companion: {args.config}: link.connect: missing (give --connect CONN)", file=sys.stderr)
         return 2
+    compiled()  # the resolver's compiled loops loaded (compiled, the first time ever) now, not at the first conflict
     try:
         daemon = Daemon.open(config, connect, Path(args.log_dir) if args.log_dir else None, quiet=args.quiet)
     except ConnectionStringError as exc:

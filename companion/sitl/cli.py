@@ -12,6 +12,7 @@ from pathlib import Path
 
 from companion.config.scenario import RESOLVER_MODES, load_scenario
 from companion.config.schema import FlagError
+from companion.core import compiled
 from companion.daemon.config import key_file_flag
 from companion.protocol import autopilots
 from companion.protocol.signing import key_from_passphrase
@@ -23,6 +24,9 @@ from companion.sitl.real_px4 import PX4_AIRFRAMES, Px4SitlRun, px4_romfs
 
 
 def cmd_sitl(args) -> int:
+    # The resolver's compiled loops built (the first time ever) here, before the daemon starts: its
+    # start-up then only loads them.
+    compiled()
     if args.ardupilot or args.px4:  # a real autopilot binary instead of sim-bridge
         return cmd_sitl_real(args)
     if args.speedup is None:
