@@ -30,7 +30,6 @@ import argparse
 import json
 import signal
 import sys
-import threading
 import time
 from collections import deque
 from dataclasses import replace
@@ -358,9 +357,7 @@ def cmd_run(args) -> int:
     if not connect:
         print(f"companion: {args.config}: link.connect: missing (give --connect CONN)", file=sys.stderr)
         return 2
-    # The resolver's compiled loops loaded (compiled, the first time ever) beside the link's start-up, not at
-    # the first conflict: the daemon talks to the autopilot at once, a first decision waits only for the rest.
-    threading.Thread(target=compiled, name="compiled-loops", daemon=True).start()
+    compiled()  # the resolver's compiled loops loaded (compiled, the first time ever) now, not at the first conflict
     try:
         daemon = Daemon.open(config, connect, Path(args.log_dir) if args.log_dir else None, quiet=args.quiet)
     except ConnectionStringError as exc:

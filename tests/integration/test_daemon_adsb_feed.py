@@ -32,9 +32,10 @@ class AdsbDisabled(ArduPilotWithParams):
 
 
 def test_an_adsb_stream_off_by_default_is_asked_for_and_the_conflict_avoided(sitl, decisions):
-    # x10: at x40 the ground station's MISSION_START can land after the daemon's first GUIDED (a race of the
-    # harness, made likelier by the parameters set before the daemon starts)
-    run = sitl("paper_case1_crossing.toml", cls=StreamOffByDefault, resolver="cone", speedup=10.0)
+    # x5: faster, the ground station's MISSION_START can land after the daemon's first GUIDED (a race of the
+    # harness, made likelier by the parameters set before the daemon starts, and by its start-up loading the
+    # compiled loops, 0.5 s of wall time: at x10 it then lost every time; at x40 it did before)
+    run = sitl("paper_case1_crossing.toml", cls=StreamOffByDefault, resolver="cone", speedup=5.0)
     run.start()
     assert run.run_to_end()
     run.stop()
