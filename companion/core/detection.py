@@ -80,19 +80,19 @@ def threats(own: OwnshipKinematics, traffic: Traffic, params: ResolverParams, ma
     """
     rows = len(own.alt_m)
 
-    def per_row(name):  # a setting as one value per row (np.full for a shared one: cheaper than broadcast_to)
-        value = np.asarray(getattr(params, name), dtype=float)
-        return np.full(rows, value) if value.ndim == 0 else np.broadcast_to(value, (rows,))
+    def per_row(value):  # a setting as one value per row (np.full for a shared one: cheaper than broadcast_to)
+        value = np.asarray(value, dtype=float)
+        return np.full(rows, value) if value.ndim == 0 else value.reshape(rows)
+    settings = [per_row(getattr(params, name)) for name in ("r1_m", "margin_m", "lookahead_s", "detection_range_m",
+                                                             "r3_m")]
     level, extra = level_alt_m is not None, extra_reach_m is not None
-    extra_m = traffic.alt_m if extra_reach_m is None else np.broadcast_to(extra_reach_m, traffic.alt_m.shape)
-    extra_m = np.asarray(extra_m, dtype=float)
+    # (what is passed in place of what is not given is never read)
+    extra_m = np.broadcast_to(np.asarray(extra_reach_m if extra else traffic.alt_m, dtype=float), traffic.alt_m.shape)
     return compiled().threat_mask(
         *_floats(own.position_ne_m, own.alt_m, own.climb_m_s, own.speed_m_s, level_alt_m if level else own.alt_m),
         level, *_floats(traffic.position_ne_m, traffic.velocity_ne_m_s, traffic.alt_m, traffic.climb_m_s),
-        np.asarray(traffic.valid, dtype=bool),
-        per_row("r1_m"), per_row("margin_m"), per_row("lookahead_s"), per_row("detection_range_m"), per_row("r3_m"),
-        per_row("vertical_separation_m") + per_row("margin_m"), float(max_inflation),
-        extra_m, extra)  # (what is passed in place of what is not given is never read)
+        np.asarray(traffic.valid, dtype=bool), *settings, per_row(half_height_m(params)), float(max_inflation),
+        extra_m, extra)
 
 
 def intruder_zones(traffic: Traffic, params: ResolverParams) -> EllipseZones:

@@ -178,19 +178,6 @@ class EllipseZones:
             return np.full(shape, value) if value.ndim == 0 else np.broadcast_to(value, shape)
         return replace(self, vertical=(fit(alt_m), fit(climb_m_s), fit(semi_vertical_m), fit(half_height_m)))
 
-    def vertical_components(self, own_alt_m, own_climb_m_s) -> tuple[np.ndarray, np.ndarray] | None:
-        """A point at ``own_alt_m`` climbing at ``own_climb_m_s`` (broadcast to Z) relative to each zone's
-        centre: its height above it (m) and vertical velocity (m/s), Z each; None for 2D zones."""
-        if self.vertical is None:
-            return None
-        alt, climb, _, _ = self.vertical
-        return own_alt_m - alt, own_climb_m_s - climb
-
-    @property
-    def ellipsoidal(self) -> bool:
-        """Whether some zone has a finite vertical semi-axis (else each is its ellipse's cylinder, or 2D)."""
-        return self.vertical is not None and bool(np.isfinite(self.vertical[2]).any())
-
     def shape_matrix(self) -> np.ndarray:
         """``M`` of paper eq. 1 in centred form, Z + (2, 2): x in zone iff (x-c)^T M (x-c) <= 1."""
         u, w = self.axis_along_ne, self.axis_across_ne
@@ -384,7 +371,7 @@ def ray_entry_time(zones: EllipseZones, start_uw_m, velocity_uw_m_s, start_s=0.0
     faster than the point moves relative to it, it catches the point whatever its heading.
 
     For ellipsoids, ``vertical_m`` is the point's ``(height above the centre, vertical velocity
-    relative to it)`` (:meth:`EllipseZones.vertical_components`); the ray is then 3D and the zone
+    relative to it)`` (metres, m/s, broadcast to ``Z + extra``); the ray is then 3D and the zone
     the unit sphere. Without it a 3D zone is taken at the point's level, as an ellipse.
     """
     values, shape, grows = _ray_elements(zones, start_uw_m, velocity_uw_m_s, start_s, vertical_m)
