@@ -76,6 +76,24 @@ def inside_protected_zone(offset_ne_m, course_rad, r1_m: float, r2_m: float) -> 
     return (along / r1_m) ** 2 + (across / r2_m) ** 2 <= 1.0
 
 
+def intruder_states(scenario, t_s) -> tuple[np.ndarray, np.ndarray]:
+    """The true positions and velocities ``(T, N, 3)`` (north, east, up) of ``scenario``'s intruders at
+    times ``t_s`` (T,), as fast time flies them when not equipped: along their tracks, or straight on."""
+    t = np.asarray(t_s, dtype=float)
+    p0 = np.array([[i.north_m, i.east_m, i.alt_m] for i in scenario.intruders], dtype=float).reshape(-1, 3)
+    v = np.array([[i.velocity_north_m_s, i.velocity_east_m_s, i.velocity_up_m_s] for i in scenario.intruders],
+                 dtype=float).reshape(-1, 3)
+    position = p0[None] + v[None] * t[:, None, None]
+    velocity = np.broadcast_to(v, position.shape)
+    rows = [i.track_rows() for i in scenario.intruders]
+    if any(r is not None for r in rows):
+        times, points, tracked = pad_tracks(rows)
+        along, along_velocity = track_states(times, points, t)
+        position = np.where(tracked[None, :, None], along, position)
+        velocity = np.where(tracked[None, :, None], along_velocity, velocity)
+    return position, velocity
+
+
 def outcome(scenario, trace, resolver: str) -> Outcome:
     own = trace.own_nea_m
     intr = trace.intruder_nea_m
@@ -88,12 +106,7 @@ def outcome(scenario, trace, resolver: str) -> Outcome:
         co_alt = vertical < CO_ALTITUDE_M
         if co_alt.any():
             min_sep = float(horizontal[co_alt].min())
-        v = np.array([[i.velocity_north_m_s, i.velocity_east_m_s] for i in scenario.intruders])  # (N, 2)
-        rows = [i.track_rows() for i in scenario.intruders]
-        if any(r is not None for r in rows):  # a tracked intruder's zone turns with the segment it flies
-            times, points, tracked = pad_tracks(rows)
-            _, along_track = track_states(times, points, trace.t_s)  # (T, N, 3)
-            v = np.where(tracked[None, :, None], along_track[..., :2], v[None])  # (T, N, 2)
+        v = intruder_states(scenario, trace.t_s)[1][..., :2]  # a tracked intruder's zone turns with its segment
         equipped = np.array([getattr(i, "equipped", False) for i in scenario.intruders])
         if equipped.any() and len(trace.t_s) > 1:  # an equipped intruder manoeuvres: its zone follows its course
             flown = np.gradient(intr[:, :, :2], trace.t_s, axis=0)  # (T, N, 2), from its true positions

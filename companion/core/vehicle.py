@@ -105,13 +105,13 @@ def step_arrays(state: VehicleState, setpoint: Setpoint, limits: VehicleLimits, 
     else:
         dn, de, vn, ve, heading = (np.empty(np.shape(c)) for _ in range(5))
         for model_step, rows in ((_plane_step, np.flatnonzero(~c)), (_copter_step, np.flatnonzero(c))):
-            moved = model_step(_rows(state, rows), _rows(setpoint, rows), _rows(limits, rows), dt_s)
+            moved = model_step(take_rows(state, rows), take_rows(setpoint, rows), take_rows(limits, rows), dt_s)
             for whole, part in zip((dn, de, vn, ve, heading), moved):
                 whole[rows] = part
     return VehicleState(state.north_m + dn, state.east_m + de, state.alt_m + climb * dt_s, vn, ve, climb, heading)
 
 
-def _rows(batch, rows: np.ndarray):
+def take_rows(batch, rows: np.ndarray):
     """A batch dataclass (:class:`VehicleState`, :class:`Setpoint`, :class:`VehicleLimits`) of ``rows`` only
     (a field shared by every row kept as it is)."""
     return type(batch)(*(v[rows] if np.ndim(v) else v for v in (getattr(batch, f.name) for f in fields(batch))))
