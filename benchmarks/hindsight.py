@@ -41,7 +41,7 @@ BATCH = 256
 def classify(scenarios, resolver: str, sensings: list[str | None]) -> dict:
     """For one set and each sensing (None: the truth): counts of encounters, ``none``'s and the resolver's
     losses, unescapable ones, and the resolver's losses by class (module docstring) with their ids."""
-    results = {sensor: {"n": len(scenarios), "none_los": 0, "unescapable": 0, "los": 0} | {c: 0 for c in CLASSES}
+    results = {sensor: {"n": len(scenarios), "none_los": 0, "unescapable": 0, "los": 0, "choice_by_course": 0} | {c: 0 for c in CLASSES}
                for sensor in sensings}
     ids: dict = {sensor: {c: [] for c in CLASSES} for sensor in sensings}
     with tqdm(total=len(scenarios), desc=f"{resolver}", unit="enc", file=sys.stderr) as bar:
@@ -61,6 +61,11 @@ def classify(scenarios, resolver: str, sensings: list[str | None]) -> dict:
                     cls = "floor" if not sight[i].escapable else "choice" if h.escapable else "late"
                     counts[cls] += 1
                     ids[sensor][cls].append(part[i].id)
+                chose = [i for i, h in zip(losers, acted) if h.escapable and sight[i].escapable]
+                by_course = hindsight.escapes([part[i] for i in chose], [route[i] for i in chose],
+                                              [hindsight.first_avoiding_s(traces[i]) for i in chose],
+                                              vertical=False, stop=False)
+                counts["choice_by_course"] += sum(h.escapable for h in by_course)
                 counts["los"] += len(losers)
                 counts["none_los"] += route_lost
                 counts["unescapable"] += sum(not h.escapable for h in sight)
@@ -70,11 +75,12 @@ def classify(scenarios, resolver: str, sensings: list[str | None]) -> dict:
 
 def table(results: dict) -> str:
     lines = ["| set | sensing | n | none LoS % | unescapable from first sight % | resolver LoS % "
-             "| of which floor / late / choice % |", "|---|---|---:|---:|---:|---:|---|"]
+             "| of which floor / late / choice % | choice: a course alone escapes % |",
+             "|---|---|---:|---:|---:|---:|---|---:|"]
     for (name, sensing), r in results.items():
-        pct = {k: 100.0 * r[k] / r["n"] for k in ("none_los", "unescapable", "los", *CLASSES)}
+        pct = {k: 100.0 * r[k] / r["n"] for k in ("none_los", "unescapable", "los", "choice_by_course", *CLASSES)}
         lines.append(f"| {name} | {sensing} | {r['n']} | {pct['none_los']:.1f} | {pct['unescapable']:.2f} "
-                     f"| {pct['los']:.2f} | {' / '.join(f'{pct[c]:.2f}' for c in CLASSES)} |")
+                     f"| {pct['los']:.2f} | {' / '.join(f'{pct[c]:.2f}' for c in CLASSES)} | {pct['choice_by_course']:.2f} |")
     return "\n".join(lines)
 
 
@@ -88,7 +94,7 @@ def plot(results: dict, resolver: str, path: Path) -> None:
 
     keys = list(results)
     x = np.arange(len(keys))
-    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(keys)), 5))
+    fig, ax = plt.subplots(figsize=(max(8, 1.3 * len(keys)), 5))
     bottom = np.zeros(len(keys))
     for c, colour in zip(CLASSES, ("0.55", "C3", "C0")):
         values = np.array([100.0 * results[k][c] / results[k]["n"] for k in keys])
@@ -100,8 +106,8 @@ def plot(results: dict, resolver: str, path: Path) -> None:
     ax.set_ylabel(f"{resolver} losses of separation [% of encounters]")
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title(f"{resolver}'s losses of separation: no escape from first sight (floor), "
-                 "one only before it acted (late), one when it acted (choice)", fontsize=9)
+    ax.set_title(f"{resolver}'s losses of separation. floor: no escape from first sight; late: one only\n"
+                 "before it acted; choice: one when it acted (one setpoint held, knowing the future)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

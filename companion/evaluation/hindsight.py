@@ -66,33 +66,36 @@ def first_avoiding_s(trace: Trace) -> float:
 
 
 def escapes(scenarios: Sequence, none_traces: Sequence[Trace], t0_s: Sequence[float], step_deg: float = 5.0,
-            chunk: int = 64) -> list[Hindsight]:
+            chunk: int = 64, vertical: bool = True, stop: bool = True) -> list[Hindsight]:
     """For each scenario, whether one setpoint held from its ``t0_s`` (on its ``none`` trace) keeps
-    separation to the end (module docstring). A ``t0_s`` of inf is judged at the route's end."""
+    separation to the end (module docstring). A ``t0_s`` of inf is judged at the route's end.
+    ``vertical`` / ``stop`` False: courses only at the altitude of ``t0_s`` / no copter stops."""
     results: list[Hindsight] = []
     for c in range(0, len(scenarios), chunk):
         part = range(c, min(c + chunk, len(scenarios)))
         results += _escapes([scenarios[i] for i in part], [none_traces[i] for i in part],
-                            [t0_s[i] for i in part], step_deg)
+                            [t0_s[i] for i in part], (step_deg, vertical, stop))
     return results
 
 
-def _candidates(scenario, heading_rad: float, alt_m: float, step_deg: float):
-    """(offset, absolute course, altitude, speed) arrays of one encounter's held setpoints."""
+def _candidates(scenario, heading_rad: float, alt_m: float, kinds: tuple[float, bool, bool]):
+    """(offset, absolute course, altitude, speed) arrays of one encounter's held setpoints; ``kinds``:
+    the course step (deg), whether altitudes other than ``alt_m`` and a copter's stop are among them."""
+    step_deg, vertical, stop = kinds
     count = round(360.0 / step_deg)
     offsets = (np.arange(count) - count // 2) * (2.0 * math.pi / count)
     params = scenario.resolver_params()
-    alts = np.unique([alt_m, min(params.min_alt_m, alt_m), max(params.max_alt_m, alt_m)])
+    alts = np.unique([alt_m, min(params.min_alt_m, alt_m), max(params.max_alt_m, alt_m)]) if vertical else [alt_m]
     model = scenario.ownship.evaluation_model()
-    speeds = [model.speed_m_s, 0.0] if scenario.ownship.vehicle == "copter" else [model.speed_m_s]
+    speeds = [model.speed_m_s, 0.0] if stop and scenario.ownship.vehicle == "copter" else [model.speed_m_s]
     grid = np.array([(o, a, s) for s in speeds for a in alts for o in (offsets if s > 0 else offsets[:1])])
     return grid[:, 0], heading_rad + grid[:, 0], grid[:, 1], grid[:, 2]
 
 
-def _escapes(scenarios, none_traces, t0_s, step_deg: float) -> list[Hindsight]:
+def _escapes(scenarios, none_traces, t0_s, kinds: tuple[float, bool, bool]) -> list[Hindsight]:
     dts = {s.simulation.dt_s for s in scenarios}
     if len(dts) != 1:  # one chunk, one time grid
-        return [h for s, t, t0 in zip(scenarios, none_traces, t0_s) for h in _escapes([s], [t], [t0], step_deg)]
+        return [h for s, t, t0 in zip(scenarios, none_traces, t0_s) for h in _escapes([s], [t], [t0], kinds)]
     dt = dts.pop()
     if any(getattr(i, "equipped", False) for s in scenarios for i in s.intruders):
         raise ValueError("hindsight: equipped intruders react to the ownship; their futures are not known")
@@ -114,7 +117,7 @@ def _escapes(scenarios, none_traces, t0_s, step_deg: float) -> list[Hindsight]:
             real[i, :m] = True
         last = len(trace.t_s) - 1
         k0[i] = min(last, math.ceil(t0 / dt - 1e-9)) if math.isfinite(t0) else last
-        grids.append(_candidates(s, float(trace.own_heading_rad[k0[i]]), float(trace.own_nea_m[k0[i], 2]), step_deg))
+        grids.append(_candidates(s, float(trace.own_heading_rad[k0[i]]), float(trace.own_nea_m[k0[i], 2]), kinds))
     r1 = np.array([s.zone.r1_m for s in scenarios])
     r2 = np.array([s.zone.r2_m for s in scenarios])
 

@@ -48,8 +48,9 @@ def test_a_loss_before_the_decision_time_is_no_ones_to_avoid():
 
 @pytest.mark.parametrize("vehicle", ["plane", "copter"])
 def test_a_meeting_no_turn_escapes_is_escaped_by_climbing_to_the_ceiling(vehicle):
-    # Zones 1 km wide. At 25 s the intruder's zone is 42 s away: no turn takes the ownship 1 km aside in
-    # time, a climb from 30 m (the floor) to the 120 m ceiling, 110 m above the intruder at 10 m, does.
+    # Zones 1 km wide. At 50 s the intruders are 2 km apart: no turn takes the ownship 1 km aside in time,
+    # a climb from 30 m (the floor) to the 120 m ceiling, 110 m above the intruder at 10 m, does (a turn
+    # buying it the time). Earlier a turn alone does it; ten seconds later nothing does.
     s = scenario_from_dict({"id": "wide", "ownship": {"vehicle": vehicle, "north_m": 0.0, "east_m": 0.0, "alt_m": 30.0,
                                                       "speed_m_s": 20.0,
                                                       "waypoints": [{"north_m": 4000.0, "east_m": 0.0, "alt_m": 30.0}]},
@@ -57,9 +58,12 @@ def test_a_meeting_no_turn_escapes_is_escaped_by_climbing_to_the_ceiling(vehicle
                                            "velocity_north_m_s": -40.0, "velocity_east_m_s": 0.0,
                                            "velocity_up_m_s": 0.0}],
                             "zone": {"r1_m": 1000.0, "r2_m": 1000.0, "margin_m": 20.0}}, "test")
-    h = judged(s, 25.0)
+    route = simulate(s, "none")
+    h = judged(s, 50.0)
     assert h.escapable and h.alt_m == 120.0
-    assert not judged(s, 65.0).escapable  # 1 s from its zone: neither turn nor climb (nor both) in time
+    assert not hindsight.escapes([s], [route], [50.0], vertical=False)[0].escapable
+    assert hindsight.escapes([s], [route], [40.0], vertical=False)[0].escapable
+    assert not judged(s, 60.0).escapable
 
 
 def test_escapable_at_the_routes_end_only_where_the_route_itself_keeps_separation():
