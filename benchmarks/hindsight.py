@@ -10,7 +10,10 @@ future):
 * **late**: one escapes from first sight, none from when the resolver first left the route (or it
   never did): what the resolver saw came too late (an intruder turning onto us, a track that lagged);
 * **choice**: one escapes from when the resolver first left the route: it acted in time and chose a
-  path that still lost separation.
+  path that still lost separation (knowing only the intruders' present, not their future).
+
+Beside them: how many of the choice losses a course alone (no climb, no stop) escapes, and how many
+of all the resolver's losses the route itself would not have had (the manoeuvre made them).
 
 Prints a Markdown table, writes ``OUT/hindsight.json`` and a stacked-bar plot ``OUT/hindsight.png``.
 
@@ -41,46 +44,53 @@ BATCH = 256
 def classify(scenarios, resolver: str, sensings: list[str | None]) -> dict:
     """For one set and each sensing (None: the truth): counts of encounters, ``none``'s and the resolver's
     losses, unescapable ones, and the resolver's losses by class (module docstring) with their ids."""
-    results = {sensor: {"n": len(scenarios), "none_los": 0, "unescapable": 0, "los": 0, "choice_by_course": 0} | {c: 0 for c in CLASSES}
+    keys = ("none_los", "unescapable", "los", "induced", "choice_by_course", *CLASSES)
+    results = {sensor: {"n": len(scenarios)} | dict.fromkeys(keys, 0) | {"ids": {c: [] for c in CLASSES}}
                for sensor in sensings}
-    ids: dict = {sensor: {c: [] for c in CLASSES} for sensor in sensings}
     with tqdm(total=len(scenarios), desc=f"{resolver}", unit="enc", file=sys.stderr) as bar:
         for b in range(0, len(scenarios), BATCH):
             part = scenarios[b:b + BATCH]
             route = simulate_batch(part, "none")
-            route_lost = sum(outcome(s, t, "none").los for s, t in zip(part, route))
+            route_lost = [outcome(s, t, "none").los for s, t in zip(part, route)]
             sight = hindsight.escapes(part, route, [hindsight.first_sight_s(s, t) for s, t in zip(part, route)])
             for sensor in sensings:
                 counts = results[sensor]
-                flown = part if sensor is None else [dataclasses.replace(s, sensor=PRESETS[sensor]) for s in part]
-                traces = simulate_batch(flown, resolver)
-                losers = [i for i, (s, t) in enumerate(zip(flown, traces)) if outcome(s, t, resolver).los]
-                acted = hindsight.escapes([part[i] for i in losers], [route[i] for i in losers],
-                                          [hindsight.first_avoiding_s(traces[i]) for i in losers])
-                for i, h in zip(losers, acted):
-                    cls = "floor" if not sight[i].escapable else "choice" if h.escapable else "late"
-                    counts[cls] += 1
-                    ids[sensor][cls].append(part[i].id)
-                chose = [i for i, h in zip(losers, acted) if h.escapable and sight[i].escapable]
-                by_course = hindsight.escapes([part[i] for i in chose], [route[i] for i in chose],
-                                              [hindsight.first_avoiding_s(traces[i]) for i in chose],
-                                              vertical=False, stop=False)
-                counts["choice_by_course"] += sum(h.escapable for h in by_course)
-                counts["los"] += len(losers)
-                counts["none_los"] += route_lost
+                counts["none_los"] += sum(route_lost)
                 counts["unescapable"] += sum(not h.escapable for h in sight)
+                _judge(part, route, route_lost, sight, resolver, sensor, counts)
             bar.update(len(part))
-    return {sensor: results[sensor] | {"ids": ids[sensor]} for sensor in sensings}
+    return results
+
+
+def _judge(part, route, route_lost, sight, resolver: str, sensor: str | None, counts: dict) -> None:
+    """Fly ``part`` with the resolver through ``sensor`` and add its losses, by class, to ``counts``."""
+    flown = part if sensor is None else [dataclasses.replace(s, sensor=PRESETS[sensor]) for s in part]
+    traces = simulate_batch(flown, resolver)
+    losers = [i for i, (s, t) in enumerate(zip(flown, traces)) if outcome(s, t, resolver).los]
+
+    def from_acting(rows: list[int], **kinds) -> list[hindsight.Hindsight]:
+        return hindsight.escapes([part[i] for i in rows], [route[i] for i in rows],
+                                 [hindsight.first_avoiding_s(traces[i]) for i in rows], **kinds)
+
+    chose = []
+    for i, h in zip(losers, from_acting(losers)):
+        cls = "floor" if not sight[i].escapable else "choice" if h.escapable else "late"
+        counts[cls] += 1
+        counts["ids"][cls].append(part[i].id)
+        chose += [i] if cls == "choice" else []
+    counts["choice_by_course"] += sum(h.escapable for h in from_acting(chose, vertical=False, stop=False))
+    counts["los"] += len(losers)
+    counts["induced"] += sum(not route_lost[i] for i in losers)
 
 
 def table(results: dict) -> str:
     lines = ["| set | sensing | n | none LoS % | unescapable from first sight % | resolver LoS % "
-             "| of which floor / late / choice % | choice: a course alone escapes % |",
-             "|---|---|---:|---:|---:|---:|---|---:|"]
+             "| of which floor / late / choice % | choice: a course alone escapes % | the route kept separation % |",
+             "|---|---|---:|---:|---:|---:|---|---:|---:|"]
     for (name, sensing), r in results.items():
-        pct = {k: 100.0 * r[k] / r["n"] for k in ("none_los", "unescapable", "los", "choice_by_course", *CLASSES)}
+        pct = {k: 100.0 * r[k] / r["n"] for k in ("none_los", "unescapable", "los", "choice_by_course", "induced", *CLASSES)}
         lines.append(f"| {name} | {sensing} | {r['n']} | {pct['none_los']:.1f} | {pct['unescapable']:.2f} "
-                     f"| {pct['los']:.2f} | {' / '.join(f'{pct[c]:.2f}' for c in CLASSES)} | {pct['choice_by_course']:.2f} |")
+                     f"| {pct['los']:.2f} | {' / '.join(f'{pct[c]:.2f}' for c in CLASSES)} | {pct['choice_by_course']:.2f} | {pct['induced']:.2f} |")
     return "\n".join(lines)
 
 
