@@ -325,3 +325,30 @@ def test_whole_numbers_are_taken_as_metres_and_seconds_too():
         got, _ = r.decide(as_ints, intruder, RouteTarget(0, np.array([3000, 0])))
         want, _ = r.decide(own_at(), traffic((1200.0, 0.0, -20.0, 0.0)), NORTH)
         assert got == want and got.avoiding
+
+
+def test_cone_holds_its_conflict_while_an_intruder_still_closes_on_it():
+    # Avoiding a head-on intruder; then the route is free, but the intruder still closes on the ownship
+    # and passes 200 m east of it in 5 s (closest approach within 3 x (r1 + margin)): the conflict holds.
+    r = ConeResolver(ResolverParams())
+    _, state = r.decide(own_at(), traffic((1500.0, 0.0, -20.0, 0.0)), NORTH)
+    assert state.avoiding[0]
+    passing = traffic((300.0, 200.0, -40.0, 0.0))
+    d, held = r.decide(own_at(), passing, NORTH, state)
+    assert d.avoiding and held.avoiding[0]
+    assert not ConeResolver(ResolverParams(), hold_miss=0.0).decide(own_at(), passing, NORTH, state)[0].avoiding
+    # Once it is past (diverging), or would pass wide (600 m), the conflict ends.
+    assert not r.decide(own_at(), traffic((-100.0, 200.0, -40.0, 0.0)), NORTH, held)[0].avoiding
+    assert not r.decide(own_at(), traffic((300.0, 600.0, -40.0, 0.0)), NORTH, held)[0].avoiding
+    # Never when it was not avoiding: monitoring is unchanged.
+    assert not r.decide(own_at(), passing, NORTH)[0].avoiding
+
+
+def test_cone_holds_for_no_circling_intruder():
+    r = ConeResolver(ResolverParams())
+    _, state = r.decide(own_at(), traffic((1500.0, 0.0, -20.0, 0.0)), NORTH)
+    t = traffic((300.0, 200.0, -10.0, 0.0))
+    # Circling anticlockwise about a point 257 m east: its circle (widened by the zone) leaves the route free.
+    circling = dataclasses.replace(t, turn_rate_rad_s=np.array([math.radians(-10.0)]))
+    assert r.decide(own_at(), t, NORTH, state)[0].avoiding
+    assert not r.decide(own_at(), circling, NORTH, state)[0].avoiding

@@ -26,7 +26,11 @@ zone, so this is the paper's blocked-cone idea made exact and moving.
   instead of dithering along the cone edge.
 * While avoiding, the zones are inflated by ``exit_inflation``, and the conflict
   ends only when the route is free of them and the ownship outside all of
-  them: room to spare, no chatter between AVOID and MONITOR.
+  them: room to spare, no chatter between AVOID and MONITOR. Nor does it end while
+  an intruder of it (not circling) still closes on the ownship with its closest
+  approach within the look-ahead and within ``hold_miss`` times r1 + margin: a
+  last turn or change of speed of the intruder would otherwise find the ownship
+  on its way back to the route's heading and altitude.
 * The fan is searched within +-45 deg first; the whole fan only for rows whose
   kept side has nothing free there (the answer cannot lie further out).
 * When nothing is free (boxed in), fly the heading whose first entry is latest.
@@ -116,7 +120,7 @@ class ConeResolver(BatchResolver):
                  growth_of_speed: float = 0.05, orbit_min_turn_deg_s: float = 4.0, orbit_max_radius_m: float = 250.0,
                  turn_min_deg_s: float = 0.0, turn_horizon_s: float = 30.0, turn_max_deg: float = 90.0,
                  turn_pieces: int = 4, vertical: bool = True, vertical_buffer_m: float = 20.0,
-                 vertical_within_s: float = 20.0):
+                 vertical_within_s: float = 20.0, hold_miss: float = 3.0):
         super().__init__(params)
         self.options = {"heading_step_deg": heading_step_deg, "exit_inflation": exit_inflation,
                         "choice_inflation": choice_inflation, "turn_weight": turn_weight, "settle_deg": settle_deg,
@@ -125,7 +129,7 @@ class ConeResolver(BatchResolver):
                         "orbit_max_radius_m": orbit_max_radius_m, "turn_min_deg_s": turn_min_deg_s,
                         "turn_horizon_s": turn_horizon_s, "turn_max_deg": turn_max_deg, "turn_pieces": turn_pieces,
                         "vertical": vertical, "vertical_buffer_m": vertical_buffer_m,
-                        "vertical_within_s": vertical_within_s}
+                        "vertical_within_s": vertical_within_s, "hold_miss": hold_miss}
         count = round(180.0 / heading_step_deg)
         # Offsets from the route heading, clockwise positive; 0 and 180 deg are included.
         offsets = np.arange(-count + 1, count + 1) * (math.pi / count)
@@ -163,6 +167,11 @@ class ConeResolver(BatchResolver):
         self._vertical = vertical
         self._vertical_buffer_m = vertical_buffer_m
         self._vertical_within_s = vertical_within_s
+        # A conflict does not end while an intruder of it (not circling) still closes on the ownship with
+        # its closest approach (both straight on, as now) within the look-ahead and within hold_miss times
+        # r1 + margin: an intruder's last turn or change of speed would otherwise find the ownship on
+        # its way back to the route's heading and altitude (docs/resolver.md; 0: off).
+        self._hold_miss = hold_miss
 
     def threats(self, own: OwnshipKinematics, traffic: Traffic) -> np.ndarray:
         """(E, N): the intruders this resolver weighs (:func:`detection.threats`, with the zones
@@ -267,6 +276,9 @@ class ConeResolver(BatchResolver):
         if self.growth_of_speed:
             zones = zones.growing(self.growth_of_speed * zones.speed_m_s / zones.semi_major_m)
         along_cols, along_threat = cols, threat_r
+        # A circling intruder's closest approach on straight lines means nothing: it does not hold a resolution.
+        straight = threat_r if orbit is None else threat_r & ~orbit[0][rows][:, cols]
+        holding = old.avoiding & self._closing(own_r, traffic_r, straight, params_r)
         if orbit is not None:
             # Both predictions: the zone along its course, and, for an intruder flying a circle, the
             # circle widened by the zone (a column more per intruder, held still).
@@ -309,7 +321,7 @@ class ConeResolver(BatchResolver):
             if not fan.any():
                 return out, new_state
         f = np.flatnonzero(fan)
-        rows, own_f, threat_f, old = rows[f], own_r.take(f), threat_r[f], old.take(f)
+        rows, own_f, threat_f, old, holding = rows[f], own_r.take(f), threat_r[f], old.take(f), holding[f]
         route_f, inflation, zones, params_f = route_r.take(f), inflation[f], zones.take(f), params_r.take(f)
         route_heading = route_f.desired_heading_rad
 
@@ -332,7 +344,7 @@ class ConeResolver(BatchResolver):
                                                   threat_f)  # non-threats: inf
         # The conflict is over when the route is free and the ownship outside every zone.
         inside = detection.inside(own_f, exit_zones) & threat_f
-        still = ((first_route < params_f.column("lookahead_s")) | inside).any(axis=1)
+        still = ((first_route < params_f.column("lookahead_s")) | inside).any(axis=1) | holding
 
         changed = (chosen_side != 0) & (chosen_side != old.side)
         new_side = np.where(changed, chosen_side, old.side)
@@ -346,6 +358,19 @@ class ConeResolver(BatchResolver):
         out = out.put(rows, Decisions(heading, still, blocking, np.full((len(rows), 2), np.nan), alt))
         return out, new_state.put(rows, ConeState(still, np.where(still, new_side, 0),
                                                   np.where(still, heading, np.nan), alt))
+
+    def _closing(self, own: OwnshipKinematics, traffic: Traffic, threat: np.ndarray, params: ResolverParams) -> np.ndarray:
+        """(E,) rows with a ``threat`` still closing on them, its closest approach (both flying straight on as
+        now) within the look-ahead and within ``hold_miss`` times r1 + margin."""
+        if not self._hold_miss:
+            return np.zeros(len(threat), bool)
+        rel = traffic.position_ne_m - own.position_ne_m[:, None]
+        vel = traffic.velocity_ne_m_s - own.velocity_ne_m_s[:, None]
+        closing = -(rel * vel).sum(axis=-1)  # > 0: converging
+        t_cpa = closing / np.maximum((vel * vel).sum(axis=-1), 1e-9)
+        miss = rel + vel * t_cpa[..., None]
+        near = np.hypot(miss[..., 0], miss[..., 1]) < self._hold_miss * (params.column("r1_m") + params.column("margin_m"))
+        return ((closing > 0.0) & (t_cpa < params.column("lookahead_s")) & near & threat).any(axis=1)
 
     def _vertical_resolution(self, own: OwnshipKinematics, traffic: Traffic, rows: np.ndarray, blocking: np.ndarray,
                              entry_s: np.ndarray, old: ConeState, params: ResolverParams) -> np.ndarray:
