@@ -199,6 +199,24 @@ def test_cone_vertical_resolution_is_for_late_conflicts_only_and_not_without_it(
     assert ConeResolver(ResolverParams(), vertical=True).decide(own_at(), late, NORTH)[0].alt_m is None  # no route alt
 
 
+def test_cone_vertical_resolution_comes_when_a_conflict_seen_early_leaves_no_heading_free():
+    # Zones of 320 m. A conflict seen 1.95 km out has no vertical resolution; 500 m out, the same conflict boxed in
+    # (a faster intruder's zone reached on every heading within the look-ahead) gets one, and keeps it.
+    own = _at_route_alt(own_at())
+    r = ConeResolver(ResolverParams(r1_m=300.0, r2_m=300.0), vertical=True, vertical_within_s=20.0)
+    d, state = r.decide(own, traffic((1950.0, 0.0, -30.0, 0.0)), NORTH)
+    assert d.avoiding and d.alt_m is None
+    late = traffic((500.0, 0.0, -30.0, 0.0))
+    d2, state2 = r.decide(own, late, NORTH, state)
+    assert d2.avoiding and d2.alt_m == pytest.approx(30.0)  # level with it: down to the floor
+    d3, _ = r.decide(own, dataclasses.replace(late, alt_m=np.array([60.0])), NORTH, state2)
+    assert d3.alt_m == d2.alt_m
+    # Not boxed in (zones of 140 m, a heading free): the conflict seen early keeps to headings.
+    small = ConeResolver(ResolverParams(), vertical=True, vertical_within_s=20.0)
+    _, early = small.decide(own, traffic((1900.0, 0.0, -30.0, 0.0)), NORTH)
+    assert small.decide(own, traffic((400.0, 0.0, -30.0, 0.0)), NORTH, early)[0].alt_m is None
+
+
 def test_cone_ignores_vertically_separated_traffic():
     r = ConeResolver(ResolverParams())
     t = traffic((1500.0, 0.0, -20.0, 0.0))

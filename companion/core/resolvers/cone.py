@@ -330,12 +330,12 @@ class ConeResolver(BatchResolver):
         previous = np.where(old.avoiding, old.heading_rad, route_heading)
         choice = zones.scaled(np.where(old.avoiding, 1.0 + self._choice_inflation, 1.0)[:, None])
         inner = self._choose(self._inner, own_f, choice, threat_f, route_heading, previous, old, params_f)
-        heading, chosen_side, found, inner_entry = inner
+        heading, chosen_side, found, inner_entry, boxed = inner
         if not found.all():
             o = np.flatnonzero(~found)
             whole = self._choose(self._whole, own_f.take(o), choice.take(o), threat_f[o], route_heading[o],
                                  previous[o], old.take(o), params_f.take(o), inner_entry[o])
-            heading[o], chosen_side[o] = whole[0], whole[1]
+            heading[o], chosen_side[o], boxed[o] = whole[0], whole[1], whole[4]
         exit_zones = zones.scaled(inflation[:, None])
         # The route column of the fan was tested against the choice zones: reusable only when those
         # are the exit zones.
@@ -353,7 +353,8 @@ class ConeResolver(BatchResolver):
         blocking = np.where(still, cols[np.argmin(first_route, axis=1)], -1)
         alt = np.full(len(rows), np.nan)
         if route_alt is not None:
-            alt = self._vertical_resolution(own_f, traffic, rows, blocking, first_route.min(axis=1), old, params_f)
+            alt = self._vertical_resolution(own_f, traffic, rows, blocking, first_route.min(axis=1), old, params_f,
+                                            boxed)
             alt = np.where(still, alt, np.nan)
         out = out.put(rows, Decisions(heading, still, blocking, np.full((len(rows), 2), np.nan), alt))
         return out, new_state.put(rows, ConeState(still, np.where(still, new_side, 0),
@@ -373,10 +374,13 @@ class ConeResolver(BatchResolver):
         return ((closing > 0.0) & (t_cpa < params.column("lookahead_s")) & near & threat).any(axis=1)
 
     def _vertical_resolution(self, own: OwnshipKinematics, traffic: Traffic, rows: np.ndarray, blocking: np.ndarray,
-                             entry_s: np.ndarray, old: ConeState, params: ResolverParams) -> np.ndarray:
+                             entry_s: np.ndarray, old: ConeState, params: ResolverParams,
+                             boxed: np.ndarray) -> np.ndarray:
         """(F,) the altitude to fly at for each conflict, NaN: the route's.
 
-        Kept for the conflict once chosen (no flip-flop); chosen when it starts: away from the blocking
+        Kept for the conflict once chosen (no flip-flop); chosen when the route would enter the blocking
+        intruder's zone within ``vertical_within_s`` as the conflict starts, or later in it once no heading
+        is free (``boxed``, (F,)): away from the blocking
         intruder (its altitude when the route would enter its zone, its climb held; never through it
         unless level with it, within ``LEVEL_M``), to ``vertical_separation_m + vertical_buffer_m`` from
         it within the floor and ceiling, the side that separates more (the smaller change on a tie);
@@ -398,9 +402,9 @@ class ConeResolver(BatchResolver):
         pick_up = (gain_up > gain_down) | ((gain_up == gain_down) & (np.abs(up - route_alt) <= np.abs(down - route_alt)))
         target = np.where(pick_up, up, down)
         better = np.maximum(gain_up, gain_down) > np.abs(side) + 1.0
-        urgent = entry_s < self._vertical_within_s
+        urgent = (entry_s < self._vertical_within_s) & (~old.avoiding | boxed)
         new = np.where(better & urgent & (blocking >= 0), target, np.nan)
-        return np.where(old.avoiding, old.alt_m, new)
+        return np.where(old.avoiding & ~np.isnan(old.alt_m), old.alt_m, new)
 
     def _choose(self, fan: Fan, own: OwnshipKinematics, zones: EllipseZones, threat: np.ndarray,
                 route_heading: np.ndarray, previous: np.ndarray, old: ConeState, params: ResolverParams,
@@ -410,8 +414,9 @@ class ConeResolver(BatchResolver):
         Returns the heading, its side, whether the kept side had a free heading in this fan
         (when it did, a wider fan cannot do better: cost grows with the offset faster than the
         turn term can shrink), and the (F, N, H) entry times of its headings (the grid's, then
-        the previous command's). ``inner_entry``: those of the inner fan for these rows, when this
-        is the whole fan (which holds its headings): only the others are computed.
+        the previous command's), and whether no heading was allowed (boxed in). ``inner_entry``: those
+        of the inner fan for these rows, when this is the whole fan (which holds its headings): only the
+        others are computed.
         """
         offsets_grid, side_grid, _ = fan
         headings = np.concatenate([route_heading[:, None] + offsets_grid, previous[:, None]], axis=1)
@@ -441,5 +446,6 @@ class ConeResolver(BatchResolver):
         keep_previous = allowed[:, -1] & (cost[:, -1] < cost[r, k] + self._settle_rad)
         k = np.where(keep_previous, headings.shape[1] - 1, k)
         # Boxed in: the heading whose first entry is latest.
-        k = np.where(allowed.any(axis=1), k, np.argmax(first_entry, axis=1))
-        return wrap_angle(headings[r, k]), side_of[r, k].astype(int), found, entry
+        boxed = ~allowed.any(axis=1)
+        k = np.where(boxed, np.argmax(first_entry, axis=1), k)
+        return wrap_angle(headings[r, k]), side_of[r, k].astype(int), found, entry, boxed
