@@ -144,9 +144,11 @@ def test_a_zone_that_exists_for_a_while_is_entered_when_the_path_is_first_inside
         pass
     elif np.isfinite(t_entry):
         assert not inside[times < t_entry - 0.02].any()
-        near = np.abs(times - t_entry) <= 0.02
-        # there, or grazing it (touching the boundary between two samples, or as the zone appears)
-        assert inside[near].any() or (depth[near & exists].min(initial=np.inf) <= 1.0 + 1e-3)
+        # At the entry time itself: on or inside the boundary, and the zone there (the samples near it
+        # may all miss a graze, or a path that is inside only as the zone appears).
+        at = np.array([t_entry])
+        assert zone_distance_sq(zone, flown(own, heading, at) - np.array([vn, ve]) * at[:, None])[0] <= 1.0 + 1e-6
+        assert opens_s - 1e-9 <= t_entry <= opens_s + lasts_s + 1e-9
     else:  # never inside while it exists (a graze shorter than the sampling aside)
         assert not inside[1:-1].any() or inside.sum() <= 2
     assert detection.inside(own, zones)[0, 0] == (opens_s == 0.0 and zone_distance_sq(zone, own.position_ne_m)[0] <= 1.0)

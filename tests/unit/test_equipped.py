@@ -3,7 +3,8 @@
 The pair properties (cone against cone, head-on, crossing at 90 deg and overtaking, several offsets
 and speeds each): no LoS or NMAC (as companion.core.metrics judges them); head-on, both turn to the
 same side of their own course (both right or both left: their lateral moves add, never mirror
-into each other); crossing and overtaking, the closest approach is at least the smaller of what
+into each other); crossing at 90 deg at the same time and speed, both turn right (mirrored, each
+passing behind the other, they would meet); crossing and overtaking, the closest approach is at least the smaller of what
 each achieves alone against the other unequipped (to within 1 m: the worst case measured is 0.7 m
 less, overtaking). Head-on it is a few metres less than alone
 (both hand back to their routes together) but never inside the margin: at least r2 + margin.
@@ -103,6 +104,15 @@ def test_exactly_head_on_both_turn_right():
     t = simulate(scenario(own, intr, True))
     assert largest(lateral(t.own_nea_m, own, own[2])) > 10.0
     assert largest(lateral(t.intruder_nea_m[:, 0], intr, intr[2])) > 10.0
+
+
+def test_crossing_at_90_deg_at_the_same_time_and_speed_both_turn_right():
+    # Each is the other's mirror image: passing behind each other (one right, one left) they would meet.
+    for own, intr in crossing():
+        if own[3] == intr[3] and abs(intr[1]) == 60.0 * intr[3]:
+            t = simulate(scenario(own, intr, True))
+            assert largest(lateral(t.own_nea_m, own, own[2])) > 10.0, intr
+            assert largest(lateral(t.intruder_nea_m[:, 0], intr, intr[2])) > 10.0, intr
 
 
 @pytest.mark.parametrize("geometries", [crossing(), overtaking()], ids=["crossing", "overtaking"])

@@ -370,3 +370,19 @@ def test_cone_holds_for_no_circling_intruder():
     circling = dataclasses.replace(t, turn_rate_rad_s=np.array([math.radians(-10.0)]))
     assert r.decide(own_at(), t, NORTH, state)[0].avoiding
     assert not r.decide(own_at(), circling, NORTH, state)[0].avoiding
+
+
+def test_cone_turns_right_in_a_near_tie_when_the_intruder_comes_from_the_left():
+    # Crossing at 90 deg, both at the crossing point at t = 40 s: passing behind (left, -15 deg) is a
+    # little cheaper than passing ahead (right, +20 deg); the right turn is preferred by up to right_bias_deg.
+    from_left = traffic((800.0, -800.0, 0.0, 20.0))
+    d, state = ConeResolver(ResolverParams()).decide(own_at(), from_left, NORTH)
+    assert d.avoiding and d.heading_rad > 0 and state.side[0] == 1
+    d, state = ConeResolver(ResolverParams(), right_bias_deg=0.0).decide(own_at(), from_left, NORTH)
+    assert d.avoiding and d.heading_rad < 0 and state.side[0] == -1
+    # Its mirror image from the right: passing behind it is the right turn anyway.
+    d, _ = ConeResolver(ResolverParams()).decide(own_at(), traffic((800.0, 800.0, 0.0, -20.0)), NORTH)
+    assert d.avoiding and 0 < d.heading_rad < math.radians(20.0)
+    # Not when the left is cheaper by more: from the left, a wider turn right is not taken.
+    d, _ = ConeResolver(ResolverParams(), right_bias_deg=2.0).decide(own_at(), from_left, NORTH)
+    assert d.heading_rad < 0

@@ -18,7 +18,9 @@ zone, so this is the paper's blocked-cone idea made exact and moving.
   monitoring costs one heading (two near a waypoint), not the fan.
 * AVOID: the route heading is blocked -> fly the free heading closest to it on
   one side. The side is chosen once per conflict (the smaller deviation, right
-  on a tie, as the rules of the air) and kept; both sides are looked at again
+  on a tie, as the rules of the air; right also when it costs at most ``right_bias_deg``
+  more and the first blocking intruder is on the left: two aircraft running this resolver
+  in a crossing would otherwise both pass behind each other, mirrored) and kept; both sides are looked at again
   only when the kept side has no free heading within ``progress_limit_deg`` of
   the route's (no headway: escorting a parallel intruder, or boxed in). The
   last avoidance heading is kept while it is free unless one ``settle_deg``
@@ -120,7 +122,7 @@ class ConeResolver(BatchResolver):
                  growth_of_speed: float = 0.05, orbit_min_turn_deg_s: float = 4.0, orbit_max_radius_m: float = 250.0,
                  turn_min_deg_s: float = 0.0, turn_horizon_s: float = 30.0, turn_max_deg: float = 90.0,
                  turn_pieces: int = 4, vertical: bool = True, vertical_buffer_m: float = 20.0,
-                 vertical_within_s: float = 20.0, hold_miss: float = 3.0):
+                 vertical_within_s: float = 20.0, hold_miss: float = 3.0, right_bias_deg: float = 10.0):
         super().__init__(params)
         self.options = {"heading_step_deg": heading_step_deg, "exit_inflation": exit_inflation,
                         "choice_inflation": choice_inflation, "turn_weight": turn_weight, "settle_deg": settle_deg,
@@ -129,7 +131,8 @@ class ConeResolver(BatchResolver):
                         "orbit_max_radius_m": orbit_max_radius_m, "turn_min_deg_s": turn_min_deg_s,
                         "turn_horizon_s": turn_horizon_s, "turn_max_deg": turn_max_deg, "turn_pieces": turn_pieces,
                         "vertical": vertical, "vertical_buffer_m": vertical_buffer_m,
-                        "vertical_within_s": vertical_within_s, "hold_miss": hold_miss}
+                        "vertical_within_s": vertical_within_s, "hold_miss": hold_miss,
+                        "right_bias_deg": right_bias_deg}
         count = round(180.0 / heading_step_deg)
         # Offsets from the route heading, clockwise positive; 0 and 180 deg are included.
         offsets = np.arange(-count + 1, count + 1) * (math.pi / count)
@@ -172,6 +175,10 @@ class ConeResolver(BatchResolver):
         # r1 + margin: an intruder's last turn or change of speed would otherwise find the ownship on
         # its way back to the route's heading and altitude (docs/resolver.md; 0: off).
         self._hold_miss = hold_miss
+        # A conflict whose first blocking intruder is on the left of the route (we would stand on) turns
+        # right when that costs at most right_bias_deg more than the left: two aircraft running this
+        # resolver would otherwise each pass behind the other, mirrored, and meet (docs/resolver.md; 0: off).
+        self._right_bias_rad = math.radians(right_bias_deg)
 
     def threats(self, own: OwnshipKinematics, traffic: Traffic) -> np.ndarray:
         """(E, N): the intruders this resolver weighs (:func:`detection.threats`, with the zones
@@ -310,6 +317,7 @@ class ConeResolver(BatchResolver):
         # MONITOR: is the route free? One heading per row (two near a waypoint). Rows already
         # avoiding skip this: the fan below holds their route heading.
         fan = np.array(old.avoiding)
+        left_of_route = np.zeros(len(rows), bool)
         if not fan.all():
             m = np.flatnonzero(~fan)
             own_m, zones_m = own_r.take(m), zones.take(m)  # rows not avoiding: zones not inflated
@@ -320,8 +328,14 @@ class ConeResolver(BatchResolver):
             fan[m] = ((first < params_m.column("lookahead_s")) | (inside & threat_r[m])).any(axis=1)
             if not fan.any():
                 return out, new_state
+            # A conflict starting with its first blocker on the left of the route: a right turn is
+            # preferred by up to right_bias_deg (two of us would otherwise mirror each other).
+            blocker = cols[np.argmin(first, axis=1)]
+            rel = traffic.position_ne_m[rows[m], blocker] - own_m.position_ne_m
+            left_of_route[m] = wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - route_heading[m]) < 0.0
         f = np.flatnonzero(fan)
         rows, own_f, threat_f, old, holding = rows[f], own_r.take(f), threat_r[f], old.take(f), holding[f]
+        left_of_route = left_of_route[f]
         route_f, inflation, zones, params_f = route_r.take(f), inflation[f], zones.take(f), params_r.take(f)
         route_heading = route_f.desired_heading_rad
 
@@ -329,12 +343,13 @@ class ConeResolver(BatchResolver):
         # (+-45 deg) first, the whole one only for rows whose answer is not in it.
         previous = np.where(old.avoiding, old.heading_rad, route_heading)
         choice = zones.scaled(np.where(old.avoiding, 1.0 + self._choice_inflation, 1.0)[:, None])
-        inner = self._choose(self._inner, own_f, choice, threat_f, route_heading, previous, old, params_f)
+        inner = self._choose(self._inner, own_f, choice, threat_f, route_heading, previous, old, params_f,
+                             left_of_route)
         heading, chosen_side, found, inner_entry, boxed = inner
         if not found.all():
             o = np.flatnonzero(~found)
             whole = self._choose(self._whole, own_f.take(o), choice.take(o), threat_f[o], route_heading[o],
-                                 previous[o], old.take(o), params_f.take(o), inner_entry[o])
+                                 previous[o], old.take(o), params_f.take(o), left_of_route[o], inner_entry[o])
             heading[o], chosen_side[o], boxed[o] = whole[0], whole[1], whole[4]
         exit_zones = zones.scaled(inflation[:, None])
         # The route column of the fan was tested against the choice zones: reusable only when those
@@ -408,7 +423,7 @@ class ConeResolver(BatchResolver):
 
     def _choose(self, fan: Fan, own: OwnshipKinematics, zones: EllipseZones, threat: np.ndarray,
                 route_heading: np.ndarray, previous: np.ndarray, old: ConeState, params: ResolverParams,
-                inner_entry: np.ndarray | None = None):
+                left_of_route: np.ndarray, inner_entry: np.ndarray | None = None):
         """The heading to fly from one fan of offsets, per row, with ``zones`` already inflated.
 
         Returns the heading, its side, whether the kept side had a free heading in this fan
@@ -439,7 +454,7 @@ class ConeResolver(BatchResolver):
         allowed = np.where(headway[:, None], allowed, free)
         turn = np.abs(wrap_angle(headings - own.heading_rad[:, None]))
         # Smaller deviation first, then less turning; right of the route on a tie.
-        cost = np.where(allowed, np.abs(offsets) + self._turn_weight * turn - 1e-6 * (side_of > 0), np.inf)
+        cost = np.where(allowed, np.abs(offsets) + self._turn_weight * turn - (1e-6 + self._right_bias_rad * ((side == 0) & left_of_route[:, None])) * (side_of > 0), np.inf)
         r = np.arange(len(headings))
         k = np.argmin(cost, axis=1)
         # Settling: keep last cycle's command unless a heading settle_deg cheaper has come free.
