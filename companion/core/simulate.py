@@ -104,9 +104,13 @@ def simulate(scenario, resolver_name: str | None = None) -> Trace:
 
 
 def simulate_batch(scenarios, resolver_name: str | None = None, route_lookahead_m: float = 400.0,
-                   **resolver_options) -> list[Trace]:
+                   heard: bool = True, **resolver_options) -> list[Trace]:
     """Fly scenarios in lockstep; groups of the same resolver, time step and sensor share one batch
     (zone sizes, margins, detection range and look-ahead may differ: they are per-row arrays).
+
+    ``heard=False`` leaves what was reported and believed out of the traces of sensed encounters
+    (their ``reported_*`` and ``believed_nea_m`` are None): outcomes do not need them, and writing
+    three arrays a step of every intruder costs fast time a sixth of its run.
 
     ``route_lookahead_m`` and ``resolver_options`` (the resolver's design constants)
     are for tuning studies; the defaults are the measured choices of docs/resolver.md."""
@@ -119,7 +123,7 @@ def simulate_batch(scenarios, resolver_name: str | None = None, route_lookahead_
     traces: list[Trace | None] = [None] * len(scenarios)
     for (name, dt, _, _), members in groups.items():
         resolver = make_resolver(name, scenarios[members[0]].resolver_params(), **resolver_options)
-        for i, trace in zip(members, _fly(resolver, dt, [scenarios[i] for i in members], route_lookahead_m)):
+        for i, trace in zip(members, _fly(resolver, dt, [scenarios[i] for i in members], route_lookahead_m, heard)):
             traces[i] = trace
     return cast("list[Trace]", traces)  # every slot filled: each scenario is in one group
 
@@ -177,7 +181,7 @@ class _Receiver:
     #: Reports drawn ahead at a time: one generator call per encounter per block instead of per report.
     BLOCK = 32
 
-    def __init__(self, scenarios, n: int, steps: int):
+    def __init__(self, scenarios, n: int, steps: int, record: bool):
         self.sensor = scenarios[0].sensor  # one group: the same sensor but for its seed
         self.generators = [sensing.encounter_generator(s.sensor.seed, s.id) for s in scenarios]
         self.widths = [len(s.intruders) for s in scenarios]
@@ -185,16 +189,17 @@ class _Receiver:
         self._drawn = self.BLOCK  # reports of the block taken
         self.bank = TrackBank(len(scenarios), n, DEFAULT_STALE_S)
         # A row per step, written as the loop reaches it (most batches end well before their longest time
-        # limit: the rest is never touched, so never paged in).
-        self.reported = np.empty((steps, len(scenarios), n, 3))
-        self.reported_velocity = np.empty((steps, len(scenarios), n, 3))
-        self.believed = np.empty((steps, len(scenarios), n, 3))
+        # limit: the rest is never touched, so never paged in); none when not ``record``.
+        self.record = record
+        shape = (steps, len(scenarios), n, 3) if record else (0, len(scenarios), n, 3)
+        self.reported, self.reported_velocity, self.believed = (np.empty(shape) for _ in range(3))
         self._next = 0  # the next report's index: report j is at j / rate_hz
 
     def due(self, k: int, t: float) -> list[float]:
         """The times of the reports heard at step ``k`` (time ``t``) and not yet taken; none recorded yet."""
-        self.reported[k] = np.nan
-        self.reported_velocity[k] = np.nan
+        if self.record:
+            self.reported[k] = np.nan
+            self.reported_velocity[k] = np.nan
         period = 1.0 / self.sensor.rate_hz
         times = []
         while self._next * period <= t + 1e-9:
@@ -217,19 +222,21 @@ class _Receiver:
         self.bank.update(rows, slots, heard_position, heard_velocity, np.full(len(rows), VELOCITY),
                          np.full(len(rows), t_report - self.sensor.latency_s), ~self.bank.live[rows, slots],
                          self.sensor.reported_nacp, self.sensor.reported_nacv)
-        self.reported[k, rows, slots] = heard_position
-        self.reported_velocity[k, rows, slots] = heard_velocity
+        if self.record:
+            self.reported[k, rows, slots] = heard_position
+            self.reported_velocity[k, rows, slots] = heard_velocity
 
     def tracks(self, k: int, t: float, valid) -> Traffic:
         """The tracks of every ownship row dead-reckoned to ``t`` (after expiry), as the resolver takes them."""
         self.bank.expire(t)
         position, velocity, _, live = self.bank.project(t)
-        self.believed[k] = np.where(live[..., None], position, np.nan)
+        if self.record:
+            self.believed[k] = np.where(live[..., None], position, np.nan)
         return Traffic(position[..., :2], position[..., 2], velocity[..., :2], velocity[..., 2], live & valid,
                        np.where(live, self.bank.turn_rate_rad_s, 0.0))
 
 
-def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace]:
+def _fly(resolver, dt: float, scenarios, route_lookahead_m: float, heard: bool) -> list[Trace]:
     e = len(scenarios)
     owns = [s.ownship for s in scenarios]
     # Equipped intruders: agent rows e, e + 1, ... of the batch; owner/slot: their encounter and slot.
@@ -306,7 +313,7 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
     reached = np.zeros(e, bool)
     rows_used = np.zeros(e, int)
     rows_all = np.arange(r)
-    receiver = None if scenarios[0].sensor is None else _Receiver(scenarios, n, steps)
+    receiver = None if scenarios[0].sensor is None else _Receiver(scenarios, n, steps, heard)
     # With sensing, an equipped intruder is reported from where its row was when the report's state was true.
     own_velocity = np.zeros((steps, r, 3)) if receiver is not None and q else None
     # Tracked intruders' true positions, step by step (the trace's: found once, as the loop goes).
@@ -403,10 +410,10 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float) -> list[Trace
             intr[:, slot[mine]] = own[:rows, e + mine]
             intruder_avoiding = np.zeros((rows, m), bool)
             intruder_avoiding[:, slot[mine]] = avoiding[:rows, e + mine]
-        heard: tuple[np.ndarray | None, ...] = (None,) * 3
-        if receiver is not None:
-            heard = tuple(a[:rows, i, :m].copy() for a in (receiver.reported, receiver.reported_velocity,
-                                                          receiver.believed))
+        sensed: tuple[np.ndarray | None, ...] = (None,) * 3
+        if receiver is not None and heard:
+            sensed = tuple(a[:rows, i, :m].copy() for a in (receiver.reported, receiver.reported_velocity,
+                                                           receiver.believed))
         traces.append(Trace(t_s, own[:rows, i].copy(), heading[:rows, i].copy(), intr, avoiding[:rows, i].copy(),
-                            aim[:rows, i].copy(), bool(reached[i]), dt, intruder_avoiding, *heard))
+                            aim[:rows, i].copy(), bool(reached[i]), dt, intruder_avoiding, *sensed))
     return traces

@@ -71,7 +71,7 @@ def batches(scenarios, size: int) -> list[list[int]]:
 def run_batch(job: tuple) -> list[Outcome]:
     scenarios, resolver, trace_dir = job
     keep_freed_memory()  # in this process, which may be a pool's or a Dask cluster's worker
-    traces = simulate_batch(scenarios, resolver)
+    traces = simulate_batch(scenarios, resolver, heard=False)  # outcomes need the truth only
     results = []
     for scenario, trace in zip(scenarios, traces):
         if trace_dir is not None:

@@ -140,6 +140,16 @@ def test_an_encounter_hears_the_same_reports_alone_and_in_a_batch():
     assert not np.array_equal(np.isnan(alone.reported_nea_m), np.isnan(reseeded.reported_nea_m))
 
 
+def test_leaving_what_was_heard_out_of_the_traces_flies_the_same():
+    scenarios = [_crossing(PRESETS["adsb"], seed=k, ident=f"straight-{k}") for k in range(3)]
+    for full, lean in zip(simulate_batch(scenarios), simulate_batch(scenarios, heard=False)):
+        np.testing.assert_array_equal(full.own_nea_m, lean.own_nea_m)
+        np.testing.assert_array_equal(full.avoiding, lean.avoiding)
+        np.testing.assert_array_equal(full.intruder_nea_m, lean.intruder_nea_m)
+        assert full.believed_nea_m is not None and np.isfinite(full.reported_nea_m).any()
+        assert lean.reported_nea_m is None and lean.reported_velocity_m_s is None and lean.believed_nea_m is None
+
+
 def test_what_the_fast_time_loop_believed_is_what_the_daemon_believes():
     """The trace's reports replayed into the daemon's table as ADSB_VEHICLE records, at the times the
     loop heard them: at every step the daemon's track is the one the resolver was given. The sensor
