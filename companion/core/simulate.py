@@ -236,7 +236,7 @@ class _Receiver:
                        np.where(live, self.bank.turn_rate_rad_s, 0.0))
 
 
-def _fly(resolver, dt: float, scenarios, route_lookahead_m: float, heard: bool) -> list[Trace]:
+def _fly(resolver, dt: float, scenarios, route_lookahead_m: float, heard: bool = True) -> list[Trace]:
     e = len(scenarios)
     owns = [s.ownship for s in scenarios]
     # Equipped intruders: agent rows e, e + 1, ... of the batch; owner/slot: their encounter and slot.
