@@ -68,7 +68,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.core import detection
-from companion.core.geometry import EllipseZones, perpendicular, wrap_angle
+from companion.core.geometry import EllipseZones, bearing, perpendicular, wrap_angle
 from companion.core.resolvers.base import (
     Batch,
     BatchResolver,
@@ -332,7 +332,7 @@ class ConeResolver(BatchResolver):
             # preferred by up to right_bias_deg (two of us would otherwise mirror each other).
             blocker = cols[np.argmin(first, axis=1)]
             rel = traffic.position_ne_m[rows[m], blocker] - own_m.position_ne_m
-            left_of_route[m] = wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - route_heading[m]) < 0.0
+            left_of_route[m] = wrap_angle(bearing(rel) - route_heading[m]) < 0.0
         f = np.flatnonzero(fan)
         rows, own_f, threat_f, old, holding = rows[f], own_r.take(f), threat_r[f], old.take(f), holding[f]
         left_of_route = left_of_route[f]
@@ -431,7 +431,8 @@ class ConeResolver(BatchResolver):
         turn term can shrink), and the (F, N, H) entry times of its headings (the grid's, then
         the previous command's), and whether no heading was allowed (boxed in). ``inner_entry``: those
         of the inner fan for these rows, when this is the whole fan (which holds its headings): only the
-        others are computed.
+        others are computed. ``left_of_route``: (F,) a conflict starting now (no side kept yet) whose first
+        blocking intruder is on the left of the route.
         """
         offsets_grid, side_grid, _ = fan
         headings = np.concatenate([route_heading[:, None] + offsets_grid, previous[:, None]], axis=1)
@@ -453,8 +454,10 @@ class ConeResolver(BatchResolver):
         found = allowed[:, :-1].any(axis=1)  # on the grid: the previous command may lie outside it
         allowed = np.where(headway[:, None], allowed, free)
         turn = np.abs(wrap_angle(headings - own.heading_rad[:, None]))
-        # Smaller deviation first, then less turning; right of the route on a tie.
-        cost = np.where(allowed, np.abs(offsets) + self._turn_weight * turn - (1e-6 + self._right_bias_rad * ((side == 0) & left_of_route[:, None])) * (side_of > 0), np.inf)
+        # Smaller deviation first, then less turning; right of the route on a tie, and by up to
+        # right_bias_deg for a conflict starting with its blocker on the left (only those rows have it set).
+        right_bonus = 1e-6 + self._right_bias_rad * left_of_route[:, None]
+        cost = np.where(allowed, np.abs(offsets) + self._turn_weight * turn - right_bonus * (side_of > 0), np.inf)
         r = np.arange(len(headings))
         k = np.argmin(cost, axis=1)
         # Settling: keep last cycle's command unless a heading settle_deg cheaper has come free.
