@@ -18,6 +18,7 @@ workers share them) takes about a minute on two cores.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
 import resource
@@ -29,7 +30,7 @@ import threading
 import time
 from pathlib import Path
 
-from companion.evaluation.scale import SHARD_SIZE
+from companion.evaluation.scale import default_shard_size
 
 
 def tree_memory(pid: int) -> tuple[int, int]:
@@ -65,9 +66,31 @@ def children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
+def become_subreaper() -> None:
+    """Have this process adopt its orphaned descendants (Linux): the local cluster's workers are children of a
+    fork server that the command does not wait for, so their CPU times reach RUSAGE_CHILDREN only once this
+    process reaps them (:func:`reap_orphans`)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0)  # PR_SET_CHILD_SUBREAPER
+    except (OSError, AttributeError):
+        pass  # elsewhere the workers' CPU times may be missing from the figures
+
+
+def reap_orphans(timeout_s: float = 10.0) -> None:
+    """Wait for the descendants left when the command exits (the fork server and its workers, closing)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            pid, _ = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            time.sleep(0.02)
+
+
 def evaluate(args: list[str], out: Path) -> tuple[float, float, tuple[int, int], dict]:
     """Run ``companion evaluate ARGS --out OUT --quiet``: wall seconds, CPU seconds of the whole process tree
-    (its workers are waited for, so their times are in the command's), the tree's peak memory (PSS and RSS
+    (every process of it reaped here or by the command), the tree's peak memory (PSS and RSS
     sums, :func:`tree_memory`), the merged summary."""
     cpu0 = children_cpu_s()
     cmd = [sys.executable, "-m", "companion.cli", "evaluate", *args, "--out", str(out), "--quiet"]
@@ -89,6 +112,7 @@ def evaluate(args: list[str], out: Path) -> tuple[float, float, tuple[int, int],
     wall = time.perf_counter() - t0
     stop.set()
     sampler.join()
+    reap_orphans()
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{stderr}")
     summary = json.loads((out / "summary.json").read_text())["summary"]
@@ -108,6 +132,7 @@ def main() -> int:
     parser.add_argument("--outcomes", action="store_true",
                         help="the large run also writes per-encounter outcomes (to find its rare events again)")
     args = parser.parse_args()
+    become_subreaper()
     common = ["--model", args.model, "--seed", "1", "--resolver", args.resolver]
     if args.models_dir:
         common += ["--models-dir", args.models_dir]
@@ -140,7 +165,7 @@ def main() -> int:
                 raise SystemExit(f"{out} exists and is not a run directory")
             # A run directory with finished shards is resumed: the rates are of what this call flies.
             done = len(list((out / "shards").glob("*.json"))) if out.exists() else 0
-            flown = max(1, args.big - done * SHARD_SIZE)
+            flown = max(1, args.big - done * default_shard_size(args.big))
             resumed = f", resuming after {done} finished shards" if done else ""
             wall, cpu, peak, summary = evaluate(common + ["--n", str(args.big), "--workers", str(args.big_workers)]
                                                 + (["--outcomes"] if args.outcomes else []), out)

@@ -185,7 +185,7 @@ def _evaluate_streaming(args) -> int:
         source = scale.set_source(args.encounters)
     sensor = None if args.sensor is None else read_sensor_option(args.sensor)
     runs = tuple(args.resolver) if args.resolver else (None,)
-    plan = scale.Plan(source, runs, args.baseline, sensor, args.shard_size or scale.SHARD_SIZE,
+    plan = scale.Plan(source, runs, args.baseline, sensor, args.shard_size,
                       None if args.trace is None else str(Path(args.trace).resolve()), bool(args.outcomes))
     try:
         result = scale.run(plan, args.out, args.workers, args.cluster, args.max_shards, progress=not args.quiet)
@@ -286,7 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "summary and summary.json; a rerun with the same arguments continues from it")
     big.add_argument("--outcomes", action="store_true", help="also write per-encounter outcomes as shards "
                        "(DIR/outcomes/NNNNNN.jsonl)")
-    big.add_argument("--shard-size", type=int, help="encounters per shard (default 2048)")
+    big.add_argument("--shard-size", type=int,
+                     help="encounters per shard (default: at most 2048, equal shards, an even number of them)")
     big.add_argument("--max-shards", type=int, metavar="K",
                        help="fly at most K shards this time, then stop (exit status 3; rerun to continue)")
     big.add_argument("--stream", action="store_true", help="the sharded engine on a set file without --out")

@@ -45,8 +45,11 @@ from companion.config.schema import ConfigError
 from companion.evaluation import summary as S
 from companion.evaluation.evaluate import BATCH, batches, run_batch
 
-#: Encounters per shard unless told otherwise: one batch, a few seconds of work.
+#: Encounters per shard at most unless told otherwise: one lockstep batch, a few seconds of work.
 SHARD_SIZE = BATCH
+#: A run of fewer encounters than twice this is one shard: narrower lockstep batches cost more per encounter
+#: (512 about 40 % more than 2048, docs/scale.md).
+MIN_SPLIT = 512
 RUN_FILE = "run.json"
 SUMMARY_FILE = "summary.json"
 
@@ -74,7 +77,7 @@ class Plan:
     runs: tuple[str | None, ...]
     baseline: str | None = None
     sensor: object | None = None
-    shard_size: int = SHARD_SIZE
+    shard_size: int | None = None  # None: default_shard_size of the run's length
     trace_dir: str | None = None
     outcomes: bool = False
 
@@ -106,8 +109,31 @@ def set_source(path: str | os.PathLike) -> dict:
     return {"kind": "set", "path": str(p), "bytes": p.stat().st_size}
 
 
-def shards(source: dict, shard_size: int) -> list[Shard]:
-    """The run's shards, in order; a set's are found by one pass over the file (its line offsets)."""
+def default_shard_size(n: int) -> int:
+    """The shard size of a run of ``n`` encounters unless told otherwise: at most :data:`SHARD_SIZE`, the
+    shards as equal as they can be and, from ``2 * MIN_SPLIT`` encounters up, an even number of them. A run's
+    last shard is otherwise a remainder, and an odd count leaves one of two workers idle at the end: 10,000
+    encounters were 4 shards of 2048 and one of 1808, three for one worker and two for the other, where 6 of
+    1667 are three each."""
+    if n < 2 * MIN_SPLIT:
+        return max(n, 1)
+    count = -(-n // SHARD_SIZE)
+    count += count % 2
+    return -(-n // count)
+
+
+def _set_length(path: str) -> int:
+    with open(path, "rb") as f:
+        return sum(1 for raw in f if raw.strip())
+
+
+def shards(source: dict, shard_size: int | None = None) -> list[Shard]:
+    """The run's shards, in order (``shard_size`` None: :func:`default_shard_size`); a set's are found by a
+    pass over the file (its line offsets), after one that counts its lines when the size depends on it."""
+    if source["kind"] == "model" and shard_size is None:
+        shard_size = default_shard_size(source["n"])
+    elif shard_size is None:
+        shard_size = default_shard_size(_set_length(source["path"]))
     if shard_size < 1:
         raise ValueError(f"shard size must be >= 1, got {shard_size}")
     if source["kind"] == "model":
@@ -291,54 +317,74 @@ def _have_dask(log) -> bool:
 
 def _run_dask(plan: Plan, todo: list[Shard], done, out_dir: str | None, workers: int | None, cluster: str | None,
               log) -> str:
+    import contextlib
     import logging
 
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, LocalCluster
 
-    local = None
-    if cluster is None:
-        # Logs quieter than CRITICAL are silenced: closing the cluster races the workers' heartbeats, which
-        # then log a CommClosedError traceback (dask/distributed#7105, #7192); a shard's own failure still
-        # reaches us as its future's exception. (The MALLOC_TRIM_THRESHOLD_ that Dask's nannies give their
-        # workers is overridden in each by run_batch's allocator settings.)
-        local = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                             host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)
-        client = Client(local)
+    if cluster is not None:
+        with Client(cluster) as client:
+            engine = f"dask, cluster {cluster}"
+            _fly_shards(client, engine, plan, todo, done, out_dir, log)
+        return engine
+    # Logs quieter than CRITICAL are silenced: closing the cluster races the workers' heartbeats, which
+    # then log a CommClosedError traceback (dask/distributed#7105, #7192); a shard's own failure still
+    # reaches us as its future's exception. (The MALLOC_TRIM_THRESHOLD_ that Dask's nannies give their
+    # workers is overridden in each by run_batch's allocator settings.)
+    with _forked_workers(), contextlib.ExitStack() as stack:
+        local = stack.enter_context(LocalCluster(
+            n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True, host="127.0.0.1",
+            dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL))
+        client = stack.enter_context(Client(local))
         engine = f"dask, local cluster of {len(local.workers)} worker processes"
-    else:
-        client = Client(cluster)
-        engine = f"dask, cluster {cluster}"
-    try:
-        threads = max(1, sum(client.nthreads().values()))
-        import importlib.util
-
-        served = "" if importlib.util.find_spec("bokeh") else " (served once bokeh is installed: pip install 'bokeh>=3.1')"
-        log(f"{engine}: {threads} worker threads; dashboard {client.dashboard_link}{served}")
-        run_id = uuid.uuid4().hex[:8]
-        pending = iter(todo)
-        shard_of = {}
-
-        def submit():
-            shard = next(pending, None)
-            if shard is None:
-                return None
-            future = client.submit(run_shard, plan, shard, out_dir, key=f"companion-shard-{run_id}-{shard.index}",
-                                   retries=1)
-            shard_of[future.key] = shard
-            return future
-
-        window = [f for f in (submit() for _ in range(2 * threads)) if f is not None]
-        queue = as_completed(window)
-        for future in queue:
-            shard = shard_of.pop(future.key)
-            part = future.result()
-            future.release()
-            done(shard, part)
-            more = submit()
-            if more is not None:
-                queue.add(more)
-    finally:
-        client.close()
-        if local is not None:
-            local.close()
+        _fly_shards(client, engine, plan, todo, done, out_dir, log)
     return engine
+
+
+def _forked_workers():
+    """The local cluster's workers forked from a server process that has imported Dask once (as Dask's own tests
+    start theirs), where Dask would spawn each afresh and the user has not chosen otherwise: a cluster of 2 then
+    starts and closes about 0.4 s sooner (docs/scale.md), which is a tenth of a run of 4096 encounters."""
+    import contextlib
+    import multiprocessing
+
+    import dask
+
+    key = "distributed.worker.multiprocessing-method"
+    if dask.config.get(key) != "spawn" or "forkserver" not in multiprocessing.get_all_start_methods():
+        return contextlib.nullcontext()
+    return dask.config.set({key: "forkserver"})
+
+
+def _fly_shards(client, engine: str, plan: Plan, todo: list[Shard], done, out_dir: str | None, log) -> None:
+    """Fly ``todo`` on ``client``'s cluster, two tasks per worker thread in flight, ``done`` called as each returns."""
+    import importlib.util
+
+    from dask.distributed import as_completed
+
+    threads = max(1, sum(client.nthreads().values()))
+    served = "" if importlib.util.find_spec("bokeh") else " (served once bokeh is installed: pip install 'bokeh>=3.1')"
+    log(f"{engine}: {threads} worker threads; dashboard {client.dashboard_link}{served}")
+    run_id = uuid.uuid4().hex[:8]
+    pending = iter(todo)
+    shard_of = {}
+
+    def submit():
+        shard = next(pending, None)
+        if shard is None:
+            return None
+        future = client.submit(run_shard, plan, shard, out_dir, key=f"companion-shard-{run_id}-{shard.index}",
+                               retries=1)
+        shard_of[future.key] = shard
+        return future
+
+    window = [f for f in (submit() for _ in range(2 * threads)) if f is not None]
+    queue = as_completed(window)
+    for future in queue:
+        shard = shard_of.pop(future.key)
+        part = future.result()
+        future.release()
+        done(shard, part)
+        more = submit()
+        if more is not None:
+            queue.add(more)

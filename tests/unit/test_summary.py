@@ -127,6 +127,31 @@ def test_set_shards_cover_every_line_once(tmp_path):
         assert got == [json.loads(line)["id"] for line in lines]
 
 
+@pytest.mark.parametrize("n", [1, 5, 1023, 1024, 2048, 2049, 3000, 4096, 10_000, 1_000_000])
+def test_default_shards_are_equal_and_even_in_number_so_that_two_workers_finish_together(n):
+    sizes = [s.stop - s.start for s in scale.shards(scale.model_source("straight", n, 1, None))]
+    assert sum(sizes) == n and max(sizes) <= scale.SHARD_SIZE
+    assert max(sizes) - min(sizes) < len(sizes)  # only the last is shorter, by less than one encounter a shard
+    if n >= 2 * scale.MIN_SPLIT:
+        assert len(sizes) % 2 == 0
+        assert min(sizes) >= scale.MIN_SPLIT // 2
+    else:
+        assert sizes == [n]
+    assert {10_000: 6, 3000: 2, 4096: 2, 2049: 2}.get(n, len(sizes)) == len(sizes)
+
+
+def test_a_sets_default_shards_are_cut_from_its_length(tmp_path):
+    path = tmp_path / "set.jsonl"
+    lines = [json.dumps(e) for e in generate(1100, 3)]
+    path.write_text("\n\n".join(lines) + "\n")  # blank lines are not encounters
+    source = scale.set_source(path)
+    cut = scale.shards(source)
+    assert [(s.start, s.stop) for s in cut] == [(0, 550), (550, 1100)]
+    plan = scale.Plan(source, ("none",))
+    assert [s.id for s in scale._encounters(source, cut[1])][:1] == [json.loads(lines[550])["id"]]
+    assert plan.arguments()["shard_size"] is None  # a rerun cuts the same shards from the same file
+
+
 def test_a_set_flown_in_shards_gives_the_in_memory_counts(tmp_path):
     path = tmp_path / "set.jsonl"
     encounters = generate(21, 9)
