@@ -54,7 +54,14 @@ import numpy as np
 
 from companion.core import sensing
 from companion.core.geometry import bearing, wrap_angle
-from companion.core.resolvers import OwnshipKinematics, ResolverParams, RouteTarget, Traffic, make_resolver
+from companion.core.resolvers import (
+    OwnshipKinematics,
+    ResolverParams,
+    RouteTarget,
+    Traffic,
+    agreed_vertical_senses,
+    make_resolver,
+)
 from companion.core.route import Routes, pad_to_longest
 from companion.core.tracking import DEFAULT_STALE_S, VELOCITY, TrackBank
 from companion.core.tracks import Tracks, pad_tracks
@@ -161,6 +168,33 @@ def _agent_traffic(pos, vel, state: VehicleState, owner, slot, valid) -> Traffic
     all_valid[agents, slot] = False  # not itself
     all_valid[agents, -1] = True  # its ownship
     return Traffic(all_pos[..., :2], all_pos[..., 2], all_vel[..., :2], all_vel[..., 2], all_valid)
+
+
+def _vertical_senses(scenarios, agents, n: int) -> np.ndarray | None:
+    """The agreed vertical senses (:func:`~companion.core.resolvers.agreed_vertical_senses`) of every row's
+    traffic slots, as :func:`_agent_traffic` lays them out (an agent row's last slot: its ownship); None when
+    nothing is agreed. In fast time an intruder is a UAV that may run this resolver when it is equipped; the
+    ownship, to its agents, always is (one address each: the ownship's ``icao``, or none)."""
+    if not agents:
+        return None
+
+    def address(icao):
+        return -1 if icao is None else int(icao, 16)
+
+    width = n + 1
+    rows = []
+    for s in scenarios:
+        addresses = [address(x.icao) for x in s.intruders] + [-1] * (width - len(s.intruders))
+        uav = [x.equipped for x in s.intruders] + [False] * (width - len(s.intruders))
+        own = None if s.ownship.icao is None else address(s.ownship.icao)
+        rows.append(agreed_vertical_senses(own, addresses, uav))
+    for i, j, intr in agents:
+        s = scenarios[i]
+        addresses = [address(x.icao) for x in s.intruders] + [-1] * (n - len(s.intruders)) + [address(s.ownship.icao)]
+        uav = [x.equipped for x in s.intruders] + [False] * (n - len(s.intruders)) + [True]
+        rows.append(agreed_vertical_senses(address(intr.icao), addresses, uav))
+    senses = np.array(rows)
+    return senses if senses.any() else None
 
 
 def _ownships_see(traffic: Traffic, believed: Traffic) -> Traffic:
@@ -276,6 +310,7 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float, heard: bool =
             v[i, j] = (intr.velocity_north_m_s, intr.velocity_east_m_s, intr.velocity_up_m_s)
             valid[i, j] = True
     vel_ne, climb = v[..., :2], v[..., 2]
+    senses = _vertical_senses(scenarios, agents, n)
     # Tracked intruders: their (E, N) tracks and which are tracked; None when there are none, which keeps
     # the constant-velocity arithmetic exactly as it was. They are asked at three times that each move on
     # step after step (now, TURN_WINDOW_S ago, a report's), each through its own Tracks (see there).
@@ -376,6 +411,8 @@ def _fly(resolver, dt: float, scenarios, route_lookahead_m: float, heard: bool =
             turn = wrap_angle(bearing(intr_vel[..., :2]) - bearing(earlier_vel[..., :2])) / TURN_WINDOW_S
             traffic = Traffic(intr_pos[..., :2], intr_pos[..., 2], intr_vel[..., :2], intr_vel[..., 2], valid,
                               turn).take(act)
+        if senses is not None:
+            traffic = dataclasses.replace(traffic, vertical_sense=senses[act])
         route = RouteTarget(desired, routes.waypoints_ne_m[rows_all, index], routes.next_heading(index)).take(act)
         course = np.array(desired)
         # Fewer rows per call when they have many intruder slots (RESOLVE_SLOTS: the module docstring).

@@ -30,6 +30,11 @@ projects every live track along its velocity to the decision time and returns th
 core's :class:`~companion.core.resolvers.Traffic` arrays, in the local frame about
 ``origin`` (north/east metres, altitude above the origin's altitude).
 
+Who. A track of another UAV (ADSB_VEHICLE's emitter type UAV) with an ICAO address, seen by a table
+that knows ours (``own_icao``), carries the vertical sense agreed with it
+(:func:`~companion.core.resolvers.agreed_vertical_senses`: the lower address descends), so that two
+aircraft running this daemon, level with each other, part vertically.
+
 Velocity. Horizontal velocity comes from heading + horizontal speed when the report
 has VALID_HEADING and VALID_VELOCITY; with only VALID_VELOCITY (a speed without a
 direction) the bank takes the direction from the track's last position. Vertical
@@ -54,7 +59,7 @@ import numpy as np
 from companion.core import frames, tracking
 from companion.core.detection import half_height_m
 from companion.core.geometry import vertical_threat
-from companion.core.resolvers import Traffic
+from companion.core.resolvers import Traffic, agreed_vertical_senses
 from companion.protocol import AdsbVehicle, GlobalPositionInt
 from companion.protocol import constants as C
 
@@ -130,6 +135,7 @@ class TrafficTable:
         self._slot_of: dict[tuple, int] = {}
         self._key_of: list[tuple | None] = [None] * max_tracks
         self._callsign = [""] * max_tracks
+        self._uav = [False] * max_tracks  # its ADS-B emitter type says UAV: one that may run this resolver too
         self._free = list(range(max_tracks - 1, -1, -1))  # pop() gives the lowest free slot
         self._generation = [0] * max_tracks
         self._lat_deg = [0.0] * max_tracks  # each slot's last report, for "farthest first"
@@ -201,7 +207,7 @@ class TrafficTable:
             if not abs(climb) <= tracking.MAX_SPEED_M_S:
                 return self._drop("bad_velocity")
         return self._queue_report(("adsb", rec.icao_address), lat, lon, alt, (vn, ve, climb), kind, now_s - tslc,
-                                  now_s, rec.callsign)
+                                  now_s, rec.callsign, rec.emitter_type == C.ADSB_EMITTER_TYPE_UAV)
 
     def ingest_position(self, system_id: int, rec: GlobalPositionInt, now_s: float) -> bool:
         """GLOBAL_POSITION_INT from another MAVLink system: cooperative traffic."""
@@ -227,7 +233,7 @@ class TrafficTable:
         self._dropped[reason] += 1
         return False
 
-    def _queue_report(self, key, lat, lon, alt, velocity, kind, observed, now_s, callsign) -> bool:
+    def _queue_report(self, key, lat, lon, alt, velocity, kind, observed, now_s, callsign, uav=False) -> bool:
         slot = self._slot_of.get(key)
         new = slot is None
         if slot is None:
@@ -239,6 +245,7 @@ class TrafficTable:
         self._lat_deg[slot], self._lon_deg[slot] = lat, lon
         if callsign:
             self._callsign[slot] = callsign
+        self._uav[slot] = uav
         self._queue.append(_Queued(slot, self._generation[slot], new, lat, lon, alt, velocity, kind, observed))
         if len(self._queue) >= MAX_QUEUED:
             self._flush()
@@ -265,6 +272,7 @@ class TrafficTable:
         self._slot_of[key] = slot
         self._key_of[slot] = key
         self._callsign[slot] = ""
+        self._uav[slot] = False
         return slot
 
     def _release(self, slot: int) -> None:
@@ -366,8 +374,12 @@ class TrafficTable:
         position, velocity, age, _ = self.bank.project(t_s, np.array([0]))
         position, velocity, age = position[0, slots], velocity[0, slots], age[0, slots]
         keys = tuple(self._key_of[s] for s in slots)
+        addresses = [ident if kind == "adsb" else -1 for kind, ident in keys]  # a MAVLink system's is not known
+        senses = agreed_vertical_senses(self.own_icao, np.array(addresses, np.int64),
+                                        np.array([self._uav[s] for s in slots], bool))
         traffic = Traffic(position[:, :2], position[:, 2], velocity[:, :2], velocity[:, 2],
-                          turn_rate_rad_s=self.bank.turn_rate_rad_s[0, slots])
+                          turn_rate_rad_s=self.bank.turn_rate_rad_s[0, slots],
+                          vertical_sense=senses if senses.any() else None)
         return TrafficSnapshot(t_s=t_s, traffic=traffic, keys=keys, labels=tuple(track_label(k) for k in keys),
                                age_s=age)
 
@@ -423,6 +435,7 @@ def within_reach(snapshot: TrafficSnapshot, own_ne_m: np.ndarray, own_alt_m: flo
         return snapshot
 
     sub = Traffic(tr.position_ne_m[idx], tr.alt_m[idx], tr.velocity_ne_m_s[idx], tr.climb_m_s[idx],
-                  turn_rate_rad_s=None if tr.turn_rate_rad_s is None else tr.turn_rate_rad_s[idx])
+                  turn_rate_rad_s=None if tr.turn_rate_rad_s is None else tr.turn_rate_rad_s[idx],
+                  vertical_sense=None if tr.vertical_sense is None else tr.vertical_sense[idx])
     return TrafficSnapshot(t_s=snapshot.t_s, traffic=sub, keys=tuple(snapshot.keys[i] for i in idx),
                            labels=tuple(snapshot.labels[i] for i in idx), age_s=snapshot.age_s[idx])

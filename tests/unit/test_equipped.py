@@ -26,14 +26,14 @@ ROOT = Path(__file__).resolve().parents[2]
 ZONE_R2_M, MARGIN_M = 60.0, 20.0  # the defaults
 
 
-def scenario(own, intr, equipped, mode="cone", vehicle="plane", extra=()):
+def scenario(own, intr, equipped, mode="cone", vehicle="plane", extra=(), alt_m=120.0):
     """Ownship (north, east, course, speed) flying straight along its course; one intruder likewise."""
     (n0, e0, c0, s0), (n1, e1, c1, s1) = own, intr
     data = {
-        "id": "eq", "ownship": {"vehicle": vehicle, "north_m": n0, "east_m": e0, "alt_m": 120.0, "speed_m_s": s0,
+        "id": "eq", "ownship": {"vehicle": vehicle, "north_m": n0, "east_m": e0, "alt_m": alt_m, "speed_m_s": s0,
                                 "waypoints": [{"north_m": n0 + 6000.0 * math.cos(c0),
-                                               "east_m": e0 + 6000.0 * math.sin(c0), "alt_m": 120.0}]},
-        "intruders": [{"icao": "ABC123", "north_m": n1, "east_m": e1, "alt_m": 120.0,
+                                               "east_m": e0 + 6000.0 * math.sin(c0), "alt_m": alt_m}]},
+        "intruders": [{"icao": "ABC123", "north_m": n1, "east_m": e1, "alt_m": alt_m,
                        "velocity_north_m_s": s1 * math.cos(c1), "velocity_east_m_s": s1 * math.sin(c1),
                        "equipped": equipped}, *extra],
         "resolver": {"mode": mode}, "simulation": {"time_limit_s": 260.0},
@@ -130,6 +130,39 @@ def test_crossing_and_overtaking_at_least_as_far_apart_as_either_alone(geometrie
         assert ob.min_separation_m >= min(alone, ZONE_R2_M + MARGIN_M) - 1.0, (g, ob.min_separation_m, alone)
         manoeuvred += bool(b.avoiding.any() or b.intruder_avoiding.any())
     assert manoeuvred >= len(geometries) // 2  # the set is made of conflicts
+
+
+def seen_late(geometries, own_icao, alt_m=120.0):
+    """The pairs seen late (a detection range of 500 m: about 16 s of warning at these speeds), the ownship
+    with an ADS-B address of its own (the intruder's is ABC123) or none."""
+    scenarios = []
+    for own, intr in geometries:
+        s = scenario(own, intr, True, alt_m=alt_m)
+        scenarios.append(dataclasses.replace(s, ownship=dataclasses.replace(s.ownship, icao=own_icao),
+                                             resolver=dataclasses.replace(s.resolver, detection_range_m=500.0)))
+    return scenarios, simulate_batch(scenarios)
+
+
+@pytest.mark.parametrize("own_icao", ["ABC000", "ABC999"])
+def test_seen_late_level_under_the_ceiling_only_the_lower_address_descends(own_icao):
+    # Without addresses both descend from the 120 m ceiling in every pair, and one crossing pair met (2.4 m: an NMAC).
+    for s, t in zip(*seen_late(crossing() + head_on(), own_icao)):
+        assert not outcome(s, t, "cone").nmac
+        own_down, intruder_down = t.own_nea_m[:, 2].min() < 110.0, t.intruder_nea_m[:, 0, 2].min() < 110.0
+        assert not (own_down and intruder_down)
+        assert not (own_down if own_icao > "ABC123" else intruder_down)
+        assert np.abs(t.own_nea_m[-1, 2] - 120.0) < 1.0  # back at the route's altitude
+
+
+def test_seen_late_level_between_floor_and_ceiling_one_climbs_and_one_descends():
+    parted = 0
+    for s, t in zip(*seen_late(head_on(), "ABC000", alt_m=80.0)):
+        assert not outcome(s, t, "cone").nmac
+        own_move = largest(t.own_nea_m[:, 2] - 80.0)
+        intruder_move = largest(t.intruder_nea_m[:, 0, 2] - 80.0)
+        assert own_move <= 1.0 and intruder_move >= -1.0  # the lower address (ours) down, the other up
+        parted += own_move < -10.0 and intruder_move > 10.0
+    assert parted >= len(head_on()) // 2
 
 
 def test_copters_head_on():

@@ -15,6 +15,7 @@ from companion.core.resolvers import (
     ResolverParams,
     RouteTarget,
     Traffic,
+    agreed_vertical_senses,
     make_resolver,
 )
 from companion.core.resolvers.paper import PaperResolver as Paper
@@ -187,6 +188,35 @@ def test_cone_vertical_resolution_goes_away_from_a_late_intruder_within_floor_an
     climbing = dataclasses.replace(intruder, alt_m=np.array([intruder_alt_m + 10.0]))
     d2, _ = r.decide(own, climbing, NORTH, state)
     assert d2.avoiding and d2.alt_m == d.alt_m
+
+
+def test_agreed_vertical_senses_lower_address_descends_against_uavs_only():
+    senses = agreed_vertical_senses(0xABC123, np.array([0xABC000, 0xABC999, 0xABC000, -1, 0xABC123]),
+                                    np.array([True, True, False, True, True]))
+    # a lower UAV: we climb; a higher one: we descend; manned, unknown, or our own address: nothing agreed
+    assert senses.tolist() == [1, -1, 0, 0, 0]
+    assert agreed_vertical_senses(None, np.array([0xABC000]), np.array([True])).tolist() == [0]
+    # two aircraft each taking the other's address get opposite senses
+    assert agreed_vertical_senses(0xABC000, 0xABC123, True) == -agreed_vertical_senses(0xABC123, 0xABC000, True)
+
+
+@pytest.mark.parametrize("route_alt_m, intruder_alt_m, sense, expected_alt_m", [
+    (100.0, 100.0, 0, 30.0),  # not agreed: level, down to the floor separates more (as above)
+    (100.0, 100.0, -1, 30.0),  # agreed down
+    (100.0, 100.0, 1, 120.0),  # agreed up: to the ceiling, though down separates more
+    (120.0, 120.0, 1, None),  # agreed up at the ceiling: none (the other descends); not down with it
+    (120.0, 120.0, -1, 30.0),
+    (100.0, 97.0, -1, 30.0),  # within 5 m: level, agreed down through its altitude
+    (100.0, 120.0, 1, 30.0),  # above us by 20 m: not level, away from it whatever was agreed
+])
+def test_cone_vertical_resolution_takes_the_agreed_sense_when_level_with_another_uav(
+        route_alt_m, intruder_alt_m, sense, expected_alt_m):
+    own = _at_route_alt(dataclasses.replace(own_at(), alt_m=np.array(route_alt_m)), route_alt_m)
+    intruder = dataclasses.replace(traffic((400.0, 0.0, -30.0, 0.0)), alt_m=np.array([intruder_alt_m]),
+                                   vertical_sense=np.array([sense]))
+    d, _ = ConeResolver(ResolverParams(), vertical=True, vertical_within_s=20.0).decide(own, intruder, NORTH)
+    assert d.avoiding
+    assert d.alt_m == (None if expected_alt_m is None else pytest.approx(expected_alt_m))
 
 
 def test_cone_vertical_resolution_is_for_late_conflicts_only_and_not_without_it():

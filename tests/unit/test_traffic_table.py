@@ -82,6 +82,27 @@ def test_own_icao_and_icao_zero_are_dropped():
     assert table.dropped["own_icao"] == 1 and table.dropped["icao_zero"] == 1
 
 
+def test_another_uav_with_an_address_gets_the_vertical_sense_agreed_by_address():
+    table = TrafficTable(ORIGIN, own_icao=0xA00000)
+    uav = C.ADSB_EMITTER_TYPE_UAV
+    for icao, emitter, east_m in ((0x900000, uav, 0.0), (0xB00000, uav, 300.0), (0xC00000, C.ADSB_EMITTER_TYPE_LIGHT,
+                                                                                  600.0)):
+        rec = dataclasses.replace(report(icao=icao, east_m=east_m), emitter_type=emitter)
+        assert table.ingest_adsb(through_wire(rec), 0.0)
+    own = GlobalPositionInt(time_boot_ms=0, lat_deg=geo(0, 900)[0], lon_deg=geo(0, 900)[1], alt_m=120.0,
+                            relative_alt_m=120.0, velocity_north_m_s=0.0, velocity_east_m_s=0.0,
+                            velocity_down_m_s=0.0, heading_deg=0.0)
+    table.ingest_position(7, own, 0.0)  # a cooperative MAVLink system: no address to agree by
+    snap = table.snapshot(0.5)
+    assert snap.labels == ("900000", "B00000", "C00000", "sys7")
+    # below a lower address we climb, below a higher one we descend; manned or without an address: our own choice
+    assert snap.traffic.vertical_sense.tolist() == [1, -1, 0, 0]
+    assert TrafficTable(ORIGIN).snapshot(0.0).traffic.vertical_sense is None  # our address not known: nothing agreed
+    unknown = TrafficTable(ORIGIN)
+    unknown.ingest_adsb(dataclasses.replace(report(icao=0x900000), emitter_type=uav), 0.0)
+    assert unknown.snapshot(0.5).traffic.vertical_sense is None
+
+
 def test_tslc_ages_the_report_and_stale_tracks_expire():
     table = TrafficTable(ORIGIN, stale_s=5.0)
     table.ingest_adsb(report(tslc_s=3), 100.0)

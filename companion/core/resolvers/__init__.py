@@ -9,6 +9,7 @@ from companion.core.resolvers.base import (
     ResolverParams,
     RouteTarget,
     Traffic,
+    agreed_vertical_senses,
 )
 from companion.core.resolvers.cone import ConeResolver
 from companion.core.resolvers.paper import PaperResolver
@@ -35,5 +36,6 @@ __all__ = [
     "ResolverParams",
     "RouteTarget",
     "Traffic",
+    "agreed_vertical_senses",
     "make_resolver",
 ]

@@ -89,6 +89,10 @@ class Traffic(Batch):
     #: (E, N) rad/s, clockwise positive: how fast each intruder's course turns (the tracker's
     #: estimate); None: not known, taken as straight.
     turn_rate_rad_s: np.ndarray | None = None
+    #: (E, N) int: the way to leave an intruder level with the ownship, +1 up, -1 down, agreed with it
+    #: without a word (:func:`agreed_vertical_senses`: another UAV, which may run this resolver too);
+    #: 0 or None: not agreed, the resolver's own choice.
+    vertical_sense: np.ndarray | None = None
 
     @property
     def slots(self) -> int:
@@ -98,9 +102,29 @@ class Traffic(Batch):
         """Keep intruder slots ``cols`` (an index array over axis 1) in every row."""
         if len(cols) == self.slots:
             return self
+        def of(v):
+            return None if v is None else v[:, cols]
         return Traffic(self.position_ne_m[:, cols], self.alt_m[:, cols], self.velocity_ne_m_s[:, cols],
-                       self.climb_m_s[:, cols], None if self.valid is None else self.valid[:, cols],
-                       None if self.turn_rate_rad_s is None else self.turn_rate_rad_s[:, cols])
+                       self.climb_m_s[:, cols], of(self.valid), of(self.turn_rate_rad_s), of(self.vertical_sense))
+
+
+def agreed_vertical_senses(own_address, addresses, uav) -> np.ndarray:
+    """The vertical sense to take against each intruder when level with it (:attr:`Traffic.vertical_sense`):
+    against another UAV with an address, the aircraft with the lower address descends and the other climbs.
+
+    Two aircraft running this resolver, level with each other, would otherwise make the same choice (both
+    up, or both down from a common ceiling) and keep their altitudes apart by nothing; each knows both
+    addresses (its own from its configuration, the other's from its ADS-B), so the rule gives them
+    opposite senses with no message between them, as TCAS's address order breaks its ties. Against
+    manned traffic (which will not take the other sense) the resolver keeps its own choice.
+    ``own_address``: an int, or None (not known: nothing agreed); ``addresses`` and ``uav`` broadcast
+    against each other (``addresses`` < 0: not known).
+    """
+    addresses = np.asarray(addresses)
+    if own_address is None:
+        return np.zeros(np.broadcast(addresses, np.asarray(uav)).shape, np.int8)
+    agreed = np.asarray(uav, bool) & (addresses >= 0) & (addresses != own_address)
+    return np.where(agreed, np.where(own_address < addresses, -1, 1), 0).astype(np.int8)
 
 
 @dataclass(frozen=True)
@@ -245,6 +269,8 @@ class BatchResolver:
                                 valid)
         if traffic.turn_rate_rad_s is not None:
             traffic_b = dataclasses.replace(traffic_b, turn_rate_rad_s=np.asarray(traffic.turn_rate_rad_s)[None])
+        if traffic.vertical_sense is not None:
+            traffic_b = dataclasses.replace(traffic_b, vertical_sense=np.asarray(traffic.vertical_sense)[None])
         next_heading = route.next_heading_rad if route.next_heading_rad is not None else np.nan
         route_b = RouteTarget.one(route.desired_heading_rad, route.waypoint_ne_m, next_heading)
         d, state = self.decide_batch(own_b, traffic_b, route_b, state if state is not None else self.initial_state(1))

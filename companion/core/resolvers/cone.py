@@ -45,7 +45,8 @@ zone, so this is the paper's blocked-cone idea made exact and moving.
   our level blocks a heading only while the heading's path is within the zones' height of it.
 * A conflict seen late (its route enters the blocking zone within ``vertical_within_s``) also
   gets a vertical resolution: away from that intruder, within the floor and ceiling, kept for the
-  conflict, the heading still chosen as if at the route's altitude.
+  conflict, the heading still chosen as if at the route's altitude. Level with another UAV, the
+  sense is the one agreed by address (``Traffic.vertical_sense``), so two of us part vertically.
 
 All intruders are handled at once: an ``(E, N, H)`` array of entry times,
 min over N. Which intruders take part (a cheap prefilter drops those that cannot
@@ -398,7 +399,8 @@ class ConeResolver(BatchResolver):
         is free (``boxed``, (F,)): away from the blocking
         intruder (its altitude when the route would enter its zone, its climb held; never through it
         unless level with it, within ``LEVEL_M``), to ``vertical_separation_m + vertical_buffer_m`` from
-        it within the floor and ceiling, the side that separates more (the smaller change on a tie);
+        it within the floor and ceiling, the side that separates more (the smaller change on a tie), or,
+        level with an intruder whose ``Traffic.vertical_sense`` is agreed, that sense;
         none when that separates no more than the route's altitude does."""
         assert own.route_alt_m is not None
         route_alt = own.route_alt_m
@@ -415,8 +417,15 @@ class ConeResolver(BatchResolver):
         gain_up = np.where(side >= -LEVEL_M, np.minimum(up - intruder_alt, wanted), -np.inf)
         gain_down = np.where(side <= LEVEL_M, np.minimum(intruder_alt - down, wanted), -np.inf)
         pick_up = (gain_up > gain_down) | ((gain_up == gain_down) & (np.abs(up - route_alt) <= np.abs(down - route_alt)))
+        if traffic.vertical_sense is not None:
+            # Level with another UAV: the sense agreed with it, even where the floor or ceiling leaves that
+            # sense nothing (then none: the other takes the opposite one; both taking the same, as they
+            # would level under a common ceiling, keeps them level).
+            sense = traffic.vertical_sense[rows, slot]
+            agreed = (np.abs(side) <= LEVEL_M) & (sense != 0)
+            pick_up = np.where(agreed, sense > 0, pick_up)
         target = np.where(pick_up, up, down)
-        better = np.maximum(gain_up, gain_down) > np.abs(side) + 1.0
+        better = np.where(pick_up, gain_up, gain_down) > np.abs(side) + 1.0
         urgent = (entry_s < self._vertical_within_s) & (~old.avoiding | boxed)
         new = np.where(better & urgent & (blocking >= 0), target, np.nan)
         return np.where(old.avoiding & ~np.isnan(old.alt_m), old.alt_m, new)
