@@ -20,6 +20,7 @@ import pytest
 from companion.config.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 from companion.config.schema import ConfigError
 from companion.core.metrics import outcome
+from companion.core.sensing import PRESETS
 from companion.core.simulate import simulate, simulate_batch
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -132,13 +133,16 @@ def test_crossing_and_overtaking_at_least_as_far_apart_as_either_alone(geometrie
     assert manoeuvred >= len(geometries) // 2  # the set is made of conflicts
 
 
-def seen_late(geometries, own_icao, alt_m=120.0):
+def seen_late(geometries, own_icao, alt_m=120.0, above_m=0.0, sensor=None):
     """The pairs seen late (a detection range of 500 m: about 16 s of warning at these speeds), the ownship
-    with an ADS-B address of its own (the intruder's is ABC123) or none."""
+    with an ADS-B address of its own (the intruder's is ABC123) or none, ``above_m`` above the intruder, hearing
+    it through ``sensor`` (a preset's name) or seeing it."""
     scenarios = []
     for own, intr in geometries:
         s = scenario(own, intr, True, alt_m=alt_m)
-        scenarios.append(dataclasses.replace(s, ownship=dataclasses.replace(s.ownship, icao=own_icao),
+        ownship = dataclasses.replace(s.ownship, icao=own_icao, alt_m=alt_m + above_m, waypoints=tuple(
+            dataclasses.replace(w, alt_m=alt_m + above_m) for w in s.ownship.waypoints))
+        scenarios.append(dataclasses.replace(s, ownship=ownship, sensor=sensor and PRESETS[sensor],
                                              resolver=dataclasses.replace(s.resolver, detection_range_m=500.0)))
     return scenarios, simulate_batch(scenarios)
 
@@ -163,6 +167,16 @@ def test_seen_late_level_between_floor_and_ceiling_one_climbs_and_one_descends()
         assert own_move <= 1.0 and intruder_move >= -1.0  # the lower address (ours) down, the other up
         parted += own_move < -10.0 and intruder_move > 10.0
     assert parted >= len(head_on()) // 2
+
+
+@pytest.mark.parametrize("above_m", [0.0, 5.0])
+def test_seen_late_through_adsb_noise_they_part_vertically_by_the_closest_approach(above_m):
+    # 15 m of altitude noise a report: the two read "level" differently, and without the reversal both went
+    # the same way in 3 (level) and 8 (5 m apart) of these 33 pairs, under 30 m apart as they passed.
+    for s, t in zip(*seen_late(crossing() + head_on(), "ABC000", alt_m=80.0, above_m=above_m, sensor="adsb")):
+        assert not outcome(s, t, "cone").nmac
+        k = np.argmin(np.hypot(*(t.own_nea_m[:, :2] - t.intruder_nea_m[:, 0, :2]).T))
+        assert abs(t.own_nea_m[k, 2] - t.intruder_nea_m[k, 0, 2]) >= 30.0
 
 
 def test_copters_head_on():

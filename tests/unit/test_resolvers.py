@@ -18,6 +18,7 @@ from companion.core.resolvers import (
     agreed_vertical_senses,
     make_resolver,
 )
+from companion.core.resolvers.cone import ConeState
 from companion.core.resolvers.paper import PaperResolver as Paper
 
 
@@ -217,6 +218,28 @@ def test_cone_vertical_resolution_takes_the_agreed_sense_when_level_with_another
     d, _ = ConeResolver(ResolverParams(), vertical=True, vertical_within_s=20.0).decide(own, intruder, NORTH)
     assert d.avoiding
     assert d.alt_m == (None if expected_alt_m is None else pytest.approx(expected_alt_m))
+
+
+@pytest.mark.parametrize("route_alt_m, held_alt_m, intruder_alt_m, climb_m_s, sense, expected_alt_m", [
+    (100.0, 30.0, 98.0, -3.0, 1, 120.0),  # going down with it, agreed up: reversed, up
+    (100.0, 30.0, 98.0, -3.0, -1, 30.0),  # going down with it, agreed down: kept (it is the other's to reverse)
+    (100.0, 30.0, 98.0, -1.0, 1, 30.0),  # it descends slower than 1.5 m/s: kept
+    (100.0, 30.0, 150.0, -3.0, 1, 30.0),  # it descends from 50 m above us, behind us in our sense: kept
+    (100.0, 30.0, 98.0, -3.0, 0, 30.0),  # nothing agreed (manned traffic): kept
+    (120.0, 30.0, 118.0, -3.0, 1, 120.0),  # at the ceiling, agreed up: back to the route's altitude, held
+])
+def test_cone_vertical_resolution_reverses_once_when_another_uav_goes_the_same_way_against_the_agreed_sense(
+        route_alt_m, held_alt_m, intruder_alt_m, climb_m_s, sense, expected_alt_m):
+    own = _at_route_alt(dataclasses.replace(own_at(), alt_m=np.array(route_alt_m)), route_alt_m)
+    intruder = dataclasses.replace(traffic((400.0, 0.0, -30.0, 0.0)), alt_m=np.array([intruder_alt_m]),
+                                   climb_m_s=np.array([climb_m_s]), vertical_sense=np.array([sense]))
+    held = ConeState(np.array([True]), np.array([1]), np.array([0.0]), np.array([held_alt_m]))
+    r = ConeResolver(ResolverParams(), vertical=True, vertical_within_s=20.0)
+    d, state = r.decide(own, intruder, NORTH, held)
+    assert d.avoiding and d.alt_m == pytest.approx(expected_alt_m)
+    if expected_alt_m != held_alt_m:  # once: the reversed target is kept, whatever it does next
+        climbing = dataclasses.replace(intruder, climb_m_s=np.array([3.0]))
+        assert r.decide(own, climbing, NORTH, state)[0].alt_m == pytest.approx(expected_alt_m)
 
 
 def test_cone_vertical_resolution_is_for_late_conflicts_only_and_not_without_it():

@@ -99,6 +99,9 @@ class ConeState(Batch):
 
 #: An intruder within this of the route's altitude is level with it: a vertical resolution may go either way.
 LEVEL_M = 5.0
+#: Another UAV climbing or descending at least this fast the way our vertical resolution goes is following
+#: us: the one of the two going against the agreed sense reverses (:meth:`ConeResolver._vertical_resolution`).
+REVERSAL_CLIMB_M_S = 1.5
 
 
 def _next_heading(route: RouteTarget, rows: np.ndarray) -> np.ndarray:
@@ -370,7 +373,7 @@ class ConeResolver(BatchResolver):
         alt = np.full(len(rows), np.nan)
         if route_alt is not None:
             alt = self._vertical_resolution(own_f, traffic, rows, blocking, first_route.min(axis=1), old, params_f,
-                                            boxed)
+                                            boxed, own.alt_m[rows])
             alt = np.where(still, alt, np.nan)
         out = out.put(rows, Decisions(heading, still, blocking, np.full((len(rows), 2), np.nan), alt))
         return out, new_state.put(rows, ConeState(still, np.where(still, new_side, 0),
@@ -391,7 +394,7 @@ class ConeResolver(BatchResolver):
 
     def _vertical_resolution(self, own: OwnshipKinematics, traffic: Traffic, rows: np.ndarray, blocking: np.ndarray,
                              entry_s: np.ndarray, old: ConeState, params: ResolverParams,
-                             boxed: np.ndarray) -> np.ndarray:
+                             boxed: np.ndarray, alt_now_m: np.ndarray) -> np.ndarray:
         """(F,) the altitude to fly at for each conflict, NaN: the route's.
 
         Kept for the conflict once chosen (no flip-flop); chosen when the route would enter the blocking
@@ -428,7 +431,22 @@ class ConeResolver(BatchResolver):
         better = np.where(pick_up, gain_up, gain_down) > np.abs(side) + 1.0
         urgent = (entry_s < self._vertical_within_s) & (~old.avoiding | boxed)
         new = np.where(better & urgent & (blocking >= 0), target, np.nan)
-        return np.where(old.avoiding & ~np.isnan(old.alt_m), old.alt_m, new)
+        kept = old.avoiding & ~np.isnan(old.alt_m)
+        alt = np.where(kept, old.alt_m, new)
+        if traffic.vertical_sense is None:
+            return alt
+        # Another UAV seen going our way, beside us or ahead of us in that sense (the two read "level"
+        # differently through report noise, or one was not level when it chose): the one of the two going
+        # against the agreed sense turns to it, once, or, where the floor or ceiling leaves that sense
+        # nothing, holds the route's altitude (a target there, kept: no second reversal). The other keeps
+        # going; so they part. One that climbs behind us (back to its route's altitude) is not followed.
+        going = np.sign(np.where(kept, old.alt_m, route_alt) - route_alt)
+        ahead = (traffic.alt_m[rows, slot] - alt_now_m) * going > -self._vertical_buffer_m
+        follows = (kept & (blocking >= 0) & (sense != 0) & (going == -sense) & ahead
+                   & (traffic.climb_m_s[rows, slot] * going > REVERSAL_CLIMB_M_S))
+        agreed_alt = np.where(sense > 0, up, down)
+        agreed_gain = np.minimum(np.where(sense > 0, up - intruder_alt, intruder_alt - down), wanted)
+        return np.where(follows, np.where(agreed_gain > np.abs(side) + 1.0, agreed_alt, route_alt), alt)
 
     def _choose(self, fan: Fan, own: OwnshipKinematics, zones: EllipseZones, threat: np.ndarray,
                 route_heading: np.ndarray, previous: np.ndarray, old: ConeState, params: ResolverParams,
