@@ -97,6 +97,12 @@ def test_another_uav_with_an_address_gets_the_vertical_sense_agreed_by_address()
     assert snap.labels == ("900000", "B00000", "C00000", "sys7")
     # below a lower address we climb, below a higher one we descend; manned or without an address: our own choice
     assert snap.traffic.vertical_sense.tolist() == [1, -1, 0, 0]
+    from companion.core.resolvers import ResolverParams
+    from companion.daemon.traffic import within_reach
+
+    near = within_reach(snap, np.array([0.0, 0.0]), 120.0, 20.0, ResolverParams(detection_range_m=1070.0))
+    # C00000 beyond range: the senses follow the slots kept
+    assert near.labels == ("900000", "B00000", "sys7") and near.traffic.vertical_sense.tolist() == [1, -1, 0]
     assert TrafficTable(ORIGIN).snapshot(0.0).traffic.vertical_sense is None  # our address not known: nothing agreed
     unknown = TrafficTable(ORIGIN)
     unknown.ingest_adsb(dataclasses.replace(report(icao=0x900000), emitter_type=uav), 0.0)
