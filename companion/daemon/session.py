@@ -137,6 +137,8 @@ class Session:
         self.home_alt_amsl_m: float | None = None
         self.guidance: Guidance | None = None
         self.traffic: TrafficTable | None = None
+        #: Our ICAO address: the config's, else the autopilot's (:meth:`_own_address`); None: not known.
+        self.own_icao = config.own_icao
         self.fix: OwnshipFix | None = None
         self.alive = False
         self.armed = False
@@ -346,6 +348,28 @@ class Session:
         elif name in self.autopilot.adsb_params:
             self.params[name] = rec.param_value
             self._adsb.receiver(name, rec.param_value)
+        elif name == self.autopilot.address_param:
+            self.params[name] = rec.param_value
+            self._own_address(name, int(rec.param_value))
+
+    def _own_address(self, name: str, address: int) -> None:
+        """The address the autopilot's ADS-B out transmits: ours when the config names none (our own reports are
+        then dropped, and another UAV running this daemon agrees its vertical sense with us by it); said when
+        the config names another. 0 (generated at random) and -1 (the transponder's own) say nothing here."""
+        if not 0 < address <= 0xFFFFFF:
+            return
+        configured = self.config.own_icao
+        if configured is None:
+            self.own_icao = address
+            if self.traffic is not None:
+                self.traffic.own_icao = address
+            self._event(None, "own_icao", icao=f"{address:06X}", source=name)
+        elif configured != address:
+            text = (f"vehicle.icao {configured:06X} is not the autopilot's {name} {address:06X}: other aircraft "
+                    f"hear {address:06X}, so our own reports are not dropped and another UAV's vertical sense is "
+                    f"agreed with the wrong address; keeping {configured:06X} (set vehicle.icao to {address:06X})")
+            self._event(None, "own_icao_mismatch", configured=f"{configured:06X}", autopilot=f"{address:06X}", text=text)
+            self._pending_out.append(StatusText(severity=C.MAV_SEVERITY_WARNING, text=f"DAA: icao != {name}"))
 
     def _blind(self, kind: str, text: str, short: str) -> None:
         """Traffic will not reach us: said on stdout, in the decision log and to the ground station."""
@@ -437,7 +461,7 @@ class Session:
 
     def _make_traffic(self) -> None:
         c = self.config
-        self.traffic = TrafficTable(self.origin, c.own_icao, c.stale_s, c.max_tracks, {self.target[0]},
+        self.traffic = TrafficTable(self.origin, self.own_icao, c.stale_s, c.max_tracks, {self.target[0]},
                                     c.cooperative_traffic)
         self.guidance = Guidance(self.guidance_config, self.resolver, self.origin, *self.target)
         self._install_mission()

@@ -29,6 +29,9 @@ AVOIDANCE_PARAMS = ("AVD_ENABLE", "AVD_F_ACTION", "AVD_F_RCVRY")
 #: The ADS-B receiver (ADSB_TYPE 0: disabled, so the autopilot relays no ADSB_VEHICLE; named ADSB_ENABLE
 #: before 4.1), and the radius it forwards traffic within (2000 m on a copter by default).
 ADSB_PARAMS = ("ADSB_TYPE", "ADSB_LIST_RADIUS")
+#: The ICAO address the vehicle's ADS-B out transmits (1..0xFFFFFF; 0: generated at random, -1: the
+#: transponder's own; ADSB_EMIT_TYPE beside it defaults to 14, UAV).
+ADDRESS_PARAM = "ADSB_ICAO_ID"
 #: Where a ground station sets the ADSB_VEHICLE stream of a port (n = SERIALn + 1 on master).
 ADSB_STREAM_PARAM = "MAVn_ADSB (n = SERIALn + 1; SRn_ADSB on 4.x stable)"
 

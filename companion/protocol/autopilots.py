@@ -68,6 +68,8 @@ class Autopilot:
     #: The parameters of the autopilot's own traffic avoidance, and of its ADS-B receiver, that the daemon reads.
     avoidance_params: ClassVar[tuple[str, ...]]
     adsb_params: ClassVar[tuple[str, ...]]
+    #: The parameter holding the ICAO address our ADS-B out transmits; None: not read.
+    address_param: ClassVar[str | None]
     #: Where the user turns on the ADSB_VEHICLE stream of the daemon's port.
     adsb_stream_setting: ClassVar[str]
     #: GUIDED fails safe to HOLD by itself when the daemon's setpoints stop (PX4's offboard loss).
@@ -87,7 +89,7 @@ class Autopilot:
 
     @property
     def checked_params(self) -> tuple[str, ...]:
-        return self.avoidance_params + self.adsb_params
+        return self.avoidance_params + self.adsb_params + ((self.address_param,) if self.address_param else ())
 
     @property
     def home_is_item_0(self) -> bool:
@@ -158,6 +160,7 @@ class ArduPilot(Autopilot):
     int_params_bytewise = False
     avoidance_params = ardupilot.AVOIDANCE_PARAMS
     adsb_params = ardupilot.ADSB_PARAMS
+    address_param = ardupilot.ADDRESS_PARAM
     adsb_stream_setting = ardupilot.ADSB_STREAM_PARAM
     setpoint_loss_failsafe = False
     through_mavsdk = False
@@ -206,6 +209,7 @@ class Px4(Autopilot):
     int_params_bytewise = True
     avoidance_params = px4.AVOIDANCE_PARAMS
     adsb_params = ()
+    address_param = None
     adsb_stream_setting = "its ADSB_VEHICLE stream"
     setpoint_loss_failsafe = True
     through_mavsdk = True

@@ -59,7 +59,8 @@ def test_integer_parameters_travel_cast_or_bytewise():
 
 def test_onboard_avoidance_that_takes_the_vehicle():
     ap = autopilot("ardupilot", "copter")
-    assert ap.checked_params == ("AVD_ENABLE", "AVD_F_ACTION", "AVD_F_RCVRY", "ADSB_TYPE", "ADSB_LIST_RADIUS")
+    assert ap.checked_params == ("AVD_ENABLE", "AVD_F_ACTION", "AVD_F_RCVRY", "ADSB_TYPE", "ADSB_LIST_RADIUS",
+                                 "ADSB_ICAO_ID")
     assert ap.onboard_avoidance({"AVD_ENABLE": 1, "AVD_F_ACTION": 1}, set()) is None  # report only
     assert ap.onboard_avoidance({"AVD_ENABLE": 1, "AVD_F_ACTION": 4}, {"AVD_F_RCVRY"}) is None  # wait for RCVRY
     found = ap.onboard_avoidance({"AVD_ENABLE": 1, "AVD_F_ACTION": 4, "AVD_F_RCVRY": 1}, set())

@@ -34,7 +34,7 @@ def test_finds_the_autopilot_not_a_ground_station_and_asks_for_streams_params_an
     assert asked == [246]  # what ADSB_VEHICLE rate do we get? (ArduCopter's default on a telemetry port is 0)
     assert {r.param_id for r in out if isinstance(r, ParamRequestRead)} == {"AVD_ENABLE", "AVD_F_ACTION",
                                                                             "AVD_F_RCVRY", "ADSB_TYPE",
-                                                                            "ADSB_LIST_RADIUS"}
+                                                                            "ADSB_LIST_RADIUS", "ADSB_ICAO_ID"}
     assert any(isinstance(r, MissionRequestList) for r in out)
     assert any(isinstance(r, Heartbeat) and r.type == 18 for r in out)  # MAV_TYPE_ONBOARD_CONTROLLER
 
@@ -65,6 +65,39 @@ def test_onboard_avoidance_parameters_warn_or_refuse(policy, action, fatal):
     assert len(warned) == (1 if action >= 2 and policy != "ignore" else 0)
     said = [e["text"] for e in s.drain_events() if e["event"] == "onboard_avoidance"]
     assert all("AVD_F_RCVRY=1" in t and "hands the vehicle back to AUTO" in t for t in said)
+
+
+@pytest.mark.parametrize("configured, value, used, warned", [
+    (None, float(0xABC123), 0xABC123, False),  # no vehicle.icao: the autopilot's ADS-B out address is ours
+    (None, 0.0, None, False),  # 0: generated at random by the autopilot, not known here
+    (None, -1.0, None, False),  # -1: the transponder's own
+    (0xABC123, float(0xABC123), 0xABC123, False),
+    (0xABC123, float(0x123456), 0xABC123, True),  # the config's kept, and the difference said
+])
+def test_our_icao_address_is_the_autopilots_adsb_icao_id_unless_the_config_names_one(configured, value, used, warned):
+    s = make(own_icao=configured)
+    feed(s, hb(), 0.0)
+    s.tick(0.0)
+    feed(s, ParamValue(param_id="ADSB_ICAO_ID", param_value=value), 0.1)
+    assert s.own_icao == used
+    events = {e["event"] for e in s.drain_events()}
+    assert ("own_icao" in events) == (configured is None and used is not None)
+    assert ("own_icao_mismatch" in events) == warned
+    said = [r.text for r in s.tick(0.2) if isinstance(r, StatusText) and "icao" in r.text]
+    assert bool(said) == warned
+
+
+def test_an_address_learnt_after_the_traffic_table_is_made_drops_our_own_transponder_from_then_on():
+    from companion.protocol import AdsbVehicle
+
+    s = make()
+    feed(s, hb(), 0.0)
+    feed(s, GlobalPositionInt(time_boot_ms=1_000, lat_deg=52.0, lon_deg=4.0, alt_m=100.0, relative_alt_m=100.0), 0.0)
+    assert s.traffic is not None and s.traffic.own_icao is None
+    feed(s, ParamValue(param_id="ADSB_ICAO_ID", param_value=float(0xABC123)), 0.1)
+    ours = AdsbVehicle(icao_address=0xABC123, lat_deg=52.0, lon_deg=4.0, altitude_m=100.0, flags=0x3)
+    feed(s, ours, 0.2)
+    assert s.traffic.own_icao == 0xABC123 and s.traffic.dropped["own_icao"] == 1
 
 
 def test_silence_and_return_are_noticed_and_a_reboot_starts_over():
