@@ -242,6 +242,35 @@ def test_cone_vertical_resolution_reverses_once_when_another_uav_goes_the_same_w
         assert r.decide(own, climbing, NORTH, state)[0].alt_m == pytest.approx(expected_alt_m)
 
 
+def test_cone_boxed_in_from_inside_a_zone_takes_the_way_out_not_the_first_heading_of_the_fan():
+    """Inside a zone (report noise or the zone's inflation put the ownship there), every heading may enter
+    at once: the latest first entry then says nothing, and the fan's first column was taken (a half turn).
+    The way out is taken instead: of the headings that leave every zone the ownship is inside, the one that
+    enters the others latest, then the one that leaves fastest."""
+    r = ConeResolver(ResolverParams())
+    own = OwnshipKinematics.one(np.zeros(2), 120.0, np.array([20.0, 0.0]), 0.0, 0.0, 20.0, math.radians(15.0))
+    # 60 m west of an intruder flying north at 5 m/s: inside its zone (a = 140 m along, b = 80 m across)
+    intruders = Traffic.one(np.array([[0.0, 60.0], [0.0, -900.0]]), np.array([120.0, 120.0]),
+                            np.array([[5.0, 0.0], [0.0, 0.0]]), np.zeros(2), np.ones(2, bool))
+    params = ResolverParams()
+    zones = detection.intruder_zones(intruders, params)
+    headings = np.radians([[0.0, 90.0, 180.0, 225.0, 270.0, 315.0]])  # N, E, S, SW, W, NW
+    cost = np.array([[0.0, 1.0, 2.0, 3.0, 4.0, 5.0]])  # north the cheapest
+    threat = np.array([[True, True]])
+    entry = np.zeros((1, 2, 6))
+    entry[0, 1] = [np.inf, np.inf, np.inf, 30.0, 20.0, 40.0]  # the other zone, 900 m west: met going west
+    k = r._escape(own, zones, threat, headings, entry, cost, params)
+    # N and S (along it: not out) and E (deeper) stay inside; of SW, W and NW, NW meets the other zone latest
+    assert k.tolist() == [5]
+    entry[0, 1] = np.inf  # nothing else about: W, straight out, leaves fastest
+    assert r._escape(own, zones, threat, headings, entry, cost, params).tolist() == [4]
+    # not inside any zone: the latest first entry, as before
+    far = detection.intruder_zones(dataclasses.replace(intruders, position_ne_m=np.array([[[0.0, 600.0],
+                                                                                             [0.0, -900.0]]])), params)
+    entry[0, 0] = [5.0, 9.0, 1.0, 2.0, 3.0, 4.0]
+    assert r._escape(own, far, threat, headings, entry, cost, params).tolist() == [1]
+
+
 def test_cone_vertical_resolution_is_for_late_conflicts_only_and_not_without_it():
     own = _at_route_alt(own_at())
     far = traffic((1900.0, 0.0, -30.0, 0.0))  # head-on 1.9 km out: the route enters its zone in ~35 s

@@ -490,7 +490,41 @@ class ConeResolver(BatchResolver):
         # Settling: keep last cycle's command unless a heading settle_deg cheaper has come free.
         keep_previous = allowed[:, -1] & (cost[:, -1] < cost[r, k] + self._settle_rad)
         k = np.where(keep_previous, headings.shape[1] - 1, k)
-        # Boxed in: the heading whose first entry is latest.
+        # Boxed in: the heading whose first entry is latest; from inside a zone, the way out of it.
         boxed = ~allowed.any(axis=1)
-        k = np.where(boxed, np.argmax(first_entry, axis=1), k)
+        if boxed.any():
+            b = np.flatnonzero(boxed)
+            k[b] = self._escape(own.take(b), zones.take(b), threat[b], headings[b], entry[b],
+                                np.abs(offsets[b]) + self._turn_weight * turn[b], params.take(b))
         return wrap_angle(headings[r, k]), side_of[r, k].astype(int), found, entry, boxed
+
+    def _escape(self, own: OwnshipKinematics, zones: EllipseZones, threat: np.ndarray, headings: np.ndarray,
+                entry: np.ndarray, cost: np.ndarray, params: ResolverParams) -> np.ndarray:
+        """(B,) the column of ``headings`` (B, H) to fly for rows with no heading free: the one whose first
+        entry (``entry``, (B, N, H)) is latest. Inside a zone (report noise, or its inflation, puts the ownship
+        there) every heading enters at once, so that says nothing, and the first column was taken: a
+        half turn. There, among the headings that take the ownship out of every zone it is inside (its
+        velocity on the heading, relative to each zone, away from the zone's centre in the zone's frame),
+        the one whose first entry into the others is latest (up to the look-ahead), then the cheapest
+        (``cost``); none taking it out of all: the one going out fastest from the worst of them."""
+        k = np.argmax(entry.min(axis=1), axis=1)
+        inside = detection.inside(own, zones) & threat  # (B, N)
+        rows = np.flatnonzero(inside.any(axis=1))
+        if rows.size == 0:
+            return k
+        own, zones, inside, params = own.take(rows), zones.take(rows), inside[rows], params.take(rows)
+        speed = own.speed_m_s[:, None, None]
+        v_north = speed * np.cos(headings[rows])[:, None, :] - zones.velocity_ne_m_s[..., 0:1]  # (R, N, H)
+        v_east = speed * np.sin(headings[rows])[:, None, :] - zones.velocity_ne_m_s[..., 1:2]
+        inv_a, inv_b = zones.inverse_semi_axes(2)
+        along, across = zones.axis_components(own.position_ne_m[:, None, :] - zones.center_ne_m)
+        vu, vw = zones.project(v_north, v_east)
+        outward = (along * inv_a * inv_a)[..., None] * vu + (across * inv_b * inv_b)[..., None] * vw
+        worst = np.where(inside[..., None], outward, np.inf).min(axis=1)  # (R, H): > 0 leaves them all
+        others = np.where(inside[..., None], np.inf, entry[rows]).min(axis=1)
+        score = np.where(worst > 0.0, np.minimum(others, params.column("lookahead_s")), -np.inf)
+        best = score.max(axis=1, keepdims=True)
+        leaving = np.isfinite(best[:, 0])
+        fastest = np.argmax(np.where(score >= best, worst, -np.inf), axis=1)
+        k[rows] = np.where(leaving, fastest, np.argmax(worst, axis=1))
+        return k
