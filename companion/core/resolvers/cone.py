@@ -494,19 +494,20 @@ class ConeResolver(BatchResolver):
         boxed = ~allowed.any(axis=1)
         if boxed.any():
             b = np.flatnonzero(boxed)
-            k[b] = self._escape(own.take(b), zones.take(b), threat[b], headings[b], entry[b],
-                                np.abs(offsets[b]) + self._turn_weight * turn[b], params.take(b))
+            k[b] = self._escape(own.take(b), zones.take(b), threat[b], headings[b], entry[b], params.take(b))
         return wrap_angle(headings[r, k]), side_of[r, k].astype(int), found, entry, boxed
 
-    def _escape(self, own: OwnshipKinematics, zones: EllipseZones, threat: np.ndarray, headings: np.ndarray,
-                entry: np.ndarray, cost: np.ndarray, params: ResolverParams) -> np.ndarray:
+    @staticmethod
+    def _escape(own: OwnshipKinematics, zones: EllipseZones, threat: np.ndarray, headings: np.ndarray,
+                entry: np.ndarray, params: ResolverParams) -> np.ndarray:
         """(B,) the column of ``headings`` (B, H) to fly for rows with no heading free: the one whose first
         entry (``entry``, (B, N, H)) is latest. Inside a zone (report noise, or its inflation, puts the ownship
         there) every heading enters at once, so that says nothing, and the first column was taken: a
         half turn. There, among the headings that take the ownship out of every zone it is inside (its
         velocity on the heading, relative to each zone, away from the zone's centre in the zone's frame),
-        the one whose first entry into the others is latest (up to the look-ahead), then the cheapest
-        (``cost``); none taking it out of all: the one going out fastest from the worst of them."""
+        the one whose first entry into the others is latest (up to the look-ahead), then the one leaving
+        fastest (breaking that tie by the cheapest heading instead was measured worse: docs/resolver.md);
+        none taking it out of all: the one going out fastest from the worst of them."""
         k = np.argmax(entry.min(axis=1), axis=1)
         inside = detection.inside(own, zones) & threat  # (B, N)
         rows = np.flatnonzero(inside.any(axis=1))
