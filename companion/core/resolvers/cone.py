@@ -35,7 +35,8 @@ zone, so this is the paper's blocked-cone idea made exact and moving.
   on its way back to the route's heading and altitude.
 * The fan is searched within +-45 deg first; the whole fan only for rows whose
   kept side has nothing free there (the answer cannot lie further out).
-* When nothing is free (boxed in), fly the heading whose first entry is latest.
+* When nothing is free (boxed in), fly the heading whose first entry is latest; from inside a zone
+  (where every heading enters at once), the way out of it (:meth:`ConeResolver._escape`).
 * Leaving AVOID hands back to the route follower, which rejoins the leg.
 * An intruder whose track turns at ``orbit_min_turn_deg_s`` or more on a circle of at most
   ``orbit_max_radius_m`` (a thermalling glider, an orbiting helicopter) gets a second zone: that
