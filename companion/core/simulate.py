@@ -181,18 +181,13 @@ def _vertical_senses(scenarios, agents, n: int) -> np.ndarray | None:
     def address(icao):
         return -1 if icao is None else int(icao, 16)
 
-    width = n + 1
-    rows = []
-    for s in scenarios:
-        addresses = [address(x.icao) for x in s.intruders] + [-1] * (width - len(s.intruders))
-        uav = [x.equipped for x in s.intruders] + [False] * (width - len(s.intruders))
-        own = None if s.ownship.icao is None else address(s.ownship.icao)
-        rows.append(agreed_vertical_senses(own, addresses, uav))
-    for i, j, intr in agents:
-        s = scenarios[i]
-        addresses = [address(x.icao) for x in s.intruders] + [-1] * (n - len(s.intruders)) + [address(s.ownship.icao)]
-        uav = [x.equipped for x in s.intruders] + [False] * (n - len(s.intruders)) + [True]
-        rows.append(agreed_vertical_senses(address(intr.icao), addresses, uav))
+    # Each encounter's intruder slots (addresses, which are UAVs), padded to n, and its ownship's address.
+    slots = [([address(x.icao) for x in s.intruders] + [-1] * (n - len(s.intruders)),
+              [x.equipped for x in s.intruders] + [False] * (n - len(s.intruders)), s.ownship.icao) for s in scenarios]
+    rows = [agreed_vertical_senses(None if own is None else address(own), addresses + [-1], uav + [False])
+            for addresses, uav, own in slots]  # an ownship row's last slot: nothing (its own)
+    rows += [agreed_vertical_senses(address(intr.icao), slots[i][0] + [address(slots[i][2])], slots[i][1] + [True])
+             for i, _, intr in agents]
     senses = np.array(rows)
     return senses if senses.any() else None
 

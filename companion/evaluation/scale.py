@@ -48,7 +48,7 @@ from companion.evaluation.evaluate import BATCH, batches, run_batch
 #: Encounters per shard at most unless told otherwise: one lockstep batch, a few seconds of work.
 SHARD_SIZE = BATCH
 #: A run of fewer encounters than twice this is one shard: narrower lockstep batches cost more per encounter
-#: (512 about 40 % more than 2048, docs/scale.md).
+#: (512 about 45 % more than 2048, docs/scale.md).
 MIN_SPLIT = 512
 RUN_FILE = "run.json"
 SUMMARY_FILE = "summary.json"
@@ -130,10 +130,8 @@ def _set_length(path: str) -> int:
 def shards(source: dict, shard_size: int | None = None) -> list[Shard]:
     """The run's shards, in order (``shard_size`` None: :func:`default_shard_size`); a set's are found by a
     pass over the file (its line offsets), after one that counts its lines when the size depends on it."""
-    if source["kind"] == "model" and shard_size is None:
-        shard_size = default_shard_size(source["n"])
-    elif shard_size is None:
-        shard_size = default_shard_size(_set_length(source["path"]))
+    if shard_size is None:
+        shard_size = default_shard_size(source["n"] if source["kind"] == "model" else _set_length(source["path"]))
     if shard_size < 1:
         raise ValueError(f"shard size must be >= 1, got {shard_size}")
     if source["kind"] == "model":
@@ -317,7 +315,6 @@ def _have_dask(log) -> bool:
 
 def _run_dask(plan: Plan, todo: list[Shard], done, out_dir: str | None, workers: int | None, cluster: str | None,
               log) -> str:
-    import contextlib
     import logging
 
     from dask.distributed import Client, LocalCluster
@@ -331,11 +328,9 @@ def _run_dask(plan: Plan, todo: list[Shard], done, out_dir: str | None, workers:
     # then log a CommClosedError traceback (dask/distributed#7105, #7192); a shard's own failure still
     # reaches us as its future's exception. (The MALLOC_TRIM_THRESHOLD_ that Dask's nannies give their
     # workers is overridden in each by run_batch's allocator settings.)
-    with _forked_workers(), contextlib.ExitStack() as stack:
-        local = stack.enter_context(LocalCluster(
-            n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True, host="127.0.0.1",
-            dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL))
-        client = stack.enter_context(Client(local))
+    with _forked_workers(), LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                                         processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                                         silence_logs=logging.CRITICAL) as local, Client(local) as client:
         engine = f"dask, local cluster of {len(local.workers)} worker processes"
         _fly_shards(client, engine, plan, todo, done, out_dir, log)
     return engine

@@ -258,16 +258,16 @@ def test_cone_boxed_in_from_inside_a_zone_takes_the_way_out_not_the_first_headin
     threat = np.array([[True, True]])
     entry = np.zeros((1, 2, 6))
     entry[0, 1] = [np.inf, np.inf, np.inf, 30.0, 20.0, 40.0]  # the other zone, 900 m west: met going west
-    k = r._escape(own, zones, threat, headings, entry, params)
+    k = r._escape(own, zones, threat, headings, entry, entry.min(axis=1), params)
     # N and S (along it: not out) and E (deeper) stay inside; of SW, W and NW, NW meets the other zone latest
     assert k.tolist() == [5]
     entry[0, 1] = np.inf  # nothing else about: W, straight out, leaves fastest
-    assert r._escape(own, zones, threat, headings, entry, params).tolist() == [4]
+    assert r._escape(own, zones, threat, headings, entry, entry.min(axis=1), params).tolist() == [4]
     # not inside any zone: the latest first entry, as before
     far = detection.intruder_zones(dataclasses.replace(intruders, position_ne_m=np.array([[[0.0, 600.0],
                                                                                              [0.0, -900.0]]])), params)
     entry[0, 0] = [5.0, 9.0, 1.0, 2.0, 3.0, 4.0]
-    assert r._escape(own, far, threat, headings, entry, params).tolist() == [1]
+    assert r._escape(own, far, threat, headings, entry, entry.min(axis=1), params).tolist() == [1]
 
 
 def test_cone_vertical_resolution_is_for_late_conflicts_only_and_not_without_it():

@@ -418,8 +418,9 @@ class ConeResolver(BatchResolver):
         down = np.clip(intruder_alt - wanted, floor, ceiling)
         # Never through its altitude (unless level with it): away from an intruder above or below.
         side = route_alt - intruder_alt
-        gain_up = np.where(side >= -LEVEL_M, np.minimum(up - intruder_alt, wanted), -np.inf)
-        gain_down = np.where(side <= LEVEL_M, np.minimum(intruder_alt - down, wanted), -np.inf)
+        reach_up, reach_down = np.minimum(up - intruder_alt, wanted), np.minimum(intruder_alt - down, wanted)
+        gain_up = np.where(side >= -LEVEL_M, reach_up, -np.inf)
+        gain_down = np.where(side <= LEVEL_M, reach_down, -np.inf)
         pick_up = (gain_up > gain_down) | ((gain_up == gain_down) & (np.abs(up - route_alt) <= np.abs(down - route_alt)))
         if traffic.vertical_sense is not None:
             # Level with another UAV: the sense agreed with it, even where the floor or ceiling leaves that
@@ -445,8 +446,7 @@ class ConeResolver(BatchResolver):
         ahead = (traffic.alt_m[rows, slot] - alt_now_m) * going > -self._vertical_buffer_m
         follows = (kept & (blocking >= 0) & (sense != 0) & (going == -sense) & ahead
                    & (traffic.climb_m_s[rows, slot] * going > REVERSAL_CLIMB_M_S))
-        agreed_alt = np.where(sense > 0, up, down)
-        agreed_gain = np.minimum(np.where(sense > 0, up - intruder_alt, intruder_alt - down), wanted)
+        agreed_alt, agreed_gain = np.where(sense > 0, up, down), np.where(sense > 0, reach_up, reach_down)
         return np.where(follows, np.where(agreed_gain > np.abs(side) + 1.0, agreed_alt, route_alt), alt)
 
     def _choose(self, fan: Fan, own: OwnshipKinematics, zones: EllipseZones, threat: np.ndarray,
@@ -495,21 +495,22 @@ class ConeResolver(BatchResolver):
         boxed = ~allowed.any(axis=1)
         if boxed.any():
             b = np.flatnonzero(boxed)
-            k[b] = self._escape(own.take(b), zones.take(b), threat[b], headings[b], entry[b], params.take(b))
+            k[b] = self._escape(own.take(b), zones.take(b), threat[b], headings[b], entry[b], first_entry[b],
+                                params.take(b))
         return wrap_angle(headings[r, k]), side_of[r, k].astype(int), found, entry, boxed
 
     @staticmethod
     def _escape(own: OwnshipKinematics, zones: EllipseZones, threat: np.ndarray, headings: np.ndarray,
-                entry: np.ndarray, params: ResolverParams) -> np.ndarray:
+                entry: np.ndarray, first_entry: np.ndarray, params: ResolverParams) -> np.ndarray:
         """(B,) the column of ``headings`` (B, H) to fly for rows with no heading free: the one whose first
-        entry (``entry``, (B, N, H)) is latest. Inside a zone (report noise, or its inflation, puts the ownship
+        entry (``first_entry``, (B, H): the minimum over ``entry``, (B, N, H)) is latest. Inside a zone (report noise, or its inflation, puts the ownship
         there) every heading enters at once, so that says nothing, and the first column was taken: a
         half turn. There, among the headings that take the ownship out of every zone it is inside (its
         velocity on the heading, relative to each zone, away from the zone's centre in the zone's frame),
         the one whose first entry into the others is latest (up to the look-ahead), then the one leaving
         fastest (breaking that tie by the cheapest heading instead was measured worse: docs/resolver.md);
         none taking it out of all: the one going out fastest from the worst of them."""
-        k = np.argmax(entry.min(axis=1), axis=1)
+        k = np.argmax(first_entry, axis=1)
         inside = detection.inside(own, zones) & threat  # (B, N)
         rows = np.flatnonzero(inside.any(axis=1))
         if rows.size == 0:
